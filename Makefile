@@ -1,0 +1,92 @@
+# lipm_mpc_ros developer entry points.
+#
+#   make demo    start the nodes on a private ROS domain and walk a plan
+#   make test    run the test suite (creates .venv on first use)
+#   make bench   compare QP solvers (installs the [bench] extra)
+#   make colcon-check   build the package with colcon in a temporary workspace
+#
+# ROS 2 Jazzy comes from PyPI wheels, which exist for CPython 3.12 only, so the
+# venv must be made with a Python 3.12 interpreter.
+
+SHELL := /bin/bash
+.DEFAULT_GOAL := test
+
+VENV        := .venv
+VENV_PY     := $(VENV)/bin/python
+ROS_PKGS    := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces
+PYTEST_ARGS ?=
+ROS_DOMAIN_ID ?= 42
+
+# Keep DDS discovery on loopback for everything started from here.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export PIP_DISABLE_PIP_VERSION_CHECK := 1
+export PIP_ROOT_USER_ACTION := ignore
+
+# Prints the absolute path of a CPython 3.12: python3.12 on PATH if it runs
+# (pyenv's shim refuses while the global version is another one), then pyenv's
+# 3.12.1 through the shim, then pyenv's 3.12.1 directly.
+define find_python312
+for cand in "python3.12" \
+            "env PYENV_VERSION=3.12.1 python3.12" \
+            "$$(pyenv root 2>/dev/null || echo $$HOME/.pyenv)/versions/3.12.1/bin/python3.12"; do \
+  if $$cand --version >/dev/null 2>&1; then \
+    $$cand -c 'import sys; assert sys.version_info[:2] == (3, 12); print(sys.executable)' 2>/dev/null && exit 0; \
+  fi; \
+done; \
+echo "error: no Python 3.12 found (tried python3.12, PYENV_VERSION=3.12.1 python3.12, pyenv's 3.12.1)" >&2; exit 1
+endef
+
+.PHONY: venv test demo bench colcon-check clean distclean
+
+venv: $(VENV)/.installed
+
+# The stamp is redone whenever setup.py changes (dependencies, entry points).
+$(VENV)/.installed: setup.py
+	@set -euo pipefail; \
+	if ! $(VENV_PY) -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2>/dev/null; then \
+	  if [ -e $(VENV_PY) ]; then \
+	    echo "error: $(VENV) exists but is not a working Python 3.12 venv; run 'make distclean'" >&2; exit 1; \
+	  fi; \
+	  py=$$( $(find_python312) ); \
+	  echo "creating $(VENV) with $$py"; \
+	  "$$py" -m venv $(VENV); \
+	fi; \
+	$(VENV_PY) -m pip install -q uv || echo "warning: could not install uv, using pip" >&2; \
+	if [ -x $(VENV)/bin/uv ] && $(VENV)/bin/uv pip install --python $(VENV_PY) $(ROS_PKGS) -e '.[test]'; then \
+	  :; \
+	else \
+	  echo "uv failed or missing; installing with pip" >&2; \
+	  $(VENV_PY) -m pip install $(ROS_PKGS) -e '.[test]'; \
+	fi
+	@touch $@
+
+$(VENV)/.bench-installed: $(VENV)/.installed setup.py
+	@set -euo pipefail; \
+	if [ -x $(VENV)/bin/uv ] && $(VENV)/bin/uv pip install --python $(VENV_PY) -e '.[test,bench]'; then \
+	  :; \
+	else \
+	  $(VENV_PY) -m pip install -e '.[test,bench]'; \
+	fi
+	@touch $@
+
+test: $(VENV)/.installed
+	$(VENV_PY) -m pytest -q test $(PYTEST_ARGS)
+
+demo: export ROS_DOMAIN_ID := $(ROS_DOMAIN_ID)
+demo: $(VENV)/.installed
+	$(VENV_PY) -m lipm_mpc_ros.demo
+
+bench: $(VENV)/.bench-installed
+	$(VENV_PY) -m lipm_mpc_ros.cli.bench
+
+# Installs colcon + ament_package into a throwaway venv, copies the package into
+# a temporary workspace, runs `colcon build` and checks the install tree.
+colcon-check: $(VENV)/.installed
+	$(VENV_PY) -m pytest -q test/test_colcon_build.py $(PYTEST_ARGS)
+
+clean:
+	rm -rf build install log out .pytest_cache .hypothesis *.egg-info
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV)

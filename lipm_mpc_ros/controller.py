@@ -1,0 +1,130 @@
+"""The walking controller as the nodes and the simulator use it.
+
+:class:`WalkingController` holds the settings, the current timeline (a plan,
+or standing still) and the chosen method, estimates the CoM acceleration
+(from a measured ZMP where there is one, otherwise from its own last command)
+and returns one :class:`~lipm_mpc_ros.solution.Solution` per control tick.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .footsteps import FootstepPlan
+from .model import LipmModel, integrate
+from .mpc import WalkingMpc
+from .preview import PreviewController
+from .riccati import RiccatiMpc
+from .settings import ControllerSettings, validate
+from .solution import Solution
+from .timeline import FootGeometry, Timeline
+
+#: Settings that do not change the solver (no rebuild when only they change).
+_NON_STRUCTURAL = {"state_timeout", "zmp_timeout", "max_plan_steps", "max_step_length"}
+_TIMELINE = {"foot_length", "foot_width", "double_support_duration", "com_height", "gravity"}
+
+
+def make_solver(settings: ControllerSettings):
+    """The solver object of ``settings.method``."""
+    if settings.method == "riccati":
+        return RiccatiMpc(settings)
+    if settings.method == "preview":
+        return PreviewController(settings)
+    if settings.solver == "daqp":
+        from .daqp_mpc import DaqpWalkingMpc  # optional dependency
+
+        return DaqpWalkingMpc(settings)
+    return WalkingMpc(settings)
+
+
+class WalkingController:
+    """Stateful walking controller: plan → timeline → solver, one call per tick."""
+
+    def __init__(self, settings: ControllerSettings | None = None) -> None:
+        self._settings = settings or ControllerSettings()
+        validate(self._settings)
+        self.model = LipmModel(self._settings.com_height, self._settings.gravity)
+        self.solver = make_solver(self._settings)
+        self.plan: FootstepPlan | None = None
+        self.timeline: Timeline | None = None
+        self._last: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, state, jerk)
+
+    @property
+    def settings(self) -> ControllerSettings:
+        return self._settings
+
+    def geometry(self) -> FootGeometry:
+        s = self._settings
+        return FootGeometry(s.foot_length, s.foot_width, s.double_support_duration)
+
+    def update_settings(self, settings: ControllerSettings) -> None:
+        """Apply new settings; the solver is rebuilt only when its structure changes."""
+        validate(settings)
+        old, self._settings = self._settings, settings
+        changed = {f.name for f in dataclasses.fields(settings) if getattr(old, f.name) != getattr(settings, f.name)}
+        self.model = LipmModel(settings.com_height, settings.gravity)
+        if changed - _NON_STRUCTURAL:
+            self.solver = make_solver(settings)
+        if changed & _TIMELINE and self.plan is not None:
+            self.timeline = Timeline.from_plan(self.plan, self.geometry(), self.model.omega)
+        elif changed & _TIMELINE and self.timeline is not None:
+            self.timeline = Timeline.standing(self.timeline.final_zmp, self.model.omega)
+
+    def check_plan(self, plan: FootstepPlan) -> Timeline:
+        """The timeline of ``plan`` under the current settings and limits.
+
+        Raises:
+            PlanError: if the plan breaks a limit or the timing model.
+        """
+        plan.check_limits(self._settings.max_plan_steps, self._settings.max_step_length)
+        return Timeline.from_plan(plan, self.geometry(), self.model.omega)
+
+    def set_plan(self, plan: FootstepPlan | None) -> None:
+        """Walk ``plan`` from the next tick on (None: stand where the CoM is).
+
+        Raises:
+            PlanError: if the plan is rejected; the previous plan stays.
+        """
+        if plan is None:
+            self.plan, self.timeline = None, None
+            return
+        timeline = self.check_plan(plan)
+        self.plan, self.timeline = plan, timeline
+
+    def predicted_acceleration(self, t: float) -> np.ndarray | None:
+        """CoM acceleration (2,) at ``t`` predicted from the last command, if any."""
+        if self._last is None:
+            return None
+        t_last, state, jerk = self._last
+        return integrate(state, jerk, max(t - t_last, 0.0))[2]
+
+    def step(self, t: float, com: np.ndarray, velocity: np.ndarray,
+             zmp: np.ndarray | None = None) -> Solution:
+        """One control tick.
+
+        Args:
+            t: Current time, in s.
+            com: Measured CoM position (2,), in m, world frame.
+            velocity: Measured CoM velocity (2,), in m/s.
+            zmp: Measured ZMP (2,) in m if fresh; else the acceleration comes
+                from the last command.
+        """
+        if zmp is not None:
+            acceleration = self.model.acceleration_from_zmp(com, zmp)
+        else:
+            acceleration = self.predicted_acceleration(t)
+            if acceleration is None:
+                acceleration = np.zeros(2)
+        state = np.vstack([com, velocity, acceleration]).astype(float)
+        if self.timeline is None:
+            self.timeline = Timeline.standing(np.asarray(com, dtype=float), self.model.omega)
+        solution = self.solver.solve(t, state, self.timeline)
+        self._last = (t, state, solution.jerk)
+        return solution
+
+    def forget_state(self) -> None:
+        """Drop the acceleration prediction (after a gap in the state stream)."""
+        self._last = None
+        self.solver.reset()

@@ -1,0 +1,221 @@
+"""Footstep plans: where and when each foot touches down.
+
+A plan is an ordered list of footsteps in touchdown order. The first two are
+the initial stance; every later step alternates feet. Positions are sole
+centres in the world frame (m), ``yaw`` in rad, ``t`` the touchdown time in s
+(relative to the plan's start in files, in the caller's clock in memory).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+from .exceptions import PlanError
+
+Foot = Literal["left", "right"]
+FEET: tuple[Foot, Foot] = ("left", "right")
+
+
+@dataclass(frozen=True)
+class Footstep:
+    """One footstep: sole centre ``(x, y)`` in m, ``yaw`` in rad, touchdown ``t`` in s."""
+
+    foot: Foot
+    x: float
+    y: float
+    yaw: float
+    t: float
+
+    @property
+    def position(self) -> np.ndarray:
+        """Sole centre (x, y), in m."""
+        return np.array([self.x, self.y])
+
+
+@dataclass(frozen=True)
+class FootstepPlan:
+    """A validated sequence of footsteps (see :func:`check_plan`)."""
+
+    steps: tuple[Footstep, ...]
+
+    def __post_init__(self) -> None:
+        check_plan(self.steps)
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    @property
+    def last_touchdown(self) -> float:
+        """Touchdown time of the last step, in s."""
+        return self.steps[-1].t
+
+    @property
+    def final_stance_center(self) -> np.ndarray:
+        """Midpoint of the last two sole centres, where the robot ends standing (m)."""
+        return (self.steps[-1].position + self.steps[-2].position) / 2.0
+
+    def shifted(self, dt: float) -> FootstepPlan:
+        """The same plan with every touchdown time moved by ``dt`` seconds."""
+        return FootstepPlan(tuple(Footstep(s.foot, s.x, s.y, s.yaw, s.t + dt) for s in self.steps))
+
+    def check_limits(self, max_steps: int, max_step_length: float) -> None:
+        """Reject a plan longer than ``max_steps`` or with a step over ``max_step_length`` m.
+
+        The step length is the distance between consecutive sole centres.
+
+        Raises:
+            PlanError: naming the step at fault.
+        """
+        if len(self.steps) > max_steps:
+            raise PlanError("steps", f"{len(self.steps)} steps exceed max_plan_steps = {max_steps}")
+        for i in range(1, len(self.steps)):
+            length = float(np.linalg.norm(self.steps[i].position - self.steps[i - 1].position))
+            if length > max_step_length:
+                raise PlanError(
+                    f"steps[{i}]",
+                    f"{length:.3f} m from the previous footstep exceeds max_step_length = {max_step_length} m",
+                )
+
+
+def check_plan(steps: Sequence[Footstep]) -> None:
+    """Check the plan's structure: ≥ 2 steps, finite values, alternating feet, times.
+
+    Times: ``t_0 <= t_1`` and strictly increasing from there on.
+
+    Raises:
+        PlanError: naming the field at fault.
+    """
+    if len(steps) < 2:
+        raise PlanError("steps", f"a plan needs at least the two steps of the initial stance, got {len(steps)}")
+    for i, step in enumerate(steps):
+        if step.foot not in FEET:
+            raise PlanError(f"steps[{i}].foot", f"unknown foot {step.foot!r} (expected left or right)")
+        for name in ("x", "y", "yaw", "t"):
+            if not math.isfinite(getattr(step, name)):
+                raise PlanError(f"steps[{i}].{name}", "must be a finite number")
+        if i >= 1 and step.foot == steps[i - 1].foot:
+            raise PlanError(f"steps[{i}].foot", f"feet must alternate, {step.foot} follows {step.foot}")
+    if steps[1].t < steps[0].t:
+        raise PlanError("steps[1].t", "the initial stance needs t_0 <= t_1")
+    for i in range(2, len(steps)):
+        if not steps[i].t > steps[i - 1].t:
+            raise PlanError(f"steps[{i}].t", f"touchdown times must increase ({steps[i].t} after {steps[i - 1].t})")
+
+
+def _number(value: Any, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise PlanError(field, f"must be a number, got {type(value).__name__} {value!r}")
+    return float(value)
+
+
+def plan_from_dict(data: Any) -> FootstepPlan:
+    """Build a plan from the mapping of a plan file: ``{steps: [{foot, x, y, yaw, t}, ...]}``.
+
+    ``yaw`` may be left out (0). Raises :class:`PlanError` naming the field.
+    """
+    if not isinstance(data, Mapping):
+        raise PlanError("plan", "must be a mapping with a 'steps' list")
+    if "steps" not in data:
+        raise PlanError("steps", "missing field")
+    raw_steps = data["steps"]
+    if not isinstance(raw_steps, list):
+        raise PlanError("steps", f"must be a list, got {type(raw_steps).__name__}")
+    steps = []
+    for i, raw in enumerate(raw_steps):
+        if not isinstance(raw, Mapping):
+            raise PlanError(f"steps[{i}]", "must be a mapping with foot, x, y, yaw, t")
+        for name in ("foot", "x", "y", "t"):
+            if name not in raw:
+                raise PlanError(f"steps[{i}].{name}", "missing field")
+        unknown = set(raw) - {"foot", "x", "y", "yaw", "t"}
+        if unknown:
+            raise PlanError(f"steps[{i}].{sorted(unknown)[0]}", "unknown field")
+        foot = raw["foot"]
+        if foot not in FEET:
+            raise PlanError(f"steps[{i}].foot", f"unknown foot {foot!r} (expected left or right)")
+        steps.append(
+            Footstep(
+                foot=foot,
+                x=_number(raw["x"], f"steps[{i}].x"),
+                y=_number(raw["y"], f"steps[{i}].y"),
+                yaw=_number(raw.get("yaw", 0.0), f"steps[{i}].yaw"),
+                t=_number(raw["t"], f"steps[{i}].t"),
+            )
+        )
+    return FootstepPlan(tuple(steps))
+
+
+def plan_to_dict(plan: FootstepPlan) -> dict:
+    """The plan as the mapping of a plan file (inverse of :func:`plan_from_dict`)."""
+    return {
+        "steps": [
+            {"foot": s.foot, "x": round(s.x, 6), "y": round(s.y, 6), "yaw": round(s.yaw, 6), "t": round(s.t, 6)}
+            for s in plan.steps
+        ]
+    }
+
+
+def load_plan(path: str | Path) -> FootstepPlan:
+    """Read a plan YAML file. Raises :class:`PlanError` on bad YAML or content."""
+    try:
+        text = Path(path).read_text()
+    except OSError as error:
+        raise PlanError("plan", f"cannot read {path}: {error.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise PlanError("plan", f"invalid YAML{where}: {getattr(error, 'problem', error)}") from None
+    return plan_from_dict(data)
+
+
+def walking_plan(
+    steps: int = 10,
+    step_length: float = 0.2,
+    step_width: float = 0.2,
+    turn_per_step: float = 0.0,
+    lateral_step: float = 0.0,
+    single_support_duration: float = 0.7,
+    double_support_duration: float = 0.1,
+    initial_stance_duration: float = 1.0,
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    close_feet: bool = True,
+) -> FootstepPlan:
+    """A regular walk from rest: ``steps`` footsteps after the initial stance.
+
+    Each footstep lands ``step_length`` m ahead of and ``lateral_step`` m beside
+    the previous one along the walking direction, which turns by
+    ``turn_per_step`` rad each step; feet are ``step_width`` m apart. With
+    ``close_feet`` the last footstep lands beside the previous one (the robot
+    stops with its feet side by side). The right foot swings first.
+
+    Args:
+        start: Pose (x m, y m, yaw rad) of the midpoint of the initial stance.
+        initial_stance_duration: ``t_1``, time to shift the weight before the first step.
+    """
+    x, y, heading = start
+    half = step_width / 2.0
+
+    def footstep(foot: Foot, mx: float, my: float, yaw: float, t: float) -> Footstep:
+        side = half if foot == "left" else -half
+        return Footstep(foot, mx - side * math.sin(yaw), my + side * math.cos(yaw), yaw, t)
+
+    plan = [footstep("right", x, y, heading, 0.0), footstep("left", x, y, heading, initial_stance_duration)]
+    t = initial_stance_duration
+    for k in range(1, steps + 1):
+        foot: Foot = "right" if k % 2 == 1 else "left"
+        t += double_support_duration + single_support_duration
+        if not (close_feet and k == steps):
+            heading += turn_per_step
+            x += step_length * math.cos(heading) - lateral_step * math.sin(heading)
+            y += step_length * math.sin(heading) + lateral_step * math.cos(heading)
+        plan.append(footstep(foot, x, y, heading, t))
+    return FootstepPlan(tuple(plan))

@@ -1,0 +1,196 @@
+"""Settings of the walking controller: every tunable, declared once.
+
+Each field of :class:`ControllerSettings` carries its unit, range and
+description in its metadata; the ROS node declares its parameters from them
+(:mod:`ros_parameters`), the CLI reads the same names from a parameter file,
+and :func:`validate` checks the cross-field rules with a reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .exceptions import SettingsError
+
+METHODS: tuple[str, ...] = ("proxqp", "riccati", "preview")
+SOLVERS: tuple[str, ...] = ("proxqp", "daqp")
+
+
+def setting(default: Any, description: str, unit: str = "", low: float | None = None,
+            high: float | None = None, choices: tuple[str, ...] | None = None) -> Any:
+    """A dataclass field with the metadata a ROS parameter declaration needs."""
+    return field(default=default, metadata={
+        "description": description, "unit": unit, "low": low, "high": high, "choices": choices})
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """All settings of the walking controller (names are the ROS parameter names)."""
+
+    # Timing and model.
+    control_period: float = setting(0.01, "Period of the control loop: one MPC solve and command per tick", "s", 0.0005, 0.1)
+    sampling_period: float = setting(0.1, "Sampling period T of the MPC horizon (must be >= control_period)", "s", 0.001, 0.5)
+    horizon_steps: int = setting(16, "Number N of MPC samples over the horizon", "", 1, 400)
+    com_height: float = setting(0.8, "Height h of the CoM in the controller's LIPM", "m", 0.05, 5.0)
+    gravity: float = setting(9.81, "Gravity g", "m/s^2", 0.1, 30.0)
+    # Feet and plan.
+    foot_length: float = setting(0.2, "Sole length (along the foot's yaw)", "m", 0.01, 1.0)
+    foot_width: float = setting(0.1, "Sole width", "m", 0.01, 1.0)
+    zmp_margin: float = setting(0.01, "Safety margin kept between the planned ZMP and the edges of the support polygon", "m", 0.0, 0.2)
+    double_support_duration: float = setting(0.1, "Duration of each double support after a touchdown", "s", 0.0, 5.0)
+    max_plan_steps: int = setting(1000, "Longest footstep plan accepted", "", 2, 100000)
+    max_step_length: float = setting(0.6, "Largest distance accepted between consecutive footsteps", "m", 0.01, 10.0)
+    # Cost.
+    weight_zmp: float = setting(1.0, "Weight Q of the ZMP tracking error (per sample)", "1/m^2", 0.0, 1e9)
+    weight_com_velocity: float = setting(1e-3, "Weight of the CoM velocity tracking error (per sample)", "s^2/m^2", 0.0, 1e9)
+    weight_com_position: float = setting(0.0, "Weight of the CoM position tracking error (per sample)", "1/m^2", 0.0, 1e9)
+    weight_jerk: float = setting(1e-6, "Weight R of the CoM jerk (per sample)", "s^6/m^2", 1e-12, 1e9)
+    weight_terminal_dcm: float = setting(100.0, "Weight P of the final DCM error to its reference (stability)", "1/m^2", 0.0, 1e12)
+    weight_zmp_slack: float = setting(1e6, "Weight of the ZMP constraint violation (soft constraints keep the QP feasible)", "1/m^2", 1.0, 1e12)
+    # Bounds (0 disables).
+    jerk_limit: float = setting(0.0, "Bound on |jerk| per axis; 0 disables", "m/s^3", 0.0, 1e6)
+    com_velocity_limit: float = setting(0.0, "Bound on |CoM velocity| per axis over the horizon; 0 disables", "m/s", 0.0, 100.0)
+    com_acceleration_limit: float = setting(0.0, "Bound on |CoM acceleration| per axis over the horizon; 0 disables", "m/s^2", 0.0, 1000.0)
+    # Method and solver.
+    method: str = setting("proxqp", "Controller: proxqp (constrained MPC), riccati (unconstrained DP), preview (Kajita 2003)", choices=METHODS)
+    solver: str = setting("proxqp", "QP solver of the proxqp method: proxqp (default) or daqp (optional dependency)", choices=SOLVERS)
+    solver_max_iterations: int = setting(200, "Iteration budget of one QP solve", "", 1, 100000)
+    solver_eps_abs: float = setting(1e-9, "Absolute accuracy of the QP solver (scaled problem)", "", 1e-13, 1e-2)
+    solver_time_budget: float = setting(0.005, "Wall-time budget of one QP solve; past it the solve stops and a fallback is used", "s", 1e-5, 1.0)
+    preview_weight_error: float = setting(1.0, "Preview control: weight Q_e of the integrated ZMP error", "", 1e-12, 1e12)
+    preview_weight_input: float = setting(1e-6, "Preview control: weight R of the jerk increment", "", 1e-15, 1e12)
+    # Inputs.
+    state_timeout: float = setting(0.1, "Age past which the CoM state is stale and motion commands stop", "s", 0.001, 10.0)
+    zmp_timeout: float = setting(0.05, "Age past which a measured ZMP is no longer used to estimate the CoM acceleration", "s", 0.0, 10.0)
+
+    @property
+    def horizon_duration(self) -> float:
+        """Length of the horizon ``N T``, in s."""
+        return self.horizon_steps * self.sampling_period
+
+
+def describe(settings_type: type = ControllerSettings) -> list[dataclasses.Field]:
+    """The fields of a settings dataclass, in declaration order."""
+    return list(dataclasses.fields(settings_type))
+
+
+def _check_value(f: dataclasses.Field, value: Any) -> Any:
+    """Type and range check of one setting; returns the value with its type."""
+    meta, kind = f.metadata, type(f.default)
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise SettingsError(f.name, f"must be true or false, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise SettingsError(f.name, f"must be a string, got {value!r}")
+        if meta.get("choices") and value not in meta["choices"]:
+            raise SettingsError(f.name, f"unknown value {value!r} (expected one of {', '.join(meta['choices'])})")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SettingsError(f.name, f"must be a number, got {value!r}")
+    if kind is int:
+        if isinstance(value, float) and not value.is_integer():
+            raise SettingsError(f.name, f"must be an integer, got {value!r}")
+        value = int(value)
+    else:
+        value = float(value)
+        if not math.isfinite(value):
+            raise SettingsError(f.name, f"must be finite, got {value!r}")
+    low, high = meta.get("low"), meta.get("high")
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise SettingsError(f.name, f"{value!r} is outside [{low}, {high}] {meta.get('unit', '')}".rstrip())
+    return value
+
+
+def validate(settings: ControllerSettings) -> None:
+    """Check every setting and the rules between them.
+
+    Raises:
+        SettingsError: naming the setting and why it is rejected.
+    """
+    for f in describe(type(settings)):
+        _check_value(f, getattr(settings, f.name))
+    s = settings
+    if s.method != "preview" and s.control_period > s.sampling_period + 1e-12:
+        raise SettingsError("control_period", f"{s.control_period} s exceeds sampling_period = {s.sampling_period} s")
+    if s.zmp_margin >= min(s.foot_length, s.foot_width) / 2.0:
+        raise SettingsError("zmp_margin", f"{s.zmp_margin} m leaves no room in a {s.foot_length} × {s.foot_width} m sole")
+    if s.horizon_duration > 20.0:
+        raise SettingsError("horizon_steps", f"horizon of {s.horizon_duration:.1f} s exceeds 20 s")
+
+
+def with_values(settings: ControllerSettings, values: Mapping[str, Any]) -> ControllerSettings:
+    """A copy of ``settings`` with ``values`` applied, validated.
+
+    Raises:
+        SettingsError: on an unknown name, a wrong type or a rejected value.
+    """
+    fields = {f.name: f for f in describe(type(settings))}
+    changes = {}
+    for name, value in values.items():
+        if name not in fields:
+            raise SettingsError(name, "unknown parameter")
+        changes[name] = _check_value(fields[name], value)
+    new = dataclasses.replace(settings, **changes)
+    validate(new)
+    return new
+
+
+def parameters_from_file(path: str | Path, node_name: str) -> dict[str, Any]:
+    """The ``ros__parameters`` of ``node_name`` (or ``/**``) in a ROS parameter file.
+
+    A plain mapping of names to values is accepted too.
+
+    Raises:
+        SettingsError: on unreadable YAML or a malformed file.
+    """
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except OSError as error:
+        raise SettingsError("params", f"cannot read {path}: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise SettingsError("params", f"invalid YAML{where}: {getattr(error, 'problem', error)}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, Mapping):
+        raise SettingsError("params", "a parameter file must be a mapping")
+    values: dict[str, Any] = {}
+    sections = [key for key in (f"/{node_name}", node_name, "/**") if key in data]
+    if not sections and any(isinstance(v, Mapping) and "ros__parameters" in v for v in data.values()):
+        return {}
+    if not sections:
+        return dict(data)
+    for key in ["/**"] + [k for k in sections if k != "/**"]:
+        if key not in data:
+            continue
+        section = data[key]
+        if not isinstance(section, Mapping) or not isinstance(section.get("ros__parameters", {}), Mapping):
+            raise SettingsError(f"{key}.ros__parameters", "must be a mapping")
+        values.update(section.get("ros__parameters") or {})
+    return values
+
+
+def load_settings(path: str | Path | None = None, node_name: str = "lipm_mpc",
+                  base: ControllerSettings | None = None) -> ControllerSettings:
+    """Settings from a ROS parameter file (defaults where it says nothing).
+
+    Only the names of :class:`ControllerSettings` are read; other parameters
+    of the node (frames, foot ids) are ignored here.
+    """
+    base = base or ControllerSettings()
+    if path is None:
+        validate(base)
+        return base
+    names = {f.name for f in describe(type(base))}
+    values = {k: v for k, v in parameters_from_file(path, node_name).items() if k in names}
+    return with_values(base, values)

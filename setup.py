@@ -1,0 +1,75 @@
+"""Setup script for lipm_mpc_ros (ament_python; also installable with pip).
+
+colcon and pip both use this file, and put the console scripts in different
+places, each where its users look for them:
+
+* ``colcon build`` runs ``setup.py install`` (``setup.py develop`` with
+  ``--symlink-install``); setup.cfg's ``[install] install_scripts`` /
+  ``[develop] script_dir`` put the scripts into ``<prefix>/lib/lipm_mpc_ros/``,
+  where ``ros2 run lipm_mpc_ros <exe>`` looks.
+* ``pip install [-e] .`` and ``uv pip install [-e] .`` (the Makefile) build a
+  wheel (PEP 517 / PEP 660), and a wheel install does not read those setup.cfg
+  sections, so the scripts land in the venv's ``bin/``.
+
+Measured (setuptools 79 under colcon, 84 in pip/uv build isolation): both
+colcon modes give ``install/lipm_mpc_ros/lib/lipm_mpc_ros/mpc_node`` and no
+``bin/``; pip and uv editable installs give ``.venv/bin/mpc_node``.
+test/test_colcon_build.py checks all four. (``tests_require`` is kept for
+older colcon/setuptools; setuptools >= 72 only warns that it is unknown.)
+"""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'lipm_mpc_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages',
+            ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config/plans', glob('config/plans/*.yaml')),
+    ],
+    install_requires=[
+        'setuptools',
+        'numpy',
+        'scipy',
+        'pyyaml',
+        'proxsuite',
+        'matplotlib',
+    ],
+    extras_require={
+        'test': ['pytest', 'hypothesis', 'daqp', 'quadprog'],
+        'bench': [
+            'qpmpc',
+            'qpsolvers[daqp,proxqp]',
+            'cvxpy',
+            'daqp',
+            'clarabel',
+            'osqp',
+        ],
+    },
+    tests_require=['pytest'],
+    zip_safe=True,
+    python_requires='>=3.10',
+    maintainer='lipm_mpc_ros maintainers',
+    maintainer_email='maintainers@lipm-mpc.dev',
+    description=(
+        'Linear-inverted-pendulum MPC walking-pattern generator with rclpy '
+        'nodes (MPC, fake robot, footstep-plan publisher).'
+    ),
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'mpc_node = lipm_mpc_ros.mpc_node:main',
+            'fake_robot_node = lipm_mpc_ros.fake_robot_node:main',
+            'footstep_plan_publisher = lipm_mpc_ros.footstep_plan_publisher:main',
+            'simulate = lipm_mpc_ros.cli.simulate:main',
+            'bench = lipm_mpc_ros.cli.bench:main',
+        ],
+    },
+)
