@@ -1,9 +1,13 @@
-"""The MPC horizon: condensed prediction and the references sampled on it.
+"""The MPC horizon: its time grid, condensed prediction and sampled references.
 
-Samples are at ``t + k T`` for ``k = 1..N``. With the jerks ``U`` (N,) of one
-axis held constant over each sample, the states are, exactly::
+The horizon covers ``N`` samples of ``T`` (``t + k T``, k = 1..N). Its first
+sample is split into intervals of one control period: the first jerk is the
+one applied until the next tick, and the ZMP can be shaped tick by tick where
+it matters most (a lift-off or touchdown in the next ``T``). With one jerk
+held constant over each interval, the states at the ends of the intervals
+are, exactly::
 
-    X_k = state_matrix[k-1] @ X_0 + input_matrix[k-1] @ U
+    X_j = state_matrix[j] @ X_0 + input_matrix[j] @ U
 """
 
 from __future__ import annotations
@@ -18,44 +22,74 @@ from .timeline import Timeline
 
 @dataclass(frozen=True)
 class Horizon:
-    """Condensed prediction over ``steps`` samples of ``period`` seconds.
+    """Condensed prediction over intervals of ``durations`` seconds.
 
     Attributes:
-        state_matrix: (N, 3, 3), ``A^k``.
-        input_matrix: (N, 3, N), the effect of each jerk on each state.
+        durations: (n,) length of each interval (one jerk each), in s.
+        samples: (N,) indices of the intervals that end on a sample ``k T``.
+        state_matrix: (n, 3, 3), the effect of ``X_0`` on each state.
+        input_matrix: (n, 3, n), the effect of each jerk on each state.
     """
 
-    steps: int
-    period: float
+    durations: np.ndarray
+    samples: np.ndarray
     state_matrix: np.ndarray
     input_matrix: np.ndarray
 
+    @property
+    def steps(self) -> int:
+        """Number of jerks (intervals)."""
+        return len(self.durations)
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """Time from now to the end of each interval, in s."""
+        return np.cumsum(self.durations)
+
+    @property
+    def starts(self) -> np.ndarray:
+        """Time from now to the start of each interval, in s."""
+        return self.offsets - self.durations
+
     def output(self, row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Prediction of the output ``row @ X_k``: matrices (N, 3) and (N, N)."""
+        """Prediction of ``row @ X_j`` at every interval end: (n, 3) and (n, n)."""
         return row @ self.state_matrix, np.einsum("i,kij->kj", row, self.input_matrix)
 
     def states(self, initial: np.ndarray, jerks: np.ndarray) -> np.ndarray:
-        """Predicted states (N, 3, axes) from ``initial`` (3, axes) and ``jerks`` (N, axes)."""
+        """Predicted states (n, 3, axes) from ``initial`` (3, axes) and ``jerks`` (n, axes)."""
         return self.state_matrix @ initial + self.input_matrix @ jerks
 
-    def times(self, t: float) -> np.ndarray:
-        """Sample times ``t + k T``, k = 1..N, in s."""
-        return t + self.period * np.arange(1, self.steps + 1)
+    def sample_times(self, t: float) -> np.ndarray:
+        """Times of the N samples ``t + k T``, in s."""
+        return t + self.offsets[self.samples]
 
 
-def condense(period: float, steps: int) -> Horizon:
-    """Condensed prediction of the triple integrator over ``steps`` samples."""
-    A, B = transition(period)
-    state = np.empty((steps, 3, 3))
-    inputs = np.zeros((steps, 3, steps))
-    power, previous = np.eye(3), np.zeros((3, steps))
-    for k in range(steps):
+def condense(durations: np.ndarray, samples: np.ndarray | None = None) -> Horizon:
+    """Condensed prediction of the triple integrator over intervals of ``durations``."""
+    durations = np.asarray(durations, dtype=float)
+    n = len(durations)
+    state = np.empty((n, 3, 3))
+    inputs = np.zeros((n, 3, n))
+    power, previous = np.eye(3), np.zeros((3, n))
+    for k, duration in enumerate(durations):
+        A, B = transition(duration)
         power = A @ power
         state[k] = power
         previous = A @ previous
         previous[:, k] = B
         inputs[k] = previous
-    return Horizon(steps, period, state, inputs)
+    samples = np.arange(n) if samples is None else np.asarray(samples)
+    return Horizon(durations, samples, state, inputs)
+
+
+def walking_horizon(sampling_period: float, steps: int, control_period: float) -> Horizon:
+    """N samples of T, the first one split into control periods (see module doc)."""
+    ticks = int(np.floor(sampling_period / control_period + 1e-9))
+    if ticks < 2:
+        return condense(np.full(steps, sampling_period))
+    head = [control_period] * (ticks - 1) + [sampling_period - (ticks - 1) * control_period]
+    durations = np.array(head + [sampling_period] * (steps - 1))
+    return condense(durations, np.arange(steps) + ticks - 1)
 
 
 @dataclass(frozen=True)

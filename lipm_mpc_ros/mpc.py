@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 import proxsuite
 
-from .horizon import Horizon, References, condense, sample_references
-from .model import LipmModel, transition
+from .horizon import Horizon, References, sample_references, walking_horizon
+from .model import LipmModel
 from .settings import ControllerSettings
 from .solution import Solution
 from .support_polygon import MAX_EDGES
@@ -44,13 +44,21 @@ from .timeline import Timeline
 
 #: What ProxQP takes as an infinite bound.
 INFINITY: float = 1e20
-#: Iterations per solver call when the wall-time budget is enforced.
-ITERATION_CHUNK: int = 50
+#: Outer (proximal) and inner (Newton) iterations per solver call: the budgets are
+#: checked between calls, so one call is the granularity of the wall-time bound.
+OUTER_CHUNK: int = 5
+INNER_CHUNK: int = 10
+#: The same for a cold solve, which cannot be resumed (see :meth:`WalkingMpc._run_solver`).
+COLD_OUTER: int = 10
+COLD_INNER: int = 20
 #: Constraint tolerance under which the unconstrained optimum is accepted, in m.
 FEASIBILITY_TOLERANCE: float = 1e-9
 #: Slack unit in the QP, in m: small enough to keep the QP well scaled, large enough
 #: that ProxQP's infeasibility test does not misfire on the always-feasible problem.
 SLACK_SCALE: float = 1.0
+#: PrimalLDLT factorizes the n × n primal system: cheaper than the (n + n_in) KKT
+#: system of PrimalDualLDLT when, as here, there are many more rows than variables.
+DENSE_BACKEND = proxsuite.proxqp.dense.DenseBackend.PrimalDualLDLT
 
 
 @dataclass(frozen=True)
@@ -80,18 +88,24 @@ class CondensedCost:
 
 
 def condensed_cost(horizon: Horizon, model: LipmModel, s: ControllerSettings) -> CondensedCost:
-    """Hessian and gradient maps of the tracking cost over ``horizon``."""
-    zx, zu = horizon.output(model.zmp_row)
-    vx, vu = horizon.output(np.array([0.0, 1.0, 0.0]))
-    cx, cu = horizon.output(np.array([1.0, 0.0, 0.0]))
+    """Hessian and gradient maps of the tracking cost over ``horizon``.
+
+    Tracking terms count at the N samples; the jerk term weighs each interval
+    by its share of ``T``, so that splitting an interval does not change it.
+    """
+    k = horizon.samples
+    zx, zu = (m[k] for m in horizon.output(model.zmp_row))
+    vx, vu = (m[k] for m in horizon.output(np.array([0.0, 1.0, 0.0])))
+    cx, cu = (m[k] for m in horizon.output(np.array([1.0, 0.0, 0.0])))
     dx, du = horizon.output(model.dcm_row)
     dx, du = dx[-1], du[-1]
+    jerk_weights = s.weight_jerk * horizon.durations / s.sampling_period
     hessian = (
         s.weight_zmp * zu.T @ zu
         + s.weight_com_velocity * vu.T @ vu
         + s.weight_com_position * cu.T @ cu
         + s.weight_terminal_dcm * np.outer(du, du)
-        + s.weight_jerk * np.eye(horizon.steps)
+        + np.diag(jerk_weights)
     )
     return CondensedCost(
         hessian=hessian,
@@ -108,6 +122,32 @@ def condensed_cost(horizon: Horizon, model: LipmModel, s: ControllerSettings) ->
     )
 
 
+@dataclass(frozen=True)
+class CondensedQp:
+    """One tick's QP: minimize ``½ xᵀ H x + gᵀ x`` s.t. ``l <= C x <= u``, ``lb <= x <= ub``.
+
+    ``x = [w_x, w_y, s]``: whitened jerks per axis (jerks ``U = basis @ w``) and
+    the slacks, in m. Infinite bounds are ±:data:`INFINITY`.
+    """
+
+    hessian: np.ndarray
+    gradient: np.ndarray
+    constraints: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    box_lower: np.ndarray
+    box_upper: np.ndarray
+    basis: np.ndarray
+
+    def jerks(self, x: np.ndarray) -> np.ndarray:
+        """Jerks (N, 2) of a solution ``x``."""
+        n = self.basis.shape[0]
+        return np.column_stack([self.basis @ x[:n], self.basis @ x[n:2 * n]])
+
+    def objective(self, x: np.ndarray) -> float:
+        return float(0.5 * x @ self.hessian @ x + self.gradient @ x)
+
+
 class WalkingMpc:
     """The constrained walking MPC for fixed settings (rebuild it when they change).
 
@@ -119,39 +159,27 @@ class WalkingMpc:
     def __init__(self, settings: ControllerSettings) -> None:
         s = self.settings = settings
         self.model = LipmModel(s.com_height, s.gravity)
-        self.horizon = condense(s.sampling_period, s.horizon_steps)
+        self.horizon = walking_horizon(s.sampling_period, s.horizon_steps, s.control_period)
         self.cost = condensed_cost(self.horizon, self.model, s)
-        N = self.n_samples = s.horizon_steps
+        N = self.n_samples = self.horizon.steps  # jerks per axis
         # Whitening: U = basis @ w with H = L Lᵀ, basis = L⁻ᵀ, so the QP sees an
         # identity Hessian on w (the jerks' own Hessian is badly conditioned).
         cholesky = np.linalg.cholesky(self.cost.hessian)
         self.basis = np.linalg.solve(cholesky, np.eye(N)).T
         self.hessian_inverse = self.basis @ self.basis.T
         self.slack_scale = SLACK_SCALE
-        # Constraint points: every control tick inside the first sample (where a
-        # lift-off between two samples would otherwise go unseen until too late),
-        # then the N samples.
-        ticks = max(int(np.floor(s.sampling_period / s.control_period + 1e-9)), 1)
-        self.point_offsets = np.concatenate([
-            s.control_period * np.arange(1, ticks), s.sampling_period * np.arange(1, N + 1)])
-        zx, zu = self.horizon.output(self.model.zmp_row)
-        inside_state, inside_input = [], []
-        for offset in self.point_offsets[:ticks - 1]:
-            A_in, B_in = transition(offset)
-            inside_state.append(self.model.zmp_row @ A_in)
-            row = np.zeros(N)
-            row[0] = self.model.zmp_row @ B_in
-            inside_input.append(row)
-        self.point_state = np.vstack(inside_state + [zx])  # (P, 3)
-        self.point_input = np.vstack(inside_input + [zu])  # (P, N)
-        self.n_points = len(self.point_offsets)
-        self._first_sample_point = ticks - 1
-        self.velocity_map = self.horizon.output(np.array([0.0, 1.0, 0.0]))
-        self.acceleration_map = self.horizon.output(np.array([0.0, 0.0, 1.0]))
+        # Constraint points: the end of every interval (each control tick of the
+        # first sample, then the samples).
+        self.point_offsets = self.horizon.offsets
+        self.point_state, self.point_input = self.horizon.output(self.model.zmp_row)  # (P, 3), (P, N)
+        self.n_points = N
+        k = self.horizon.samples
+        self.velocity_map = tuple(m[k] for m in self.horizon.output(np.array([0.0, 1.0, 0.0])))
+        self.acceleration_map = tuple(m[k] for m in self.horizon.output(np.array([0.0, 0.0, 1.0])))
         self.n_variables = 2 * N + self.n_points
         self._state_limits = [(m, lim) for m, lim in (
             (self.velocity_map, s.com_velocity_limit), (self.acceleration_map, s.com_acceleration_limit)) if lim > 0]
-        self.n_constraints = (self.n_points * MAX_EDGES + 4 * N * len(self._state_limits)
+        self.n_constraints = (self.n_points * MAX_EDGES + 4 * len(k) * len(self._state_limits)
                               + (2 * N if s.jerk_limit > 0 else 0))
         self._point_basis = self.point_input @ self.basis  # (P, N): ZMP at the points per w
         self._qp_hessian = np.zeros((self.n_variables, self.n_variables))
@@ -171,12 +199,8 @@ class WalkingMpc:
         """Plan from ``state`` (3, 2) = [c, c', c''] × (x, y) at time ``t`` (s)."""
         start = time.perf_counter()
         s, N = self.settings, self.n_samples
-        times = self.horizon.times(t)
-        refs = sample_references(timeline, times)
-        point_times = t + self.point_offsets
-        normals, offsets = timeline.halfplanes(point_times)
-        bounds = offsets - s.zmp_margin - np.einsum("pjd,pd->pj", normals, self.point_state @ state)
-        gradient = self.cost.gradient(state, refs)
+        times = self.horizon.sample_times(t)
+        normals, bounds, gradient = self._tick_data(t, state, timeline)
         unconstrained = -self.hessian_inverse @ gradient
         violation = self._violation(unconstrained, state, normals, bounds)
         if violation <= FEASIBILITY_TOLERANCE:
@@ -186,7 +210,7 @@ class WalkingMpc:
             jerks, source, fallback, iterations, qp_time, message, objective = self._solve_constrained(
                 t, state, gradient, normals, bounds, unconstrained)
         self._previous = (t, jerks)
-        states = self.horizon.states(state, jerks)
+        states = self.horizon.states(state, jerks)[self.horizon.samples]
         zmp = np.einsum("i,kij->kj", self.model.zmp_row, states)
         return Solution(
             jerk=jerks[0].copy(), times=times, states=states, zmp=zmp, source=source, fallback=fallback,
@@ -199,6 +223,32 @@ class WalkingMpc:
         """Forget the previous plan (a new robot state or plan discontinuity)."""
         self._previous = None
 
+    def condensed_qp(self, t: float, state: np.ndarray, timeline: Timeline) -> CondensedQp:
+        """The QP this MPC solves at ``t`` from ``state``, as dense matrices.
+
+        For reference solvers and benchmarks; :meth:`solve` does not rebuild it.
+        """
+        normals, bounds, gradient = self._tick_data(t, state, timeline)
+        lower, upper = self._constraint_upper(state, bounds)
+        return CondensedQp(
+            hessian=self._qp_hessian.copy(), gradient=self._qp_gradient(gradient),
+            constraints=self._constraint_matrix(normals), lower=np.maximum(lower, -INFINITY),
+            upper=np.minimum(upper, INFINITY), box_lower=self._box[0].copy(), box_upper=self._box[1].copy(),
+            basis=self.basis,
+        )
+
+    def _tick_data(self, t: float, state: np.ndarray, timeline: Timeline):
+        """Polygon normals, right-hand sides and cost gradient of one tick."""
+        refs = sample_references(timeline, self.horizon.sample_times(t))
+        normals, offsets = timeline.halfplanes(t + self.point_offsets)
+        bounds = (offsets - self.settings.zmp_margin
+                  - np.einsum("pjd,pd->pj", normals, self.point_state @ state))
+        return normals, bounds, self.cost.gradient(state, refs)
+
+    def _qp_gradient(self, gradient: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.basis.T @ gradient[:, 0], self.basis.T @ gradient[:, 1],
+                               np.zeros(self.n_points)])
+
     # ------------------------------------------------------------- internals
     def _violation_per_point(self, jerks: np.ndarray, state: np.ndarray, normals: np.ndarray,
                              bounds: np.ndarray) -> np.ndarray:
@@ -208,8 +258,8 @@ class WalkingMpc:
         need = np.maximum(excess.max(axis=1), 0.0)
         for (mx, mu), limit in self._state_limits:
             value = mx @ state + mu @ jerks
-            first = self._first_sample_point
-            need[first:] = np.maximum(need[first:], (np.abs(value) - limit).max(axis=1))
+            samples = self.horizon.samples
+            need[samples] = np.maximum(need[samples], (np.abs(value) - limit).max(axis=1))
         return need
 
     def _violation(self, jerks, state, normals, bounds) -> float:
@@ -235,11 +285,11 @@ class WalkingMpc:
         if self._previous is None:
             return None
         t_prev, jerks = self._previous
-        T = self.settings.sampling_period
-        index = np.floor((t - t_prev) / T + np.arange(self.n_samples) + 1e-9).astype(int)
-        if index[0] < 0:
+        if t < t_prev:
             return None
-        return jerks[np.minimum(index, len(jerks) - 1)]
+        old_starts = t_prev + self.horizon.starts
+        index = np.searchsorted(old_starts, t + self.horizon.starts + 1e-9, side="right") - 1
+        return jerks[np.clip(index, 0, len(jerks) - 1)]
 
     def _constraint_matrix(self, normals: np.ndarray) -> np.ndarray:
         N, P = self.n_samples, self.n_points
@@ -252,9 +302,10 @@ class WalkingMpc:
         for (_, mu), _ in self._state_limits:
             for axis in range(2):
                 for sign in (1.0, -1.0):
-                    block = np.zeros((N, self.n_variables))
+                    samples = self.horizon.samples
+                    block = np.zeros((len(samples), self.n_variables))
                     block[:, axis * N:(axis + 1) * N] = sign * mu @ self.basis
-                    block[np.arange(N), 2 * N + self._first_sample_point + np.arange(N)] = -self.slack_scale
+                    block[np.arange(len(samples)), 2 * N + samples] = -self.slack_scale
                     blocks.append(block)
         if self.settings.jerk_limit > 0:
             for axis in range(2):
@@ -277,14 +328,19 @@ class WalkingMpc:
 
     def _solve_constrained(self, t, state, gradient, normals, bounds, unconstrained):
         s, N = self.settings, self.n_samples
-        qp_gradient = np.concatenate([self.basis.T @ gradient[:, 0], self.basis.T @ gradient[:, 1],
-                                      np.zeros(self.n_points)])
+        qp_gradient = self._qp_gradient(gradient)
         lower, upper = self._constraint_upper(state, bounds)
         qp_start = time.perf_counter()
         if self._qp is None:
-            self._qp = proxsuite.proxqp.dense.QP(self.n_variables, 0, self.n_constraints, True)
+            self._qp = proxsuite.proxqp.dense.QP(self.n_variables, 0, self.n_constraints, True,
+                                                 dense_backend=DENSE_BACKEND)
             self._qp.settings.eps_abs = s.solver_eps_abs
             self._qp.settings.eps_rel = 0.0
+            # Residuals alone let ProxQP stop on a worse-than-optimal point: also
+            # require a small duality gap.
+            self._qp.settings.check_duality_gap = True
+            self._qp.settings.eps_duality_gap_abs = s.solver_eps_abs
+            self._qp.settings.eps_duality_gap_rel = 0.0
             self._qp.settings.verbose = False
             self._qp_normals = normals.copy()
             # Our Jacobi scaling replaces ProxQP's preconditioner: with it, proxsuite 0.8.0
@@ -321,13 +377,20 @@ class WalkingMpc:
         return jerks, source, source != "proxqp", iterations, qp_time, message, merits[best]
 
     def _run_solver(self, start: float):
-        """Solve under the iteration and wall-time budgets; returns (status, iterations)."""
+        """Solve under the iteration and wall-time budgets; returns (status, iterations).
+
+        ProxQP has no time limit, so it is called in chunks of a few iterations,
+        each resuming from the previous result, until it converges or a budget
+        runs out. Resuming needs ``WARM_START_WITH_PREVIOUS_RESULT``, which is
+        set only after a first successful solve (proxsuite 0.8.0 crashed when it
+        was set earlier); until then one bounded cold call is all there is.
+        """
         s, qp = self.settings, self._qp
         iterations, remaining = 0, s.solver_max_iterations
         while True:
-            chunk = min(remaining, ITERATION_CHUNK)
-            qp.settings.max_iter = chunk
-            qp.settings.max_iter_in = chunk
+            warm = self._warm_start_ready
+            qp.settings.max_iter = min(remaining, OUTER_CHUNK if warm else COLD_OUTER)
+            qp.settings.max_iter_in = min(remaining, INNER_CHUNK if warm else COLD_INNER)
             qp.solve()
             status = qp.results.info.status
             iterations += int(qp.results.info.iter)
