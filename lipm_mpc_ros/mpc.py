@@ -48,7 +48,7 @@ INFINITY: float = 1e20
 #: checked between calls, so one call is the granularity of the wall-time bound.
 OUTER_CHUNK: int = 5
 INNER_CHUNK: int = 10
-#: The same for a cold solve, which cannot be resumed (see :meth:`WalkingMpc._run_solver`).
+#: The same for the very first (cold) call.
 COLD_OUTER: int = 10
 COLD_INNER: int = 20
 #: Constraint tolerance under which the unconstrained optimum is accepted, in m.
@@ -382,24 +382,25 @@ class WalkingMpc:
         ProxQP has no time limit, so it is called in chunks of a few iterations,
         each resuming from the previous result, until it converges or a budget
         runs out. Resuming needs ``WARM_START_WITH_PREVIOUS_RESULT``, which is
-        set only after a first successful solve (proxsuite 0.8.0 crashed when it
-        was set earlier); until then one bounded cold call is all there is.
+        set only once a first ``solve()`` has returned a finite iterate
+        (proxsuite 0.8.0 crashed when it was set before the first solve).
         """
         s, qp = self.settings, self._qp
         iterations, remaining = 0, s.solver_max_iterations
         while True:
             warm = self._warm_start_ready
-            qp.settings.max_iter = min(remaining, OUTER_CHUNK if warm else COLD_OUTER)
-            qp.settings.max_iter_in = min(remaining, INNER_CHUNK if warm else COLD_INNER)
+            inner = min(remaining, INNER_CHUNK if warm else COLD_INNER)
+            qp.settings.max_iter_in = inner
+            qp.settings.max_iter = max(1, min(OUTER_CHUNK if warm else COLD_OUTER, remaining // inner))
             qp.solve()
             status = qp.results.info.status
             iterations += int(qp.results.info.iter)
             remaining = s.solver_max_iterations - iterations
+            if not self._warm_start_ready and np.all(np.isfinite(qp.results.x)):
+                # Only once a solve() has run (proxsuite 0.8.0 crashed when it was set before).
+                qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+                self._warm_start_ready = True
             if status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
-                if not self._warm_start_ready:
-                    # Only after a first successful solve (proxsuite 0.8.0 crashed otherwise).
-                    qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-                    self._warm_start_ready = True
                 return status, iterations
             if (not self._warm_start_ready or remaining <= 0
                     or time.perf_counter() - start > s.solver_time_budget

@@ -1,0 +1,121 @@
+"""The three controllers agree where they should, and ProxQP is checked against an exact solver."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from reference_qp import solve_exact, violation
+
+from lipm_mpc_ros.controller import WalkingController
+from lipm_mpc_ros.footsteps import walking_plan
+from lipm_mpc_ros.mpc import WalkingMpc
+from lipm_mpc_ros.preview import kajita_gains, lq_preview_gains
+from lipm_mpc_ros.riccati import RiccatiMpc
+from lipm_mpc_ros.settings import ControllerSettings
+from lipm_mpc_ros.simulation import Push, RobotOptions, simulate_walk
+from lipm_mpc_ros.timeline import FootGeometry, Timeline
+
+DETERMINISTIC = dict(solver_time_budget=1.0, solver_max_iterations=2000)
+
+
+@pytest.mark.parametrize("changes", [
+    {},
+    {"weight_com_position": 0.3, "weight_com_velocity": 0.1, "weight_terminal_dcm": 10.0},
+    {"sampling_period": 0.01, "horizon_steps": 160},
+    {"control_period": 0.03, "horizon_steps": 24},
+])
+def test_unconstrained_qp_equals_riccati_recursion(changes):
+    settings = dataclasses.replace(ControllerSettings(), **changes)
+    mpc, riccati = WalkingMpc(settings), RiccatiMpc(settings)
+    timeline = Timeline.from_plan(walking_plan(turn_per_step=0.2), FootGeometry(), mpc.model.omega)
+    rng = np.random.default_rng(3)
+    for t in (0.3, 2.05, 3.4, 5.0, 20.0):
+        state = rng.normal(size=(3, 2)) * [[0.05], [0.1], [0.5]]
+        _, _, gradient = mpc._tick_data(t, state, timeline)
+        qp_jerks = -mpc.hessian_inverse @ gradient
+        dp_jerks = riccati.solve(t, state, timeline).jerks
+        np.testing.assert_allclose(dp_jerks, qp_jerks, rtol=0, atol=1e-6 * np.abs(qp_jerks).max())
+
+
+def test_long_horizon_riccati_law_approaches_preview_gains():
+    """ZMP-only cost, T = 5 ms: the finite-horizon law tends to the LQ preview law."""
+    settings = ControllerSettings(control_period=0.005, sampling_period=0.005, horizon_steps=800,
+                                  weight_com_velocity=0.0, weight_terminal_dcm=0.0, weight_jerk=1e-6,
+                                  com_height=0.814)
+    mpc = WalkingMpc(settings)
+    state_gain = -(mpc.hessian_inverse @ mpc.cost.state_gradient)[0]  # u_0 = state_gain @ X_0 + ...
+    preview_gain = (mpc.hessian_inverse @ mpc.cost.zmp_gradient)[0]   # ... + Σ preview_gain[j] z*_j
+    lq = lq_preview_gains(mpc.model, 0.005, 320, 1.0, 1e-6)
+    np.testing.assert_allclose(state_gain, -lq.state, rtol=1e-6)
+    np.testing.assert_allclose(preview_gain[:320], -lq.preview, atol=1e-6 * np.abs(lq.preview).max())
+    # Kajita's integral form: the preview gains decay to under 1 % of their peak over 1.6 s.
+    kajita = kajita_gains(mpc.model, 0.005, 320, 1.0, 1e-6)
+    assert abs(kajita.preview[-1]) < 1e-2 * abs(kajita.preview).max()
+
+
+def check_against_exact(settings, plan, robot=None):
+    """Run a walk; at every QP tick compare the applied plan's cost with the exact optimum."""
+    controller = WalkingController(settings)
+    mpc = controller.solver
+    gaps, solve = [], mpc.solve
+
+    def checked_solve(t, state, timeline):
+        solution = solve(t, state, timeline)
+        if solution.source != "unconstrained":
+            qp = mpc.condensed_qp(t, state, timeline)
+            x = solve_exact(qp)
+            assert violation(qp, x) < 1e-9
+            normals, bounds, gradient = mpc._tick_data(t, state, timeline)
+            best = mpc._merit(qp.jerks(x), state, gradient, normals, bounds)
+            gaps.append((solution.source, (solution.objective - best) / max(abs(best), 1e-9)))
+        return solution
+
+    mpc.solve = checked_solve
+    result = simulate_walk(plan, robot=robot, controller=controller)
+    return result, gaps
+
+
+@pytest.mark.parametrize("plan, robot", [
+    (walking_plan(turn_per_step=0.25), None),
+    (walking_plan(step_length=0.0, lateral_step=-0.1), None),
+    (walking_plan(), RobotOptions(pushes=(Push(5.45, 0.1, 0.12),))),
+], ids=["turning", "lateral", "pushed"])
+def test_proxqp_matches_exact_solver_over_whole_walks(plan, robot):
+    result, gaps = check_against_exact(ControllerSettings(**DETERMINISTIC), plan, robot)
+    solved = [gap for source, gap in gaps if source == "proxqp"]
+    assert len(solved) >= 5, "the walk should activate the ZMP constraints"
+    assert max(solved) <= 1e-6
+    # Whatever was applied is never worse than the solver's own answer would be.
+    assert all(gap <= 1e-6 or source.startswith("fallback") for source, gap in gaps)
+    assert result.completed and result.max_zmp_violation <= 1e-3
+
+
+@pytest.mark.xfail(reason="open: dense ProxQP needs > 1 s (about 10 ms per iteration at 960 variables) "
+                          "to converge at N = 320; see the closing note of issue 2", strict=False)
+def test_long_horizon_solves_to_exact_objective():
+    """T = 5 ms, N = 320 (Kajita's 1.6 s): a pushed state activates the constraints."""
+    settings = ControllerSettings(control_period=0.005, sampling_period=0.005, horizon_steps=320, **DETERMINISTIC)
+    mpc = WalkingMpc(settings)
+    plan = walking_plan(steps=4)
+    timeline = Timeline.from_plan(plan, FootGeometry(), mpc.model.omega)
+    checked = 0
+    for t, push in ((2.2, 0.25), (3.0, -0.3), (2.25, 0.2)):
+        com, velocity = timeline.com_reference(np.array([t]))
+        state = np.vstack([com, velocity + [0.1, push], [[0.0, 0.0]]])
+        solution = mpc.solve(t, state, timeline)
+        assert solution.source == "proxqp", solution.message
+        qp = mpc.condensed_qp(t, state, timeline)
+        exact = qp.objective(solve_exact(qp))
+        normals, bounds, gradient = mpc._tick_data(t, state, timeline)
+        ours = mpc._merit(solution.jerks, state, gradient, normals, bounds)
+        reference = mpc._merit(qp.jerks(solve_exact(qp)), state, gradient, normals, bounds)
+        assert abs(ours - reference) <= 1e-6 * abs(reference), (ours, reference, exact)
+        checked += 1
+    assert checked == 3
+
+
+@pytest.mark.slow
+def test_long_horizon_closed_loop_completes():
+    settings = ControllerSettings(control_period=0.005, sampling_period=0.005, horizon_steps=320)
+    result = simulate_walk(walking_plan(steps=4), settings)
+    assert result.completed and result.max_zmp_violation <= 1e-3

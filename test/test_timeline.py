@@ -1,0 +1,93 @@
+"""Footstep plans, support polygons over time, and the references."""
+
+import numpy as np
+import pytest
+
+from lipm_mpc_ros.exceptions import PlanError
+from lipm_mpc_ros.footsteps import Footstep, FootstepPlan, plan_from_dict, walking_plan
+from lipm_mpc_ros.model import LipmModel
+from lipm_mpc_ros.support_polygon import convex_hull, double_support, sole
+from lipm_mpc_ros.timeline import FootGeometry, Timeline
+
+OMEGA = LipmModel().omega
+GEOMETRY = FootGeometry(0.2, 0.1, 0.1)
+
+
+def same_polygon(a, b):
+    return a is not None and sorted(map(tuple, np.round(a.vertices, 9))) == sorted(map(tuple, np.round(b.vertices, 9)))
+
+
+def test_support_phases_follow_the_timing_model():
+    plan = walking_plan(steps=4, turn_per_step=0.2)
+    tl = Timeline.from_plan(plan, GEOMETRY, OMEGA)
+    soles = [sole(s.x, s.y, s.yaw, 0.2, 0.1) for s in plan.steps]
+    t = [s.t for s in plan.steps]
+    ds = GEOMETRY.double_support_duration
+    assert same_polygon(tl.support_polygon(-5.0), double_support(soles[0], soles[1]))
+    assert same_polygon(tl.support_polygon(t[1] + ds - 1e-6), double_support(soles[0], soles[1]))
+    for i in range(2, len(plan)):
+        assert same_polygon(tl.support_polygon(t[i] - 1e-6), soles[i - 1]), i  # single support
+        assert same_polygon(tl.support_polygon(t[i] + 1e-6), double_support(soles[i - 1], soles[i])), i
+    assert same_polygon(tl.support_polygon(t[-1] + 100.0), double_support(soles[-2], soles[-1]))
+
+
+def test_rotated_sole_halfplanes():
+    polygon = sole(0.3, -0.1, 0.4, 0.2, 0.1)
+    assert polygon.contains([0.3, -0.1])
+    corner = polygon.vertices[0]
+    assert abs(polygon.signed_distance(corner)) < 1e-12
+    outward = corner + 0.01 * (corner - polygon.centroid) / np.linalg.norm(corner - polygon.centroid)
+    assert polygon.signed_distance(outward) == pytest.approx(0.01, rel=1e-9)
+    normals, offsets = polygon.padded_halfplanes(margin=0.01)
+    assert normals.shape == (8, 2) and np.isinf(offsets[4:]).all()
+    np.testing.assert_allclose(np.linalg.norm(normals[:4], axis=1), 1.0)
+    hull = convex_hull(np.vstack([polygon.vertices, [[0.3, -0.1]]]))
+    assert len(hull.vertices) == 4
+
+
+def test_references_are_consistent_lipm_solutions():
+    plan = walking_plan(turn_per_step=0.15)
+    tl = Timeline.from_plan(plan, GEOMETRY, OMEGA)
+    times = np.linspace(-1.0, plan.last_touchdown + 4.0, 400)
+    com, velocity = tl.com_reference(times)
+    np.testing.assert_allclose(tl.dcm_reference(times), com + velocity / OMEGA, atol=1e-12)
+    h = 1e-6
+    com2, velocity2 = tl.com_reference(times + h)
+    np.testing.assert_allclose((com2 - com) / h, velocity, atol=1e-4)
+    np.testing.assert_allclose((velocity2 - velocity) / h, OMEGA**2 * (com - tl.zmp_reference(times)), atol=1e-3)
+    np.testing.assert_allclose(com[-1], plan.final_stance_center, atol=1e-3)
+    # The ZMP reference sits on the single-support sole's centre.
+    s = plan.steps
+    np.testing.assert_allclose(tl.zmp_reference(np.array([(s[3].t + s[4].t) / 2 + 0.05]))[0], s[3].position)
+
+
+def step(foot, t, x=0.0, y=0.0):
+    return {"foot": foot, "x": x, "y": y, "yaw": 0.0, "t": t}
+
+
+@pytest.mark.parametrize("data, field", [
+    ({"steps": [step("left", 0.0)]}, "steps"),
+    ({"steps": [step("left", 0.0), step("left", 1.0)]}, "steps[1].foot"),
+    ({"steps": [step("left", 1.0), step("right", 0.5)]}, "steps[1].t"),
+    ({"steps": [step("left", 0.0), step("right", 1.0), step("left", 1.0)]}, "steps[2].t"),
+    ({"steps": [step("left", 0.0), step("middle", 1.0)]}, "steps[1].foot"),
+    ({"steps": [step("left", 0.0), {"foot": "right", "x": "a", "y": 0, "t": 1}]}, "steps[1].x"),
+    ({"steps": [step("left", 0.0), {"foot": "right", "y": 0, "t": 1}]}, "steps[1].x"),
+    ({"stepz": []}, "steps"),
+])
+def test_malformed_plans_name_the_field(data, field):
+    with pytest.raises(PlanError) as error:
+        plan_from_dict(data)
+    assert error.value.field == field
+
+
+def test_plan_limits_and_single_support_shorter_than_double_support():
+    plan = walking_plan(steps=3)
+    with pytest.raises(PlanError, match="max_plan_steps"):
+        plan.check_limits(max_steps=4, max_step_length=1.0)
+    with pytest.raises(PlanError, match="max_step_length"):
+        plan.check_limits(max_steps=100, max_step_length=0.2)
+    tight = FootstepPlan((Footstep("right", 0, -0.1, 0, 0), Footstep("left", 0, 0.1, 0, 1.0),
+                          Footstep("right", 0.2, -0.1, 0, 1.05)))
+    with pytest.raises(PlanError, match="double_support_duration"):
+        Timeline.from_plan(tight, GEOMETRY, OMEGA)
