@@ -1,5 +1,80 @@
-# ROS 2 parameters of the `lipm_mpc` node (executable `mpc_node`).
+# ROS 2 parameters of the `lipm_mpc` node (executable `mpc_node`), at their defaults.
 # Use: ros2 run lipm_mpc_ros mpc_node --ros-args --params-file <this file>
+# The offline simulator reads the same file: simulate --plan PLAN.yaml --params <this file>
+#
+# Every field of lipm_mpc_ros.settings.ControllerSettings is listed with its
+# default value (test/test_cli_simulate.py checks that loading this file gives
+# ControllerSettings()); units in brackets. Floating-point parameters are
+# always written with a decimal point so that ROS types them as doubles.
 lipm_mpc:
-  ros__parameters: {}
-  # filled in by the core engineer
+  ros__parameters:
+    # Frames and feet.
+    # Frame of the footstep plan, the CoM state and the commands.
+    world_frame: odom
+    # Foot names of the footstep plan messages for the left and right foot.
+    left_foot_id: left
+    right_foot_id: right
+    # --- Timing and model.
+    # [s] Period of the control loop: one MPC solve and command per tick. Range [0.0005, 0.1].
+    control_period: 0.01
+    # [s] Sampling period T of the MPC horizon (must be >= control_period). Range [0.001, 0.5].
+    sampling_period: 0.1
+    # Number N of MPC samples over the horizon. Range [1, 400].
+    horizon_steps: 16
+    # [m] Height h of the CoM in the controller's LIPM. Range [0.05, 5].
+    com_height: 0.8
+    # [m/s^2] Gravity g. Range [0.1, 30].
+    gravity: 9.81
+    # --- Feet and plan.
+    # [m] Sole length (along the foot's yaw). Range [0.01, 1].
+    foot_length: 0.2
+    # [m] Sole width. Range [0.01, 1].
+    foot_width: 0.1
+    # [m] Safety margin kept between the planned ZMP and the edges of the support polygon. Range [0, 0.2].
+    zmp_margin: 0.01
+    # [s] Duration of each double support after a touchdown. Range [0, 5].
+    double_support_duration: 0.1
+    # Longest footstep plan accepted. Range [2, 100000].
+    max_plan_steps: 1000
+    # [m] Largest distance accepted between consecutive footsteps. Range [0.01, 10].
+    max_step_length: 0.6
+    # --- Cost.
+    # [1/m^2] Weight Q of the ZMP tracking error (per sample). Range [0, 1e+09].
+    weight_zmp: 1.0
+    # [s^2/m^2] Weight of the CoM velocity tracking error (per sample). Range [0, 1e+09].
+    weight_com_velocity: 0.001
+    # [1/m^2] Weight of the CoM position tracking error (per sample). Range [0, 1e+09].
+    weight_com_position: 0.0
+    # [s^6/m^2] Weight R of the CoM jerk (per sample). Range [1e-12, 1e+09].
+    weight_jerk: 1.0e-06
+    # [1/m^2] Weight P of the final DCM error to its reference (stability). Range [0, 1e+12].
+    weight_terminal_dcm: 100.0
+    # [1/m^2] Weight of the ZMP constraint violation (soft constraints keep the QP feasible). Range [1, 1e+12].
+    weight_zmp_slack: 1000000.0
+    # --- Bounds (0 disables).
+    # [m/s^3] Bound on |jerk| per axis; 0 disables. Range [0, 1e+06].
+    jerk_limit: 0.0
+    # [m/s] Bound on |CoM velocity| per axis over the horizon; 0 disables. Range [0, 100].
+    com_velocity_limit: 0.0
+    # [m/s^2] Bound on |CoM acceleration| per axis over the horizon; 0 disables. Range [0, 1000].
+    com_acceleration_limit: 0.0
+    # --- Method and solver.
+    # Controller: proxqp (constrained MPC), riccati (unconstrained DP), preview (Kajita 2003). One of: proxqp, riccati, preview.
+    method: proxqp
+    # QP solver of the proxqp method: proxqp (default) or daqp (optional dependency). One of: proxqp, daqp.
+    solver: proxqp
+    # Iteration budget of one QP solve. Range [1, 100000].
+    solver_max_iterations: 200
+    # Absolute accuracy of the QP solver (scaled problem). Range [1e-13, 0.01].
+    solver_eps_abs: 1.0e-09
+    # [s] Wall-time budget of one QP solve; past it the solve stops and a fallback is used. Range [1e-05, 1].
+    solver_time_budget: 0.005
+    # Preview control: weight Q_e of the integrated ZMP error. Range [1e-12, 1e+12].
+    preview_weight_error: 1.0
+    # Preview control: weight R of the jerk increment. Range [1e-15, 1e+12].
+    preview_weight_input: 1.0e-06
+    # --- Inputs.
+    # [s] Age past which the CoM state is stale and motion commands stop. Range [0.001, 10].
+    state_timeout: 0.1
+    # [s] Age past which a measured ZMP is no longer used to estimate the CoM acceleration. Range [0, 10].
+    zmp_timeout: 0.05

@@ -1,0 +1,1 @@
+"""Command-line tools of lipm_mpc_ros (no ROS needed)."""

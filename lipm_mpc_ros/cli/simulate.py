@@ -1,0 +1,299 @@
+"""Offline closed-loop simulation of a footstep plan, without ROS.
+
+Usage::
+
+    simulate --plan PLAN.yaml [--push T:VX:VY ...] [--com-height-true H]
+             [--params PARAMS.yaml] [--method proxqp|riccati|preview]
+             [--duration S] [--json] [--trajectory OUT.csv] [--plot OUT.png]
+             [--seed N]
+
+(or ``python -m lipm_mpc_ros.cli.simulate ...``). The simulated robot starts
+at rest with its CoM above the middle of the initial stance and is driven by
+:class:`~lipm_mpc_ros.controller.WalkingController` for one solve per control
+tick (:func:`~lipm_mpc_ros.simulation.simulate_walk`).
+
+Settings start from the package's ``config/lipm_mpc.yaml`` (its values are the
+:class:`~lipm_mpc_ros.settings.ControllerSettings` defaults), then ``--params``
+(a ROS 2 parameter file, section ``lipm_mpc``), then ``--method``.
+
+Exit status: 0 when the simulation ran (whether or not the walk completed:
+see ``completed``), 2 on bad input (plan, parameters, options; one line
+``simulate: error: ...`` on stderr), 1 when an output file cannot be written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..controller import WalkingController
+from ..exceptions import LipmMpcError, PlanError, SettingsError
+from ..footsteps import FootstepPlan, load_plan
+from ..settings import METHODS, ControllerSettings, describe, load_settings, parameters_from_file, with_values
+from ..simulation import TRAJECTORY_HEADER, RobotOptions, WalkResult, parse_push, simulate_walk
+
+PROG = "simulate"
+NODE_NAME = "lipm_mpc"
+PARAMS_FILE_NAME = "lipm_mpc.yaml"
+
+
+#: Parameters of the lipm_mpc node that are not controller settings (not used offline).
+NODE_PARAMETERS = frozenset({"world_frame", "left_foot_id", "right_foot_id", "use_sim_time"})
+
+
+class InputError(Exception):
+    """Bad input: reported as one ``simulate: error:`` line, exit status 2."""
+
+
+def default_params_file() -> Path | None:
+    """The package's ``config/lipm_mpc.yaml``: next to this code (source tree), else the installed share."""
+    candidate = Path(__file__).resolve().parents[2] / "config" / PARAMS_FILE_NAME
+    if candidate.is_file():
+        return candidate
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidate = Path(get_package_share_directory("lipm_mpc_ros")) / "config" / PARAMS_FILE_NAME
+    except Exception:  # ament_index_python missing or the package not in the ament index
+        return None
+    return candidate if candidate.is_file() else None
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Simulate a footstep plan in closed loop (LIPM robot + walking MPC), without ROS.",
+        epilog="Exit status: 0 simulation ran (see 'completed'), 2 bad input, 1 output not written.",
+    )
+    parser.add_argument("--plan", required=True, metavar="PLAN.yaml",
+                        help="footstep plan: steps: [{foot, x, y, yaw, t}, ...], t in s from the plan's start")
+    parser.add_argument("--push", action="append", default=[], metavar="T:VX:VY",
+                        help="add VX, VY m/s to the CoM velocity at plan time T s (repeatable)")
+    parser.add_argument("--com-height-true", type=_positive_float, default=None, metavar="H",
+                        help="true CoM height of the simulated robot in m (default: the controller's com_height)")
+    parser.add_argument("--params", metavar="PARAMS.yaml",
+                        help=f"ROS 2 parameter file (section {NODE_NAME}) applied over the defaults")
+    parser.add_argument("--method", choices=METHODS, help="controller method (overrides the parameter files)")
+    parser.add_argument("--duration", type=_positive_float, default=None, metavar="S",
+                        help="simulated time in s from the first footstep (default: until 3 s after the last touchdown)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object with the figures of the walk")
+    parser.add_argument("--trajectory", metavar="OUT.csv",
+                        help=f"write the true robot state per control tick as CSV ({TRAJECTORY_HEADER})")
+    parser.add_argument("--plot", metavar="OUT.png", help="write a PNG figure of the walk")
+    parser.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the simulated robot's noise generator")
+    return parser
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _located(path, error: Exception) -> str:
+    """``path: error``, without repeating a path the message already names."""
+    return str(error) if str(path) in str(error) else f"{path}: {error}"
+
+
+def load_configuration(args: argparse.Namespace) -> tuple[ControllerSettings, list[str]]:
+    """Settings from the default file, ``--params`` and ``--method``; also the files read."""
+    settings = ControllerSettings()
+    default = default_params_file()
+    files: list[str] = []
+    for path in ([default] if default is not None else []) + ([args.params] if args.params is not None else []):
+        try:
+            values = parameters_from_file(path, NODE_NAME)
+            settings = load_settings(path, NODE_NAME, base=settings)
+        except SettingsError as error:
+            raise InputError(_located(path, error)) from None
+        files.append(str(path))
+        if not values:
+            _warn(f"{path}: no parameters for node {NODE_NAME}: defaults used")
+        for name in sorted(set(values) - {f.name for f in describe()} - NODE_PARAMETERS):
+            _warn(f"{path}: ignoring {name!r}: not a parameter of {NODE_NAME}")
+    if args.method is not None:
+        try:
+            settings = with_values(settings, {"method": args.method})
+        except SettingsError as error:
+            raise InputError(f"--method {args.method}: {error}") from None
+    return settings, files
+
+
+def load_pushes(texts: Sequence[str]):
+    pushes = []
+    for text in texts:
+        try:
+            pushes.append(parse_push(text))
+        except ValueError as error:
+            message = str(error)
+            raise InputError(f"--push: {message}" if text in message else f"--push {text!r}: {message}") from None
+    return tuple(pushes)
+
+
+def load_walk(args: argparse.Namespace, settings: ControllerSettings) -> tuple[FootstepPlan, WalkingController]:
+    """The plan, checked against the settings (limits, timing model), and its controller."""
+    try:
+        plan = load_plan(args.plan)
+        controller = WalkingController(settings)
+        controller.set_plan(plan)
+    except PlanError as error:
+        raise InputError(_located(args.plan, error)) from None
+    except OverflowError as error:  # e.g. a 400-digit integer in the plan
+        raise InputError(f"{args.plan}: number too large ({error})") from None
+    return plan, controller
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    for option, path in (("--trajectory", args.trajectory), ("--plot", args.plot)):
+        if path is None:
+            continue
+        parent = Path(path).parent
+        if not parent.is_dir():
+            raise InputError(f"{option}: directory {str(parent)!r} does not exist")
+        if Path(path).is_dir():
+            raise InputError(f"{option}: {path!r} is a directory")
+
+
+def _finite_or_none(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def report(result: WalkResult, args: argparse.Namespace, files: list[str], robot: RobotOptions) -> dict:
+    """The JSON object of a run: :meth:`WalkResult.summary` plus what was run."""
+    data = dict(result.summary())
+    data.update({
+        "plan": str(args.plan),
+        "params_files": files,
+        "duration_s": float(result.time[-1] - result.time[0]) if len(result.time) else 0.0,
+        "control_period_s": result.settings.control_period,
+        "com_height_true_m": robot.com_height if robot.com_height is not None else result.settings.com_height,
+        "pushes": [{"t": p.t, "vx": p.vx, "vy": p.vy} for p in robot.pushes],
+        "seed": robot.seed,
+    })
+    return _finite_or_none(data)
+
+
+def _length(value: float | None) -> str:
+    """A distance in m, in mm when below 1 m."""
+    if value is None:
+        return "n/a"
+    return f"{value * 1e3:.3f} mm" if abs(value) < 1.0 else f"{value:.4g} m"
+
+
+def human_summary(data: dict, plan: FootstepPlan) -> str:
+    times = data["solve_time_us"]
+    mm = _length
+    speed = data.get("final_speed_mps")
+    lines = [
+        f"plan {data['plan']}: {len(plan)} footsteps, {data['duration_s']:.2f} s simulated"
+        f" ({data['ticks']} ticks of {data['control_period_s'] * 1e3:g} ms), method {data['method']}",
+        f"completed: {'yes' if data['completed'] else 'NO'} (final CoM error {mm(data['final_com_error_m'])},"
+        f" speed {'n/a' if speed is None else f'{speed * 1e3:.3f} mm/s'})",
+        f"max ZMP violation: {mm(data['max_zmp_violation_m'])}",
+        f"solve time: median {times['median']:.0f} us, p99 {times['p99']:.0f} us, max {times['max']:.0f} us;"
+        f" QP ticks {data['qp_ticks']}, fallbacks {data['fallbacks']}",
+    ]
+    if data["pushes"]:
+        lines.append("pushes: " + ", ".join(f"{p['vx']:+g},{p['vy']:+g} m/s at {p['t']:g} s" for p in data["pushes"]))
+    return "\n".join(lines)
+
+
+def write_trajectory(path: str, result: WalkResult) -> None:
+    np.savetxt(path, result.trajectory_rows(), delimiter=",", header=TRAJECTORY_HEADER, comments="", fmt="%.10g")
+
+
+def write_plot(path: str, result: WalkResult, controller: WalkingController, data: dict) -> None:
+    from ..plotting import plot_walk  # matplotlib only when a plot is asked for
+
+    reference = controller.timeline.zmp_reference(result.time) if controller.timeline is not None else None
+    title = (f"{Path(data['plan']).name}: method {data['method']}, "
+             f"{'completed' if data['completed'] else 'NOT completed'}, "
+             f"max ZMP violation {_length(data['max_zmp_violation_m'])}")
+    plot_walk(path, result.plan, controller.geometry(), result.time, result.com, result.zmp,
+              title=title, zmp_reference=reference)
+
+
+def _warn(message: str) -> None:
+    print(f"{PROG}: warning: {_one_line(message)}", file=sys.stderr)
+
+
+def run(args: argparse.Namespace) -> int:
+    pushes = load_pushes(args.push)
+    settings, files = load_configuration(args)
+    plan, controller = load_walk(args, settings)
+    check_outputs(args)
+    robot = RobotOptions(com_height=args.com_height_true, pushes=pushes, seed=args.seed)
+    t0 = plan.steps[0].t
+    end = t0 + (args.duration if args.duration is not None else plan.last_touchdown - t0 + 3.0)
+    for push in pushes:
+        if push.t > end + 1e-12:
+            _warn(f"push at t = {push.t:g} s is after the end of the run ({end:g} s): not applied")
+        elif push.t < t0 - 1e-12:
+            _warn(f"push at t = {push.t:g} s is before the plan starts ({t0:g} s): applied at the first tick")
+    try:
+        result = simulate_walk(plan, settings, robot, duration=args.duration, controller=controller)
+    except LipmMpcError as error:
+        raise InputError(_located(args.plan, error)) from None
+    data = report(result, args, files, robot)
+    outputs = (("--trajectory", args.trajectory, lambda p: write_trajectory(p, result)),
+               ("--plot", args.plot, lambda p: write_plot(p, result, controller, data)))
+    status, written = 0, []
+    for option, path, write in outputs:
+        if path is None:
+            continue
+        try:
+            write(path)
+            written.append(path)
+        except OSError as error:
+            print(f"{PROG}: error: {option}: cannot write {path}: {_one_line(error.strerror or error)}",
+                  file=sys.stderr)
+            status = 1
+    if args.json:
+        print(json.dumps(data, allow_nan=False))
+    else:
+        print(human_summary(data, plan))
+        for path in written:
+            print(f"wrote {path}")
+    return status
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``simulate`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except InputError as error:
+        print(f"{PROG}: error: {_one_line(error)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
