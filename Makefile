@@ -2,7 +2,6 @@
 #
 #   make demo    start the nodes on a private ROS domain and walk a plan
 #   make test    run the test suite (creates .venv on first use)
-#   make bench   compare QP solvers (installs the [bench] extra)
 #   make colcon-check   build the package with colcon in a temporary workspace
 #
 # ROS 2 Jazzy comes from PyPI wheels, which exist for CPython 3.12 only, so the
@@ -36,7 +35,7 @@ done; \
 echo "error: no Python 3.12 found (tried python3.12, PYENV_VERSION=3.12.1 python3.12, pyenv's 3.12.1)" >&2; exit 1
 endef
 
-.PHONY: venv test demo bench colcon-check clean distclean
+.PHONY: venv test demo colcon-check clean distclean
 
 venv: $(VENV)/.installed
 
@@ -60,24 +59,12 @@ $(VENV)/.installed: setup.py
 	fi
 	@touch $@
 
-$(VENV)/.bench-installed: $(VENV)/.installed setup.py
-	@set -euo pipefail; \
-	if [ -x $(VENV)/bin/uv ] && $(VENV)/bin/uv pip install --python $(VENV_PY) -e '.[test,bench]'; then \
-	  :; \
-	else \
-	  $(VENV_PY) -m pip install -e '.[test,bench]'; \
-	fi
-	@touch $@
-
 test: $(VENV)/.installed
 	$(VENV_PY) -m pytest -q test $(PYTEST_ARGS)
 
 demo: export ROS_DOMAIN_ID := $(ROS_DOMAIN_ID)
 demo: $(VENV)/.installed
 	$(VENV_PY) -m lipm_mpc_ros.demo
-
-bench: $(VENV)/.bench-installed
-	$(VENV_PY) -m lipm_mpc_ros.cli.bench
 
 # Installs colcon + ament_package into a throwaway venv, copies the package into
 # a temporary workspace, runs `colcon build` and checks the install tree.

@@ -69,7 +69,6 @@ setup(
             'fake_robot_node = lipm_mpc_ros.fake_robot_node:main',
             'footstep_plan_publisher = lipm_mpc_ros.footstep_plan_publisher:main',
             'simulate = lipm_mpc_ros.cli.simulate:main',
-            'bench = lipm_mpc_ros.cli.bench:main',
         ],
     },
 )

@@ -61,8 +61,6 @@ lipm_mpc:
     # --- Method and solver.
     # Controller: proxqp (constrained MPC), riccati (unconstrained DP), preview (Kajita 2003). One of: proxqp, riccati, preview.
     method: proxqp
-    # QP solver of the proxqp method: proxqp (default) or daqp (optional dependency). One of: proxqp, daqp.
-    solver: proxqp
     # Iteration budget of one QP solve. Range [1, 100000].
     solver_max_iterations: 200
     # Absolute accuracy of the QP solver (scaled problem). Range [1e-13, 0.01].

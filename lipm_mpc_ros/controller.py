@@ -32,10 +32,6 @@ def make_solver(settings: ControllerSettings):
         return RiccatiMpc(settings)
     if settings.method == "preview":
         return PreviewController(settings)
-    if settings.solver == "daqp":
-        from .daqp_mpc import DaqpWalkingMpc  # optional dependency
-
-        return DaqpWalkingMpc(settings)
     return WalkingMpc(settings)
 
 

@@ -20,7 +20,6 @@ import yaml
 from .exceptions import SettingsError
 
 METHODS: tuple[str, ...] = ("proxqp", "riccati", "preview")
-SOLVERS: tuple[str, ...] = ("proxqp", "daqp")
 
 
 def setting(default: Any, description: str, unit: str = "", low: float | None = None,
@@ -60,7 +59,6 @@ class ControllerSettings:
     com_acceleration_limit: float = setting(0.0, "Bound on |CoM acceleration| per axis over the horizon; 0 disables", "m/s^2", 0.0, 1000.0)
     # Method and solver.
     method: str = setting("proxqp", "Controller: proxqp (constrained MPC), riccati (unconstrained DP), preview (Kajita 2003)", choices=METHODS)
-    solver: str = setting("proxqp", "QP solver of the proxqp method: proxqp (default) or daqp (optional dependency)", choices=SOLVERS)
     solver_max_iterations: int = setting(200, "Iteration budget of one QP solve", "", 1, 100000)
     solver_eps_abs: float = setting(1e-9, "Absolute accuracy of the QP solver (scaled problem)", "", 1e-13, 1e-2)
     solver_time_budget: float = setting(0.005, "Wall-time budget of one QP solve; past it the solve stops and a fallback is used", "s", 1e-5, 1.0)
