@@ -22,6 +22,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-threadpoolctl</exec_depend>
   <!-- The rosdep key proxsuite maps to the ROS release of proxsuite; if
        `python3 -c "import proxsuite"` still fails after rosdep, install the
        PyPI wheel: `pip install proxsuite` (README, "Building with colcon"). -->

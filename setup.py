@@ -37,6 +37,7 @@ setup(
     install_requires=[
         'setuptools',
         'numpy',
+        'threadpoolctl',
         'scipy',
         'pyyaml',
         'proxsuite',

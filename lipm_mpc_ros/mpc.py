@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import proxsuite
+from threadpoolctl import threadpool_limits
 
 from .horizon import Horizon, References, sample_references, walking_horizon
 from .model import LipmModel
@@ -157,6 +158,10 @@ class WalkingMpc:
     """
 
     def __init__(self, settings: ControllerSettings) -> None:
+        # proxsuite parallelizes with OpenMP; on these problem sizes its threads
+        # only spin against each other (measured 4x slower per iteration with 2
+        # threads on a loaded 2-core machine), so the solver runs on one thread.
+        threadpool_limits(limits=1, user_api="openmp")
         s = self.settings = settings
         self.model = LipmModel(s.com_height, s.gravity)
         self.horizon = walking_horizon(s.sampling_period, s.horizon_steps, s.control_period)
