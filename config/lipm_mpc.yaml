@@ -61,11 +61,13 @@ lipm_mpc:
     # --- Method and solver.
     # Controller: proxqp (constrained MPC), riccati (unconstrained DP), preview (Kajita 2003). One of: proxqp, riccati, preview.
     method: proxqp
+    # QP solver of the proxqp method: proxqp (ProxQP, warm-started) or daqp (exact active set, optional package). One of: proxqp, daqp.
+    solver: proxqp
     # Iteration budget of one QP solve. Range [1, 100000].
     solver_max_iterations: 200
     # Absolute accuracy of the QP solver (scaled problem). Range [1e-13, 0.01].
     solver_eps_abs: 1.0e-09
-    # [s] Wall-time budget of one QP solve; past it the solve stops and a fallback is used. Range [1e-05, 1].
+    # [s] Wall-time budget of one QP solve; past it the solve stops and a fallback is used. Range [1e-05, 60].
     solver_time_budget: 0.005
     # Preview control: weight Q_e of the integrated ZMP error. Range [1e-12, 1e+12].
     preview_weight_error: 1.0

@@ -33,33 +33,20 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import proxsuite
-from threadpoolctl import threadpool_limits
 
 from .horizon import Horizon, References, sample_references, walking_horizon
 from .model import LipmModel
+from .qp_solvers import INFINITY, SOLVERS
 from .settings import ControllerSettings
 from .solution import Solution
 from .support_polygon import MAX_EDGES
 from .timeline import Timeline
 
-#: What ProxQP takes as an infinite bound.
-INFINITY: float = 1e20
-#: Outer (proximal) and inner (Newton) iterations per solver call: the budgets are
-#: checked between calls, so one call is the granularity of the wall-time bound.
-OUTER_CHUNK: int = 5
-INNER_CHUNK: int = 10
-#: The same for the very first (cold) call.
-COLD_OUTER: int = 10
-COLD_INNER: int = 20
 #: Constraint tolerance under which the unconstrained optimum is accepted, in m.
 FEASIBILITY_TOLERANCE: float = 1e-9
 #: Slack unit in the QP, in m: small enough to keep the QP well scaled, large enough
 #: that ProxQP's infeasibility test does not misfire on the always-feasible problem.
 SLACK_SCALE: float = 1.0
-#: PrimalLDLT factorizes the n × n primal system: cheaper than the (n + n_in) KKT
-#: system of PrimalDualLDLT when, as here, there are many more rows than variables.
-DENSE_BACKEND = proxsuite.proxqp.dense.DenseBackend.PrimalDualLDLT
 
 
 @dataclass(frozen=True)
@@ -158,10 +145,6 @@ class WalkingMpc:
     """
 
     def __init__(self, settings: ControllerSettings) -> None:
-        # proxsuite parallelizes with OpenMP; on these problem sizes its threads
-        # only spin against each other (measured 4x slower per iteration with 2
-        # threads on a loaded 2-core machine), so the solver runs on one thread.
-        threadpool_limits(limits=1, user_api="openmp")
         s = self.settings = settings
         self.model = LipmModel(s.com_height, s.gravity)
         self.horizon = walking_horizon(s.sampling_period, s.horizon_steps, s.control_period)
@@ -194,9 +177,8 @@ class WalkingMpc:
         upper = np.full(self.n_variables, INFINITY)
         lower[2 * N:] = 0.0
         self._box = (lower, upper)
-        self._qp: proxsuite.proxqp.dense.QP | None = None
-        self._qp_normals: np.ndarray | None = None
-        self._warm_start_ready = False
+        self._solver = None
+        self._solver_normals: np.ndarray | None = None
         self._previous: tuple[float, np.ndarray] | None = None
 
     # ----------------------------------------------------------- public API
@@ -336,78 +318,33 @@ class WalkingMpc:
         qp_gradient = self._qp_gradient(gradient)
         lower, upper = self._constraint_upper(state, bounds)
         qp_start = time.perf_counter()
-        if self._qp is None:
-            self._qp = proxsuite.proxqp.dense.QP(self.n_variables, 0, self.n_constraints, True,
-                                                 dense_backend=DENSE_BACKEND)
-            self._qp.settings.eps_abs = s.solver_eps_abs
-            self._qp.settings.eps_rel = 0.0
-            # Residuals alone let ProxQP stop on a worse-than-optimal point: also
-            # require a small duality gap.
-            self._qp.settings.check_duality_gap = True
-            self._qp.settings.eps_duality_gap_abs = s.solver_eps_abs
-            self._qp.settings.eps_duality_gap_rel = 0.0
-            self._qp.settings.verbose = False
-            self._qp_normals = normals.copy()
-            # Our Jacobi scaling replaces ProxQP's preconditioner: with it, proxsuite 0.8.0
-            # diverged to NaN (1 s, 38k iterations) on a warm-started solve after update(g, u).
-            self._qp.init(self._qp_hessian, qp_gradient, None, None, self._constraint_matrix(normals),
-                          lower, upper, self._box[0], self._box[1], compute_preconditioner=False)
-        elif not np.array_equal(normals, self._qp_normals):
-            self._qp_normals = normals.copy()
-            self._qp.update(g=qp_gradient, C=self._constraint_matrix(normals), l=lower, u=upper)
-        else:
-            self._qp.update(g=qp_gradient, l=lower, u=upper)
-        status, iterations = self._run_solver(qp_start)
+        constraints = None
+        if self._solver is None or not np.array_equal(normals, self._solver_normals):
+            constraints = self._constraint_matrix(normals)
+            self._solver_normals = normals.copy()
+        if self._solver is None:
+            self._solver = SOLVERS[s.solver](self._qp_hessian, self._box, self.n_constraints, s.solver_eps_abs,
+                                             s.solver_max_iterations, s.solver_time_budget)
+        result = self._solver.solve(qp_gradient, constraints, np.maximum(lower, -INFINITY),
+                                    np.minimum(upper, INFINITY))
         qp_time = time.perf_counter() - qp_start
-        x = self._qp.results.x
+        name, x = s.solver, result.x
         candidates: list[tuple[str, np.ndarray]] = []
-        solved = status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED and np.all(np.isfinite(x))
         if np.all(np.isfinite(x)):
             qp_jerks = np.column_stack([self.basis @ x[:N], self.basis @ x[N:2 * N]])
-            candidates.append(("proxqp" if solved else "fallback:proxqp_iterate", qp_jerks))
+            candidates.append((name if result.solved else f"fallback:{name}_iterate", qp_jerks))
         shifted = self._shifted_previous(t)
         if shifted is not None:
             candidates.append(("fallback:shifted", shifted))
         candidates.append(("fallback:unconstrained", unconstrained))
         merits = [self._merit(j, state, gradient, normals, bounds) for _, j in candidates]
         best = int(np.argmin(merits))
-        if solved and candidates[0][0] == "proxqp" and merits[0] <= merits[best] + 1e-9 * abs(merits[best]):
+        if result.solved and merits[0] <= merits[best] + 1e-9 * abs(merits[best]):
             best = 0
         source, jerks = candidates[best]
         if s.jerk_limit > 0:
             jerks = np.clip(jerks, -s.jerk_limit, s.jerk_limit)
-        message = f"status {status.name}, {iterations} iterations, {qp_time * 1e3:.2f} ms"
-        if source != "proxqp":
+        message = f"{result.status}, {result.iterations} iterations, {qp_time * 1e3:.2f} ms"
+        if source != name:
             message += f"; applied {source.split(':', 1)[1]} (cost {merits[best]:.6g} vs solver {merits[0]:.6g})"
-        return jerks, source, source != "proxqp", iterations, qp_time, message, merits[best]
-
-    def _run_solver(self, start: float):
-        """Solve under the iteration and wall-time budgets; returns (status, iterations).
-
-        ProxQP has no time limit, so it is called in chunks of a few iterations,
-        each resuming from the previous result, until it converges or a budget
-        runs out. Resuming needs ``WARM_START_WITH_PREVIOUS_RESULT``, which is
-        set only once a first ``solve()`` has returned a finite iterate
-        (proxsuite 0.8.0 crashed when it was set before the first solve).
-        """
-        s, qp = self.settings, self._qp
-        iterations, remaining = 0, s.solver_max_iterations
-        while True:
-            warm = self._warm_start_ready
-            inner = min(remaining, INNER_CHUNK if warm else COLD_INNER)
-            qp.settings.max_iter_in = inner
-            qp.settings.max_iter = max(1, min(OUTER_CHUNK if warm else COLD_OUTER, remaining // inner))
-            qp.solve()
-            status = qp.results.info.status
-            iterations += int(qp.results.info.iter)
-            remaining = s.solver_max_iterations - iterations
-            if not self._warm_start_ready and np.all(np.isfinite(qp.results.x)):
-                # Only once a solve() has run (proxsuite 0.8.0 crashed when it was set before).
-                qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-                self._warm_start_ready = True
-            if status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
-                return status, iterations
-            if (not self._warm_start_ready or remaining <= 0
-                    or time.perf_counter() - start > s.solver_time_budget
-                    or status != proxsuite.proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED):
-                return status, iterations
+        return jerks, source, source != name, result.iterations, qp_time, message, merits[best]

@@ -20,6 +20,7 @@ import yaml
 from .exceptions import SettingsError
 
 METHODS: tuple[str, ...] = ("proxqp", "riccati", "preview")
+SOLVERS: tuple[str, ...] = ("proxqp", "daqp")
 
 
 def setting(default: Any, description: str, unit: str = "", low: float | None = None,
@@ -59,9 +60,10 @@ class ControllerSettings:
     com_acceleration_limit: float = setting(0.0, "Bound on |CoM acceleration| per axis over the horizon; 0 disables", "m/s^2", 0.0, 1000.0)
     # Method and solver.
     method: str = setting("proxqp", "Controller: proxqp (constrained MPC), riccati (unconstrained DP), preview (Kajita 2003)", choices=METHODS)
+    solver: str = setting("proxqp", "QP solver of the proxqp method: proxqp (ProxQP, warm-started) or daqp (exact active set, optional package)", choices=SOLVERS)
     solver_max_iterations: int = setting(200, "Iteration budget of one QP solve", "", 1, 100000)
     solver_eps_abs: float = setting(1e-9, "Absolute accuracy of the QP solver (scaled problem)", "", 1e-13, 1e-2)
-    solver_time_budget: float = setting(0.005, "Wall-time budget of one QP solve; past it the solve stops and a fallback is used", "s", 1e-5, 1.0)
+    solver_time_budget: float = setting(0.005, "Wall-time budget of one QP solve; past it the solve stops and a fallback is used", "s", 1e-5, 60.0)
     preview_weight_error: float = setting(1.0, "Preview control: weight Q_e of the integrated ZMP error", "", 1e-12, 1e12)
     preview_weight_input: float = setting(1e-6, "Preview control: weight R of the jerk increment", "", 1e-15, 1e12)
     # Inputs.
@@ -121,6 +123,11 @@ def validate(settings: ControllerSettings) -> None:
         raise SettingsError("control_period", f"{s.control_period} s exceeds sampling_period = {s.sampling_period} s")
     if s.zmp_margin >= min(s.foot_length, s.foot_width) / 2.0:
         raise SettingsError("zmp_margin", f"{s.zmp_margin} m leaves no room in a {s.foot_length} × {s.foot_width} m sole")
+    if s.solver == "daqp":
+        from .qp_solvers import daqp_available
+
+        if not daqp_available():
+            raise SettingsError("solver", "daqp is not installed (pip install daqp)")
     if s.horizon_duration > 20.0:
         raise SettingsError("horizon_steps", f"horizon of {s.horizon_duration:.1f} s exceeds 20 s")
 

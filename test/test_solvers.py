@@ -15,7 +15,7 @@ from lipm_mpc_ros.settings import ControllerSettings
 from lipm_mpc_ros.simulation import Push, RobotOptions, simulate_walk
 from lipm_mpc_ros.timeline import FootGeometry, Timeline
 
-DETERMINISTIC = dict(solver_time_budget=1.0, solver_max_iterations=2000)
+DETERMINISTIC = dict(solver_time_budget=30.0, solver_max_iterations=2000)
 
 
 @pytest.mark.parametrize("changes", [
@@ -80,9 +80,10 @@ def check_against_exact(settings, plan, robot=None):
     (walking_plan(step_length=0.0, lateral_step=-0.1), None),
     (walking_plan(), RobotOptions(pushes=(Push(5.45, 0.1, 0.12),))),
 ], ids=["turning", "lateral", "pushed"])
-def test_proxqp_matches_exact_solver_over_whole_walks(plan, robot):
-    result, gaps = check_against_exact(ControllerSettings(**DETERMINISTIC), plan, robot)
-    solved = [gap for source, gap in gaps if source == "proxqp"]
+@pytest.mark.parametrize("solver", ["proxqp", "daqp"])
+def test_qp_solvers_match_exact_solver_over_whole_walks(plan, robot, solver):
+    result, gaps = check_against_exact(ControllerSettings(solver=solver, **DETERMINISTIC), plan, robot)
+    solved = [gap for source, gap in gaps if source == solver]
     assert len(solved) >= 5, "the walk should activate the ZMP constraints"
     assert max(solved) <= 1e-6
     # Whatever was applied is never worse than the solver's own answer would be.
@@ -90,11 +91,15 @@ def test_proxqp_matches_exact_solver_over_whole_walks(plan, robot):
     assert result.completed and result.max_zmp_violation <= 1e-3
 
 
-@pytest.mark.xfail(reason="open: dense ProxQP needs > 1 s (about 10 ms per iteration at 960 variables) "
-                          "to converge at N = 320; see the closing note of issue 2", strict=False)
-def test_long_horizon_solves_to_exact_objective():
-    """T = 5 ms, N = 320 (Kajita's 1.6 s): a pushed state activates the constraints."""
-    settings = ControllerSettings(control_period=0.005, sampling_period=0.005, horizon_steps=320, **DETERMINISTIC)
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["proxqp", "daqp"])
+def test_long_horizon_solves_to_exact_objective(solver):
+    """T = 5 ms, N = 320 (Kajita's 1.6 s): a pushed state activates the constraints.
+
+    Accuracy, not speed: dense ProxQP takes seconds per solve at this size.
+    """
+    settings = ControllerSettings(control_period=0.005, sampling_period=0.005, horizon_steps=320, solver=solver,
+                                  **DETERMINISTIC)
     mpc = WalkingMpc(settings)
     plan = walking_plan(steps=4)
     timeline = Timeline.from_plan(plan, FootGeometry(), mpc.model.omega)
@@ -103,7 +108,7 @@ def test_long_horizon_solves_to_exact_objective():
         com, velocity = timeline.com_reference(np.array([t]))
         state = np.vstack([com, velocity + [0.1, push], [[0.0, 0.0]]])
         solution = mpc.solve(t, state, timeline)
-        assert solution.source == "proxqp", solution.message
+        assert solution.source == solver, solution.message
         qp = mpc.condensed_qp(t, state, timeline)
         exact = qp.objective(solve_exact(qp))
         normals, bounds, gradient = mpc._tick_data(t, state, timeline)
