@@ -1,0 +1,342 @@
+"""Demo: walk a footstep plan over ROS with the fake robot, then summarize and plot it.
+
+``python -m lipm_mpc_ros.demo`` (``make demo``) starts ``fake_robot_node`` and
+``mpc_node`` as processes (logs in ``out/``), has ``footstep_plan_publisher``
+publish the plan (the default 10 straight steps, or ``--plan FILE``), records
+the CoM state, true ZMP, ZMP reference, support polygon, diagnostics and jerk
+commands until 3 s after the last touchdown (or ``--duration`` s after the
+plan's start), prints a summary, writes ``out/demo_walk.png`` and stops the
+nodes (SIGTERM, then SIGKILL).
+
+Exit code 0 when the walk completed (final CoM within 2 cm of the final stance
+centre, the fake robot never reported a fall), 1 otherwise, 2 on bad arguments
+or nodes that do not come up.
+
+Run it with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a private
+``ROS_DOMAIN_ID`` (the Makefile sets both).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import PlanError
+from .footsteps import FootstepPlan, load_plan, walking_plan
+from .settings import ControllerSettings
+from .timeline import FootGeometry
+
+MPC_STATUS = "lipm_mpc: controller"
+ROBOT_STATUS = "fake_robot: balance"
+#: A walk completed: final CoM at most this far from the final stance centre (m).
+FINAL_TOLERANCE = 0.02
+#: Recording goes on this long after the last touchdown by default (s).
+SETTLE_TIME = 3.0
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m lipm_mpc_ros.demo", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--plan", type=Path, help="footstep plan YAML (default: 10 steps straight ahead)")
+    parser.add_argument("--duration", type=float,
+                        help=f"seconds to record from the plan's start (default: last touchdown + {SETTLE_TIME} s)")
+    parser.add_argument("--out", type=Path, default=Path("out"), help="directory of the logs and the plot (out/)")
+    parser.add_argument("--start-delay", type=float, default=4.0,
+                        help="seconds from the plan's publication to its first step (4.0: the latched plan of"
+                             " a new publisher reached the nodes 1.3-2.2 s after its publication here)")
+    parser.add_argument("--no-plot", action="store_true", help="do not write out/demo_walk.png")
+    args = parser.parse_args(argv)
+    if args.duration is not None and not args.duration > 0:
+        parser.error("--duration must be positive")
+    if not args.start_delay >= 0:
+        parser.error("--start-delay must be >= 0")
+    return args
+
+
+class NodeProcess:
+    """One node as ``python -m module --ros-args ...``, stdout+stderr in ``log``."""
+
+    def __init__(self, module: str, params: dict, log: Path, env: dict[str, str]) -> None:
+        self.name = module.rsplit(".", 1)[-1]
+        self.log = log
+        args = ["--ros-args"]
+        for key, value in params.items():
+            text = ("true" if value else "false") if isinstance(value, bool) else (repr(value) if isinstance(value, float) else str(value))
+            args += ["-p", f"{key}:={text}"]
+        self._file = open(log, "wb")
+        self.process = subprocess.Popen([sys.executable, "-m", module, *args], stdout=self._file,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+    def stop(self, timeout: float = 5.0) -> int:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(timeout=5.0)
+        self._file.close()
+        return self.process.returncode
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            return "\n".join(self.log.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+class Recorder:
+    """The demo's own node: subscriptions that keep what the walk summary and plot need."""
+
+    def __init__(self, node) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
+        from nav_msgs.msg import Odometry, Path as PathMsg
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        self.node = node
+        qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.com: list[tuple[float, float, float]] = []  # (stamp, x, y)
+        self.zmp: list[tuple[float, float, float]] = []
+        self.zmp_reference: list[tuple[float, float, float]] = []
+        self.jerk_receipt: list[float] = []  # monotonic s
+        self.polygons = 0
+        self.mpc: list[dict] = []  # values of the mpc status, with level/message
+        self.robot: list[dict] = []
+        self.plan_messages: list = []
+        node.create_subscription(Odometry, "com_state", self._com, qos)
+        node.create_subscription(PointStamped, "true_zmp", lambda m: self.zmp.append(_point(m)), qos)
+        node.create_subscription(PointStamped, "zmp_reference", lambda m: self.zmp_reference.append(_point(m)), qos)
+        node.create_subscription(PolygonStamped, "support_polygon", self._polygon, qos)
+        node.create_subscription(Vector3Stamped, "jerk_command", lambda m: self.jerk_receipt.append(time.monotonic()), qos)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, qos)
+        node.create_subscription(PathMsg, "footstep_plan", self.plan_messages.append, latched)
+
+    def _com(self, msg) -> None:
+        p = msg.pose.pose.position
+        self.com.append((_seconds(msg.header.stamp), p.x, p.y))
+
+    def _polygon(self, msg) -> None:
+        self.polygons += 1
+
+    def _diagnostics(self, msg) -> None:
+        for status in msg.status:
+            level = status.level[0] if isinstance(status.level, (bytes, bytearray)) else int(status.level)
+            entry = {kv.key: kv.value for kv in status.values}
+            entry.update({"_level": level, "_message": status.message, "_receipt": time.monotonic()})
+            if status.name == MPC_STATUS:
+                self.mpc.append(entry)
+            elif status.name == ROBOT_STATUS:
+                self.robot.append(entry)
+
+
+def _seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _point(msg) -> tuple[float, float, float]:
+    return _seconds(msg.header.stamp), msg.point.x, msg.point.y
+
+
+def _floats(entries: list[dict], key: str) -> np.ndarray:
+    out = []
+    for entry in entries:
+        try:
+            out.append(float(entry[key]))
+        except (KeyError, ValueError):
+            pass
+    return np.array(out)
+
+
+def _resample(samples: list[tuple[float, float, float]], times: np.ndarray) -> np.ndarray | None:
+    if len(samples) < 2:
+        return None
+    data = np.array(sorted(samples))
+    return np.column_stack([np.interp(times, data[:, 0], data[:, k]) for k in (1, 2)])
+
+
+def child_env(out: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("HOME", str(Path.home()))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["ROS_LOG_DIR"] = str((out / "ros_log").resolve())
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
+    return env
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if "ROS_DOMAIN_ID" not in os.environ:
+        print("note: ROS_DOMAIN_ID is not set; using the default domain (make demo sets one)", file=sys.stderr)
+    try:
+        plan = load_plan(args.plan) if args.plan else walking_plan()
+    except PlanError as error:
+        print(f"error: bad plan file {args.plan}: {error}", file=sys.stderr)
+        return 2
+    settings = ControllerSettings()
+    start_centre = (plan.steps[0].position + plan.steps[1].position) / 2.0
+    args.out.mkdir(parents=True, exist_ok=True)
+    env = child_env(args.out)
+
+    processes: list[NodeProcess] = []
+
+    def start(module: str, params: dict, log: str) -> NodeProcess:
+        proc = NodeProcess(module, params, args.out / log, env)
+        processes.append(proc)
+        return proc
+
+    # Nodes first (subprocess only: never fork after rclpy.init).
+    robot = start("lipm_mpc_ros.fake_robot_node",
+                  {"initial_com_x": float(start_centre[0]), "initial_com_y": float(start_centre[1])}, "fake_robot.log")
+    mpc = start("lipm_mpc_ros.mpc_node", {}, "mpc_node.log")
+
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    rclpy.init()
+    node = rclpy.create_node("lipm_mpc_demo")
+    executor = EventsExecutor()
+    executor.add_node(node)
+    recorder = Recorder(node)
+    interrupted = False
+    failure = ""
+
+    def spin_until(predicate, timeout: float, what: str) -> bool:
+        nonlocal failure
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            for proc in processes:
+                if not proc.alive() and proc.name != "footstep_plan_publisher":
+                    failure = f"{proc.name} exited with code {proc.returncode} while waiting for {what}"
+                    return False
+            if time.monotonic() > deadline:
+                failure = f"timed out after {timeout:.0f} s waiting for {what}"
+                return False
+            executor.spin_once(timeout_sec=0.05)
+        return True
+
+    def now() -> float:
+        return node.get_clock().now().nanoseconds * 1e-9
+
+    walked_plan: FootstepPlan | None = None
+    t_first = t_end = None
+    try:
+        ok = (spin_until(lambda: recorder.com and recorder.jerk_receipt and recorder.mpc, 20.0,
+                         "com_state, jerk_command and diagnostics from the nodes"))
+        if ok:
+            plan_params = {"start_delay": float(args.start_delay)}
+            if args.plan:
+                plan_params["plan_file"] = str(args.plan.resolve())
+            start("lipm_mpc_ros.footstep_plan_publisher", plan_params, "footstep_plan_publisher.log")
+            ok = spin_until(lambda: recorder.plan_messages, 20.0, "the footstep plan")
+        if ok:
+            from .ros_messages import path_to_plan
+
+            walked_plan = path_to_plan(recorder.plan_messages[-1], "odom", "left", "right", settings.max_plan_steps)
+            t_first = walked_plan.steps[0].t
+            t_end = t_first + args.duration if args.duration else walked_plan.last_touchdown + SETTLE_TIME
+            print(f"walking {len(walked_plan) - 2} steps from t = {t_first:.2f} s;"
+                  f" recording for {t_end - now():.1f} s", flush=True)
+            t_walk_start, t_plan_received = time.monotonic(), now()
+            ok = spin_until(lambda: now() >= t_end, t_end - now() + 30.0, "the end of the walk")
+            t_walk_end = time.monotonic()
+    except KeyboardInterrupt:
+        interrupted = True
+        ok = False
+        failure = "interrupted"
+    finally:
+        codes = {proc.name: proc.stop() for proc in reversed(processes)}
+        try:
+            executor.shutdown()
+        except Exception:
+            pass
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+    print(f"node exit codes: {codes}; logs in {args.out}/")
+    if walked_plan is None or not ok:
+        print(f"demo failed: {failure}", file=sys.stderr)
+        for proc in processes:
+            if proc.returncode not in (0, None):
+                print(f"--- {proc.log} ---\n{proc.tail()}", file=sys.stderr)
+        return 130 if interrupted else (1 if walked_plan is not None else 2)
+
+    # ----------------------------------------------------------------- summary
+    com = np.array(sorted(recorder.com))
+    window = com[(com[:, 0] >= t_first - 0.5) & (com[:, 0] <= t_end)] if len(com) else com
+    final = com[-1, 1:] if len(com) else np.full(2, np.nan)
+    final_error = float(np.linalg.norm(final - walked_plan.final_stance_center))
+    touchdowns = sum(1 for s in walked_plan.steps[2:] if s.t <= t_end)
+    falls = [e for e in recorder.robot if e["_level"] >= 2]
+    margins = _floats(recorder.robot, "zmp_margin_m")
+    margins = margins[np.isfinite(margins)]  # NaN while the robot knows no support polygon
+    violation = _floats(recorder.robot, "max_zmp_violation_m")
+    walk_mpc = [e for e in recorder.mpc if e["_receipt"] >= t_walk_start]
+    solve = _floats(walk_mpc, "solve_time_us")
+    jerks = [t for t in recorder.jerk_receipt if t_walk_start <= t <= t_walk_end]
+    rate = len(jerks) / max(t_walk_end - t_walk_start, 1e-9)
+    gaps = np.diff(jerks) if len(jerks) > 1 else np.array([np.nan])
+    mpc_warnings = sorted({e["_message"] for e in walk_mpc if e["_level"] >= 1})
+    completed = bool(np.isfinite(final_error) and final_error <= FINAL_TOLERANCE and not falls)
+
+    walking = [e["_receipt"] for e in recorder.mpc if e.get("plan_status") == "walking"]
+    print("walk summary")
+    if walking:
+        ahead = t_first - (walking[0] - t_walk_start + t_plan_received)
+        print(f"  plan accepted by the mpc node {ahead:.2f} s before its first step"
+              + ("" if ahead > 0 else " (LATE: raise --start-delay)"))
+    print(f"  steps walked (touchdowns passed): {touchdowns} of {len(walked_plan) - 2}")
+    print(f"  worst ZMP margin: {np.max(margins) if len(margins) else float('nan'):+.4f} m"
+          f" (signed distance to the true support polygon, < 0 inside);"
+          f" max violation {violation[-1] if len(violation) else float('nan'):.4f} m")
+    print(f"  falls (fake robot ERROR): {len(falls)}" + (f" ({falls[0]['_message']})" if falls else ""))
+    print(f"  final CoM: ({final[0]:.4f}, {final[1]:.4f}) m, error {final_error:.4f} m to the final stance centre")
+    if len(solve):
+        print(f"  MPC solve time: median {np.median(solve):.0f} us, p99 {np.percentile(solve, 99):.0f} us"
+              f" ({len(solve)} ticks)")
+    print(f"  jerk_command: {rate:.1f} Hz (control period {settings.control_period * 1e3:.0f} ms,"
+          f" expected {1 / settings.control_period:.0f} Hz), max gap {np.nanmax(gaps) * 1e3:.1f} ms")
+    print(f"  support polygons received: {recorder.polygons}")
+    if mpc_warnings:
+        print(f"  mpc WARN/ERROR messages: {mpc_warnings[:5]}")
+    print(f"  walk {'completed' if completed else 'NOT completed'}")
+
+    # -------------------------------------------------------------------- plot
+    if not args.no_plot:
+        try:
+            from .plotting import plot_walk
+        except ImportError as error:
+            print(f"plot skipped: lipm_mpc_ros.plotting unavailable ({error})")
+        else:
+            times = window[:, 0] if len(window) else np.zeros(0)
+            zmp = _resample(recorder.zmp, times)
+            if len(times) < 2 or zmp is None:
+                print("plot skipped: not enough samples")
+            else:
+                reference = _resample(recorder.zmp_reference, times)
+                geometry = FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration)
+                path = args.out / "demo_walk.png"
+                title = (f"lipm_mpc_ros demo: {touchdowns} steps, final CoM error {final_error * 100:.1f} cm, "
+                         f"worst ZMP margin {np.max(margins) * 1000 if len(margins) else float('nan'):+.1f} mm")
+                plot_walk(path, walked_plan.shifted(-t_first), geometry, times - t_first, window[:, 1:], zmp,
+                          title=title, zmp_reference=reference)
+                print(f"plot: {path}")
+    return 0 if completed else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

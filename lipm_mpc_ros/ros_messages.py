@@ -1,0 +1,407 @@
+"""ROS messages of the nodes: QoS, frames and every conversion, written once.
+
+Everything that crosses the wire is converted here, for all three nodes:
+
+* footstep plans ↔ ``nav_msgs/Path`` (:func:`plan_to_path`, :func:`path_to_plan`,
+  and :func:`serialized_path_to_plan` for raw subscriptions);
+* CoM state ↔ ``nav_msgs/Odometry``, points and vectors ↔ their ``*Stamped``
+  messages, horizons → ``nav_msgs/Path``, polygons → ``PolygonStamped``;
+* ROS time ↔ float seconds (the core's time);
+* ``diagnostic_msgs`` statuses.
+
+Incoming values are checked at this boundary: a conversion from a message
+raises :class:`ValueError` (:class:`~lipm_mpc_ros.exceptions.PlanError` for
+plans) naming the field, so the core only ever sees finite, plausible numbers.
+Builders of outgoing messages take an optional ``out`` message, filled in
+place, so that a node can preallocate what it publishes every tick.
+
+Units are SI (m, m/s, m/s³, rad, s); positions are in the world frame.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy.clock
+import rclpy.time
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point32, PointStamped, PolygonStamped, PoseStamped, Quaternion, Vector3Stamped
+from nav_msgs.msg import Odometry, Path
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Header
+
+from .exceptions import PlanError, SettingsError
+from .footsteps import FEET, Foot, Footstep, FootstepPlan
+from .settings import setting
+from .support_polygon import SupportPolygon
+
+# ------------------------------------------------------------------ QoS
+#: ``footstep_plan``: latched, so a node started late still gets the plan.
+PLAN_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Streams the nodes subscribe to (state, ZMP, jerk): only the newest message
+#: matters, and best effort matches both reliable and best-effort publishers.
+STREAM_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+#: Everything the nodes publish, and event topics (``push``): reliable, so any subscriber matches.
+RELIABLE_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+
+#: Largest magnitude accepted in an incoming position (m), velocity (m/s), jerk
+#: (m/s³) or velocity change: anything beyond is a broken producer, like NaN.
+MAX_MAGNITUDE: float = 1e6
+
+_INT32_MAX = 2**31 - 1
+
+
+# --------------------------------------------------------------- frames
+@dataclass(frozen=True)
+class FrameSettings:
+    """Frame ids shared by every node (ROS parameters of each node).
+
+    Raises:
+        SettingsError: on an empty id or the same id for both feet.
+    """
+
+    world_frame: str = setting("odom", "World frame: frame_id of every position, plan and command")
+    left_foot_id: str = setting("left", "frame_id that marks a footstep pose of the left foot")
+    right_foot_id: str = setting("right", "frame_id that marks a footstep pose of the right foot")
+
+    def __post_init__(self) -> None:
+        for name in ("world_frame", "left_foot_id", "right_foot_id"):
+            if not getattr(self, name):
+                raise SettingsError(name, "must not be empty")
+        if self.left_foot_id == self.right_foot_id:
+            raise SettingsError("right_foot_id", f"must differ from left_foot_id ({self.left_foot_id!r})")
+
+    @property
+    def foot_ids(self) -> dict[Foot, str]:
+        """Foot → the ``frame_id`` of its footstep poses."""
+        return {"left": self.left_foot_id, "right": self.right_foot_id}
+
+
+def check_frame(header: Header, world_frame: str, what: str) -> None:
+    """Accept a message in the world frame, or with no frame id at all.
+
+    Raises:
+        ValueError: if ``header.frame_id`` names another frame.
+    """
+    if header.frame_id not in ("", world_frame):
+        raise ValueError(f"{what}: frame_id {header.frame_id!r} is not the world frame {world_frame!r}")
+
+
+# ----------------------------------------------------------------- time
+def stamp_to_seconds(stamp: Time) -> float:
+    """A ``builtin_interfaces/Time`` as float seconds (``sec + nanosec·1e-9``)."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def time_to_seconds(time: rclpy.time.Time) -> float:
+    """An ``rclpy`` time (e.g. ``node.get_clock().now()``) as float seconds."""
+    return time.nanoseconds * 1e-9
+
+
+def clock_seconds(clock: rclpy.clock.Clock) -> float | None:
+    """The clock's time in s, or None while it reads 0 (a simulated clock before the first ``/clock``)."""
+    now = clock.now()
+    return time_to_seconds(now) if now.nanoseconds else None
+
+
+def set_stamp(stamp: Time, seconds: float) -> Time:
+    """Write ``seconds`` into ``stamp`` in place (nanoseconds rounded) and return it.
+
+    Raises:
+        ValueError: if ``seconds`` is not finite or outside the int32 seconds of a stamp.
+    """
+    if not math.isfinite(seconds) or not -_INT32_MAX - 1 <= seconds < _INT32_MAX:
+        raise ValueError(f"time {seconds!r} s does not fit a ROS stamp")
+    sec = math.floor(seconds)
+    nanosec = round((seconds - sec) * 1e9)
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    stamp.sec, stamp.nanosec = sec, nanosec
+    return stamp
+
+
+def seconds_to_stamp(seconds: float) -> Time:
+    """Float seconds as a new ``builtin_interfaces/Time`` (see :func:`set_stamp`)."""
+    return set_stamp(Time(), seconds)
+
+
+def measurement_time(stamp: Time, now: float, max_future: float) -> float:
+    """When a measurement was taken, in s: its stamp, or ``now`` for a zero stamp.
+
+    Raises:
+        ValueError: if the stamp lies more than ``max_future`` seconds after ``now``.
+    """
+    if stamp.sec == 0 and stamp.nanosec == 0:
+        return now
+    t = stamp_to_seconds(stamp)
+    if t > now + max_future:
+        raise ValueError(f"header.stamp is {t - now:.3f} s in the future")
+    return t
+
+
+# ----------------------------------------------------- vectors and yaw
+def finite_vector(values: Sequence[float], what: str) -> np.ndarray:
+    """``values`` as a float array, checked finite and within :data:`MAX_MAGNITUDE`.
+
+    Raises:
+        ValueError: naming ``what``.
+    """
+    array = np.array(values, dtype=float)
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{what} must be finite, got {array.tolist()}")
+    if np.any(np.abs(array) > MAX_MAGNITUDE):
+        raise ValueError(f"{what} exceeds {MAX_MAGNITUDE:g} in magnitude, got {array.tolist()}")
+    return array
+
+
+def yaw_from_quaternion(q: Quaternion) -> float:
+    """Yaw (rad, about z, in (-π, π]) of ``q``, normalized first.
+
+    Raises:
+        ValueError: if ``q`` is not finite or has a zero norm.
+    """
+    x, y, z, w = q.x, q.y, q.z, q.w
+    if not all(math.isfinite(v) for v in (x, y, z, w)):
+        raise ValueError("quaternion must be finite")
+    norm = math.hypot(x, y, z, w)  # no overflow for huge components
+    if norm == 0.0:
+        raise ValueError("quaternion has a zero norm")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def quaternion_from_yaw(yaw: float) -> Quaternion:
+    """Unit quaternion of a rotation by ``yaw`` rad about z."""
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+
+
+# ---------------------------------------------------------------- plans
+def plan_to_path(plan: FootstepPlan, frame: str,
+                 foot_ids: Mapping[Foot, str] | tuple[str, str] = ("left", "right"),
+                 t0: float = 0.0) -> Path:
+    """A footstep plan as a ``nav_msgs/Path`` (inverse of :func:`path_to_plan`).
+
+    Args:
+        plan: Footsteps, touchdown times ``t`` in s relative to ``t0``.
+        frame: World frame id of the path.
+        foot_ids: ``frame_id`` of each foot's poses: ``{'left': ..., 'right': ...}``
+            or a pair ``(left_id, right_id)``.
+        t0: Absolute ROS time (s) added to every touchdown time; also the path's stamp.
+    """
+    ids = dict(foot_ids) if isinstance(foot_ids, Mapping) else dict(zip(FEET, foot_ids, strict=True))
+    path = Path(header=Header(frame_id=frame, stamp=seconds_to_stamp(t0)))
+    for step in plan.steps:
+        pose = PoseStamped(header=Header(frame_id=ids[step.foot], stamp=seconds_to_stamp(t0 + step.t)))
+        pose.pose.position.x, pose.pose.position.y = float(step.x), float(step.y)
+        pose.pose.orientation = quaternion_from_yaw(step.yaw)
+        path.poses.append(pose)
+    return path
+
+
+def serialized_path_length(data: bytes) -> int | None:
+    """Number of poses of a serialized ``nav_msgs/Path``, read without deserializing it.
+
+    Reads the plain-CDR layout (encapsulation ``CDR_LE``/``CDR_BE``, what Fast
+    DDS sends): 4-byte encapsulation, ``header.stamp`` (8 bytes),
+    ``header.frame_id`` (uint32 length with the NUL, characters), then the
+    uint32 length of ``poses`` at the next multiple of 4.
+
+    Returns:
+        The number of poses, or None for another encapsulation or truncated data.
+    """
+    if len(data) < 16 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    order = "<" if data[1] == 1 else ">"
+    (frame_length,) = struct.unpack_from(order + "I", data, 12)
+    offset = 4 + (12 + frame_length + 3) // 4 * 4
+    if offset + 4 > len(data):
+        return None
+    return struct.unpack_from(order + "I", data, offset)[0]
+
+
+def serialized_path_to_plan(data: bytes, world_frame: str, left_id: str, right_id: str,
+                            max_steps: int) -> FootstepPlan | None:
+    """:func:`path_to_plan` of a serialized ``nav_msgs/Path`` (a raw subscription's message).
+
+    A path longer than ``max_steps`` is rejected from its length alone: rclpy
+    would spend about 40 ms per 1000 poses just building the Python message
+    (4 s for 100 000), all of it inside the executor.
+
+    Raises:
+        PlanError: as :func:`path_to_plan`.
+    """
+    length = serialized_path_length(data)
+    if length is not None:
+        _check_length(length, max_steps)
+    return path_to_plan(deserialize_message(data, Path), world_frame, left_id, right_id, max_steps)
+
+
+def _check_length(length: int, max_steps: int) -> None:
+    if length > max_steps:
+        raise PlanError("poses", f"{length} poses exceed max_plan_steps = {max_steps}")
+
+
+def path_to_plan(msg: Path, world_frame: str, left_id: str, right_id: str,
+                 max_steps: int) -> FootstepPlan | None:
+    """The footstep plan of a ``nav_msgs/Path``; None for an empty path (cancel).
+
+    Each pose is one footstep in touchdown order: position = sole centre,
+    orientation = yaw, ``header.stamp`` = absolute touchdown time,
+    ``header.frame_id`` = ``left_id`` or ``right_id``. An empty path cancels
+    whatever its header says. A path longer than ``max_steps`` is rejected
+    before any pose is read.
+
+    Raises:
+        PlanError: naming the field at fault (frame, length, foot id,
+            orientation, position, or the plan's structure).
+    """
+    poses = msg.poses
+    if not poses:
+        return None
+    _check_length(len(poses), max_steps)
+    if msg.header.frame_id != world_frame:
+        raise PlanError("header.frame_id", f"{msg.header.frame_id!r} is not the world frame {world_frame!r}")
+    feet: dict[str, Foot] = {left_id: "left", right_id: "right"}
+    return FootstepPlan(tuple(_footstep(i, pose, feet) for i, pose in enumerate(poses)))
+
+
+def _footstep(index: int, pose: PoseStamped, feet: Mapping[str, Foot]) -> Footstep:
+    """Footstep ``index`` of a plan path (see :func:`path_to_plan`)."""
+    field = f"poses[{index}]"
+    foot = feet.get(pose.header.frame_id)
+    if foot is None:
+        raise PlanError(f"{field}.header.frame_id",
+                        f"{pose.header.frame_id!r} is not a foot id (expected {' or '.join(map(repr, feet))})")
+    try:
+        x, y = finite_vector((pose.pose.position.x, pose.pose.position.y), "sole centre")
+        yaw = yaw_from_quaternion(pose.pose.orientation)
+    except ValueError as error:
+        raise PlanError(f"{field}.pose", str(error)) from None
+    return Footstep(foot, float(x), float(y), yaw, stamp_to_seconds(pose.header.stamp))
+
+
+# ------------------------------------------------- CoM, points, vectors
+def odometry_to_state(msg: Odometry) -> tuple[np.ndarray, np.ndarray]:
+    """CoM position (2,) in m and velocity (2,) in m/s of a ``com_state`` message.
+
+    Reads ``pose.pose.position`` and ``twist.twist.linear`` (world frame).
+
+    Raises:
+        ValueError: if a component (x, y or z) is not finite or implausibly large.
+    """
+    p, v = msg.pose.pose.position, msg.twist.twist.linear
+    position = finite_vector((p.x, p.y, p.z), "CoM position")
+    velocity = finite_vector((v.x, v.y, v.z), "CoM velocity")
+    return position[:2], velocity[:2]
+
+
+def point_to_array(msg: PointStamped, what: str) -> np.ndarray:
+    """Horizontal coordinates (2,) of a ``PointStamped``, in m. Raises ValueError."""
+    return finite_vector((msg.point.x, msg.point.y, msg.point.z), what)[:2]
+
+
+def vector_to_array(msg: Vector3Stamped, what: str) -> np.ndarray:
+    """Horizontal components (2,) of a ``Vector3Stamped``. Raises ValueError."""
+    return finite_vector((msg.vector.x, msg.vector.y, msg.vector.z), what)[:2]
+
+
+def odometry_msg(position: np.ndarray, velocity: np.ndarray, height: float, frame: str, child_frame: str,
+                 stamp: Time, out: Odometry | None = None) -> Odometry:
+    """A CoM state as ``nav_msgs/Odometry``: position (2,) m at ``height`` m, velocity (2,) m/s."""
+    msg = out if out is not None else Odometry()
+    msg.header.stamp, msg.header.frame_id, msg.child_frame_id = stamp, frame, child_frame
+    p, v = msg.pose.pose.position, msg.twist.twist.linear
+    p.x, p.y, p.z = float(position[0]), float(position[1]), float(height)
+    v.x, v.y = float(velocity[0]), float(velocity[1])
+    return msg
+
+
+def point_msg(point: np.ndarray, frame: str, stamp: Time, out: PointStamped | None = None) -> PointStamped:
+    """A ground point (2,) in m as ``PointStamped`` (z = 0)."""
+    msg = out if out is not None else PointStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame
+    msg.point.x, msg.point.y = float(point[0]), float(point[1])
+    return msg
+
+
+def vector_msg(vector: np.ndarray, frame: str, stamp: Time, out: Vector3Stamped | None = None) -> Vector3Stamped:
+    """A horizontal vector (2,) as ``Vector3Stamped`` (z = 0)."""
+    msg = out if out is not None else Vector3Stamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame
+    msg.vector.x, msg.vector.y = float(vector[0]), float(vector[1])
+    return msg
+
+
+def path_msg(times: np.ndarray, points: np.ndarray, frame: str, height: float = 0.0,
+             out: Path | None = None) -> Path:
+    """Samples as a ``nav_msgs/Path``: one pose per time (s) at ``points`` (n, 2) m, z = ``height``.
+
+    The path's stamp is the first sample's. With ``out``, poses are reused
+    (and added or removed to match ``len(times)``).
+    """
+    msg = out if out is not None else Path()
+    if len(msg.poses) != len(times):
+        msg.poses = [PoseStamped() for _ in range(len(times))]
+    msg.header.frame_id = frame
+    for pose, t, (x, y) in zip(msg.poses, times.tolist(), points.tolist(), strict=True):
+        set_stamp(pose.header.stamp, t)
+        pose.header.frame_id = frame
+        position = pose.pose.position
+        position.x, position.y, position.z = x, y, height
+    if len(times):
+        msg.header.stamp = msg.poses[0].header.stamp
+    return msg
+
+
+def polygon_msg(polygon: SupportPolygon | None, frame: str, stamp: Time,
+                out: PolygonStamped | None = None) -> PolygonStamped:
+    """A support polygon (CCW vertices, m) as ``PolygonStamped``; None gives an empty polygon."""
+    msg = out if out is not None else PolygonStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame
+    vertices = [] if polygon is None else polygon.vertices.tolist()
+    msg.polygon.points = [Point32(x=x, y=y, z=0.0) for x, y in vertices]
+    return msg
+
+
+# ---------------------------------------------------------- diagnostics
+OK: bytes = DiagnosticStatus.OK
+WARN: bytes = DiagnosticStatus.WARN
+ERROR: bytes = DiagnosticStatus.ERROR
+
+
+def format_value(value: Any) -> str:
+    """A diagnostic value as text: ``true``/``false``, floats to 6 significant digits."""
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.6g}"
+    return str(value)
+
+
+def diagnostic_status(name: str, hardware_id: str, level: bytes, message: str,
+                      values: Mapping[str, Any]) -> DiagnosticStatus:
+    """One ``DiagnosticStatus`` with ``values`` as KeyValues (see :func:`format_value`)."""
+    return DiagnosticStatus(
+        name=name, hardware_id=hardware_id, level=level, message=message,
+        values=[KeyValue(key=key, value=format_value(value)) for key, value in values.items()],
+    )
+
+
+def diagnostic_array(stamp: Time, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
+    """A ``DiagnosticArray`` of ``statuses`` stamped ``stamp``."""
+    return DiagnosticArray(header=Header(stamp=stamp), status=list(statuses))
+
+
+def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
+    """The KeyValues of a status as a mapping (for consumers and tests)."""
+    return {kv.key: kv.value for kv in status.values}

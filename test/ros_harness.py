@@ -1,0 +1,846 @@
+"""Helpers of the ROS integration tests: node processes, a test-side node, recorders.
+
+Each test gets its own ROS domain (see :func:`allocate_domain`), starts the
+nodes under test as separate processes (:class:`NodeProcess`: ``python -m
+<module> --ros-args ...``, logs in files, SIGTERM then SIGKILL) and talks to
+them through a :class:`TestNode` spun by an EventsExecutor in a background
+thread. Recorders keep every message (as a compact :class:`Sample`) with its
+receipt time; :func:`wait_for` polls a predicate with a timeout (never a
+fixed sleep, discovery can take a few seconds). Time is ROS time in seconds
+(system clock) unless a name says ``monotonic``.
+
+Facts this relies on (measured, /work/shared/ros-on-pypi.md): no fork after
+``rclpy.init`` (processes are started with ``subprocess``), children need
+``HOME``/``ROS_LOG_DIR``, matches can take 2-3 s. Measured here as well: a
+latched plan published as soon as the publisher sees its subscribers can
+still reach them 1.3-2.1 s later (see :func:`confirm_plan_link`), and rcl
+applies ``--params-file`` and ``-p`` in command-line order (see :func:`ros_args`).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import zlib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, PolygonStamped, PoseStamped, Vector3Stamped
+from nav_msgs.msg import Odometry, Path as PathMsg
+from rclpy.context import Context
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+REPO = Path(__file__).resolve().parents[1]
+MPC_MODULE = "lipm_mpc_ros.mpc_node"
+FAKE_ROBOT_MODULE = "lipm_mpc_ros.fake_robot_node"
+PLAN_PUBLISHER_MODULE = "lipm_mpc_ros.footstep_plan_publisher"
+MPC_NAME = "lipm_mpc"
+FAKE_ROBOT_NAME = "fake_robot"
+MPC_STATUS = "lipm_mpc: controller"
+ROBOT_STATUS = "fake_robot: balance"
+WORLD = "odom"
+
+OK, WARN, ERROR = 0, 1, 2
+
+#: The latched plan topic: reliable + transient local, depth 1 (spec).
+PLAN_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Recorders: reliable, deep enough for a burst at 100 Hz.
+RECORD_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def now_monotonic() -> float:
+    return time.monotonic()
+
+
+# ---------------------------------------------------------------------- domains
+_DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "lipm_mpc_ros_test_domains"
+
+
+class DomainLease:
+    """A ROS domain id in 100..199 held through a lock file (safe across xdist workers)."""
+
+    def __init__(self, key: str, low: int = 100, count: int = 100) -> None:
+        _DOMAIN_LOCKS.mkdir(exist_ok=True)
+        start = zlib.crc32(key.encode()) % count
+        for k in range(count):
+            domain = low + (start + k) % count
+            handle = open(_DOMAIN_LOCKS / f"{domain}.lock", "w")
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                handle.close()
+                continue
+            self.domain_id, self._handle = domain, handle
+            return
+        raise RuntimeError(f"no free ROS domain id in {low}..{low + count - 1}")
+
+    def release(self) -> None:
+        if self._handle is not None:
+            fcntl.flock(self._handle, fcntl.LOCK_UN)
+            self._handle.close()
+            self._handle = None
+
+
+def allocate_domain(key: str) -> DomainLease:
+    """A free domain id for the test ``key`` (100 + crc32(key) mod 100, next free one)."""
+    return DomainLease(key)
+
+
+# -------------------------------------------------------------------- processes
+def format_parameter(value: Any) -> str:
+    """A value as the text of ``-p name:=value`` (YAML as rcl parses it)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        return value if value else "''"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(format_parameter(v) for v in value) + "]"
+    raise TypeError(f"cannot pass {value!r} as a ROS parameter")
+
+
+def ros_args(name: str | None, params: Mapping[str, Any] | None, extra_args: Sequence[str] = ()) -> list[str]:
+    """``--ros-args [-r __node:=name] extra... -p k:=v ...``.
+
+    The ``-p`` come last: rcl applies parameter sources in command-line order, so
+    a ``--params-file`` in ``extra_args`` after a ``-p`` would override it (measured).
+    """
+    args = ["--ros-args"]
+    if name:
+        args += ["-r", f"__node:={name}"]
+    args += list(extra_args)
+    for key, value in (params or {}).items():
+        args += ["-p", f"{key}:={format_parameter(value)}"]
+    return args
+
+
+def child_env(domain_id: int, log_dir: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("HOME", str(Path.home()))
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_LOG_DIR"] = str(log_dir)
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
+    return env
+
+
+class NodeProcess:
+    """A node started as ``python -m module --ros-args ...``; output in files."""
+
+    def __init__(self, module: str, name: str, params: Mapping[str, Any] | None, extra_args: Sequence[str],
+                 domain_id: int, log_dir: Path, pre_args: Sequence[str] = ()) -> None:
+        self.module, self.name = module, name
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self.stdout_path = log_dir / f"{name}.stdout.log"
+        self.stderr_path = log_dir / f"{name}.stderr.log"
+        self.command = [sys.executable, "-m", module, *pre_args, *ros_args(name, params, extra_args)]
+        self._out = open(self.stdout_path, "wb")
+        self._err = open(self.stderr_path, "wb")
+        self.process = subprocess.Popen(
+            self.command, stdout=self._out, stderr=self._err, stdin=subprocess.DEVNULL,
+            env=child_env(domain_id, log_dir / "ros"), cwd=str(REPO))
+        self.started = now_monotonic()
+        self.killed = False
+
+    @property
+    def pid(self) -> int:
+        return self.process.pid
+
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+    @property
+    def returncode(self) -> int | None:
+        return self.process.poll()
+
+    def stop(self, timeout: float = 5.0) -> int:
+        """SIGTERM, wait ``timeout`` s, then SIGKILL; the exit code (negative: killed by signal)."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(timeout=5.0)
+                self.killed = True
+        for handle in (self._out, self._err):
+            if not handle.closed:
+                handle.close()
+        return self.process.returncode
+
+    def output(self) -> str:
+        text = []
+        for path in (self.stdout_path, self.stderr_path):
+            try:
+                text.append(path.read_text(errors="replace"))
+            except OSError:
+                pass
+        return "\n".join(text)
+
+    def tail(self, lines: int = 40) -> str:
+        parts = []
+        for label, path in (("stdout", self.stdout_path), ("stderr", self.stderr_path)):
+            try:
+                content = path.read_text(errors="replace").splitlines()
+            except OSError:
+                content = ["<missing>"]
+            parts.append(f"--- {self.name} {label} (last {lines} lines of {len(content)}) ---")
+            parts.extend(content[-lines:])
+        return "\n".join(parts)
+
+
+# ------------------------------------------------------------------------ waits
+def wait_for(predicate: Callable[[], Any], timeout: float, message: str = "", interval: float = 0.01,
+             processes: Iterable[NodeProcess] = ()) -> Any:
+    """Poll ``predicate`` until it returns a truthy value (returned) or ``timeout`` s pass.
+
+    Fails early if one of ``processes`` exits.
+    """
+    deadline = now_monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        for proc in processes:
+            if not proc.alive():
+                raise AssertionError(f"{proc.name} exited with code {proc.returncode} while waiting"
+                                     f" for: {message or predicate}\n{proc.tail()}")
+        if now_monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for: {message or predicate}")
+        time.sleep(interval)
+
+
+# -------------------------------------------------------------------- recorders
+class Sample(NamedTuple):
+    """A message kept compact (a stored ROS message is dozens of Python objects, and
+    the garbage collector's pauses over 10^5 of them delayed the test node's receipt
+    of messages by 100-250 ms).
+
+    ``stamp`` is the header stamp (ROS time, s); ``x, y, z`` the point, vector or
+    position; ``vx, vy`` a velocity (Odometry); ``n`` the number of poses or points
+    (Path, PolygonStamped).
+    """
+
+    stamp: float
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    vx: float = 0.0
+    vy: float = 0.0
+    n: int = 0
+
+
+def sample_of(msg: Any) -> Sample:
+    """The :class:`Sample` of a Vector3Stamped, PointStamped, Odometry, Path or PolygonStamped."""
+    stamp = stamp_seconds(msg.header.stamp)
+    if isinstance(msg, Vector3Stamped):
+        v = msg.vector
+        return Sample(stamp, v.x, v.y, v.z)
+    if isinstance(msg, PointStamped):
+        p = msg.point
+        return Sample(stamp, p.x, p.y, p.z)
+    if isinstance(msg, Odometry):
+        p, v = msg.pose.pose.position, msg.twist.twist.linear
+        return Sample(stamp, p.x, p.y, p.z, v.x, v.y)
+    if isinstance(msg, PathMsg):
+        first = msg.poses[0].pose.position if msg.poses else None
+        return Sample(stamp, first.x if first else math.nan, first.y if first else math.nan, n=len(msg.poses))
+    if isinstance(msg, PolygonStamped):
+        return Sample(stamp, n=len(msg.polygon.points))
+    raise TypeError(f"no compact form for {type(msg).__name__}")
+
+
+class Recorder:
+    """Every message of one topic with its receipt time (monotonic s).
+
+    With ``compact`` (the default for streams), messages are kept as :class:`Sample`.
+    """
+
+    def __init__(self, topic: str, compact: bool = True) -> None:
+        self.topic = topic
+        self.compact = compact
+        self.messages: list[Any] = []
+        self.receipt: list[float] = []
+        self._lock = threading.Lock()
+
+    def callback(self, msg: Any) -> None:
+        t = now_monotonic()
+        item = sample_of(msg) if self.compact else msg
+        with self._lock:
+            self.messages.append(item)
+            self.receipt.append(t)
+
+    def __len__(self) -> int:
+        return len(self.receipt)
+
+    def snapshot(self) -> tuple[list[Any], list[float]]:
+        with self._lock:
+            return list(self.messages), list(self.receipt)
+
+    def last(self) -> Any | None:
+        with self._lock:
+            return self.messages[-1] if self.messages else None
+
+    def since(self, t_monotonic: float) -> list[Any]:
+        """Messages received at or after ``t_monotonic``."""
+        msgs, times = self.snapshot()
+        return [m for m, t in zip(msgs, times) if t >= t_monotonic]
+
+    def stamped_since(self, t_ros: float) -> list[Any]:
+        """Samples whose header stamp is at or after ``t_ros`` (ROS time, s)."""
+        return [m for m in self.snapshot()[0] if m.stamp >= t_ros]
+
+
+@dataclass
+class Status:
+    """One DiagnosticStatus as the tests read it."""
+
+    receipt: float  # monotonic s
+    stamp: float  # ROS time of the array, s
+    name: str
+    level: int
+    message: str
+    hardware_id: str
+    values: dict[str, str]
+
+    def value(self, key: str, default: str | None = None) -> str | None:
+        return self.values.get(key, default)
+
+    def number(self, key: str) -> float:
+        return float(self.values[key])
+
+    def text(self) -> str:
+        """Message and values, lower case: where a reason is looked for."""
+        return (self.message + " " + " ".join(f"{k}={v}" for k, v in self.values.items())).lower()
+
+
+def level_of(raw: Any) -> int:
+    if isinstance(raw, (bytes, bytearray)):
+        return raw[0] if raw else 0
+    return int(raw)
+
+
+class DiagnosticsRecorder(Recorder):
+    """``/diagnostics``: each DiagnosticStatus flattened into a :class:`Status`."""
+
+    def __init__(self) -> None:
+        super().__init__("/diagnostics", compact=False)
+        self.statuses: list[Status] = []
+
+    def callback(self, msg: DiagnosticArray) -> None:
+        t = now_monotonic()
+        stamp = stamp_seconds(msg.header.stamp)
+        parsed = [Status(t, stamp, s.name, level_of(s.level), s.message, s.hardware_id,
+                         {kv.key: kv.value for kv in s.values}) for s in msg.status]
+        with self._lock:
+            self.receipt.append(t)
+            self.statuses.extend(parsed)
+
+    def of(self, name: str, since: float | None = None) -> list[Status]:
+        """Statuses named ``name`` (received at or after monotonic ``since``)."""
+        with self._lock:
+            statuses = list(self.statuses)
+        return [s for s in statuses if s.name == name and (since is None or s.receipt >= since)]
+
+    def latest(self, name: str) -> Status | None:
+        found = self.of(name)
+        return found[-1] if found else None
+
+
+# ------------------------------------------------------------------ conversions
+def stamp_seconds(stamp: Any) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def set_stamp(stamp: Any, seconds: float) -> None:
+    ns = int(round(seconds * 1e9))
+    stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def quaternion_z(yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation by ``yaw`` about z."""
+    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+
+
+def raw_path(steps: Sequence[tuple], frame: str = WORLD, stamp: float = 0.0) -> PathMsg:
+    """A footstep Path built by hand (for malformed plans the converter cannot make).
+
+    Each step is ``(foot_id, x, y, yaw, t)`` with ``t`` absolute ROS time (s),
+    or ``(foot_id, x, y, (qx, qy, qz, qw), t)`` to give the quaternion itself.
+    """
+    msg = PathMsg()
+    msg.header.frame_id = frame
+    set_stamp(msg.header.stamp, stamp)
+    for foot, x, y, yaw, t in steps:
+        pose = PoseStamped()
+        pose.header.frame_id = foot
+        set_stamp(pose.header.stamp, t)
+        pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+        q = yaw if isinstance(yaw, tuple) else quaternion_z(yaw)
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = (float(v) for v in q)
+        msg.poses.append(pose)
+    return msg
+
+
+def plan_steps(plan) -> list[tuple]:
+    """A core FootstepPlan as ``raw_path`` steps (foot ids ``left``/``right``)."""
+    return [(s.foot, s.x, s.y, s.yaw, s.t) for s in plan.steps]
+
+
+def plan_message(plan, t0: float = 0.0, frame: str = WORLD,
+                 foot_ids: tuple[str, str] = ("left", "right")) -> PathMsg:
+    """``plan`` (touchdown times relative to ``t0``, absolute ROS time in s) as a footstep Path.
+
+    Goes through the nodes' own converter,
+    ``lipm_mpc_ros.ros_messages.plan_to_path(plan, frame, foot_ids, t0)``.
+    """
+    from lipm_mpc_ros import ros_messages
+
+    return ros_messages.plan_to_path(plan, frame, foot_ids, t0)
+
+
+def position_xy(sample: Sample) -> np.ndarray:
+    return np.array([sample.x, sample.y])
+
+
+def jerk_xyz(sample: Sample) -> np.ndarray:
+    return np.array([sample.x, sample.y, sample.z])
+
+
+# -------------------------------------------------------------------- test node
+class StateSource:
+    """Publishes ``com_state`` at a fixed rate from the test node (a robot at a given state).
+
+    ``set()`` changes the state, ``pause()``/``resume()`` stop and restart the
+    stream, ``inject(n, com, velocity)`` adds ``n`` extra messages with those
+    (possibly non-finite) values, one per period, besides the good ones.
+    """
+
+    def __init__(self, test_node: TestNode, rate: float = 100.0, com=(0.0, 0.0), velocity=(0.0, 0.0),
+                 topic: str = "com_state", frame: str = WORLD) -> None:
+        self._node = test_node
+        self.frame = frame
+        self.publisher = test_node.node.create_publisher(Odometry, topic, 10)
+        self.com, self.velocity = tuple(com), tuple(velocity)
+        self.active = True
+        self.published = 0
+        self.injected = 0
+        self._inject: list[tuple[tuple, tuple]] = []
+        self._lock = threading.Lock()
+        self.timer = test_node.node.create_timer(1.0 / rate, self._tick)
+
+    def message(self, com, velocity, stamp: float | None = None) -> Odometry:
+        msg = Odometry()
+        msg.header.frame_id = self.frame
+        msg.child_frame_id = "com"
+        set_stamp(msg.header.stamp, self._node.now() if stamp is None else stamp)
+        msg.pose.pose.position.x, msg.pose.pose.position.y = float(com[0]), float(com[1])
+        msg.pose.pose.orientation.w = 1.0
+        msg.twist.twist.linear.x, msg.twist.twist.linear.y = float(velocity[0]), float(velocity[1])
+        return msg
+
+    def _tick(self) -> None:
+        with self._lock:
+            active, com, velocity = self.active, self.com, self.velocity
+            bad = self._inject.pop(0) if self._inject else None
+        if active:
+            self.publisher.publish(self.message(com, velocity))
+            self.published += 1
+        if bad is not None:
+            self.publisher.publish(self.message(*bad))
+            self.injected += 1
+
+    def set(self, com=None, velocity=None) -> None:
+        with self._lock:
+            if com is not None:
+                self.com = tuple(com)
+            if velocity is not None:
+                self.velocity = tuple(velocity)
+
+    def pause(self) -> None:
+        with self._lock:
+            self.active = False
+
+    def resume(self) -> None:
+        with self._lock:
+            self.active = True
+
+    def inject(self, count: int, com, velocity) -> None:
+        with self._lock:
+            self._inject.extend([(tuple(com), tuple(velocity))] * count)
+
+    def pending(self) -> int:
+        with self._lock:
+            return len(self._inject)
+
+
+class TestNode:
+    """The tests' own rclpy node in a private context, spun in a background thread."""
+
+    __test__ = False  # not a pytest class
+
+    def __init__(self, domain_id: int, name: str = "integration_test") -> None:
+        os.environ["ROS_DOMAIN_ID"] = str(domain_id)
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._errors: list[BaseException] = []
+        self._thread = threading.Thread(target=self._spin, name="test-node-spin", daemon=True)
+        self._thread.start()
+        self.recorders: dict[str, Recorder] = {}
+        self.publishers: dict[str, Any] = {}
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception as error:  # keep spinning; the test sees it in .errors
+                self._errors.append(error)
+
+    def now(self) -> float:
+        """ROS time of the node clock, in s."""
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    # recorders ---------------------------------------------------------------
+    def record(self, topic: str, msg_type: type, qos: QoSProfile = RECORD_QOS) -> Recorder:
+        if topic not in self.recorders:
+            if msg_type is DiagnosticArray:
+                recorder = DiagnosticsRecorder()
+            else:
+                recorder = Recorder(topic, compact=not (msg_type is PathMsg and qos is PLAN_QOS))
+            self.node.create_subscription(msg_type, topic, recorder.callback, qos)
+            self.recorders[topic] = recorder
+        return self.recorders[topic]
+
+    def record_jerk(self) -> Recorder:
+        return self.record("jerk_command", Vector3Stamped)
+
+    def record_com_state(self) -> Recorder:
+        return self.record("com_state", Odometry)
+
+    def record_true_zmp(self) -> Recorder:
+        return self.record("true_zmp", PointStamped)
+
+    def record_diagnostics(self) -> DiagnosticsRecorder:
+        return self.record("/diagnostics", DiagnosticArray)  # type: ignore[return-value]
+
+    def record_predicted_com(self) -> Recorder:
+        return self.record("predicted_com", PathMsg)
+
+    def record_zmp_reference(self) -> Recorder:
+        return self.record("zmp_reference", PointStamped)
+
+    def record_support_polygon(self) -> Recorder:
+        return self.record("support_polygon", PolygonStamped)
+
+    def record_plan(self) -> Recorder:
+        return self.record("footstep_plan", PathMsg, PLAN_QOS)
+
+    # publishers --------------------------------------------------------------
+    def publisher(self, topic: str, msg_type: type, qos: QoSProfile | int = 10):
+        if topic not in self.publishers:
+            self.publishers[topic] = self.node.create_publisher(msg_type, topic, qos)
+        return self.publishers[topic]
+
+    @property
+    def plan_publisher(self):
+        return self.publisher("footstep_plan", PathMsg, PLAN_QOS)
+
+    def publish_plan(self, msg: PathMsg) -> None:
+        self.plan_publisher.publish(msg)
+
+    def publish_push(self, vx: float, vy: float) -> None:
+        msg = Vector3Stamped()
+        msg.header.frame_id = WORLD
+        set_stamp(msg.header.stamp, self.now())
+        msg.vector.x, msg.vector.y = float(vx), float(vy)
+        self.publisher("push", Vector3Stamped).publish(msg)
+
+    def state_source(self, **kwargs) -> StateSource:
+        return StateSource(self, **kwargs)
+
+    def wait_for_subscribers(self, publisher, count: int, timeout: float = 10.0, processes=()) -> None:
+        wait_for(lambda: publisher.get_subscription_count() >= count, timeout,
+                 f"{count} subscriber(s) on {publisher.topic_name}", processes=processes)
+
+    # parameters --------------------------------------------------------------
+    def parameter_client(self, node_name: str = MPC_NAME, timeout: float = 10.0) -> ParameterClient:
+        client = ParameterClient(self, node_name)
+        assert client.client.wait_for_services(timeout_sec=timeout), f"parameter services of {node_name} not ready"
+        return client
+
+    # teardown ----------------------------------------------------------------
+    @property
+    def errors(self) -> list[BaseException]:
+        return list(self._errors)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        try:
+            self.executor.shutdown()
+        except Exception:
+            pass
+        try:
+            self.node.destroy_node()
+        finally:
+            if self.context.ok():
+                rclpy.shutdown(context=self.context)
+
+
+class ParameterClient:
+    """Blocking wrappers of ``AsyncParameterClient`` (the executor thread completes the futures)."""
+
+    def __init__(self, test_node: TestNode, node_name: str) -> None:
+        self.node_name = node_name
+        self.client = AsyncParameterClient(test_node.node, node_name)
+
+    @staticmethod
+    def _wait(future, timeout: float):
+        wait_for(future.done, timeout, "parameter service response")
+        return future.result()
+
+    def set(self, name: str, value: Any, timeout: float = 5.0):
+        """Set one parameter; the SetParametersResult."""
+        response = self._wait(self.client.set_parameters([Parameter(name, value=value)]), timeout)
+        return response.results[0]
+
+    def get(self, names: Sequence[str], timeout: float = 5.0) -> dict[str, Any]:
+        response = self._wait(self.client.get_parameters(list(names)), timeout)
+        return {name: parameter_value(v) for name, v in zip(names, response.values)}
+
+    def describe(self, names: Sequence[str], timeout: float = 5.0) -> dict[str, Any]:
+        response = self._wait(self.client.describe_parameters(list(names)), timeout)
+        return {d.name: d for d in response.descriptors}
+
+    def list(self, timeout: float = 5.0) -> list[str]:
+        response = self._wait(self.client.list_parameters(), timeout)
+        return list(response.result.names)
+
+
+def parameter_value(value) -> Any:
+    """The Python value of an rcl_interfaces ParameterValue."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+
+    return Parameter.from_parameter_msg(ParameterMsg(name="p", value=value)).value
+
+
+# ----------------------------------------------------------------- the fixture
+class RosSession:
+    """What a test uses: its domain, its test node, its node processes, its log dir."""
+
+    def __init__(self, domain_id: int, log_dir: Path) -> None:
+        self.domain_id = domain_id
+        self.log_dir = log_dir
+        self.processes: list[NodeProcess] = []
+        self.node = TestNode(domain_id)
+
+    def start_node(self, module: str, name: str, params: Mapping[str, Any] | None = None,
+                   extra_args: Sequence[str] = (), pre_args: Sequence[str] = ()) -> NodeProcess:
+        proc = NodeProcess(module, name, params, extra_args, self.domain_id, self.log_dir, pre_args)
+        self.processes.append(proc)
+        return proc
+
+    def start_mpc(self, params: Mapping[str, Any] | None = None, extra_args: Sequence[str] = ()) -> NodeProcess:
+        return self.start_node(MPC_MODULE, MPC_NAME, params, extra_args)
+
+    def start_fake_robot(self, params: Mapping[str, Any] | None = None, extra_args: Sequence[str] = ()) -> NodeProcess:
+        return self.start_node(FAKE_ROBOT_MODULE, FAKE_ROBOT_NAME, params, extra_args)
+
+    def wait_for(self, predicate: Callable[[], Any], timeout: float, message: str = "") -> Any:
+        """:func:`wait_for`, failing early when one of this session's nodes exits."""
+        return wait_for(predicate, timeout, message, processes=[p for p in self.processes if p.alive()])
+
+    def tails(self, lines: int = 40) -> str:
+        return "\n".join(p.tail(lines) for p in self.processes)
+
+    def close(self) -> None:
+        for proc in reversed(self.processes):
+            proc.stop()
+        self.node.close()
+
+
+# ------------------------------------------------------------- common checks
+def check_jerks_finite(jerk: Recorder) -> int:
+    """All jerk commands finite with z = 0; returns how many."""
+    msgs, _ = jerk.snapshot()
+    values = np.array([jerk_xyz(m) for m in msgs]) if msgs else np.zeros((0, 3))
+    assert np.all(np.isfinite(values)), "non-finite jerk_command"
+    if len(values):
+        assert np.all(values[:, 2] == 0.0), "jerk_command.z must be 0"
+    return len(values)
+
+
+def arrival_figures(receipt: Sequence[float], t_from: float, t_to: float, period: float) -> dict[str, float]:
+    """Count, expected count and gaps (s) of messages received in [t_from, t_to] (monotonic)."""
+    times = np.array([t for t in receipt if t_from <= t <= t_to])
+    window = t_to - t_from
+    gaps = np.diff(times) if len(times) > 1 else np.array([window])
+    worst = int(np.argmax(gaps))
+    return {
+        "count": int(len(times)),
+        "expected": window / period,
+        "ratio": len(times) / (window / period),
+        "rate_hz": len(times) / window,
+        "max_gap_s": float(gaps.max()),
+        "max_gap_at_s": float(times[worst] - t_from) if len(times) > 1 else 0.0,
+        "p99_gap_s": float(np.percentile(gaps, 99)),
+        "median_gap_s": float(np.median(gaps)),
+    }
+
+
+# ------------------------------------------------------------------ walking
+@dataclass
+class WalkSetup:
+    """Nodes and recorders of a closed-loop walk (fake robot + MPC)."""
+
+    mpc: NodeProcess
+    robot: NodeProcess
+    jerk: Recorder
+    com: Recorder
+    true_zmp: Recorder | None
+    diagnostics: DiagnosticsRecorder
+
+
+def start_walk_nodes(ros: RosSession, mpc_params: Mapping[str, Any] | None = None,
+                     robot_params: Mapping[str, Any] | None = None, mpc_args: Sequence[str] = (),
+                     timeout: float = 15.0, record_true_zmp: bool = False) -> WalkSetup:
+    """Start the fake robot and the MPC node; return once both publish and both see the plan topic."""
+    node = ros.node
+    setup = WalkSetup(
+        mpc=None, robot=None,  # type: ignore[arg-type]
+        jerk=node.record_jerk(), com=node.record_com_state(), true_zmp=None,  # type: ignore[arg-type]
+        diagnostics=node.record_diagnostics())
+    if record_true_zmp:
+        setup.true_zmp = node.record_true_zmp()
+    setup.robot = ros.start_fake_robot(robot_params)
+    setup.mpc = ros.start_mpc(mpc_params, mpc_args)
+    wait_nodes_ready(ros, setup, timeout)
+    return setup
+
+
+def wait_nodes_ready(ros: RosSession, setup: WalkSetup, timeout: float = 15.0, plan_subscribers: int = 2) -> None:
+    ros.wait_for(lambda: len(setup.jerk) > 0, timeout, "first jerk_command from the mpc node")
+    ros.wait_for(lambda: len(setup.com) > 0, timeout, "first com_state from the fake robot")
+    ros.wait_for(lambda: setup.diagnostics.of(MPC_STATUS) and setup.diagnostics.of(ROBOT_STATUS), timeout,
+                 "diagnostics of both nodes")
+    ros.node.wait_for_subscribers(ros.node.plan_publisher, plan_subscribers, timeout,
+                                  processes=ros.processes)
+
+
+def stance_plan(plan, t: float):
+    """The initial stance of ``plan`` alone, both touchdowns at ``t``: standing where the walk starts."""
+    from lipm_mpc_ros.footsteps import Footstep, FootstepPlan
+
+    return FootstepPlan(tuple(Footstep(s.foot, s.x, s.y, s.yaw, t) for s in plan.steps[:2]))
+
+
+def confirm_plan_link(ros: RosSession, diagnostics: DiagnosticsRecorder, plan, robot: bool = True,
+                      timeout: float = 10.0) -> float:
+    """Make sure the nodes' plan subscriptions have matched the test's publisher; the time it took (s).
+
+    A publisher that sees its subscribers matched does not mean the subscribers
+    have matched it: a plan published then can reach them 1-3 s later (the
+    reliable repair of a late reader match; measured 1.3-1.5 s here). So the
+    test first publishes the initial stance of ``plan`` alone (harmless: the
+    robot stands there already) and waits until the mpc node reports a
+    2-step plan and the fake robot knows its support polygon; a plan published
+    next arrives at once.
+    """
+    t = time.monotonic()
+    ros.node.publish_plan(plan_message(stance_plan(plan, ros.node.now() - 1.0), 0.0))
+    ros.wait_for(lambda: any(s.value("plan_steps") == "2" for s in diagnostics.of(MPC_STATUS, t)), timeout,
+                 "mpc node got the stance plan")
+    if robot:
+        ros.wait_for(lambda: any(s.message != "no plan" for s in diagnostics.of(ROBOT_STATUS, t)), timeout,
+                     "fake robot got the stance plan")
+    return time.monotonic() - t
+
+
+def publish_walk(ros: RosSession, plan, delay: float = 0.5, diagnostics: DiagnosticsRecorder | None = None,
+                 robot: bool = True):
+    """Publish ``plan`` (times relative to its start) to start ``delay`` s from now; the absolute plan.
+
+    With ``diagnostics``, :func:`confirm_plan_link` first.
+    """
+    relative = plan.shifted(-plan.steps[0].t)
+    if diagnostics is not None:
+        confirm_plan_link(ros, diagnostics, relative, robot)
+    t0 = ros.node.now() + delay
+    ros.node.publish_plan(plan_message(relative, t0))
+    return relative.shifted(t0)
+
+
+def wait_until_ros_time(ros: RosSession, t: float, margin: float = 30.0) -> None:
+    ros.wait_for(lambda: ros.node.now() >= t, max(t - ros.node.now(), 0.0) + margin, f"ROS time {t:.2f}")
+
+
+def wait_plan_status(ros: RosSession, diagnostics: DiagnosticsRecorder, predicate: Callable[[Status], bool],
+                     since: float, timeout: float = 3.0, message: str = "") -> Status:
+    """The first mpc status received after monotonic ``since`` that satisfies ``predicate``."""
+    def found():
+        for status in diagnostics.of(MPC_STATUS, since):
+            if predicate(status):
+                return status
+        return None
+    return ros.wait_for(found, timeout, message or "mpc diagnostics status")
+
+
+def walk_figures(setup: WalkSetup, plan, t_from: float, t_to: float, period: float) -> dict[str, Any]:
+    """The figures of a finished walk (``t_from``/``t_to`` monotonic window of the jerk count)."""
+    last_com = setup.com.last()
+    com = position_xy(last_com)
+    velocity = np.array([last_com.vx, last_com.vy])
+    robot = setup.diagnostics.of(ROBOT_STATUS)
+    mpc = setup.diagnostics.of(MPC_STATUS, t_from)
+    solve = np.array([s.number("solve_time_us") for s in mpc if "solve_time_us" in s.values]) if mpc else np.zeros(1)
+    margins = [m for s in robot if "zmp_margin_m" in s.values and math.isfinite(m := s.number("zmp_margin_m"))]
+    t0 = plan.steps[0].t
+    figures = arrival_figures(setup.jerk.snapshot()[1], t_from, t_to, period)
+    stamps = [m.stamp for m, t in zip(*setup.jerk.snapshot()) if t_from <= t <= t_to]
+    figures.update({
+        "final_com": com.round(4).tolist(),
+        "final_com_error_m": float(np.linalg.norm(com - plan.final_stance_center)),
+        "final_speed_mps": float(np.linalg.norm(velocity)),
+        "max_zmp_violation_m": robot[-1].number("max_zmp_violation_m"),
+        "worst_zmp_margin_m": max(margins) if margins else float("nan"),
+        "robot_errors": sum(1 for s in robot if s.level == ERROR),
+        "robot_error_messages": sorted({s.message for s in robot if s.level == ERROR})[:3],
+        "robot_error_times_s": [round(s.stamp - t0, 2) for s in robot if s.level == ERROR][:5],
+        "mpc_levels": {lvl: sum(1 for s in mpc if s.level == lvl) for lvl in (OK, WARN, ERROR)},
+        "mpc_non_ok_messages": sorted({s.message for s in mpc if s.level != OK})[:5],
+        "solve_time_us_median": float(np.median(solve)),
+        "solve_time_us_p99": float(np.percentile(solve, 99)),
+        "max_stamp_gap_s": float(np.max(np.diff(stamps))) if len(stamps) > 1 else float("nan"),
+    })
+    return figures
+
+
+def format_figures(title: str, figures: Mapping[str, Any]) -> str:
+    def fmt(v):
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+    return f"[{title}] " + ", ".join(f"{k}={fmt(v)}" for k, v in figures.items())

@@ -1,0 +1,334 @@
+"""Bad inputs to the mpc node: it stays alive, keeps commanding finite jerks and says why.
+
+Plan and state faults are checked on the mpc node alone, fed by the test's own
+``com_state`` at 100 Hz (a robot at rest); standing without a plan and a good
+plan after bad ones are checked in closed loop with the fake robot.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from ros_harness import (
+    ERROR,
+    MPC_STATUS,
+    OK,
+    ROBOT_STATUS,
+    WARN,
+    check_jerks_finite,
+    confirm_plan_link,
+    format_figures,
+    jerk_xyz,
+    plan_message,
+    plan_steps,
+    position_xy,
+    publish_walk,
+    raw_path,
+    start_walk_nodes,
+    wait_plan_status,
+    wait_until_ros_time,
+    walk_figures,
+)
+
+from lipm_mpc_ros.footsteps import walking_plan
+from lipm_mpc_ros.settings import ControllerSettings
+
+pytestmark = pytest.mark.ros
+
+DEFAULTS = ControllerSettings()
+PERIOD = DEFAULTS.control_period
+
+
+def start_mpc_alone(ros, params=None, velocity=(0.0, 0.0), with_state=True):
+    """The mpc node with the test's com_state source (at rest at the origin)."""
+    jerk = ros.node.record_jerk()
+    diagnostics = ros.node.record_diagnostics()
+    source = ros.node.state_source(velocity=velocity) if with_state else None
+    mpc = ros.start_mpc(params)
+    ros.wait_for(lambda: len(jerk) > 0, 15.0, "first jerk_command")
+    ros.wait_for(lambda: diagnostics.of(MPC_STATUS), 5.0, "mpc diagnostics")
+    return mpc, jerk, diagnostics, source
+
+
+def publish_and_expect_walking(ros, diagnostics, plan, delay: float = 0.5):
+    """Publish ``plan`` (relative times) to start ``delay`` s from now; wait until the mpc node walks it."""
+    ros.node.wait_for_subscribers(ros.node.plan_publisher, 1, processes=ros.processes)
+    t = time.monotonic()
+    ros.node.publish_plan(plan_message(plan, ros.node.now() + delay))
+    return wait_plan_status(
+        ros, diagnostics, lambda s: s.value("plan_status") == "walking" and s.value("plan_steps") == str(len(plan)),
+        t, timeout=8.0, message=f"plan of {len(plan)} steps accepted")  # a late reader match takes 1-3 s
+
+
+def assert_alive_and_finite(ros, mpc, jerk, seconds: float = 0.3):
+    count = len(jerk)
+    ros.wait_for(lambda: len(jerk) >= count + int(seconds / PERIOD * 0.5), seconds + 2.0, "jerk_command keeps coming")
+    assert mpc.alive(), mpc.tail()
+    check_jerks_finite(jerk)
+
+
+def rejected(status) -> bool:
+    return (status.value("plan_status") or "").startswith("rejected")
+
+
+# ---------------------------------------------------------------- bad plans
+def _too_many(now: float):
+    plan = walking_plan(steps=9998, single_support_duration=0.2)  # 10,000 poses > max_plan_steps = 1000
+    return raw_path(plan_steps(plan.shifted(now + 0.5)))
+
+
+def _stamps_not_increasing(now: float):
+    steps = plan_steps(walking_plan(steps=4).shifted(now + 0.5))
+    foot, x, y, yaw, _ = steps[3]
+    steps[3] = (foot, x, y, yaw, steps[2][4])  # same touchdown time as the previous step
+    return raw_path(steps)
+
+
+def _stamps_decreasing(now: float):
+    steps = plan_steps(walking_plan(steps=4).shifted(now + 0.5))
+    foot, x, y, yaw, _ = steps[4]
+    steps[4] = (foot, x, y, yaw, steps[3][4] - 0.3)
+    return raw_path(steps)
+
+
+def _unknown_foot(now: float):
+    steps = plan_steps(walking_plan(steps=4).shifted(now + 0.5))
+    steps[3] = ("left_foot",) + steps[3][1:]
+    return raw_path(steps)
+
+
+def _wrong_frame(now: float):
+    return raw_path(plan_steps(walking_plan(steps=4).shifted(now + 0.5)), frame="map")
+
+
+def _too_far(now: float):
+    steps = plan_steps(walking_plan(steps=4).shifted(now + 0.5))
+    foot, x, y, yaw, t = steps[3]
+    steps[3] = (foot, x + 1.0, y, yaw, t)  # about 1 m from the previous step > max_step_length = 0.6 m
+    return raw_path(steps)
+
+
+def _nan_position(now: float):
+    steps = plan_steps(walking_plan(steps=4).shifted(now + 0.5))
+    foot, x, y, yaw, t = steps[3]
+    steps[3] = (foot, math.nan, y, yaw, t)
+    return raw_path(steps)
+
+
+def _zero_quaternion(now: float):
+    steps = plan_steps(walking_plan(steps=4).shifted(now + 0.5))
+    foot, x, y, yaw, t = steps[3]
+    steps[3] = (foot, x, y, (0.0, 0.0, 0.0, 0.0), t)
+    return raw_path(steps)
+
+
+def _feet_not_alternating(now: float):
+    steps = plan_steps(walking_plan(steps=4).shifted(now + 0.5))
+    steps[3] = (steps[2][0],) + steps[3][1:]
+    return raw_path(steps)
+
+
+#: (id, builder(now) → Path, words one of which the reason must contain)
+BAD_PLANS = [
+    ("too_many_steps", _too_many, ("max_plan_steps", "10000", "steps")),
+    ("stamps_equal", _stamps_not_increasing, ("increas", "stamp", "time", ".t")),
+    ("stamps_decreasing", _stamps_decreasing, ("increas", "stamp", "time", ".t")),
+    ("unknown_foot_id", _unknown_foot, ("foot",)),
+    ("wrong_frame", _wrong_frame, ("frame",)),
+    ("step_too_far", _too_far, ("max_step_length",)),
+    ("nan_position", _nan_position, ("finite", "nan")),
+    ("zero_quaternion", _zero_quaternion, ("quaternion", "orientation", "norm")),
+    ("feet_not_alternating", _feet_not_alternating, ("alternat",)),
+]
+
+
+@pytest.mark.parametrize("builder, words", [b[1:] for b in BAD_PLANS], ids=[b[0] for b in BAD_PLANS])
+def test_bad_plan_rejected_previous_plan_stays(ros, builder, words):
+    mpc, jerk, diagnostics, _ = start_mpc_alone(ros)
+    plan = walking_plan(steps=4)
+    publish_and_expect_walking(ros, diagnostics, plan, delay=5.0)  # still in its initial stance after the test
+
+    t_bad = time.monotonic()
+    ros.node.publish_plan(builder(ros.node.now()))
+    status = wait_plan_status(ros, diagnostics, rejected, t_bad, message="plan_status rejected")
+    reason = status.value("plan_status")
+    print(f"{status.level=} {status.message=!r} plan_status={reason!r}")
+    assert status.level >= WARN, f"rejection reported at level {status.level}"
+    assert any(w in reason.lower() for w in words), f"reason {reason!r} names none of {words}"
+    # The previous plan stays.
+    assert status.value("plan_steps") == str(len(plan))
+    assert_alive_and_finite(ros, mpc, jerk)
+    detail = reason.split(":", 1)[-1].strip()
+    log = mpc.output()
+    assert "reject" in log.lower() or detail[:20] in log, "no warning logged"
+
+
+def test_huge_plan_keeps_the_control_period(ros):
+    """A plan of 10,000 poses (over max_plan_steps) is refused without stopping the control loop.
+
+    The spec: such a plan "is rejected before converting anything", and the node
+    publishes every control period. rclpy converts the whole message to Python
+    before the callback runs, so the length check alone does not achieve it.
+    """
+    mpc, jerk, diagnostics, _ = start_mpc_alone(ros)
+    publish_and_expect_walking(ros, diagnostics, walking_plan(steps=4), delay=5.0)
+    msg = _too_many(ros.node.now())
+    t, ros_t = time.monotonic(), ros.node.now()
+    ros.node.publish_plan(msg)
+    wait_plan_status(ros, diagnostics, rejected, t, timeout=10.0, message="the huge plan rejected")
+    ros.wait_for(lambda: len(jerk.stamped_since(ros_t + 1.0)) > 0, 5.0, "1 s of jerks after the huge plan")
+    stamps = np.array([m.stamp for m in jerk.stamped_since(ros_t - 0.2)])
+    gaps = np.diff(stamps)
+    print(f"huge plan: rejected; max jerk_command stamp gap {gaps.max() * 1e3:.0f} ms"
+          f" at {stamps[gaps.argmax()] - ros_t:+.3f} s from the publication")
+    assert mpc.alive()
+    assert gaps.max() < 5 * PERIOD, f"no jerk_command for {gaps.max() * 1e3:.0f} ms"
+
+
+def test_empty_plan_cancels_and_stands(ros):
+    mpc, jerk, diagnostics, _ = start_mpc_alone(ros)
+    plan = walking_plan(steps=4)
+    publish_and_expect_walking(ros, diagnostics, plan)
+    t = time.monotonic()
+    ros.node.publish_plan(raw_path([]))
+    status = wait_plan_status(ros, diagnostics, lambda s: s.level == WARN and s.value("plan_status") == "none", t,
+                              message="WARN and plan_status none after an empty plan")
+    print(f"empty plan: {status.message=!r} values={status.values}")
+    assert_alive_and_finite(ros, mpc, jerk)
+    # Standing: no support polygon, zero planned steps.
+    assert diagnostics.latest(MPC_STATUS).value("plan_status") == "none"
+
+
+# --------------------------------------------------------------- bad state
+def test_stale_state_stops_then_resumes(ros):
+    # Moving at 0.2 m/s: the controller commands non-zero jerks to stop, so "zero jerks" means something.
+    mpc, jerk, diagnostics, source = start_mpc_alone(ros, velocity=(0.2, 0.0))
+    ros.wait_for(lambda: any(np.abs(jerk_xyz(m)).max() > 1e-3 for m in jerk.since(time.monotonic() - 0.1)),
+                 3.0, "non-zero jerk while the state is fresh and moving")
+    fresh = diagnostics.latest(MPC_STATUS)
+    assert fresh.level != ERROR, fresh
+
+    t_pause, ros_pause = time.monotonic(), ros.node.now()
+    source.pause()
+    stale = wait_plan_status(ros, diagnostics, lambda s: s.level == ERROR and "stale" in s.message.lower(), t_pause,
+                             timeout=2.0, message="ERROR stale state")
+    ros.wait_for(lambda: len(jerk.stamped_since(ros_pause + DEFAULTS.state_timeout + 0.1)) > 30, 3.0, "0.3 s of jerks")
+    t_resume = ros.node.now()
+    source.resume()
+    # Jerks clearly after the timeout and before the resume are zero.
+    window = [m for m in jerk.stamped_since(ros_pause + DEFAULTS.state_timeout + 3 * PERIOD)
+              if m.stamp < t_resume]
+    assert len(window) > 20
+    assert all(np.all(jerk_xyz(m) == 0.0) for m in window), "non-zero jerk with a stale state"
+    print(f"stale: {stale.message=!r} after {stale.receipt - t_pause:.3f} s; state_age_s={stale.value('state_age_s')}")
+
+    t_back = time.monotonic()
+    ok = wait_plan_status(ros, diagnostics, lambda s: s.level != ERROR, t_back, timeout=2.0,
+                          message="no ERROR once the state is back")
+    ros.wait_for(lambda: any(np.abs(jerk_xyz(m)).max() > 1e-3 for m in jerk.since(time.monotonic() - 0.1)),
+                 3.0, "non-zero jerk again after resuming")
+    print(f"resumed after {ok.receipt - t_back:.3f} s: level={ok.level} {ok.message=!r}")
+    assert_alive_and_finite(ros, mpc, jerk)
+
+
+def test_no_state_at_start_is_stale(ros):
+    mpc, jerk, diagnostics, _ = start_mpc_alone(ros, with_state=False)
+    t = time.monotonic()
+    status = wait_plan_status(ros, diagnostics, lambda s: s.level == ERROR and "stale" in s.message.lower(), t - 5,
+                              message="ERROR stale state without any com_state")
+    ros.wait_for(lambda: len(jerk) > 20, 3.0, "jerks")
+    assert all(np.all(jerk_xyz(m) == 0.0) for m in jerk.snapshot()[0])
+    assert status.value("plan_status") == "none"
+    assert_alive_and_finite(ros, mpc, jerk)
+
+
+@pytest.mark.parametrize("com, velocity", [
+    ((math.nan, 0.0), (0.0, 0.0)),
+    ((0.0, math.inf), (0.0, 0.0)),
+    ((0.0, 0.0), (-math.inf, math.nan)),
+], ids=["nan_position", "inf_position", "inf_nan_velocity"])
+def test_non_finite_state_rejected(ros, com, velocity):
+    mpc, jerk, diagnostics, source = start_mpc_alone(ros)
+    ros.wait_for(lambda: (s := diagnostics.latest(MPC_STATUS)) and s.level != ERROR, 3.0, "no ERROR with a fresh state")
+    before = int(diagnostics.latest(MPC_STATUS).value("rejected_messages"))
+    t = time.monotonic()
+    source.inject(10, com, velocity)  # beside the good 100 Hz stream
+    status = wait_plan_status(ros, diagnostics, lambda s: int(s.value("rejected_messages")) >= before + 5, t,
+                              message="5 more rejected messages")
+    warned = [s for s in diagnostics.of(MPC_STATUS, t) if s.level >= WARN]
+    print(f"non-finite state: rejected_messages {before} → {status.value('rejected_messages')};"
+          f" WARN messages {sorted({s.message for s in warned})}")
+    assert warned, "no WARN for non-finite com_state"
+    assert any(w in s.text() for s in warned for w in ("finite", "nan", "inf", "com_state", "rejected")), \
+        "the WARN does not say why"
+    assert not [s for s in diagnostics.of(MPC_STATUS, t) if s.level == ERROR], "good state kept coming: no ERROR"
+    assert_alive_and_finite(ros, mpc, jerk)
+    assert np.abs(np.array([jerk_xyz(m) for m in jerk.since(t)])).max() < 1.0, "at rest: small jerks"
+
+
+# ------------------------------------------------------- closed loop checks
+def test_no_plan_robot_stands(ros):
+    start = (0.3, -0.2)
+    setup = start_walk_nodes(ros, robot_params={"initial_com_x": start[0], "initial_com_y": start[1]})
+    t0 = time.monotonic()
+    ros.wait_for(lambda: time.monotonic() > t0 + 3.0, 5.0, "3 s standing")
+    coms = np.array([position_xy(m) for m in setup.com.since(t0)])
+    drift = float(np.linalg.norm(coms - start, axis=1).max())
+    status = setup.diagnostics.latest(MPC_STATUS)
+    robot = setup.diagnostics.latest(ROBOT_STATUS)
+    print(f"no plan: CoM drift {drift * 1000:.2f} mm over {len(coms)} samples; mpc {status.level} {status.message!r}"
+          f" plan_status={status.value('plan_status')}; robot {robot.level} {robot.message!r}")
+    assert drift < 0.01
+    assert status.value("plan_status") == "none"
+    assert robot.level == OK and "no plan" in robot.message.lower()
+    check_jerks_finite(setup.jerk)
+    assert setup.mpc.alive() and setup.robot.alive()
+
+
+def test_bad_plans_then_good_plan_walks(ros):
+    setup = start_walk_nodes(ros)
+    com0 = position_xy(setup.com.last())
+    confirm_plan_link(ros, setup.diagnostics, walking_plan(steps=4))
+    t_bad_start = time.monotonic()
+    published = {}
+    # Not the 10,000-step plan here: the fake robot takes it (no limits of its own) and stalls
+    # for seconds building its timeline (see test_huge_plan_keeps_the_control_period).
+    for name, builder, words in [b for b in BAD_PLANS if b[0] != "too_many_steps"]:
+        t = time.monotonic()
+        published[name] = round(t - t_bad_start, 2)
+        ros.node.publish_plan(builder(ros.node.now()))
+        status = wait_plan_status(
+            ros, setup.diagnostics,
+            lambda s: rejected(s) and any(w in s.value("plan_status").lower() for w in words), t,
+            message=f"{name} rejected")
+        assert status.level >= WARN
+    ros.node.publish_plan(raw_path([]))
+    coms = np.array([position_xy(m) for m in setup.com.snapshot()[0]])
+    assert float(np.linalg.norm(coms - com0, axis=1).max()) < 0.01, "moved while refusing plans"
+    # The fake robot kept publishing its state through the bad plans (it converts them too).
+    receipt = np.array(setup.com.snapshot()[1])
+    bad_phase = receipt[receipt >= t_bad_start]
+    state_gap = float(np.diff(bad_phase).max()) if len(bad_phase) > 1 else float("nan")
+    stale = [s for s in setup.diagnostics.of(MPC_STATUS, t_bad_start) if "stale" in s.message]
+    print(f"bad plans: {time.monotonic() - t_bad_start:.2f} s, com_state max gap {state_gap * 1e3:.0f} ms,"
+          f" mpc stale reports {len(stale)} at {[round(s.receipt - t_bad_start, 2) for s in stale]}"
+          f" (published at {published})")
+    assert state_gap < 0.1, f"fake robot stopped publishing com_state for {state_gap:.2f} s"
+    assert not stale
+
+    plan = walking_plan(steps=4)
+    absolute = publish_walk(ros, plan, delay=0.5, diagnostics=setup.diagnostics)
+    t_start = time.monotonic()
+    wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_status") == "walking", t_start)
+    wait_until_ros_time(ros, absolute.last_touchdown + 3.0)
+    figures = walk_figures(setup, absolute, t_start, time.monotonic(), PERIOD)
+    print(format_figures("good plan after bad ones", figures))
+    check_jerks_finite(setup.jerk)
+    assert figures["robot_errors"] == 0, figures["robot_error_messages"]
+    assert figures["max_zmp_violation_m"] <= 0.001
+    assert figures["final_com_error_m"] < 0.02, figures["final_com"]
+    assert setup.diagnostics.latest(MPC_STATUS).value("plan_status") == "finished"
+    assert setup.mpc.alive() and setup.robot.alive()

@@ -1,0 +1,485 @@
+"""The nodes in-process: their callbacks called directly, as the executor would.
+
+rclpy is initialized once for the module on a private ROS domain, with
+discovery kept on localhost. Each test builds its nodes, records what they
+publish (every published number must be finite) and feeds their guarded
+subscription and timer callbacks random messages from hypothesis: no
+exception may escape.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import defaultdict
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from nav_msgs.msg import Odometry, Path
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Header
+
+from lipm_mpc_ros.exceptions import PlanError
+from lipm_mpc_ros.fake_robot_node import BalanceMonitor, DelayLine, FakeRobotNode, LipmRobot
+from lipm_mpc_ros.footstep_plan_publisher import FootstepPlanPublisher
+from lipm_mpc_ros.footsteps import walking_plan
+from lipm_mpc_ros.mpc_node import MpcNode
+from lipm_mpc_ros.ros_messages import (
+    ERROR,
+    OK,
+    WARN,
+    diagnostic_values,
+    odometry_msg,
+    plan_to_path,
+    seconds_to_stamp,
+    time_to_seconds,
+)
+from lipm_mpc_ros.ros_parameters import parameter_descriptor
+from lipm_mpc_ros.settings import ControllerSettings, describe
+from lipm_mpc_ros.support_polygon import sole
+
+pytestmark = pytest.mark.ros
+
+NASTY = [math.nan, math.inf, -math.inf, 1e300, -1e300, 1e7, 0.0]
+nasty_floats = st.one_of(st.sampled_from(NASTY), st.floats(allow_nan=True, allow_infinity=True))
+small_floats = st.floats(-0.3, 0.3)
+values = st.one_of(small_floats, small_floats, nasty_floats)  # mostly plausible
+frames = st.sampled_from(["odom", "odom", "", "map"])
+fuzz = settings(deadline=None, max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@pytest.fixture(scope="module", autouse=True)
+def rclpy_on_a_private_domain() -> Iterator[None]:
+    """rclpy on a private domain (215-231: above Linux's ephemeral ports), discovery on localhost."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("ROS_DOMAIN_ID", str(215 + os.getpid() % 17))
+        patch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        rclpy.init()
+        try:
+            yield
+        finally:
+            rclpy.shutdown()
+
+
+class Published:
+    """What a node publishes, per topic, as if every topic had a subscriber.
+
+    Every number of a message is checked finite when it is published.
+    """
+
+    def __init__(self, node: Node, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.messages: dict[str, list] = defaultdict(list)
+        for publisher in node.publishers:
+            monkeypatch.setattr(publisher, "publish", self._recorder(publisher.topic_name))
+            monkeypatch.setattr(publisher, "get_subscription_count", lambda: 1)
+
+    def _recorder(self, topic: str):
+        def publish(msg) -> None:
+            bad = [v for v in numbers(msg) if not math.isfinite(v)]
+            assert not bad, f"{topic} published non-finite values {bad[:4]}"
+            self.messages[topic].append(msg)
+        return publish
+
+    def last_status(self):
+        return self.messages["/diagnostics"][-1].status[0]
+
+
+def numbers(msg) -> Iterator[float]:
+    """Every float of a message, recursively (rosidl messages, sequences, arrays)."""
+    if isinstance(msg, float):
+        yield msg
+    elif isinstance(msg, (list, tuple, np.ndarray)):
+        for item in msg:
+            yield from numbers(item)
+    elif hasattr(msg, "get_fields_and_field_types"):
+        for name in msg.get_fields_and_field_types():
+            yield from numbers(getattr(msg, name))
+
+
+def callback(node: Node, name: str):
+    """The guarded callback the executor would call: of a subscription (by topic) or a timer (by method)."""
+    for sub in node.subscriptions:
+        if sub.topic_name == f"/{name}":
+            return sub.callback
+    for timer in node.timers:
+        if timer.callback.__name__ == name:
+            return timer.callback
+    raise KeyError(name)
+
+
+def send_plan(node: Node, path: Path) -> None:
+    """Deliver a plan as the raw ``footstep_plan`` subscription does: serialized."""
+    callback(node, "footstep_plan")(serialize_message(path))
+
+
+def dispatch(node: Node, name: str, msg=None) -> None:
+    """Call the callback of a topic with ``msg`` (serialized for a plan), or the timer ``name``."""
+    if name == "footstep_plan":
+        send_plan(node, msg)
+    elif msg is None:
+        callback(node, name)()
+    else:
+        callback(node, name)(msg)
+
+
+def now(node: Node) -> float:
+    return time_to_seconds(node.get_clock().now())
+
+
+def walk(node: Node, steps: int = 4, delay: float = 0.0) -> Path:
+    return plan_to_path(walking_plan(steps=steps), "odom", ("left", "right"), now(node) + delay)
+
+
+def state(position=(0.0, 0.0), velocity=(0.0, 0.0), stamp: Time | None = None) -> Odometry:
+    return odometry_msg(np.array(position), np.array(velocity), 0.8, "odom", "com", stamp or Time())
+
+
+@pytest.fixture
+def mpc(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[MpcNode, Published]]:
+    node = MpcNode()
+    yield node, Published(node, monkeypatch)
+    node.destroy_node()
+
+
+@pytest.fixture
+def robot(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[FakeRobotNode, Published]]:
+    node = FakeRobotNode()
+    yield node, Published(node, monkeypatch)
+    node.destroy_node()
+
+
+# ------------------------------------------------------------ mpc node
+def test_without_state_the_command_is_zero_and_the_state_stale(mpc) -> None:
+    node, published = mpc
+    callback(node, "on_tick")()
+    jerk = published.messages["/jerk_command"][-1]
+    assert (jerk.vector.x, jerk.vector.y, jerk.header.frame_id) == (0.0, 0.0, "odom")
+    node.diagnostics.publish()
+    status = published.last_status()
+    assert (status.name, status.hardware_id, status.level, status.message) == (
+        "lipm_mpc: controller", "lipm_mpc", ERROR, "stale state")
+    assert set(diagnostic_values(status)) == {
+        "solve_time_us", "iterations", "source", "fallback", "max_violation_m", "state_age_s", "plan_status",
+        "plan_steps", "rejected_messages", "method", "horizon_steps"}
+
+
+def test_fresh_state_and_a_plan_give_a_full_horizon(mpc) -> None:
+    node, published = mpc
+    send_plan(node, walk(node, delay=-1.2))  # in the weight shift already
+    callback(node, "com_state")(state())
+    callback(node, "on_tick")()
+    assert len(published.messages["/predicted_com"][-1].poses) == ControllerSettings().horizon_steps
+    assert len(published.messages["/support_polygon"][-1].polygon.points) >= 4
+    assert published.messages["/jerk_command"][-1].vector.y != 0.0
+    node.diagnostics.publish()
+    values = diagnostic_values(published.last_status())
+    assert published.last_status().level in (OK, WARN)  # WARN: a solver fallback (slow solve on a busy machine)
+    assert (values["plan_status"], values["plan_steps"], values["method"]) == ("walking", "6", "proxqp")
+
+
+def test_old_state_is_stale_and_tracking_resumes_with_a_fresh_one(mpc) -> None:
+    node, published = mpc
+    callback(node, "com_state")(state(stamp=seconds_to_stamp(now(node) - 1.0)))
+    callback(node, "on_tick")()
+    node.diagnostics.publish()
+    assert published.last_status().message == "stale state"
+    assert float(diagnostic_values(published.last_status())["state_age_s"]) >= 1.0
+    callback(node, "com_state")(state())
+    callback(node, "on_tick")()
+    node.diagnostics.publish()
+    assert published.last_status().level == OK
+
+
+def test_plan_over_max_plan_steps_is_rejected_with_a_reason_and_the_previous_plan_stays(mpc) -> None:
+    node, published = mpc
+    assert node.set_parameters([Parameter("max_plan_steps", value=10)])[0].successful
+    callback(node, "on_tick")()
+    send_plan(node, walk(node, steps=6))  # 8 poses
+    previous = node.controller.plan
+    send_plan(node, walk(node, steps=9))  # 11 poses
+    assert node.controller.plan is previous
+    callback(node, "com_state")(state())
+    callback(node, "on_tick")()
+    node.diagnostics.publish()
+    status = published.last_status()
+    assert status.level == WARN
+    assert "11 poses exceed max_plan_steps = 10" in status.message
+    assert diagnostic_values(status)["plan_status"] == "rejected: poses: 11 poses exceed max_plan_steps = 10"
+    assert diagnostic_values(status)["rejected_messages"] == "1"
+
+
+def test_empty_plan_cancels_with_a_warning(mpc) -> None:
+    node, published = mpc
+    send_plan(node, walk(node))
+    send_plan(node, Path())
+    callback(node, "com_state")(state())
+    callback(node, "on_tick")()
+    node.diagnostics.publish()
+    assert node.controller.plan is None
+    assert (published.last_status().level, published.last_status().message) == (WARN, "plan cancelled: standing")
+    assert published.messages["/support_polygon"][-1].polygon.points == []
+
+
+def test_rejected_parameter_leaves_the_node_unchanged(mpc) -> None:
+    node, published = mpc
+    for name, value, reason in [("horizon_steps", 0, "horizon_steps"), ("method", "mpc", "unknown value 'mpc'"),
+                                ("sampling_period", 0.005, "control_period"), ("world_frame", "", "world_frame"),
+                                ("zmp_margin", 0.06, "zmp_margin")]:
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and reason in result.reason
+    assert node.parameters.value == ControllerSettings()
+    callback(node, "com_state")(state())
+    callback(node, "on_tick")()
+    assert node.controller.settings == ControllerSettings()
+
+
+@pytest.mark.parametrize("nodes", ["mpc", "robot"])
+def test_settings_the_current_plan_cannot_be_walked_with_are_rejected(nodes: str, request) -> None:
+    node, _ = request.getfixturevalue(nodes)
+    send_plan(node, walk(node))
+    result = node.set_parameters([Parameter("double_support_duration", value=1.0)])[0]
+    assert not result.successful and "less than double_support_duration = 1.0 s" in result.reason
+    assert node.set_parameters([Parameter("double_support_duration", value=0.2)])[0].successful
+
+
+def test_a_plan_is_checked_under_the_settings_pending_for_the_next_tick(mpc) -> None:
+    node, _ = mpc
+    assert node.set_parameters([Parameter("double_support_duration", value=0.2)])[0].successful
+    send_plan(node, walk(node))
+    assert node.controller.settings.double_support_duration == 0.2
+
+
+def test_accepted_parameters_apply_at_the_next_tick(mpc) -> None:
+    node, published = mpc
+    results = node.set_parameters([Parameter("horizon_steps", value=24), Parameter("control_period", value=0.002)])
+    assert all(r.successful for r in results)
+    assert node.controller.settings.horizon_steps == 16  # not before the tick
+    callback(node, "com_state")(state())
+    callback(node, "on_tick")()
+    assert node.controller.settings.horizon_steps == 24
+    assert len(published.messages["/predicted_com"][-1].poses) == 24
+    (timer,) = [t for t in node.timers if t.callback.__name__ == "on_tick"]
+    assert timer.timer_period_ns == 2_000_000
+
+
+def test_parameters_are_declared_from_the_settings_metadata(mpc) -> None:
+    node, _ = mpc
+    for f in describe(ControllerSettings):
+        assert node.get_parameter(f.name).value == f.default
+        assert node.describe_parameter(f.name) == parameter_descriptor(f)
+    horizon = node.describe_parameter("horizon_steps").integer_range[0]
+    assert (horizon.from_value, horizon.to_value) == (1, 400)
+    assert "[s]" in node.describe_parameter("control_period").description
+    assert "proxqp, riccati, preview" in node.describe_parameter("method").description
+    assert not node.describe_parameter("world_frame").read_only
+
+
+def test_simulated_clock_before_the_first_clock_message_reports_no_clock() -> None:
+    node = MpcNode(parameter_overrides=[Parameter("use_sim_time", value=True)])
+    try:
+        callback(node, "com_state")(state(stamp=seconds_to_stamp(5.0)))
+        callback(node, "on_tick")()
+        status = node.diagnostics.publish().status[0]
+        assert (status.level, status.message) == (ERROR, "no clock")
+        assert node.incidents.failures == 0 and node.incidents.rejected == 0
+    finally:
+        node.destroy_node()
+
+
+stamps = st.one_of(st.just(None), st.floats(-0.5, 0.05), st.builds(
+    Time, sec=st.integers(-(2**31), 2**31 - 1), nanosec=st.integers(0, 999_999_999)))
+
+
+@st.composite
+def mpc_events(draw):
+    """One input of the mpc node: a CoM state, a ZMP, a plan, a tick, a diagnostics status."""
+    kind = draw(st.sampled_from(["com_state", "zmp_measured", "footstep_plan", "on_tick", "on_tick", "publish"]))
+    stamp = draw(stamps)
+    if kind == "com_state":
+        msg = state((draw(values), draw(values)), (draw(values), draw(values)))
+    elif kind == "zmp_measured":
+        msg = PointStamped()
+        msg.point.x, msg.point.y = draw(values), draw(values)
+    elif kind == "footstep_plan":
+        return kind, draw(st.sampled_from(["walk", "walk", "empty", "random"])), None
+    else:
+        return kind, None, None
+    msg.header.frame_id = draw(frames)
+    return kind, msg, stamp
+
+
+def random_plan(draw_poses) -> Path:
+    path = Path(header=Header(frame_id="odom"))
+    for x, y, qz, qw, t, foot in draw_poses:
+        pose = PoseStamped(header=Header(frame_id=foot, stamp=t))
+        pose.pose.position.x, pose.pose.position.y = x, y
+        pose.pose.orientation.z, pose.pose.orientation.w = qz, qw
+        path.poses.append(pose)
+    return path
+
+
+plan_poses = st.lists(st.tuples(values, values, values, values, st.builds(
+    Time, sec=st.integers(0, 2**31 - 1), nanosec=st.integers(0, 999_999_999)),
+    st.sampled_from(["left", "right", "x"])), max_size=6)
+
+
+@fuzz
+@given(events=st.lists(mpc_events(), max_size=25), poses=plan_poses,
+       plan_start=st.floats(-12.0, 1.0), steps=st.integers(0, 8))
+def test_fuzz_mpc_callbacks(mpc, events, poses, plan_start: float, steps: int) -> None:
+    node, published = mpc
+    for kind, msg, stamp in events:
+        if kind == "footstep_plan":
+            msg = {"walk": lambda: walk(node, steps, plan_start), "empty": Path,
+                   "random": lambda: random_plan(poses)}[msg]()
+        elif kind == "publish":
+            node.diagnostics.publish()
+            assert published.last_status().level in (OK, WARN, ERROR)
+            continue
+        elif stamp is not None:
+            msg.header.stamp = stamp if isinstance(stamp, Time) else seconds_to_stamp(now(node) + stamp)
+        dispatch(node, kind, msg)
+    assert node.incidents.failures == 0, node.incidents.last_failure
+
+
+@fuzz
+@given(changes=st.lists(st.tuples(st.sampled_from([f.name for f in describe(ControllerSettings)]),
+                                  st.one_of(st.integers(-10, 500), st.floats(-1.0, 2.0), st.sampled_from(
+                                      ["proxqp", "riccati", "preview", "daqp", "x", True])),
+                                  st.booleans()), max_size=4))
+def test_fuzz_parameters(mpc, changes) -> None:
+    """Any set request either applies at the next tick or is rejected with a reason; the node keeps ticking."""
+    node, published = mpc
+    send_plan(node, walk(node, delay=-1.0))
+    for name, value, tick in changes:
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert result.successful or result.reason
+        callback(node, "com_state")(state((0.01, 0.0)))
+        if tick:
+            callback(node, "on_tick")()
+            assert node.controller.settings == node.parameters.value
+    assert node.parameters.value == ControllerSettings(**{f.name: node.get_parameter(f.name).value
+                                                          for f in describe(ControllerSettings)})
+    callback(node, "on_tick")()
+    assert node.incidents.failures == 0, node.incidents.last_failure
+    assert published.messages["/jerk_command"]
+
+
+# ------------------------------------------------------------ fake robot
+def test_robot_integrates_the_held_jerk_exactly() -> None:
+    robot = LipmRobot(np.array([0.1, 0.0]))
+    robot.command(0.0, np.array([6.0, 0.0]))
+    assert robot.advance(0.5) and robot.advance(1.0)
+    assert robot.state[:, 0].tolist() == pytest.approx([0.1 + 1.0, 3.0, 6.0])  # jerk t³/6, t²/2, t
+    robot.push(1.0, np.array([0.0, 0.5]))
+    assert robot.state[1, 1] == 0.5
+    assert not robot.advance(0.5)  # backwards: time base restarted
+    assert not robot.advance(5.0)  # too far ahead
+    assert robot.state[0, 0] == pytest.approx(1.1)
+
+
+def test_delay_line_returns_the_newest_sample_old_enough() -> None:
+    line = DelayLine()
+    assert line.read(1.0) is None
+    for t in (0.0, 0.01, 0.02, 0.03):
+        line.record(t, np.array([t]))
+    assert line.read(0.005)[0] == 0.0
+    assert line.read(0.025)[0] == 0.02
+    assert line.read(1.0)[0] == 0.03
+
+
+def test_balance_monitor_measures_outside_exactly() -> None:
+    monitor, foot = BalanceMonitor(), sole(0.0, 0.0, 0.0, 0.2, 0.1)
+    monitor.check(foot, np.array([0.0, 0.0]))
+    assert monitor.margin == pytest.approx(-0.05) and monitor.max_violation == 0.0
+    monitor.check(foot, np.array([0.13, 0.09]))  # beyond a corner
+    assert monitor.margin == pytest.approx(math.hypot(0.03, 0.04))
+    assert monitor.worst_since_last_call() == pytest.approx(0.05) and monitor.worst_since_last_call() == -math.inf
+    assert monitor.max_violation == pytest.approx(0.05)
+
+
+def test_robot_reports_no_plan_then_its_balance(robot) -> None:
+    node, published = robot
+    callback(node, "on_state_tick")()
+    node.diagnostics.publish()
+    assert (published.last_status().name, published.last_status().message) == ("fake_robot: balance", "no plan")
+    assert published.messages["/com_state"][-1].child_frame_id == "com"
+    send_plan(node, walk(node))
+    callback(node, "on_integration_tick")()
+    node.diagnostics.publish()
+    values = diagnostic_values(published.last_status())
+    assert published.last_status().level == OK and float(values["zmp_margin_m"]) < 0.0
+    push = Vector3Stamped()
+    push.vector.x = 5.0
+    callback(node, "push")(push)
+    node.robot.advance(node.robot.time + 0.5)
+    callback(node, "on_integration_tick")()
+    node.diagnostics.publish()
+    assert published.last_status().level == ERROR and published.last_status().message.startswith("fell: ZMP")
+
+
+@st.composite
+def robot_events(draw):
+    kind = draw(st.sampled_from(["jerk_command", "push", "footstep_plan", "on_integration_tick", "on_state_tick",
+                                 "publish"]))
+    if kind in ("jerk_command", "push"):
+        msg = Vector3Stamped(header=Header(frame_id=draw(frames)))
+        msg.vector.x, msg.vector.y = draw(values), draw(values)
+        return kind, msg
+    if kind == "footstep_plan":
+        return kind, draw(st.sampled_from(["walk", "empty", "random"]))
+    return kind, None
+
+
+@fuzz
+@given(events=st.lists(robot_events(), max_size=30), poses=plan_poses,
+       latency=st.sampled_from([0.0, 0.0, 0.002, 0.5]))
+def test_fuzz_robot_callbacks(robot, events, poses, latency: float) -> None:
+    node, published = robot
+    assert node.set_parameters([Parameter("latency", value=latency), Parameter("zmp_noise", value=0.01)])
+    for kind, msg in events:
+        if kind == "footstep_plan":
+            msg = {"walk": lambda: walk(node), "empty": Path, "random": lambda: random_plan(poses)}[msg]()
+        if kind == "publish":
+            node.diagnostics.publish()
+            assert published.last_status().level in (OK, WARN, ERROR)
+        else:
+            dispatch(node, kind, msg)
+    assert node.incidents.failures == 0, node.incidents.last_failure
+
+
+# ------------------------------------------------------- plan publisher
+def test_plan_publisher_waits_for_a_subscriber_then_publishes_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    node = FootstepPlanPublisher(parameter_overrides=[Parameter("steps", value=3),
+                                                      Parameter("start_delay", value=2.0)])
+    try:
+        published = Published(node, monkeypatch)
+        (publisher,) = [p for p in node.publishers if p.topic_name == "/footstep_plan"]
+        monkeypatch.setattr(publisher, "get_subscription_count", lambda: 0)
+        callback(node, "publish")()
+        assert not published.messages["/footstep_plan"]
+        monkeypatch.setattr(publisher, "get_subscription_count", lambda: 1)
+        callback(node, "publish")()
+        (path,) = published.messages["/footstep_plan"]
+        assert len(path.poses) == 5 and path.poses[0].header.frame_id == "right"
+        start = path.poses[0].header.stamp.sec + path.poses[0].header.stamp.nanosec * 1e-9
+        assert start == pytest.approx(now(node) + 2.0, abs=0.5)
+        assert not node.set_parameters([Parameter("plan_file", value="/nonexistent.yaml")])[0].successful
+        assert node.set_parameters([Parameter("steps", value=4)])[0].successful
+        callback(node, "publish")()
+        assert len(published.messages["/footstep_plan"][-1].poses) == 6
+    finally:
+        node.destroy_node()
+
+
+def test_plan_publisher_with_a_bad_plan_file_does_not_start() -> None:
+    with pytest.raises(PlanError, match="cannot read"):
+        FootstepPlanPublisher(parameter_overrides=[Parameter("plan_file", value="/nonexistent.yaml")])
