@@ -23,7 +23,6 @@ from .timeline import FootGeometry, Timeline
 
 #: Settings that do not change the solver (no rebuild when only they change).
 _NON_STRUCTURAL = {"state_timeout", "zmp_timeout", "max_plan_steps", "max_step_length"}
-_TIMELINE = {"foot_length", "foot_width", "double_support_duration", "com_height", "gravity"}
 
 
 def make_solver(settings: ControllerSettings):
@@ -56,17 +55,37 @@ class WalkingController:
         return FootGeometry(s.foot_length, s.foot_width, s.double_support_duration)
 
     def update_settings(self, settings: ControllerSettings) -> None:
-        """Apply new settings; the solver is rebuilt only when its structure changes."""
+        """Apply new settings; the solver is rebuilt only when its structure changes.
+
+        All or nothing: everything is built before anything is replaced.
+
+        Raises:
+            SettingsError: if the settings are invalid.
+            PlanError: if the current plan does not fit the new timing or foot size.
+        """
+        timeline = self.check_settings(settings)
+        changed = {f.name for f in dataclasses.fields(settings)
+                   if getattr(self._settings, f.name) != getattr(settings, f.name)}
+        solver = make_solver(settings) if changed - _NON_STRUCTURAL else self.solver
+        self._settings, self.solver = settings, solver
+        self.model, self.timeline = LipmModel(settings.com_height, settings.gravity), timeline
+
+    def check_settings(self, settings: ControllerSettings) -> Timeline | None:
+        """The timeline the current plan (or standing point) would have under ``settings``.
+
+        Raises:
+            SettingsError: if the settings are invalid.
+            PlanError: if the current plan does not fit them (limits, timing).
+        """
         validate(settings)
-        old, self._settings = self._settings, settings
-        changed = {f.name for f in dataclasses.fields(settings) if getattr(old, f.name) != getattr(settings, f.name)}
-        self.model = LipmModel(settings.com_height, settings.gravity)
-        if changed - _NON_STRUCTURAL:
-            self.solver = make_solver(settings)
-        if changed & _TIMELINE and self.plan is not None:
-            self.timeline = Timeline.from_plan(self.plan, self.geometry(), self.model.omega)
-        elif changed & _TIMELINE and self.timeline is not None:
-            self.timeline = Timeline.standing(self.timeline.final_zmp, self.model.omega)
+        omega = LipmModel(settings.com_height, settings.gravity).omega
+        if self.plan is not None:
+            self.plan.check_limits(settings.max_plan_steps, settings.max_step_length)
+            geometry = FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration)
+            return Timeline.from_plan(self.plan, geometry, omega)
+        if self.timeline is not None:
+            return Timeline.standing(self.timeline.final_zmp, omega)
+        return None
 
     def check_plan(self, plan: FootstepPlan) -> Timeline:
         """The timeline of ``plan`` under the current settings and limits.

@@ -21,6 +21,8 @@ from .exceptions import PlanError
 
 Foot = Literal["left", "right"]
 FEET: tuple[Foot, Foot] = ("left", "right")
+#: Largest footstep coordinate accepted, in m (past it geometry loses precision).
+MAX_COORDINATE: float = 1e6
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,9 @@ def check_plan(steps: Sequence[Footstep]) -> None:
         for name in ("x", "y", "yaw", "t"):
             if not math.isfinite(getattr(step, name)):
                 raise PlanError(f"steps[{i}].{name}", "must be a finite number")
+        for name in ("x", "y"):
+            if abs(getattr(step, name)) > MAX_COORDINATE:
+                raise PlanError(f"steps[{i}].{name}", f"{getattr(step, name):g} m is farther than {MAX_COORDINATE:g} m")
         if i >= 1 and step.foot == steps[i - 1].foot:
             raise PlanError(f"steps[{i}].foot", f"feet must alternate, {step.foot} follows {step.foot}")
     if steps[1].t < steps[0].t:

@@ -32,7 +32,7 @@ from nav_msgs.msg import Odometry, Path
 
 from .controller import WalkingController
 from .exceptions import PlanError
-from .model import LipmModel, integrate
+from .model import integrate
 from .ros_diagnostics import Condition, DiagnosticsReporter, GuardedNode, Report
 from .ros_messages import (
     ERROR,
@@ -59,7 +59,6 @@ from .ros_parameters import SettingsParameters
 from .ros_runtime import run
 from .settings import ControllerSettings, describe
 from .solution import Solution
-from .timeline import FootGeometry, Timeline
 
 _ZERO = np.zeros(2)
 
@@ -157,11 +156,8 @@ class MpcNode(GuardedNode):
                                    f" to {plan.last_touchdown:.3f} s")
 
     def _check_settings(self, settings: ControllerSettings) -> None:
-        """Reject settings under which the plan being walked has no timeline (PlanError)."""
-        plan = self.controller.plan
-        if plan is not None:
-            geometry = FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration)
-            Timeline.from_plan(plan, geometry, LipmModel(settings.com_height, settings.gravity).omega)
+        """Reject settings under which the plan being walked does not fit (PlanError)."""
+        self.controller.check_settings(settings)
 
     def _queue_settings(self, settings: ControllerSettings) -> None:
         self._pending = settings
