@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -28,7 +29,10 @@ pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
 PKG = "lipm_mpc_ros"
-EXECUTABLES = ("mpc_node", "fake_robot_node", "footstep_plan_publisher", "simulate", "bench")
+# The console scripts setup.py declares (``name = lipm_mpc_ros.module:main``).
+EXECUTABLES = tuple(re.findall(r"['\"](\w+) = lipm_mpc_ros\.[\w.]+:main['\"]",
+                               (Path(__file__).resolve().parents[1] / "setup.py").read_text()))
+assert {"mpc_node", "fake_robot_node", "footstep_plan_publisher", "simulate"} <= set(EXECUTABLES), EXECUTABLES
 TOOLS = ("colcon-common-extensions", "ros-jazzy-ament-package", "ros-jazzy-ament-index-python")
 PACKAGE_FILES = ("package.xml", "setup.py", "setup.cfg")
 PACKAGE_DIRS = ("resource", PKG, "config")
