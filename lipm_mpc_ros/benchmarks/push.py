@@ -1,0 +1,305 @@
+"""``bench push``: the largest push each controller survives, against the capturability limit.
+
+Scenario (issue 4): the straight 10-step example plan (``config/plans/straight.yaml``
+== :func:`~lipm_mpc_ros.footsteps.walking_plan`), a CoM velocity change applied
+at mid single support of step 5 (t = 5.45 s: the right foot touched down at
+5.0 s, double support until 5.1 s, the left foot lands at 5.8 s). Two
+directions:
+
+* ``lateral``: -y, outwards (away from the swing foot and from every later
+  footstep). The LP says it is the harder of the two lateral signs (0.206 vs
+  0.209 m/s); ``--both-signs`` (or the full run's ``lateral_inward`` block)
+  measures +y too;
+* ``forward``: +x, along the walk.
+
+For each direction:
+
+* ``limit_mps``: the theoretical limit (:mod:`lipm_mpc_ros.capturability`):
+  the largest push from which some ZMP path inside the true support polygons
+  keeps the pendulum bounded, with these footsteps and this timing;
+* ``proxqp``, ``riccati``, ``preview``: the largest push the closed loop
+  (:func:`~lipm_mpc_ros.simulation.simulate_walk`) survives, found by
+  bisection. Survived = the walk completes (CoM within 2 cm of the final
+  stance centre and slower than 1 cm/s, 3 s after the last touchdown) and the
+  true ZMP never leaves the true support polygon by more than 1 mm;
+* ``ratios``: each of those over ``limit_mps``;
+* ``limit_with_margin_mps``: the same LP on the polygons shrunk by the
+  controller's ``zmp_margin`` (what the MPC is asked to use; the 1 cm default
+  leaves 83 % of the lateral limit);
+* ``failed_mps``: the smallest push run that was not survived.
+
+``horizons`` repeats the MPC (``proxqp``) with N = 16 and N = 32 samples of
+T = 0.1 s (N = 16 is the default: the same runs as ``push``).
+
+Settings are the defaults (``ControllerSettings()``, i.e. config/lipm_mpc.yaml)
+except ``solver_time_budget``, lifted to 1 s so that the figures do not depend
+on the machine's load; the full run re-checks the MPC's survivable pushes with
+the default 5 ms budget (``default_budget_survives``).
+
+A run that has left the polygon by more than 1 mm is stopped there (it has
+failed already): the controller is handed the true ZMP (no noise, no delay), so
+it is checked at every tick. Bisection assumes survival is monotonic in the
+push magnitude; its bracket ends at 1.25 × the limit, and it stops when the
+bracket is narrower than 2 mm/s (``--quick``: 10 mm/s). The reported value is
+the largest push that was run and survived (a lower bound, within the
+tolerance).
+
+Replay any figure with ``simulate --plan config/plans/straight.yaml --push
+5.45:0:-V`` (lateral) or ``--push 5.45:V:0`` (forward) and ``--params`` for
+another horizon.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..capturability import push_limit
+from ..controller import WalkingController
+from ..footsteps import FootstepPlan, walking_plan
+from ..settings import METHODS, ControllerSettings
+from ..simulation import Push, RobotOptions, simulate_walk
+from ..solution import Solution
+from ..timeline import Timeline
+
+PROG = "bench push"
+#: Footstep (after the initial stance) in whose single support the push is applied.
+PUSH_STEP: int = 5
+#: Directions of the push (unit vectors, world frame).
+DIRECTIONS: dict[str, tuple[float, float]] = {"lateral": (0.0, -1.0), "forward": (1.0, 0.0)}
+#: The other lateral sign (measured by the full run).
+LATERAL_INWARD: tuple[float, float] = (0.0, 1.0)
+#: Largest distance the true ZMP may be outside the true support polygon in a survived walk, in m.
+VIOLATION_TOLERANCE: float = 1e-3
+#: Bisection stops when the bracket is narrower than this, in m/s (full, quick).
+TOLERANCE: float = 0.002
+QUICK_TOLERANCE: float = 0.01
+#: The bracket's upper end, as a multiple of the theoretical limit.
+UPPER_FACTOR: float = 1.25
+#: Wall-time budget of a QP solve in these runs, in s (default 5 ms: see the module doc).
+TIME_BUDGET: float = 1.0
+#: Horizons compared for the MPC (samples of the default T = 0.1 s).
+HORIZONS: tuple[int, ...] = (16, 32)
+
+
+class _Fell(Exception):
+    """Raised inside a run once the true ZMP has left the polygon by more than the tolerance."""
+
+
+class _WatchedController(WalkingController):
+    """A controller that stops the run when the ZMP it is handed leaves the true polygon.
+
+    In these runs the robot passes its true ZMP (no noise, no delay), the
+    same point :func:`simulate_walk` checks against the same polygons.
+    """
+
+    def __init__(self, settings: ControllerSettings, true_timeline: Timeline) -> None:
+        super().__init__(settings)
+        self._true = true_timeline
+        self.worst = 0.0
+
+    def step(self, t: float, com: np.ndarray, velocity: np.ndarray, zmp: np.ndarray | None = None) -> Solution:
+        if zmp is not None:
+            self.worst = max(self.worst, self._true.support_polygon(t).signed_distance(zmp))
+            if self.worst > VIOLATION_TOLERANCE:
+                raise _Fell
+        return super().step(t, com, velocity, zmp)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """The walk, the push instant and the settings of one bisection."""
+
+    plan: FootstepPlan
+    t_push: float
+    settings: ControllerSettings
+
+    @property
+    def timeline(self) -> Timeline:
+        controller = WalkingController(self.settings)
+        return controller.check_plan(self.plan)
+
+
+def push_time(plan: FootstepPlan, double_support: float, step: int = PUSH_STEP) -> float:
+    """Middle of the single support that follows the touchdown of footstep ``step`` (1-based after the stance), in s."""
+    landed, next_touchdown = plan.steps[step + 1].t, plan.steps[step + 2].t
+    return 0.5 * (landed + double_support + next_touchdown)
+
+
+def default_scenario(settings: ControllerSettings | None = None) -> Scenario:
+    """The issue's scenario: straight 10-step walk, mid single support of step 5, default settings."""
+    settings = settings or dataclasses.replace(ControllerSettings(), solver_time_budget=TIME_BUDGET)
+    plan = walking_plan()
+    return Scenario(plan, push_time(plan, settings.double_support_duration), settings)
+
+
+def survives(scenario: Scenario, settings: ControllerSettings, velocity: np.ndarray) -> bool:
+    """Whether the closed loop with ``settings`` survives a push of ``velocity`` (2,) m/s at ``scenario.t_push``."""
+    push = Push(scenario.t_push, float(velocity[0]), float(velocity[1]))
+    controller = _WatchedController(settings, scenario.timeline)
+    try:
+        result = simulate_walk(scenario.plan, settings, RobotOptions(pushes=(push,)), controller=controller)
+    except _Fell:
+        return False
+    return result.completed and result.max_zmp_violation <= VIOLATION_TOLERANCE
+
+
+@dataclass(frozen=True)
+class Bisection:
+    """Outcome of one bisection, in m/s.
+
+    Attributes:
+        survived: Largest push run that was survived (0 if only the nominal walk).
+        failed: Smallest push run that was not survived (None if none failed).
+        runs: Closed-loop runs spent.
+    """
+
+    survived: float
+    failed: float | None
+    runs: int
+
+
+def bisect(scenario: Scenario, settings: ControllerSettings, direction: np.ndarray, upper: float,
+           tolerance: float) -> Bisection:
+    """Largest survivable push along ``direction`` in ``[0, upper]`` m/s, to ``tolerance`` m/s."""
+    direction = np.asarray(direction, dtype=float)
+    runs = 1
+    if not survives(scenario, settings, 0.0 * direction):
+        return Bisection(0.0, 0.0, runs)
+    runs += 1
+    if survives(scenario, settings, upper * direction):
+        return Bisection(upper, None, runs)
+    low, high = 0.0, upper
+    while high - low > tolerance:
+        middle = 0.5 * (low + high)
+        runs += 1
+        if survives(scenario, settings, middle * direction):
+            low = middle
+        else:
+            high = middle
+    return Bisection(low, high, runs)
+
+
+def _rounded(value: float | None, digits: int = 4) -> float | None:
+    return None if value is None else round(float(value), digits)
+
+
+def direction_block(scenario: Scenario, direction: Sequence[float], tolerance: float,
+                    methods: Sequence[str] = METHODS) -> tuple[dict, dict[str, Bisection]]:
+    """The JSON block of one direction (limit, survivable push per method, ratios) and the bisections."""
+    direction = np.asarray(direction, dtype=float)
+    limit = push_limit(scenario.timeline, scenario.t_push, direction).limit
+    shrunk = push_limit(scenario.timeline, scenario.t_push, direction, tolerance=-scenario.settings.zmp_margin).limit
+    results = {}
+    for method in methods:
+        settings = dataclasses.replace(scenario.settings, method=method)
+        results[method] = bisect(scenario, settings, direction, UPPER_FACTOR * limit, tolerance)
+    block: dict = {"limit_mps": _rounded(limit)}
+    block.update({m: _rounded(b.survived) for m, b in results.items()})
+    block["ratios"] = {m: _rounded(b.survived / limit, 3) for m, b in results.items()}
+    block["failed_mps"] = {m: _rounded(b.failed) for m, b in results.items()}
+    block["limit_with_margin_mps"] = _rounded(shrunk)
+    block["direction"] = direction.tolist()
+    block["t_push_s"] = round(scenario.t_push, 6)
+    block["tolerance_mps"] = tolerance
+    return block, results
+
+
+def measure(quick: bool = False, both_signs: bool | None = None, scenario: Scenario | None = None,
+            progress=None) -> dict:
+    """The whole ``bench push`` result as a JSON-ready mapping (see the module doc).
+
+    Args:
+        quick: Coarser bisection (10 mm/s) and no extra checks.
+        both_signs: Also measure the inward lateral push (default: not ``quick``).
+        scenario: Another plan, push instant or settings (default :func:`default_scenario`).
+        progress: Called with a line of text after each block (e.g. ``print`` to stderr).
+    """
+    scenario = scenario or default_scenario()
+    tolerance = QUICK_TOLERANCE if quick else TOLERANCE
+    both_signs = (not quick) if both_signs is None else both_signs
+    say = progress or (lambda _: None)
+    push: dict = {}
+    bisections: dict[str, dict[str, Bisection]] = {}
+    for name, direction in DIRECTIONS.items():
+        start = time.perf_counter()
+        push[name], bisections[name] = direction_block(scenario, direction, tolerance)
+        say(f"{name}: {push[name]} ({time.perf_counter() - start:.0f} s)")
+    if both_signs:
+        start = time.perf_counter()
+        push["lateral_inward"], _ = direction_block(scenario, LATERAL_INWARD, tolerance)
+        say(f"lateral_inward: {push['lateral_inward']} ({time.perf_counter() - start:.0f} s)")
+    horizons: dict = {}
+    for n in HORIZONS:
+        start = time.perf_counter()
+        settings = dataclasses.replace(scenario.settings, method="proxqp", horizon_steps=n)
+        entry: dict = {}
+        for name, direction in DIRECTIONS.items():
+            limit = push[name]["limit_mps"]
+            if settings == dataclasses.replace(scenario.settings, method="proxqp"):
+                found = bisections[name]["proxqp"]
+            else:
+                found = bisect(scenario, settings, np.asarray(direction), UPPER_FACTOR * limit, tolerance)
+            entry[f"{name}_ratio"] = _rounded(found.survived / limit, 3)
+            entry[f"{name}_mps"] = _rounded(found.survived)
+        entry["horizon_s"] = round(n * settings.sampling_period, 6)
+        horizons[str(n)] = entry
+        say(f"N = {n}: {entry} ({time.perf_counter() - start:.0f} s)")
+    if not quick:
+        budget = dataclasses.replace(scenario.settings, method="proxqp",
+                                     solver_time_budget=ControllerSettings().solver_time_budget)
+        for name, direction in DIRECTIONS.items():
+            value = push[name]["proxqp"]
+            push[name]["default_budget_survives"] = survives(scenario, budget, value * np.asarray(direction))
+    return {"push": push, "horizons": horizons}
+
+
+def table(result: dict) -> str:
+    """The result as a text table (m/s, ratio to the limit in parentheses)."""
+    lines = ["direction        limit   proxqp          riccati         preview"]
+    for name, block in result["push"].items():
+        cells = [f"{block[m]:.3f} ({block['ratios'][m]:.2f})" for m in METHODS]
+        lines.append(f"{name:<15} {block['limit_mps']:.3f}   " + "   ".join(f"{c:<13}" for c in cells))
+    lines.append("")
+    lines.append("proxqp horizon   lateral          forward")
+    for n, entry in result["horizons"].items():
+        lines.append(f"N = {n:<3} ({entry['horizon_s']:.1f} s)  {entry['lateral_mps']:.3f} ({entry['lateral_ratio']:.2f})"
+                     f"    {entry['forward_mps']:.3f} ({entry['forward_ratio']:.2f})")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG, description="Largest survivable push per controller vs the capturability limit "
+        "(straight 10-step walk, push at mid single support of step 5).")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quick", action="store_true",
+                        help=f"bisect to {QUICK_TOLERANCE} m/s instead of {TOLERANCE} m/s, skip the extra checks")
+    parser.add_argument("--both-signs", action="store_true", default=None,
+                        help="also measure the inward (+y) lateral push (default in the full run)")
+    return parser
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``bench push [--json] [--quick] [--both-signs]``; returns the exit status."""
+    options = build_parser().parse_args(args)
+    start = time.perf_counter()
+    result = measure(quick=options.quick, both_signs=options.both_signs,
+                     progress=lambda line: print(f"{PROG}: {line}", file=sys.stderr))
+    if options.json:
+        print(json.dumps(result))
+    else:
+        print(table(result))
+        print(f"({time.perf_counter() - start:.0f} s; ratios to the theoretical limit in parentheses)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
