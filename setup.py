@@ -44,7 +44,7 @@ setup(
         'matplotlib',
     ],
     extras_require={
-        'test': ['pytest', 'hypothesis', 'daqp', 'quadprog'],
+        'test': ['pytest', 'pytest-rerunfailures', 'hypothesis', 'daqp', 'quadprog'],
         'bench': [
             'qpmpc',
             'qpsolvers[daqp,proxqp]',
