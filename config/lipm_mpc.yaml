@@ -30,8 +30,10 @@ lipm_mpc:
     foot_length: 0.2
     # [m] Sole width. Range [0.01, 1].
     foot_width: 0.1
-    # [m] Safety margin kept between the planned ZMP and the edges of the support polygon. Range [0, 0.2].
+    # [m] Safety margin kept between the planned ZMP and the edges of the support polygon whenever it can be kept. Range [0, 0.2].
     zmp_margin: 0.01
+    # [m] Margin the MPC gives zmp_margin up to when keeping it is infeasible (a push); min(zmp_margin_min, zmp_margin) is used. Range [0, 0.2].
+    zmp_margin_min: 0.002
     # [s] Duration of each double support after a touchdown. Range [0, 5].
     double_support_duration: 0.1
     # Longest footstep plan accepted. Range [2, 100000].

@@ -126,13 +126,13 @@ class WalkingController:
             zmp: Measured ZMP (2,) in m if fresh; else the acceleration comes
                 from the last command.
         """
+        state = np.empty((3, 2))
+        state[0], state[1] = com, velocity
         if zmp is not None:
-            acceleration = self.model.acceleration_from_zmp(com, zmp)
+            state[2] = self.model.acceleration_from_zmp(state[0], zmp)
         else:
             acceleration = self.predicted_acceleration(t)
-            if acceleration is None:
-                acceleration = np.zeros(2)
-        state = np.vstack([com, velocity, acceleration]).astype(float)
+            state[2] = 0.0 if acceleration is None else acceleration
         if self.timeline is None:
             self.timeline = Timeline.standing(np.asarray(com, dtype=float), self.model.omega)
         solution = self.solver.solve(t, state, self.timeline)

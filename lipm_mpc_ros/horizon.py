@@ -113,7 +113,6 @@ class References:
 
 def sample_references(timeline: Timeline, times: np.ndarray) -> References:
     """Sample the timeline's references at ``times``."""
-    com, velocity = timeline.com_reference(times)
-    zmp = timeline.zmp_reference(times)
+    zmp, com, velocity = timeline.references(times)
     dcm_final = com[-1] + velocity[-1] / timeline.omega
     return References(times, zmp, com, velocity, dcm_final)

@@ -1,4 +1,4 @@
-"""ZMP-constrained walking MPC: condensed QP, ProxQP warm-started, checked, with fallbacks.
+"""ZMP-constrained walking MPC: condensed QP, ProxQP on working sets, checked, with fallbacks.
 
 Decision variables per tick: the x and y jerks of the N samples and one slack
 per constraint point (the next control tick and the N samples). The cost, in
@@ -10,17 +10,21 @@ the half form ``½ Uᵀ H U + gᵀ U`` per axis, is::
 
 under ``n · z_p <= b - margin + s_p`` for every edge of the support polygon at
 each constraint point ``p``, ``s >= 0``, and the optional jerk/velocity/
-acceleration bounds. H and the scaling depend only on the settings; the
-constraint matrix only on the polygons' edge directions over the horizon. Per
-tick only vectors change, and ProxQP sees a matrix only when those directions
-do.
+acceleration bounds. The jerks are whitened (``U = L⁻ᵀ w`` with ``H = L Lᵀ``)
+so that the QP's Hessian is the identity. H, the whitening and the maps below
+depend only on the settings; per tick only vectors change.
 
 Each tick:
 
-1. the unconstrained optimum (one matrix-vector product); if it meets every
-   constraint it is the QP's optimum too (the slack cost is separable and
-   minimal at zero) and is applied;
-2. otherwise the QP is solved under an iteration and a wall-time budget;
+1. the unconstrained optimum and the ZMP it gives at every constraint point,
+   as one precomputed matrix times the stacked state and references; if it
+   meets every constraint it is the QP's optimum too (the slack cost is
+   separable and minimal at zero) and is applied — most ticks of a nominal walk;
+2. otherwise the QP is solved (:class:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp`)
+   under an iteration and a wall-time budget. If keeping ``zmp_margin`` is
+   infeasible (the slacks are needed, e.g. after a push), it is solved again
+   with the margin relieved to ``zmp_margin_min``: the margin is a reserve
+   for model errors, spent only when the alternative is to plan outside it;
 3. the solver's answer is not trusted: its true cost (recomputed, violation
    included) is compared with the shifted previous plan and the unconstrained
    optimum, and the best is applied; anything but the solver's answer is
@@ -36,7 +40,7 @@ import numpy as np
 
 from .horizon import Horizon, References, sample_references, walking_horizon
 from .model import LipmModel
-from .qp_solvers import INFINITY, SOLVERS
+from .qp_solvers import INFINITY, DaqpSolver, SoftRows, WorkingSetProxQp, single_threaded_linear_algebra
 from .settings import ControllerSettings
 from .solution import Solution
 from .support_polygon import MAX_EDGES
@@ -44,6 +48,8 @@ from .timeline import Timeline
 
 #: Constraint tolerance under which the unconstrained optimum is accepted, in m.
 FEASIBILITY_TOLERANCE: float = 1e-9
+#: Planned violation of ``zmp_margin`` (m) past which the margin is relieved to ``zmp_margin_min``.
+RELIEF_THRESHOLD: float = 1e-4
 #: Slack unit in the QP, in m: small enough to keep the QP well scaled, large enough
 #: that ProxQP's infeasibility test does not misfire on the always-feasible problem.
 SLACK_SCALE: float = 1.0
@@ -146,6 +152,7 @@ class WalkingMpc:
 
     def __init__(self, settings: ControllerSettings) -> None:
         s = self.settings = settings
+        single_threaded_linear_algebra()
         self.model = LipmModel(s.com_height, s.gravity)
         self.horizon = walking_horizon(s.sampling_period, s.horizon_steps, s.control_period)
         self.cost = condensed_cost(self.horizon, self.model, s)
@@ -154,11 +161,13 @@ class WalkingMpc:
         # identity Hessian on w (the jerks' own Hessian is badly conditioned).
         cholesky = np.linalg.cholesky(self.cost.hessian)
         self.basis = np.linalg.solve(cholesky, np.eye(N)).T
+        self._unwhiten = cholesky.T  # w = Lᵀ U
         self.hessian_inverse = self.basis @ self.basis.T
         self.slack_scale = SLACK_SCALE
         # Constraint points: the end of every interval (each control tick of the
         # first sample, then the samples).
         self.point_offsets = self.horizon.offsets
+        self._sample_offsets = self.horizon.offsets[self.horizon.samples]
         self.point_state, self.point_input = self.horizon.output(self.model.zmp_row)  # (P, 3), (P, N)
         self.n_points = N
         k = self.horizon.samples
@@ -167,9 +176,11 @@ class WalkingMpc:
         self.n_variables = 2 * N + self.n_points
         self._state_limits = [(m, lim) for m, lim in (
             (self.velocity_map, s.com_velocity_limit), (self.acceleration_map, s.com_acceleration_limit)) if lim > 0]
-        self.n_constraints = (self.n_points * MAX_EDGES + 4 * len(k) * len(self._state_limits)
-                              + (2 * N if s.jerk_limit > 0 else 0))
         self._point_basis = self.point_input @ self.basis  # (P, N): ZMP at the points per w
+        # The predicted states at the samples, as two 2D maps: (3N, 3) from X0, (3N, n) from U.
+        self._sample_state = self.horizon.state_matrix[k].reshape(3 * len(k), 3)
+        self._sample_input = self.horizon.input_matrix[k].reshape(3 * len(k), N)
+        self._build_unconstrained_map()
         self._qp_hessian = np.zeros((self.n_variables, self.n_variables))
         self._qp_hessian[:2 * N, :2 * N] = np.eye(2 * N)
         self._qp_hessian[2 * N:, 2 * N:] = s.weight_zmp_slack * SLACK_SCALE**2 * np.eye(self.n_points)
@@ -177,66 +188,138 @@ class WalkingMpc:
         upper = np.full(self.n_variables, INFINITY)
         lower[2 * N:] = 0.0
         self._box = (lower, upper)
-        self._solver = None
-        self._solver_normals: np.ndarray | None = None
+        self._build_limit_rows()
+        if s.solver == "daqp":
+            self._solver = DaqpSolver(self._qp_hessian, self._box, 0, s.solver_eps_abs, s.solver_max_iterations,
+                                      s.solver_time_budget)
+        else:
+            self._solver = WorkingSetProxQp(s.solver_eps_abs, s.solver_max_iterations, s.solver_time_budget)
         self._previous: tuple[float, np.ndarray] | None = None
+
+    def _build_unconstrained_map(self) -> None:
+        """One matrix from the tick's inputs to the unconstrained optimum and its ZMP.
+
+        Per axis the inputs are ``v = [X0 (3), z* (N), c'* (N), c* (N, only if
+        weighted), ξ*_N (1)]``; ``[w*; z_points] = map @ v`` gives the whitened
+        unconstrained optimum ``w* = -basisᵀ g`` and the ZMP it yields at every
+        constraint point, in one product per tick.
+        """
+        c, s = self.cost, self.settings
+        blocks = [c.state_gradient, -c.zmp_gradient, -c.velocity_gradient]
+        self._use_position = s.weight_com_position != 0.0
+        if self._use_position:
+            blocks.append(-c.position_gradient)
+        blocks.append(-c.dcm_gradient[:, None])
+        gradient_map = np.hstack(blocks)              # g = gradient_map @ v
+        whitened = -self.basis.T @ gradient_map       # w* = whitened @ v
+        zmp = self._point_basis @ whitened
+        zmp[:, :3] += self.point_state
+        self._unconstrained_map = np.vstack([whitened, zmp])
+        self._n_inputs = gradient_map.shape[1]
 
     # ----------------------------------------------------------- public API
     def solve(self, t: float, state: np.ndarray, timeline: Timeline) -> Solution:
         """Plan from ``state`` (3, 2) = [c, c', c''] × (x, y) at time ``t`` (s)."""
         start = time.perf_counter()
         s, N = self.settings, self.n_samples
-        times = self.horizon.sample_times(t)
-        normals, bounds, gradient = self._tick_data(t, state, timeline)
-        unconstrained = -self.hessian_inverse @ gradient
-        violation = self._violation(unconstrained, state, normals, bounds)
-        if violation <= FEASIBILITY_TOLERANCE:
+        times = t + self._sample_offsets
+        whitened, zmp_points, dcm_final = self._unconstrained(times, state, timeline)
+        normals, offsets = timeline.halfplanes(t + self.point_offsets)
+        margin = s.zmp_margin
+        excess = np.matmul(normals, zmp_points[:, :, None])[:, :, 0] - (offsets - margin)  # (P, MAX_EDGES)
+        unconstrained = self.basis @ whitened
+        worst = max(float(excess.max()), 0.0)
+        if self._state_limits or s.jerk_limit > 0:
+            worst = max(worst, self._limit_violation(unconstrained, state))
+        if worst <= FEASIBILITY_TOLERANCE:
             jerks, source, fallback, iterations, qp_time, message = unconstrained, "unconstrained", False, 0, 0.0, ""
-            objective = self._objective(jerks, gradient, violation)
+            objective = -0.5 * float(np.sum(whitened * whitened))
+            max_violation = worst
         else:
-            jerks, source, fallback, iterations, qp_time, message, objective = self._solve_constrained(
-                t, state, gradient, normals, bounds, unconstrained)
+            result = self._solve_constrained(t, state, -whitened, normals, offsets, margin, unconstrained, excess)
+            relief = s.zmp_margin - min(s.zmp_margin_min, s.zmp_margin)
+            if relief > 0 and result[-1] > RELIEF_THRESHOLD:
+                # Keeping the full margin is infeasible (the slacks are in use):
+                # give it up to zmp_margin_min rather than plan outside it.
+                margin = s.zmp_margin - relief
+                first = result
+                result = self._solve_constrained(t, state, -whitened, normals, offsets, margin, unconstrained,
+                                                 excess - relief, spent=(first[3], first[4]))
+                result = result[:3] + (result[3] + first[3], result[4] + first[4],
+                                       f"margin relieved to {margin * 1e3:.1f} mm; {result[5]}") + result[6:]
+            jerks, source, fallback, iterations, qp_time, message, objective, max_violation = result
         self._previous = (t, jerks)
-        states = self.horizon.states(state, jerks)[self.horizon.samples]
-        zmp = np.einsum("i,kij->kj", self.model.zmp_row, states)
+        states = (self._sample_state @ state + self._sample_input @ jerks).reshape(-1, 3, 2)
+        zmp = states[:, 0] + self.model.zmp_row[2] * states[:, 2]
         return Solution(
             jerk=jerks[0].copy(), times=times, states=states, zmp=zmp, source=source, fallback=fallback,
             iterations=iterations, solve_time=time.perf_counter() - start, qp_time=qp_time,
-            max_violation=self._violation_per_point(jerks, state, normals, bounds).max(initial=0.0),
-            objective=objective, message=message, jerks=jerks,
+            max_violation=max_violation, objective=objective, message=message, jerks=jerks, margin=margin,
         )
 
     def reset(self) -> None:
         """Forget the previous plan (a new robot state or plan discontinuity)."""
         self._previous = None
+        if hasattr(self._solver, "reset"):
+            self._solver.reset()
 
-    def condensed_qp(self, t: float, state: np.ndarray, timeline: Timeline) -> CondensedQp:
-        """The QP this MPC solves at ``t`` from ``state``, as dense matrices.
+    def condensed_qp(self, t: float, state: np.ndarray, timeline: Timeline, margin: float | None = None) -> CondensedQp:
+        """The QP this MPC solves at ``t`` from ``state``, as dense matrices (``margin``: default ``zmp_margin``).
 
-        For reference solvers and benchmarks; :meth:`solve` does not rebuild it.
+        For reference solvers and benchmarks; :meth:`solve` does not build it.
         """
-        normals, bounds, gradient = self._tick_data(t, state, timeline)
-        lower, upper = self._constraint_upper(state, bounds)
+        normals, bounds, gradient = self._tick_data(t, state, timeline, margin)
+        rows = self._soft_rows(normals)
         return CondensedQp(
             hessian=self._qp_hessian.copy(), gradient=self._qp_gradient(gradient),
-            constraints=self._constraint_matrix(normals), lower=np.maximum(lower, -INFINITY),
-            upper=np.minimum(upper, INFINITY), box_lower=self._box[0].copy(), box_upper=self._box[1].copy(),
-            basis=self.basis,
+            constraints=self._primal_matrix(rows), lower=np.full(len(rows.slack), -INFINITY),
+            upper=np.minimum(self._row_bounds(state, bounds), INFINITY), box_lower=self._box[0].copy(),
+            box_upper=self._box[1].copy(), basis=self.basis,
         )
 
-    def _tick_data(self, t: float, state: np.ndarray, timeline: Timeline):
-        """Polygon normals, right-hand sides and cost gradient of one tick."""
+    def _tick_data(self, t: float, state: np.ndarray, timeline: Timeline, margin: float | None = None):
+        """Polygon normals, right-hand sides and cost gradient of one tick (the QP's data, unwhitened)."""
+        margin = self.settings.zmp_margin if margin is None else margin
         refs = sample_references(timeline, self.horizon.sample_times(t))
         normals, offsets = timeline.halfplanes(t + self.point_offsets)
-        bounds = (offsets - self.settings.zmp_margin
-                  - np.einsum("pjd,pd->pj", normals, self.point_state @ state))
+        bounds = (offsets - margin - np.einsum("pjd,pd->pj", normals, self.point_state @ state))
         return normals, bounds, self.cost.gradient(state, refs)
+
+    # ------------------------------------------------------------- internals
+    def _inputs(self, times: np.ndarray, state: np.ndarray, timeline: Timeline) -> tuple[np.ndarray, np.ndarray]:
+        """The stacked inputs ``v`` (see :meth:`_build_unconstrained_map`) and the final DCM reference."""
+        N = len(times)
+        zmp, com, velocity = timeline.references(times)
+        dcm_final = com[-1] + velocity[-1] / timeline.omega
+        v = np.empty((self._n_inputs, 2))
+        v[:3] = state
+        v[3:3 + N] = zmp
+        v[3 + N:3 + 2 * N] = velocity
+        if self._use_position:
+            v[3 + 2 * N:3 + 3 * N] = com
+        v[-1] = dcm_final
+        return v, dcm_final
+
+    def _unconstrained(self, times, state, timeline):
+        """Whitened unconstrained optimum (N, 2), its ZMP at the points (P, 2), final DCM reference (2,)."""
+        v, dcm_final = self._inputs(times, state, timeline)
+        out = self._unconstrained_map @ v
+        N = self.n_samples
+        return out[:N], out[N:], dcm_final
 
     def _qp_gradient(self, gradient: np.ndarray) -> np.ndarray:
         return np.concatenate([self.basis.T @ gradient[:, 0], self.basis.T @ gradient[:, 1],
                                np.zeros(self.n_points)])
 
-    # ------------------------------------------------------------- internals
+    def _limit_violation(self, jerks: np.ndarray, state: np.ndarray) -> float:
+        """Worst violation of the optional velocity/acceleration/jerk bounds by ``jerks``."""
+        worst = 0.0
+        for (mx, mu), limit in self._state_limits:
+            worst = max(worst, float((np.abs(mx @ state + mu @ jerks) - limit).max()))
+        if self.settings.jerk_limit > 0:
+            worst = max(worst, float(np.abs(jerks).max()) - self.settings.jerk_limit)
+        return worst
+
     def _violation_per_point(self, jerks: np.ndarray, state: np.ndarray, normals: np.ndarray,
                              bounds: np.ndarray) -> np.ndarray:
         """Smallest slack each constraint point needs for ``jerks`` (N, 2), in m (or m/s, m/s²)."""
@@ -278,55 +361,82 @@ class WalkingMpc:
         index = np.searchsorted(old_starts, t + self.horizon.starts + 1e-9, side="right") - 1
         return jerks[np.clip(index, 0, len(jerks) - 1)]
 
-    def _constraint_matrix(self, normals: np.ndarray) -> np.ndarray:
-        N, P = self.n_samples, self.n_points
-        scaled = self._point_basis
-        rows = np.zeros((P, MAX_EDGES, self.n_variables))
-        rows[:, :, :N] = normals[:, :, 0, None] * scaled[:, None, :]
-        rows[:, :, N:2 * N] = normals[:, :, 1, None] * scaled[:, None, :]
-        rows[np.arange(P), :, 2 * N + np.arange(P)] = -self.slack_scale
-        blocks = [rows.reshape(P * MAX_EDGES, self.n_variables)]
+    def _build_limit_rows(self) -> None:
+        """The optional bound rows in the whitened variables (they do not depend on the polygons).
+
+        Order (after the polygon rows): per velocity/acceleration bound, axis
+        and sign one row per sample (softened by that sample's slack), then the
+        jerk bounds (+ then - per axis, hard).
+        """
+        N = self.n_samples
+        samples = self.horizon.samples
+        blocks, slack = [], []
         for (_, mu), _ in self._state_limits:
             for axis in range(2):
                 for sign in (1.0, -1.0):
-                    samples = self.horizon.samples
-                    block = np.zeros((len(samples), self.n_variables))
+                    block = np.zeros((len(samples), 2 * N))
                     block[:, axis * N:(axis + 1) * N] = sign * mu @ self.basis
-                    block[np.arange(len(samples)), 2 * N + samples] = -self.slack_scale
                     blocks.append(block)
+                    slack.append(samples)
         if self.settings.jerk_limit > 0:
             for axis in range(2):
-                block = np.zeros((N, self.n_variables))
-                block[:, axis * N:(axis + 1) * N] = self.basis
-                blocks.append(block)
-        return np.vstack(blocks)
+                for sign in (1.0, -1.0):
+                    block = np.zeros((N, 2 * N))
+                    block[:, axis * N:(axis + 1) * N] = sign * self.basis
+                    blocks.append(block)
+                    slack.append(np.full(N, -1))
+        self._limit_rows = (np.vstack(blocks), np.concatenate(slack)) if blocks else (None, None)
 
-    def _constraint_upper(self, state: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-        parts = [np.minimum(bounds, INFINITY).reshape(-1)]
+    def _soft_rows(self, normals: np.ndarray) -> SoftRows:
+        """The constraint rows of this tick in the whitened variables (polygon rows first)."""
+        return SoftRows(normals, self._point_basis, *self._limit_rows,
+                        self.settings.weight_zmp_slack * SLACK_SCALE**2)
+
+    def _row_bounds(self, state: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+        """Right-hand sides ``b`` of the rows of :meth:`_soft_rows` (``bounds``: the polygon's, (P, MAX_EDGES))."""
+        parts = [bounds.reshape(-1)]
         for (mx, _), limit in self._state_limits:
             for axis in range(2):
                 free = mx @ state[:, axis]
                 parts += [limit - free, limit + free]
-        lower = np.full(sum(len(p) for p in parts), -INFINITY)
         if self.settings.jerk_limit > 0:
-            parts.append(np.full(2 * self.n_samples, self.settings.jerk_limit))
-            lower = np.concatenate([lower, np.full(2 * self.n_samples, -self.settings.jerk_limit)])
-        return lower, np.concatenate(parts)
+            parts.append(np.full(4 * self.n_samples, self.settings.jerk_limit))
+        return np.concatenate(parts)
 
-    def _solve_constrained(self, t, state, gradient, normals, bounds, unconstrained):
+    def _primal_matrix(self, rows: SoftRows) -> np.ndarray:
+        """The rows with their slack columns: the primal QP's constraint matrix over ``[w, s]``."""
+        matrix = np.zeros((len(rows.slack), self.n_variables))
+        matrix[:, :2 * self.n_samples] = rows.dense()
+        soft = np.flatnonzero(rows.slack >= 0)
+        matrix[soft, 2 * self.n_samples + rows.slack[soft]] = -self.slack_scale
+        return matrix
+
+    def _whitened_merit(self, jerks: np.ndarray, whitened_gradient: np.ndarray, need: np.ndarray) -> float:
+        """:meth:`_objective` computed in the whitened variables (``w = Lᵀ U``): the same value, cheaper."""
+        w = self._unwhiten @ jerks
+        return float(0.5 * np.sum(w * w) + np.sum(whitened_gradient * w)
+                     + 0.5 * self.settings.weight_zmp_slack * np.sum(need * need))
+
+    def _solve_constrained(self, t, state, whitened_gradient, normals, offsets, margin,
+                           unconstrained, excess, spent=(0, 0.0)):
+        """QP, then the best of {solver, shifted previous, unconstrained} by true cost.
+
+        ``spent``: iterations and seconds of the tick's QP budgets already used.
+        Returns (jerks, source, fallback, iterations, qp_time, message, objective, max_violation).
+        """
         s, N = self.settings, self.n_samples
-        qp_gradient = self._qp_gradient(gradient)
-        lower, upper = self._constraint_upper(state, bounds)
+        bounds = offsets - margin - np.einsum("pjd,pd->pj", normals, self.point_state @ state)
+        rows = self._soft_rows(normals)
+        b = self._row_bounds(state, bounds)
         qp_start = time.perf_counter()
-        constraints = None
-        if self._solver is None or not np.array_equal(normals, self._solver_normals):
-            constraints = self._constraint_matrix(normals)
-            self._solver_normals = normals.copy()
-        if self._solver is None:
-            self._solver = SOLVERS[s.solver](self._qp_hessian, self._box, self.n_constraints, s.solver_eps_abs,
-                                             s.solver_max_iterations, s.solver_time_budget)
-        result = self._solver.solve(qp_gradient, constraints, np.maximum(lower, -INFINITY),
-                                    np.minimum(upper, INFINITY))
+        g_w = whitened_gradient.T.reshape(-1)  # [g_x; g_y] in the whitened variables
+        if isinstance(self._solver, WorkingSetProxQp):
+            start_rows = np.flatnonzero(excess.reshape(-1) > 0.0)
+            result = self._solver.solve(rows, g_w, b, start_rows, spent)
+        else:
+            qp_gradient = np.concatenate([g_w, np.zeros(self.n_points)])
+            result = self._solver.solve(qp_gradient, self._primal_matrix(rows), np.full(len(b), -INFINITY),
+                                        np.minimum(b, INFINITY))
         qp_time = time.perf_counter() - qp_start
         name, x = s.solver, result.x
         candidates: list[tuple[str, np.ndarray]] = []
@@ -337,14 +447,16 @@ class WalkingMpc:
         if shifted is not None:
             candidates.append(("fallback:shifted", shifted))
         candidates.append(("fallback:unconstrained", unconstrained))
-        merits = [self._merit(j, state, gradient, normals, bounds) for _, j in candidates]
+        if s.jerk_limit > 0:
+            candidates = [(n, np.clip(j, -s.jerk_limit, s.jerk_limit)) for n, j in candidates]
+        needs = [self._violation_per_point(j, state, normals, bounds) for _, j in candidates]
+        merits = [self._whitened_merit(j, whitened_gradient, need) for (_, j), need in zip(candidates, needs)]
         best = int(np.argmin(merits))
         if result.solved and merits[0] <= merits[best] + 1e-9 * abs(merits[best]):
             best = 0
         source, jerks = candidates[best]
-        if s.jerk_limit > 0:
-            jerks = np.clip(jerks, -s.jerk_limit, s.jerk_limit)
         message = f"{result.status}, {result.iterations} iterations, {qp_time * 1e3:.2f} ms"
         if source != name:
             message += f"; applied {source.split(':', 1)[1]} (cost {merits[best]:.6g} vs solver {merits[0]:.6g})"
-        return jerks, source, source != name, result.iterations, qp_time, message, merits[best]
+        return (jerks, source, source != name, result.iterations, qp_time, message, merits[best],
+                float(needs[best].max(initial=0.0)))

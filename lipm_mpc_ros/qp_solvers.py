@@ -1,9 +1,10 @@
-"""QP solvers behind the walking MPC: ProxQP (default, warm-started) and daqp (optional).
+"""QP solvers behind the walking MPC: ProxQP on working sets (default) and daqp (optional).
 
-Both solve ``min ½ xᵀ H x + gᵀ x`` s.t. ``l <= C x <= u``, ``lb <= x <= ub``
-with H and the bounds on x fixed at construction; per call only g, l, u (and
-C, when the polygons' edge directions changed) are passed. Neither is trusted:
-the MPC checks what they return.
+Both solve the MPC's whitened, soft-constrained QP ``min ½‖w‖² + gᵀw + ½ W ‖s‖²``
+s.t. ``C w - s <= b``, ``s >= 0``: :class:`WorkingSetProxQp` by constraint
+generation with ProxQP on the small dual of each working set, warm-started
+from the previous tick's active rows and multipliers; :class:`DaqpSolver` on
+the whole primal QP. Neither is trusted: the MPC checks what they return.
 """
 
 from __future__ import annotations
@@ -26,6 +27,19 @@ COLD_OUTER: int = 10
 COLD_INNER: int = 20
 
 
+def single_threaded_linear_algebra() -> None:
+    """Run BLAS and OpenMP (numpy's and proxsuite's) on one thread in this process.
+
+    The MPC's products and QPs are a few hundred rows at most: with two
+    threads on this 2-core machine, shared with the nodes and other jobs,
+    OpenBLAS and proxsuite's OpenMP threads spun against each other (a
+    70-row dual solve 7-11 ms with two threads, 0.3-0.5 ms with one; ProxQP
+    iterations 4× slower). This is a process-wide setting, applied when an
+    MPC is built.
+    """
+    threadpool_limits(limits=1)
+
+
 @dataclass(frozen=True)
 class QpResult:
     """What a solver returned: its point, whether it claims optimality, and the effort."""
@@ -36,98 +50,229 @@ class QpResult:
     iterations: int
 
 
-class ProxQpSolver:
-    """Dense ProxQP, warm-started from its previous result, under iteration and time budgets.
+class SoftRows:
+    """The constraints of the whitened MPC QP, one-sided: ``C w - s[slack] <= b``.
+
+    The problem is ``min ½‖w‖² + gᵀw + ½ W Σ s_p²`` over ``w = [w_x, w_y]``
+    (2n,) and ``s >= 0``: the Hessian of ``w`` is the identity (the MPC whitens
+    its jerks), and row ``r`` is softened by the slack ``s[slack[r]]``
+    (``slack[r] < 0``: a hard row, such as a jerk bound).
+
+    The first rows are the support-polygon edges, ``E`` per constraint point
+    ``p`` (row ``p E + j``, slack ``p``): ``normals[p, j] · (Φ_p w_x, Φ_p w_y)``
+    with ``Φ`` (P, n) the ZMP at the points per whitened jerk. They are never
+    formed as a matrix: :meth:`product` evaluates all of them in O(P n) and
+    :meth:`take` forms only the rows asked for. Then come the ``extra`` rows
+    (velocity/acceleration/jerk bounds), dense.
 
     Args:
-        hessian: (n, n) constant Hessian.
-        box: ``(lb, ub)`` constant bounds on x.
-        n_constraints: Rows of C.
-        eps_abs: Absolute accuracy (residuals and duality gap).
-        max_iterations: Iteration budget of one solve.
-        time_budget: Wall-time budget of one solve, in s.
+        normals: (P, E, 2) edge normals per point (padding rows have zero normals).
+        point_basis: (P, n) ``Φ``.
+        extra: (m_e, 2n) the other rows, or None.
+        extra_slack: (m_e,) their slack indices (-1: hard).
+        slack_weight: ``W``.
+    """
+
+    def __init__(self, normals: np.ndarray, point_basis: np.ndarray, extra: np.ndarray | None,
+                 extra_slack: np.ndarray | None, slack_weight: float) -> None:
+        self.normals, self.point_basis, self.extra = normals, point_basis, extra
+        P, E, _ = normals.shape
+        self.n_polygon_rows, self.edges = P * E, E
+        self.n_slacks, self.slack_weight = P, slack_weight
+        polygon_slack = np.repeat(np.arange(P), E)
+        self.slack = polygon_slack if extra is None else np.concatenate([polygon_slack, extra_slack])
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.slack)
+
+    def product(self, w: np.ndarray) -> np.ndarray:
+        """``C w`` for every row, (m,)."""
+        n = self.point_basis.shape[1]
+        zmp = self.point_basis @ w.reshape(2, n).T  # (P, 2)
+        polygon = np.matmul(self.normals, zmp[:, :, None]).reshape(-1)
+        return polygon if self.extra is None else np.concatenate([polygon, self.extra @ w])
+
+    def take(self, index: np.ndarray) -> np.ndarray:
+        """Rows ``C[index]`` (k, 2n); ``index`` sorted ascending."""
+        n = self.point_basis.shape[1]
+        polygon = index[index < self.n_polygon_rows]
+        point, edge = np.divmod(polygon, self.edges)
+        rows = np.empty((len(index), 2 * n))
+        basis = self.point_basis[point]
+        rows[:len(polygon), :n] = self.normals[point, edge, 0, None] * basis
+        rows[:len(polygon), n:] = self.normals[point, edge, 1, None] * basis
+        if len(polygon) < len(index):
+            rows[len(polygon):] = self.extra[index[len(polygon):] - self.n_polygon_rows]
+        return rows
+
+    def dense(self) -> np.ndarray:
+        """Every row as a matrix (m, 2n) (reference solvers, daqp)."""
+        return self.take(np.arange(self.n_rows))
+
+
+class WorkingSetProxQp:
+    """Exact solution of the soft-constrained whitened QP by constraint generation.
+
+    Only the rows that are violated or were active are put in a reduced
+    problem; its dual, a small bound-constrained QP in the multipliers
+    ``λ >= 0`` of those rows,
+
+        min ½ λᵀ (C_R C_Rᵀ + E_R E_Rᵀ / W) λ + λᵀ (C_R g + b_R),
+
+    goes to dense ProxQP (with ``w = -(g + C_Rᵀ λ)``, ``s = E_Rᵀ λ / W``). Every
+    row is then checked at the primal point; violated rows join the reduced
+    set and it is solved again, until none is violated (then the point is the
+    optimum of the whole problem: KKT holds with zero multipliers elsewhere)
+    or a budget runs out. The reduced problems are a few tens of rows where
+    the whole one has hundreds, which is what makes ProxQP fast here (its
+    dense KKT factorization grows with all rows). The multipliers and the
+    rows of the previous call seed the next one.
+
+    Args:
+        eps_abs: ProxQP's absolute accuracy (residuals and duality gap).
+        max_iterations: ProxQP iterations per call, over all rounds.
+        time_budget: Wall time per call, in s, checked between rounds.
+        feasibility_tolerance: Row violation accepted at the end, in the rows' units.
+        max_rounds: Rounds of adding rows per call.
     """
 
     name = "proxqp"
 
-    def __init__(self, hessian: np.ndarray, box: tuple[np.ndarray, np.ndarray], n_constraints: int,
-                 eps_abs: float, max_iterations: int, time_budget: float) -> None:
-        # proxsuite parallelizes with OpenMP; on these problem sizes its threads
-        # only spin against each other (measured 4x slower per iteration with 2
-        # threads on a loaded 2-core machine), so the solver runs on one thread.
-        threadpool_limits(limits=1, user_api="openmp")
-        self.hessian, self.box = hessian, box
-        self.max_iterations, self.time_budget = max_iterations, time_budget
-        # PrimalDualLDLT explicitly: the automatic choice (PrimalLDLT here) was measured
-        # slower and stopped short of the optimum on these problems.
-        self._qp = proxsuite.proxqp.dense.QP(len(hessian), 0, n_constraints, True,
-                                             dense_backend=proxsuite.proxqp.dense.DenseBackend.PrimalDualLDLT)
-        settings = self._qp.settings
-        settings.eps_abs = eps_abs
-        settings.eps_rel = 0.0
-        # Residuals alone let ProxQP stop on a worse-than-optimal point: also
-        # require a small duality gap.
-        settings.check_duality_gap = True
-        settings.eps_duality_gap_abs = eps_abs
-        settings.eps_duality_gap_rel = 0.0
-        settings.verbose = False
-        self._initialized = False
-        self._warm_start_ready = False
+    def __init__(self, eps_abs: float, max_iterations: int, time_budget: float,
+                 feasibility_tolerance: float = 1e-8, max_rounds: int = 12) -> None:
+        single_threaded_linear_algebra()
+        self.eps_abs, self.max_iterations, self.time_budget = eps_abs, max_iterations, time_budget
+        self.tolerance, self.max_rounds = feasibility_tolerance, max_rounds
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None  # rows, multipliers
 
-    def solve(self, gradient: np.ndarray, constraints: np.ndarray | None, lower: np.ndarray,
-              upper: np.ndarray) -> QpResult:
-        """Solve with a new g, l, u; ``constraints`` is the new C, or None if unchanged."""
-        start = time.perf_counter()
-        qp = self._qp
-        if not self._initialized:
-            # Our whitening replaces ProxQP's preconditioner: with it, proxsuite 0.8.0
-            # diverged to NaN (1 s, 38k iterations) on a warm-started solve after update(g, u).
-            qp.init(self.hessian, gradient, None, None, constraints, lower, upper, self.box[0], self.box[1],
-                    compute_preconditioner=False)
-            self._initialized = True
-        elif constraints is not None:
-            qp.update(g=gradient, C=constraints, l=lower, u=upper)
-        else:
-            qp.update(g=gradient, l=lower, u=upper)
-        return self._run(start)
+    def reset(self) -> None:
+        self._previous = None
 
-    def _run(self, start: float) -> QpResult:
-        """Call ProxQP in chunks until it converges or a budget runs out.
+    def solve(self, rows: SoftRows, gradient: np.ndarray, bound: np.ndarray, initial_rows: np.ndarray,
+              spent: tuple[int, float] = (0, 0.0)) -> QpResult:
+        """Minimize with linear term ``gradient`` (n,) under ``C w - s <= bound`` (m,).
 
-        ProxQP has no time limit, so each call runs a few iterations and the
-        next one resumes from its result. Resuming needs
-        ``WARM_START_WITH_PREVIOUS_RESULT``, which is set only once a first
-        ``solve()`` has returned a finite iterate (proxsuite 0.8.0 crashed when
-        it was set before the first solve).
+        ``initial_rows``: indices to start the reduced set with (e.g. the rows
+        the unconstrained optimum violates); ``spent``: iterations and seconds
+        of the tick's budgets already used. Returns ``x = [w, s]``.
         """
-        qp, done = self._qp, proxsuite.proxqp.QPSolverOutput
-        iterations = 0
+        start = time.perf_counter() - spent[1]
+        W = rows.slack_weight
+        finite = bound < INFINITY / 2
+        active = np.zeros(len(bound), dtype=bool)
+        active[initial_rows] = True
+        multipliers = np.zeros(len(bound))
+        if self._previous is not None and len(self._previous[0]) and self._previous[0].max() < len(bound):
+            # The previous tick's active rows and multipliers (same point and edge
+            # indices: nearly the same instants, one control period later).
+            previous_rows, previous_lambda = self._previous
+            active[previous_rows] = True
+            multipliers[previous_rows] = previous_lambda
+        active &= finite
+        iterations, status, solved = spent[0], "NO_ROUND", False
+        w = -gradient
+        slacks = np.zeros(rows.n_slacks)
+        for _ in range(self.max_rounds):
+            index = np.flatnonzero(active)
+            budget = self.max_iterations - iterations
+            if budget <= 0 or len(index) == 0:
+                break
+            reduced = rows.take(index)
+            lam, rounds_iterations, status, solved = self._dual(
+                reduced, rows.slack[index], W, gradient, bound[index], multipliers[index], budget,
+                start + self.time_budget)
+            iterations += rounds_iterations
+            if not np.all(np.isfinite(lam)):
+                solved = False
+                break
+            lam = np.maximum(lam, 0.0)
+            multipliers[:] = 0.0
+            multipliers[index] = lam
+            w = -(gradient + reduced.T @ lam)
+            slacks = np.zeros(rows.n_slacks)
+            soft = rows.slack[index] >= 0
+            np.add.at(slacks, rows.slack[index][soft], lam[soft] / W)
+            excess = rows.product(w) - bound
+            has_slack = rows.slack >= 0
+            excess[has_slack] -= slacks[rows.slack[has_slack]]
+            violated = (excess > self.tolerance) & finite & ~active
+            if not solved:
+                break
+            if not violated.any():
+                break
+            solved = False
+            active |= violated
+            status = "ROWS_ADDED"
+            if time.perf_counter() - start > self.time_budget:
+                status = "TIME_BUDGET"
+                break
+        keep = multipliers > 0
+        self._previous = (np.flatnonzero(keep), multipliers[keep]) if solved else None
+        return QpResult(np.concatenate([w, slacks]), solved, f"PROXQP_{status}" if not status.startswith("PROXQP")
+                        else status, iterations - spent[0])
+
+    def _dual(self, C: np.ndarray, slack: np.ndarray, W: float, gradient: np.ndarray, bound: np.ndarray,
+              guess: np.ndarray, budget: int, deadline: float) -> tuple[np.ndarray, int, str, bool]:
+        """Solve the reduced dual with ProxQP from ``guess``; returns (λ, iterations, status, solved).
+
+        ProxQP has no time limit and its ``max_iter`` bounds outer iterations
+        only, so it runs in chunks of a few iterations, each resuming from the
+        previous result, until it converges, ``budget`` iterations are spent or
+        ``deadline`` (perf_counter time) passes.
+        """
+        m = len(bound)
+        same = (slack[:, None] == slack[None, :]) & (slack[:, None] >= 0)
+        hessian = C @ C.T + same / W
+        linear = C @ gradient + bound
+        qp = proxsuite.proxqp.dense.QP(m, 0, 0, True)
+        settings = qp.settings
+        settings.eps_abs, settings.eps_rel = self.eps_abs, 0.0
+        settings.check_duality_gap = True
+        settings.eps_duality_gap_abs, settings.eps_duality_gap_rel = self.eps_abs, 0.0
+        settings.verbose = False
+        qp.init(hessian, linear, None, None, None, None, None, np.zeros(m), np.full(m, INFINITY),
+                compute_preconditioner=False)
+        done = proxsuite.proxqp.QPSolverOutput
+        iterations, first = 0, True
+        warm = bool(np.any(guess > 0.0))
+        if warm:
+            settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
         while True:
-            remaining = self.max_iterations - iterations
-            warm = self._warm_start_ready
-            inner = max(1, min(remaining, INNER_CHUNK if warm else COLD_INNER))
-            qp.settings.max_iter_in = inner
-            qp.settings.max_iter = max(1, min(OUTER_CHUNK if warm else COLD_OUTER, remaining // inner))
-            qp.solve()
-            status = qp.results.info.status
-            iterations += int(qp.results.info.iter)
+            inner = max(1, min(budget - iterations, COLD_INNER if first else INNER_CHUNK))
+            settings.max_iter_in = inner
+            settings.max_iter = max(1, min(COLD_OUTER if first else OUTER_CHUNK, (budget - iterations) // inner))
+            if first and warm:
+                qp.solve(guess, None, None)
+            else:
+                qp.solve()
+            info = qp.results.info
+            iterations += int(info.iter)
             finite = bool(np.all(np.isfinite(qp.results.x)))
-            if not warm and finite:
-                qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-                self._warm_start_ready = True
-            if status == done.PROXQP_SOLVED:
+            if info.status == done.PROXQP_SOLVED or not finite or info.status != done.PROXQP_MAX_ITER_REACHED:
                 break
-            if (not self._warm_start_ready or iterations >= self.max_iterations
-                    or time.perf_counter() - start > self.time_budget or status != done.PROXQP_MAX_ITER_REACHED):
+            if iterations >= budget or time.perf_counter() > deadline:
                 break
-        return QpResult(qp.results.x.copy(), status == done.PROXQP_SOLVED and finite, status.name, iterations)
+            if first:
+                # proxsuite 0.8.0 crashed when this was set before a first solve.
+                settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+                first = False
+        solved = info.status == done.PROXQP_SOLVED and finite
+        return qp.results.x.copy(), iterations, info.status.name, solved
 
 
 class DaqpSolver:
-    """daqp's exact dual active-set method (optional dependency ``daqp``), cold each tick.
+    """daqp's exact dual active-set method (optional dependency ``daqp``) on the whole primal QP, cold each tick.
 
     Rows with infinite bounds (polygon padding) are dropped before the call.
-    Same arguments as :class:`ProxQpSolver`.
+
+    Args:
+        hessian: (n, n) constant Hessian of ``x = [w, s]``.
+        box: ``(lb, ub)`` constant bounds on x.
+        n_constraints: Unused (rows come with each call).
+        eps_abs: Primal feasibility tolerance.
+        max_iterations: Iteration budget of one solve.
+        time_budget: Wall-time budget of one solve, in s.
     """
 
     name = "daqp"
@@ -171,5 +316,3 @@ def daqp_available() -> bool:
         return False
     return True
 
-
-SOLVERS = {"proxqp": ProxQpSolver, "daqp": DaqpSolver}

@@ -43,7 +43,8 @@ class ControllerSettings:
     # Feet and plan.
     foot_length: float = setting(0.2, "Sole length (along the foot's yaw)", "m", 0.01, 1.0)
     foot_width: float = setting(0.1, "Sole width", "m", 0.01, 1.0)
-    zmp_margin: float = setting(0.01, "Safety margin kept between the planned ZMP and the edges of the support polygon", "m", 0.0, 0.2)
+    zmp_margin: float = setting(0.01, "Safety margin kept between the planned ZMP and the edges of the support polygon whenever it can be kept", "m", 0.0, 0.2)
+    zmp_margin_min: float = setting(0.002, "Margin the MPC gives zmp_margin up to when keeping it is infeasible (a push); min(zmp_margin_min, zmp_margin) is used", "m", 0.0, 0.2)
     double_support_duration: float = setting(0.1, "Duration of each double support after a touchdown", "s", 0.0, 5.0)
     max_plan_steps: int = setting(1000, "Longest footstep plan accepted", "", 2, 100000)
     max_step_length: float = setting(0.6, "Largest distance accepted between consecutive footsteps", "m", 0.01, 10.0)

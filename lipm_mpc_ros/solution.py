@@ -26,6 +26,9 @@ class Solution:
         max_violation: Largest planned ZMP constraint violation (slack), in m.
         objective: Cost of the applied plan (the QP's objective, slack penalty included).
         message: Human-readable detail (solver status, reason of a fallback).
+        jerks: (n, 2) the whole planned jerk sequence.
+        margin: ZMP margin the plan keeps from the sole edges, in m (``zmp_margin``,
+            or ``zmp_margin_min`` when keeping the full margin was infeasible).
     """
 
     jerk: np.ndarray
@@ -41,3 +44,4 @@ class Solution:
     objective: float = float("nan")
     message: str = ""
     jerks: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    margin: float = float("nan")

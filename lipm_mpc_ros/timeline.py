@@ -127,7 +127,12 @@ class Timeline:
 
     # ------------------------------------------------------------- references
     def _prepare_references(self) -> None:
-        """Closed-form DCM (backward) and convergent component (forward) at the knots."""
+        """Closed-form DCM (backward) and convergent component (forward) at the knots.
+
+        Then, per segment of the ZMP path (before the first knot, between
+        knots, after the last), the coefficients of the closed forms
+        evaluated by :meth:`_components`, packed in one array.
+        """
         t, z, w = self._knot_times, self._knot_zmp, self.omega
         n = len(t)
         dt = np.diff(t)
@@ -145,33 +150,27 @@ class Timeline:
             m = slopes[k - 1]
             zeta[k] = z[k] - m / w + np.exp(-w * dt[k - 1]) * (zeta[k - 1] - z[k - 1] + m / w)
         self._xi, self._zeta = xi, zeta
+        # Segment j = searchsorted(t, τ, "right"): 0 before t_0, n after t_{n-1}.
+        # On each:  z = z_a + m (τ - t_a),
+        #           ξ = z + m/ω + e^{-ω (t_b - τ)} A,   ζ = z - m/ω + e^{-ω max(τ - t_a, 0)} B.
+        start = np.concatenate([[t[0]], t])           # t_a (before: t_0, only multiplies m = 0)
+        end = np.concatenate([t, [np.inf]])           # t_b (after: ∞, e^{-∞} = 0)
+        z_start = np.concatenate([z[:1], z])
+        m = np.concatenate([np.zeros((1, 2)), slopes, np.zeros((1, 2))])
+        A = np.concatenate([xi[:1] - z[:1], xi[1:] - z[1:] - slopes / w, np.zeros((1, 2))])
+        B = np.concatenate([np.zeros((1, 2)), zeta[:-1] - z[:-1] + slopes / w, zeta[-1:] - z[-1:]])
+        self._segments = np.column_stack([start, end, z_start, m, m / w, A, B])  # (n+1, 12)
 
     def _components(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """ZMP, DCM ξ and convergent component ζ at ``times`` (n,) → three (n, 2)."""
         times = np.asarray(times, dtype=float)
-        t, z, w = self._knot_times, self._knot_zmp, self.omega
-        k = np.searchsorted(t, times, side="right") - 1  # segment index, -1 before the first knot
-        before, after = k < 0, k >= len(t) - 1
-        kc = np.clip(k, 0, max(len(t) - 2, 0))
-        if len(t) == 1:
-            zmp = np.broadcast_to(z[0], (len(times), 2)).copy()
-            return zmp, zmp.copy(), zmp.copy()
-        m = self._slopes[kc]
-        ta, tb = t[kc], t[kc + 1]
-        zmp = z[kc] + m * (times - ta)[:, None]
-        xi = zmp + m / w + np.exp(-w * (tb - times))[:, None] * (self._xi[kc + 1] - z[kc + 1] - m / w)
-        zeta = zmp - m / w + np.exp(-w * (times - ta))[:, None] * (self._zeta[kc] - z[kc] + m / w)
-        # Before the first knot: ZMP constant, ζ = z, ξ decays towards the future.
-        if np.any(before):
-            tb0 = times[before]
-            zmp[before] = z[0]
-            xi[before] = z[0] + np.exp(-w * (t[0] - tb0))[:, None] * (self._xi[0] - z[0])
-            zeta[before] = z[0]
-        if np.any(after):
-            ta1 = times[after]
-            zmp[after] = z[-1]
-            xi[after] = z[-1]
-            zeta[after] = z[-1] + np.exp(-w * (ta1 - t[-1]))[:, None] * (self._zeta[-1] - z[-1])
+        seg = self._segments[np.searchsorted(self._knot_times, times, side="right")]
+        w = self.omega
+        since = (times - seg[:, 0])[:, None]
+        zmp = seg[:, 2:4] + seg[:, 4:6] * since
+        decay = np.exp(-w * np.column_stack([seg[:, 1] - times, np.maximum(since[:, 0], 0.0)]))
+        xi = zmp + seg[:, 6:8] + decay[:, :1] * seg[:, 8:10]
+        zeta = zmp - seg[:, 6:8] + decay[:, 1:] * seg[:, 10:12]
         return zmp, xi, zeta
 
     def zmp_reference(self, times: np.ndarray) -> np.ndarray:
@@ -181,6 +180,14 @@ class Timeline:
     def dcm_reference(self, times: np.ndarray) -> np.ndarray:
         """DCM (capture point) reference at ``times``, shape (n, 2), in m."""
         return self._components(times)[1]
+
+    def references(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """ZMP (m), CoM position (m) and CoM velocity (m/s) references at ``times``, each (n, 2).
+
+        One evaluation of the closed forms for all three (the MPC's per-tick call).
+        """
+        zmp, xi, zeta = self._components(times)
+        return zmp, 0.5 * (xi + zeta), (0.5 * self.omega) * (xi - zeta)
 
     def com_reference(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """CoM position (m) and velocity (m/s) references at ``times``, each (n, 2)."""

@@ -104,6 +104,8 @@ def test_infeasible_push_returns_on_budget_with_a_report():
 
 def test_starved_solver_falls_back_without_failing():
     settings = ControllerSettings(solver_max_iterations=1)
-    result = simulate_walk(walking_plan(turn_per_step=0.2), settings)
+    # A lateral push makes QPs that one iteration cannot solve (a nominal turning
+    # walk needs a handful of one-row QPs, which one iteration may solve exactly).
+    result = simulate_walk(walking_plan(), settings, RobotOptions(pushes=(Push(5.45, 0.0, -0.15),)))
     assert result.fallbacks > 0
     assert np.all(np.isfinite(result.jerk))

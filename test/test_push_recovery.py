@@ -33,8 +33,8 @@ LATERAL, FORWARD = (np.array(DIRECTIONS[k]) for k in ("lateral", "forward"))
 #: lateral 0.815 (``bench push``; 0.79 with the quick bisection's 10 mm/s), forward 0.903. The floors
 #: keep a margin below. Lateral stays under the issue's 90 % because of ``zmp_margin`` (1 cm of a 10 cm
 #: sole): the same LP on the shrunk polygons gives 0.83, of which the MPC reaches 98 %.
-MPC_LATERAL_RATIO_FLOOR = 0.75
-MPC_FORWARD_RATIO_FLOOR = 0.85
+MPC_LATERAL_RATIO_FLOOR = 0.90
+MPC_FORWARD_RATIO_FLOOR = 0.90
 
 
 def timeline(plan: FootstepPlan | None = None, foot_width: float = 0.1, foot_length: float = 0.2) -> Timeline:

@@ -62,10 +62,11 @@ def check_against_exact(settings, plan, robot=None):
     def checked_solve(t, state, timeline):
         solution = solve(t, state, timeline)
         if solution.source != "unconstrained":
-            qp = mpc.condensed_qp(t, state, timeline)
+            # Against the problem the MPC solved (its margin may have been relieved).
+            qp = mpc.condensed_qp(t, state, timeline, solution.margin)
             x = solve_exact(qp)
             assert violation(qp, x) < 1e-9
-            normals, bounds, gradient = mpc._tick_data(t, state, timeline)
+            normals, bounds, gradient = mpc._tick_data(t, state, timeline, solution.margin)
             best = mpc._merit(qp.jerks(x), state, gradient, normals, bounds)
             gaps.append((solution.source, (solution.objective - best) / max(abs(best), 1e-9)))
         return solution
@@ -96,7 +97,7 @@ def test_qp_solvers_match_exact_solver_over_whole_walks(plan, robot, solver):
 def test_long_horizon_solves_to_exact_objective(solver):
     """T = 5 ms, N = 320 (Kajita's 1.6 s): a pushed state activates the constraints.
 
-    Accuracy, not speed: dense ProxQP takes seconds per solve at this size.
+    Accuracy, not speed.
     """
     settings = ControllerSettings(control_period=0.005, sampling_period=0.005, horizon_steps=320, solver=solver,
                                   **DETERMINISTIC)
@@ -109,9 +110,9 @@ def test_long_horizon_solves_to_exact_objective(solver):
         state = np.vstack([com, velocity + [0.1, push], [[0.0, 0.0]]])
         solution = mpc.solve(t, state, timeline)
         assert solution.source == solver, solution.message
-        qp = mpc.condensed_qp(t, state, timeline)
+        qp = mpc.condensed_qp(t, state, timeline, solution.margin)
         exact = qp.objective(solve_exact(qp))
-        normals, bounds, gradient = mpc._tick_data(t, state, timeline)
+        normals, bounds, gradient = mpc._tick_data(t, state, timeline, solution.margin)
         ours = mpc._merit(solution.jerks, state, gradient, normals, bounds)
         reference = mpc._merit(qp.jerks(solve_exact(qp)), state, gradient, normals, bounds)
         assert abs(ours - reference) <= 1e-6 * abs(reference), (ours, reference, exact)
