@@ -23,8 +23,9 @@ Each tick:
 2. otherwise the QP is solved (:class:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp`)
    under an iteration and a wall-time budget. If keeping ``zmp_margin`` is
    infeasible (the slacks are needed, e.g. after a push), it is solved again
-   with the margin relieved to ``zmp_margin_min``: the margin is a reserve
-   for model errors, spent only when the alternative is to plan outside it;
+   with the margin relieved to ``zmp_margin_min`` (and the next ticks of
+   that sampling period start there): the margin is a reserve for model
+   errors, spent only when the alternative is to plan outside it;
 3. the solver's answer is not trusted: its true cost (recomputed, violation
    included) is compared with the shifted previous plan and the unconstrained
    optimum, and the best is applied; anything but the solver's answer is
@@ -195,6 +196,8 @@ class WalkingMpc:
         else:
             self._solver = WorkingSetProxQp(s.solver_eps_abs, s.solver_max_iterations, s.solver_time_budget)
         self._previous: tuple[float, np.ndarray] | None = None
+        self._relieved_until = -np.inf  # time until which the margin stays relieved, s
+        self._active_time: float | None = None  # tick of the solver's last active set, s
 
     def _build_unconstrained_map(self) -> None:
         """One matrix from the tick's inputs to the unconstrained optimum and its ZMP.
@@ -236,17 +239,27 @@ class WalkingMpc:
             objective = -0.5 * float(np.sum(whitened * whitened))
             max_violation = worst
         else:
-            result = self._solve_constrained(t, state, -whitened, normals, offsets, margin, unconstrained, excess)
             relief = s.zmp_margin - min(s.zmp_margin_min, s.zmp_margin)
-            if relief > 0 and result[-1] > RELIEF_THRESHOLD:
-                # Keeping the full margin is infeasible (the slacks are in use):
-                # give it up to zmp_margin_min rather than plan outside it.
+            relieved = relief > 0 and t < self._relieved_until
+            if relieved:
                 margin = s.zmp_margin - relief
-                first = result
                 result = self._solve_constrained(t, state, -whitened, normals, offsets, margin, unconstrained,
-                                                 excess - relief, spent=(first[3], first[4]))
-                result = result[:3] + (result[3] + first[3], result[4] + first[4],
-                                       f"margin relieved to {margin * 1e3:.1f} mm; {result[5]}") + result[6:]
+                                                 excess - relief)
+            else:
+                result = self._solve_constrained(t, state, -whitened, normals, offsets, margin, unconstrained,
+                                                 excess)
+                if relief > 0 and result[-1] > RELIEF_THRESHOLD:
+                    # Keeping the full margin is infeasible (the slacks are in use):
+                    # give it up to zmp_margin_min rather than plan outside it, for
+                    # one sampling period before trying the full margin again.
+                    relieved, margin, first = True, s.zmp_margin - relief, result
+                    self._relieved_until = t + s.sampling_period - 1e-9
+                    result = self._solve_constrained(t, state, -whitened, normals, offsets, margin, unconstrained,
+                                                     excess - relief, spent=(first[3], first[4]),
+                                                     others=[("fallback:full_margin", first[0])])
+                    result = result[:3] + (result[3] + first[3], result[4] + first[4]) + result[5:]
+            if relieved:
+                result = result[:5] + (f"margin relieved to {margin * 1e3:.1f} mm; {result[5]}",) + result[6:]
             jerks, source, fallback, iterations, qp_time, message, objective, max_violation = result
         self._previous = (t, jerks)
         states = (self._sample_state @ state + self._sample_input @ jerks).reshape(-1, 3, 2)
@@ -260,8 +273,8 @@ class WalkingMpc:
     def reset(self) -> None:
         """Forget the previous plan (a new robot state or plan discontinuity)."""
         self._previous = None
-        if hasattr(self._solver, "reset"):
-            self._solver.reset()
+        self._relieved_until = -np.inf
+        self._active_time = None
 
     def condensed_qp(self, t: float, state: np.ndarray, timeline: Timeline, margin: float | None = None) -> CondensedQp:
         """The QP this MPC solves at ``t`` from ``state``, as dense matrices (``margin``: default ``zmp_margin``).
@@ -411,6 +424,31 @@ class WalkingMpc:
         matrix[soft, 2 * self.n_samples + rows.slack[soft]] = -self.slack_scale
         return matrix
 
+    def _warm_start(self, t: float, n_rows: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The last solved tick's active rows and multipliers, moved onto this tick's constraint points.
+
+        A polygon row (point ``p``, edge ``j``) of the tick at ``t'`` constrains
+        the instant ``t' + offset_p``; here it becomes the row of the first
+        point at or after that instant, same edge (points already past are
+        dropped). The bound rows keep their index.
+        """
+        rows, multipliers = self._solver.active
+        if self._active_time is None or not len(rows) or t < self._active_time:
+            return None
+        P = self.n_points
+        polygon = rows < P * MAX_EDGES
+        point, edge = np.divmod(rows[polygon], MAX_EDGES)
+        instants = self._active_time + self.point_offsets[point]
+        new_point = np.searchsorted(t + self.point_offsets, instants - 1e-9)
+        keep = new_point < P
+        mapped = np.zeros(n_rows)
+        np.maximum.at(mapped, new_point[keep] * MAX_EDGES + edge[keep], multipliers[polygon][keep])
+        extra = rows[~polygon]
+        extra_keep = extra < n_rows
+        mapped[extra[extra_keep]] = multipliers[~polygon][extra_keep]
+        index = np.flatnonzero(mapped)
+        return index, mapped[index]
+
     def _whitened_merit(self, jerks: np.ndarray, whitened_gradient: np.ndarray, need: np.ndarray) -> float:
         """:meth:`_objective` computed in the whitened variables (``w = Lᵀ U``): the same value, cheaper."""
         w = self._unwhiten @ jerks
@@ -418,10 +456,11 @@ class WalkingMpc:
                      + 0.5 * self.settings.weight_zmp_slack * np.sum(need * need))
 
     def _solve_constrained(self, t, state, whitened_gradient, normals, offsets, margin,
-                           unconstrained, excess, spent=(0, 0.0)):
+                           unconstrained, excess, spent=(0, 0.0), others=()):
         """QP, then the best of {solver, shifted previous, unconstrained} by true cost.
 
-        ``spent``: iterations and seconds of the tick's QP budgets already used.
+        ``spent``: iterations and seconds of the tick's QP budgets already used;
+        ``others``: more (name, jerks) candidates.
         Returns (jerks, source, fallback, iterations, qp_time, message, objective, max_violation).
         """
         s, N = self.settings, self.n_samples
@@ -432,7 +471,9 @@ class WalkingMpc:
         g_w = whitened_gradient.T.reshape(-1)  # [g_x; g_y] in the whitened variables
         if isinstance(self._solver, WorkingSetProxQp):
             start_rows = np.flatnonzero(excess.reshape(-1) > 0.0)
-            result = self._solver.solve(rows, g_w, b, start_rows, spent)
+            result = self._solver.solve(rows, g_w, b, start_rows, spent, self._warm_start(t, len(b)))
+            if result.solved:
+                self._active_time = t
         else:
             qp_gradient = np.concatenate([g_w, np.zeros(self.n_points)])
             result = self._solver.solve(qp_gradient, self._primal_matrix(rows), np.full(len(b), -INFINITY),
@@ -447,6 +488,7 @@ class WalkingMpc:
         if shifted is not None:
             candidates.append(("fallback:shifted", shifted))
         candidates.append(("fallback:unconstrained", unconstrained))
+        candidates += list(others)
         if s.jerk_limit > 0:
             candidates = [(n, np.clip(j, -s.jerk_limit, s.jerk_limit)) for n, j in candidates]
         needs = [self._violation_per_point(j, state, normals, bounds) for _, j in candidates]

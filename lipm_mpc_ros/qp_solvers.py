@@ -25,6 +25,9 @@ INNER_CHUNK: int = 10
 #: The same for the very first (cold) call.
 COLD_OUTER: int = 10
 COLD_INNER: int = 20
+#: Relative duality-gap tolerance and proximal parameter of the dual solves.
+DUALITY_GAP_REL: float = 1e-10
+PROXIMAL_RHO: float = 1e-10
 
 
 def single_threaded_linear_algebra() -> None:
@@ -144,18 +147,22 @@ class WorkingSetProxQp:
         single_threaded_linear_algebra()
         self.eps_abs, self.max_iterations, self.time_budget = eps_abs, max_iterations, time_budget
         self.tolerance, self.max_rounds = feasibility_tolerance, max_rounds
-        self._previous: tuple[np.ndarray, np.ndarray] | None = None  # rows, multipliers
-
-    def reset(self) -> None:
-        self._previous = None
+        #: Rows with a positive multiplier at the last solved call, and those multipliers.
+        self.active: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=int), np.zeros(0))
 
     def solve(self, rows: SoftRows, gradient: np.ndarray, bound: np.ndarray, initial_rows: np.ndarray,
-              spent: tuple[int, float] = (0, 0.0)) -> QpResult:
+              spent: tuple[int, float] = (0, 0.0),
+              warm_start: tuple[np.ndarray, np.ndarray] | None = None) -> QpResult:
         """Minimize with linear term ``gradient`` (n,) under ``C w - s <= bound`` (m,).
 
-        ``initial_rows``: indices to start the reduced set with (e.g. the rows
-        the unconstrained optimum violates); ``spent``: iterations and seconds
-        of the tick's budgets already used. Returns ``x = [w, s]``.
+        Args:
+            initial_rows: Rows to start the reduced set with (e.g. those the
+                unconstrained optimum violates).
+            spent: Iterations and seconds of the tick's budgets already used.
+            warm_start: Rows and their multipliers to start from (e.g. the
+                previous tick's :attr:`active`, mapped onto this tick's rows).
+
+        Returns ``x = [w, s]``.
         """
         start = time.perf_counter() - spent[1]
         W = rows.slack_weight
@@ -163,12 +170,9 @@ class WorkingSetProxQp:
         active = np.zeros(len(bound), dtype=bool)
         active[initial_rows] = True
         multipliers = np.zeros(len(bound))
-        if self._previous is not None and len(self._previous[0]) and self._previous[0].max() < len(bound):
-            # The previous tick's active rows and multipliers (same point and edge
-            # indices: nearly the same instants, one control period later).
-            previous_rows, previous_lambda = self._previous
-            active[previous_rows] = True
-            multipliers[previous_rows] = previous_lambda
+        if warm_start is not None and len(warm_start[0]):
+            active[warm_start[0]] = True
+            multipliers[warm_start[0]] = warm_start[1]
         active &= finite
         iterations, status, solved = spent[0], "NO_ROUND", False
         w = -gradient
@@ -207,8 +211,9 @@ class WorkingSetProxQp:
             if time.perf_counter() - start > self.time_budget:
                 status = "TIME_BUDGET"
                 break
-        keep = multipliers > 0
-        self._previous = (np.flatnonzero(keep), multipliers[keep]) if solved else None
+        if solved:
+            keep = multipliers > 0
+            self.active = (np.flatnonzero(keep), multipliers[keep])
         return QpResult(np.concatenate([w, slacks]), solved, f"PROXQP_{status}" if not status.startswith("PROXQP")
                         else status, iterations - spent[0])
 
@@ -229,10 +234,16 @@ class WorkingSetProxQp:
         settings = qp.settings
         settings.eps_abs, settings.eps_rel = self.eps_abs, 0.0
         settings.check_duality_gap = True
-        settings.eps_duality_gap_abs, settings.eps_duality_gap_rel = self.eps_abs, 0.0
+        # The multipliers of softened rows reach W × slack (1e4 and more): an
+        # absolute duality gap of eps_abs alone is out of reach there (ProxQP
+        # ran out of iterations 1e-11 away from the optimum), so the gap is
+        # also accepted relative to the objective's terms.
+        settings.eps_duality_gap_abs, settings.eps_duality_gap_rel = self.eps_abs, DUALITY_GAP_REL
         settings.verbose = False
+        # A small proximal step (rho) suits these dense, ill-conditioned duals
+        # (eigenvalues 1e-6 to 20): 7 iterations instead of 150 on a measured one.
         qp.init(hessian, linear, None, None, None, None, None, np.zeros(m), np.full(m, INFINITY),
-                compute_preconditioner=False)
+                compute_preconditioner=False, rho=PROXIMAL_RHO)
         done = proxsuite.proxqp.QPSolverOutput
         iterations, first = 0, True
         warm = bool(np.any(guess > 0.0))
