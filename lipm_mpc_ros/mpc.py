@@ -51,6 +51,8 @@ from .timeline import Timeline
 FEASIBILITY_TOLERANCE: float = 1e-9
 #: Planned violation of ``zmp_margin`` (m) past which the margin is relieved to ``zmp_margin_min``.
 RELIEF_THRESHOLD: float = 1e-4
+#: How much more the ZMP slacks of the first sample's points weigh than the later ones'.
+NEAR_SLACK_FACTOR: float = 100.0
 #: Slack unit in the QP, in m: small enough to keep the QP well scaled, large enough
 #: that ProxQP's infeasibility test does not misfire on the always-feasible problem.
 SLACK_SCALE: float = 1.0
@@ -184,7 +186,11 @@ class WalkingMpc:
         self._build_unconstrained_map()
         self._qp_hessian = np.zeros((self.n_variables, self.n_variables))
         self._qp_hessian[:2 * N, :2 * N] = np.eye(2 * N)
-        self._qp_hessian[2 * N:, 2 * N:] = s.weight_zmp_slack * SLACK_SCALE**2 * np.eye(self.n_points)
+        # Slack weights: the points of the first sample (what is applied before
+        # the next solves) weigh NEAR_SLACK_FACTOR times more than the forecast.
+        self.slack_weights = s.weight_zmp_slack * np.where(self.point_offsets <= s.sampling_period + 1e-9,
+                                                           NEAR_SLACK_FACTOR, 1.0)
+        self._qp_hessian[2 * N:, 2 * N:] = np.diag(self.slack_weights * SLACK_SCALE**2)
         lower = np.full(self.n_variables, -INFINITY)
         upper = np.full(self.n_variables, INFINITY)
         lower[2 * N:] = 0.0
@@ -355,7 +361,7 @@ class WalkingMpc:
         """Half-form cost of ``jerks`` with the given slacks (constant terms left out)."""
         quadratic = 0.5 * np.einsum("ka,kl,la->", jerks, self.cost.hessian, jerks)
         return float(quadratic + np.sum(gradient * jerks)
-                     + 0.5 * self.settings.weight_zmp_slack * np.sum(np.square(slack)))
+                     + 0.5 * np.sum(self.slack_weights * np.square(slack)))
 
     def _merit(self, jerks, state, gradient, normals, bounds) -> float:
         """True cost of a candidate plan: jerks clipped to their bound, least slack."""
@@ -403,7 +409,7 @@ class WalkingMpc:
     def _soft_rows(self, normals: np.ndarray) -> SoftRows:
         """The constraint rows of this tick in the whitened variables (polygon rows first)."""
         return SoftRows(normals, self._point_basis, *self._limit_rows,
-                        self.settings.weight_zmp_slack * SLACK_SCALE**2)
+                        self.slack_weights * SLACK_SCALE**2)
 
     def _row_bounds(self, state: np.ndarray, bounds: np.ndarray) -> np.ndarray:
         """Right-hand sides ``b`` of the rows of :meth:`_soft_rows` (``bounds``: the polygon's, (P, MAX_EDGES))."""
@@ -453,7 +459,7 @@ class WalkingMpc:
         """:meth:`_objective` computed in the whitened variables (``w = Lᵀ U``): the same value, cheaper."""
         w = self._unwhiten @ jerks
         return float(0.5 * np.sum(w * w) + np.sum(whitened_gradient * w)
-                     + 0.5 * self.settings.weight_zmp_slack * np.sum(need * need))
+                     + 0.5 * np.sum(self.slack_weights * need * need))
 
     def _solve_constrained(self, t, state, whitened_gradient, normals, offsets, margin,
                            unconstrained, excess, spent=(0, 0.0), others=()):

@@ -56,7 +56,7 @@ class QpResult:
 class SoftRows:
     """The constraints of the whitened MPC QP, one-sided: ``C w - s[slack] <= b``.
 
-    The problem is ``min ½‖w‖² + gᵀw + ½ W Σ s_p²`` over ``w = [w_x, w_y]``
+    The problem is ``min ½‖w‖² + gᵀw + ½ Σ W_p s_p²`` over ``w = [w_x, w_y]``
     (2n,) and ``s >= 0``: the Hessian of ``w`` is the identity (the MPC whitens
     its jerks), and row ``r`` is softened by the slack ``s[slack[r]]``
     (``slack[r] < 0``: a hard row, such as a jerk bound).
@@ -73,15 +73,16 @@ class SoftRows:
         point_basis: (P, n) ``Φ``.
         extra: (m_e, 2n) the other rows, or None.
         extra_slack: (m_e,) their slack indices (-1: hard).
-        slack_weight: ``W``.
+        slack_weight: ``W``, one per slack (P,), or one for all.
     """
 
     def __init__(self, normals: np.ndarray, point_basis: np.ndarray, extra: np.ndarray | None,
-                 extra_slack: np.ndarray | None, slack_weight: float) -> None:
+                 extra_slack: np.ndarray | None, slack_weight: np.ndarray | float) -> None:
         self.normals, self.point_basis, self.extra = normals, point_basis, extra
         P, E, _ = normals.shape
         self.n_polygon_rows, self.edges = P * E, E
-        self.n_slacks, self.slack_weight = P, slack_weight
+        self.n_slacks = P
+        self.slack_weight = np.broadcast_to(np.asarray(slack_weight, dtype=float), (P,))
         polygon_slack = np.repeat(np.arange(P), E)
         self.slack = polygon_slack if extra is None else np.concatenate([polygon_slack, extra_slack])
 
@@ -121,9 +122,9 @@ class WorkingSetProxQp:
     problem; its dual, a small bound-constrained QP in the multipliers
     ``λ >= 0`` of those rows,
 
-        min ½ λᵀ (C_R C_Rᵀ + E_R E_Rᵀ / W) λ + λᵀ (C_R g + b_R),
+        min ½ λᵀ (C_R C_Rᵀ + E_R W⁻¹ E_Rᵀ) λ + λᵀ (C_R g + b_R),
 
-    goes to dense ProxQP (with ``w = -(g + C_Rᵀ λ)``, ``s = E_Rᵀ λ / W``). Every
+    goes to dense ProxQP (with ``w = -(g + C_Rᵀ λ)``, ``s = W⁻¹ E_Rᵀ λ``). Every
     row is then checked at the primal point; violated rows join the reduced
     set and it is solved again, until none is violated (then the point is the
     optimum of the whole problem: KKT holds with zero multipliers elsewhere)
@@ -196,7 +197,7 @@ class WorkingSetProxQp:
             w = -(gradient + reduced.T @ lam)
             slacks = np.zeros(rows.n_slacks)
             soft = rows.slack[index] >= 0
-            np.add.at(slacks, rows.slack[index][soft], lam[soft] / W)
+            np.add.at(slacks, rows.slack[index][soft], lam[soft] / W[rows.slack[index][soft]])
             excess = rows.product(w) - bound
             has_slack = rows.slack >= 0
             excess[has_slack] -= slacks[rows.slack[has_slack]]
@@ -227,8 +228,9 @@ class WorkingSetProxQp:
         ``deadline`` (perf_counter time) passes.
         """
         m = len(bound)
-        same = (slack[:, None] == slack[None, :]) & (slack[:, None] >= 0)
-        hessian = C @ C.T + same / W
+        inverse_weight = np.where(slack >= 0, 1.0 / W[np.maximum(slack, 0)], 0.0)
+        same = slack[:, None] == slack[None, :]
+        hessian = C @ C.T + same * inverse_weight[:, None]
         linear = C @ gradient + bound
         qp = proxsuite.proxqp.dense.QP(m, 0, 0, True)
         settings = qp.settings

@@ -42,11 +42,26 @@ def check_walk(result):
     assert result.max_com_deviation <= 0.1  # bounded: never far outside the footprints
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomize: CI draws the same examples every run (a failure is a regression,
+# not a lucky draw); a 400-example random run found the case pinned below.
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
 @given(plan=random_plans(), height_error=st.sampled_from([-0.1, 0.0, 0.1]))
 def test_random_feasible_plans_complete_inside_the_support_polygon(plan, height_error):
     robot = RobotOptions(com_height=SETTINGS.com_height * (1 + height_error))
     check_walk(simulate_walk(plan, SETTINGS, robot))
+
+
+@pytest.mark.xfail(strict=True, reason="known limit: 1.6 mm outside with a 10 % taller robot on a wide (0.29 m), "
+                   "fast (0.5 s) step; 1 cm of margin covers the model error only up to about 1.2 m/s² of CoM "
+                   "acceleration change per tick")
+def test_known_height_error_counterexample():
+    """The one plan of 400 random ones (x 3 height errors) whose true ZMP left the sole by more than 1 mm."""
+    feet = [("right", 0.0, -0.146297, 0.0, 0.0), ("left", 0.0, 0.146297, 0.0, 1.0),
+            ("right", 0.000696, -0.146295, 0.004758, 1.5), ("left", 0.027462, 0.143696, -0.188832, 2.6),
+            ("right", -0.027462, -0.143696, -0.188832, 3.1), ("left", -0.026194, 0.152264, -0.156966, 3.6),
+            ("right", -0.071933, -0.136733, -0.156966, 4.493455), ("left", 0.132555, 0.127139, -0.156966, 5.657397)]
+    plan = FootstepPlan(tuple(Footstep(*f) for f in feet))
+    check_walk(simulate_walk(plan, SETTINGS, RobotOptions(com_height=SETTINGS.com_height * 1.1)))
 
 
 @pytest.mark.parametrize("plan", [
