@@ -129,7 +129,7 @@ class WalkingController:
         state = np.empty((3, 2))
         state[0], state[1] = com, velocity
         if zmp is not None:
-            state[2] = self.model.acceleration_from_zmp(state[0], zmp)
+            state[2] = (self.model.gravity / self.model.com_height) * (state[0] - zmp)  # (g/h)(c - z)
         else:
             acceleration = self.predicted_acceleration(t)
             state[2] = 0.0 if acceleration is None else acceleration

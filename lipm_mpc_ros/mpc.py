@@ -242,7 +242,7 @@ class WalkingMpc:
             worst = max(worst, self._limit_violation(unconstrained, state))
         if worst <= FEASIBILITY_TOLERANCE:
             jerks, source, fallback, iterations, qp_time, message = unconstrained, "unconstrained", False, 0, 0.0, ""
-            objective = -0.5 * float(np.sum(whitened * whitened))
+            objective = -0.5 * float(np.vdot(whitened, whitened))
             max_violation = worst
         else:
             relief = s.zmp_margin - min(s.zmp_margin_min, s.zmp_margin)
@@ -269,7 +269,10 @@ class WalkingMpc:
             jerks, source, fallback, iterations, qp_time, message, objective, max_violation = result
         self._previous = (t, jerks)
         states = (self._sample_state @ state + self._sample_input @ jerks).reshape(-1, 3, 2)
-        zmp = states[:, 0] + self.model.zmp_row[2] * states[:, 2]
+        if source == "unconstrained":
+            zmp = zmp_points[self.horizon.samples]  # already computed, the same plan
+        else:
+            zmp = states[:, 0] + self.model.zmp_row[2] * states[:, 2]
         return Solution(
             jerk=jerks[0].copy(), times=times, states=states, zmp=zmp, source=source, fallback=fallback,
             iterations=iterations, solve_time=time.perf_counter() - start, qp_time=qp_time,

@@ -70,6 +70,9 @@ class Timeline:
             if polygon is not None:
                 normals[k], offsets[k] = polygon.padded_halfplanes()
         self._normals, self._offsets = normals, offsets
+        # The same with a leading unused row, indexed by searchsorted(phase_starts, t, "right") directly.
+        self._padded_normals = np.concatenate([normals[:1], normals])
+        self._padded_offsets = np.concatenate([offsets[:1], offsets])
         self._knot_times = np.asarray(knot_times, dtype=float)
         self._knot_zmp = np.asarray(knot_zmp, dtype=float)
         self._prepare_references()
@@ -164,13 +167,14 @@ class Timeline:
     def _components(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """ZMP, DCM ξ and convergent component ζ at ``times`` (n,) → three (n, 2)."""
         times = np.asarray(times, dtype=float)
-        seg = self._segments[np.searchsorted(self._knot_times, times, side="right")]
+        seg = self._segments[np.searchsorted(self._knot_times, times, "right")]
         w = self.omega
-        since = (times - seg[:, 0])[:, None]
-        zmp = seg[:, 2:4] + seg[:, 4:6] * since
-        decay = np.exp(-w * np.column_stack([seg[:, 1] - times, np.maximum(since[:, 0], 0.0)]))
-        xi = zmp + seg[:, 6:8] + decay[:, :1] * seg[:, 8:10]
-        zeta = zmp - seg[:, 6:8] + decay[:, 1:] * seg[:, 10:12]
+        since = times - seg[:, 0]
+        zmp = seg[:, 2:4] + seg[:, 4:6] * since[:, None]
+        to_end = np.exp(w * (times - seg[:, 1]))[:, None]
+        from_start = np.exp(-w * np.maximum(since, 0.0))[:, None]
+        xi = zmp + seg[:, 6:8] + to_end * seg[:, 8:10]
+        zeta = zmp - seg[:, 6:8] + from_start * seg[:, 10:12]
         return zmp, xi, zeta
 
     def zmp_reference(self, times: np.ndarray) -> np.ndarray:
@@ -211,8 +215,8 @@ class Timeline:
             the ZMP ``z`` at ``times[k]`` must satisfy
             ``normals[k] @ z <= offsets[k]``; padding rows have offset ``inf``.
         """
-        k = self.phase_index(times)
-        return self._normals[k], self._offsets[k]
+        k = np.searchsorted(self._phase_starts, times, "right")  # phase index + 1: rows 1.. of the padded arrays
+        return self._padded_normals[k], self._padded_offsets[k]
 
     @property
     def end_time(self) -> float:
