@@ -3,6 +3,7 @@
 #   make demo    start the nodes on a private ROS domain and walk a plan
 #   make test    run the test suite (creates .venv on first use)
 #   make colcon-check   build the package with colcon in a temporary workspace
+#   make bench   the performance benchmarks (issue 5): table on stdout, JSON in out/bench.json
 #
 # ROS 2 Jazzy comes from PyPI wheels, which exist for CPython 3.12 only, so the
 # venv must be made with a Python 3.12 interpreter.
@@ -35,7 +36,7 @@ done; \
 echo "error: no Python 3.12 found (tried python3.12, PYENV_VERSION=3.12.1 python3.12, pyenv's 3.12.1)" >&2; exit 1
 endef
 
-.PHONY: venv test demo colcon-check clean distclean
+.PHONY: venv test demo colcon-check bench clean distclean
 
 venv: $(VENV)/.installed
 
@@ -70,6 +71,17 @@ demo: $(VENV)/.installed
 # a temporary workspace, runs `colcon build` and checks the install tree.
 colcon-check: $(VENV)/.installed
 	$(VENV_PY) -m pytest -q test/test_colcon_build.py $(PYTEST_ARGS)
+
+# Installs the peers (`.[bench]`: qpmpc, qpsolvers, cvxpy, ...) into the venv, then runs
+# every benchmark of `bench` (scenarios S1-S3 against the peers, scaling in N, the
+# nodes' real-time loop: about 10 minutes) on ROS domain $(ROS_DOMAIN_ID).
+BENCH_ARGS ?=
+bench: export ROS_DOMAIN_ID := $(ROS_DOMAIN_ID)
+bench: $(VENV)/.installed
+	@if [ -x $(VENV)/bin/uv ]; then $(VENV)/bin/uv pip install --python $(VENV_PY) -q -e '.[bench]'; \
+	else $(VENV_PY) -m pip install -q -e '.[bench]'; fi
+	@mkdir -p out
+	$(VENV)/bin/bench --output out/bench.json $(BENCH_ARGS)
 
 clean:
 	rm -rf build install log out .pytest_cache .hypothesis *.egg-info

@@ -23,6 +23,16 @@ from setuptools import find_packages, setup
 
 package_name = 'lipm_mpc_ros'
 
+# Peers timed by the `bench` console script (optional: `pip install .[bench]`).
+BENCH_PEERS = [
+    'qpmpc',
+    'qpsolvers[daqp,proxqp]',
+    'cvxpy',
+    'daqp',
+    'clarabel',
+    'osqp',
+]
+
 setup(
     name=package_name,
     version='0.1.0',
@@ -44,15 +54,10 @@ setup(
         'matplotlib',
     ],
     extras_require={
-        'test': ['pytest', 'pytest-rerunfailures', 'hypothesis', 'daqp', 'quadprog'],
-        'bench': [
-            'qpmpc',
-            'qpsolvers[daqp,proxqp]',
-            'cvxpy',
-            'daqp',
-            'clarabel',
-            'osqp',
-        ],
+        # The peers of `bench` (issue 5) are in the test extra too: test/test_bench.py
+        # runs them (they install in a few seconds: 1.7 s measured with uv, wheels cached).
+        'test': ['pytest', 'pytest-rerunfailures', 'hypothesis', 'daqp', 'quadprog'] + BENCH_PEERS,
+        'bench': BENCH_PEERS,
     },
     tests_require=['pytest'],
     zip_safe=True,
@@ -70,6 +75,7 @@ setup(
             'fake_robot_node = lipm_mpc_ros.fake_robot_node:main',
             'footstep_plan_publisher = lipm_mpc_ros.footstep_plan_publisher:main',
             'simulate = lipm_mpc_ros.cli.simulate:main',
+            'bench = lipm_mpc_ros.cli.bench:main',
         ],
     },
 )

@@ -1,0 +1,268 @@
+"""The ``bench`` console script runs and prints its output contracts (issues 4 and 5). No timing assertions.
+
+* ``bench --json --quick``: every field of issue 5's contract, numbers finite
+  and positive, ``null`` only for a peer whose packages are not importable;
+  the exact peers (daqp) agree with the MPC on the ticks they were timed on;
+* ``bench --json push --quick`` and ``bench push --json --quick``: issue 4's
+  push contract, both orders of the options;
+* ``bench realtime``: the block's contract through a fake
+  :func:`lipm_mpc_ros.benchmarks.realtime.measure` (the real one runs the
+  nodes for a minute per configuration: ``make bench``);
+* the peers solve the MPC's own problem: on a tick where the constraints
+  are active, every installed peer's plan matches the MPC's.
+
+The three command-line runs are started together (they take 30-60 s each).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lipm_mpc_ros.benchmarks import peers, walks
+from lipm_mpc_ros.cli import bench
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = ("S1", "S2", "S3")
+PEERS = ("qpmpc_proxqp", "qpmpc_daqp", "daqp_model", "cvxpy")
+TIMED = ("ours", "closed_form", "preview") + PEERS
+TIME_KEYS = ("median_us", "p99_us", "max_us")
+REALTIME_KEYS = ("rate_hz", "miss_pct", "latency_median_us", "latency_p99_us")
+COMMANDS = {
+    "quick": ["--json", "--quick"],
+    "json_push": ["--json", "push", "--quick"],
+    "push_json": ["push", "--json", "--quick"],
+}
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+@pytest.fixture(scope="module")
+def outputs() -> dict[str, dict]:
+    """The JSON object of each command of :data:`COMMANDS`, run concurrently."""
+    running = {
+        key: subprocess.Popen([sys.executable, "-m", "lipm_mpc_ros.cli.bench", *args], cwd=REPO, env=_env(),
+                              stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for key, args in COMMANDS.items()
+    }
+    results = {}
+    for key, process in running.items():
+        try:
+            out, err = process.communicate(timeout=600)
+        except subprocess.TimeoutExpired:
+            for other in running.values():
+                other.kill()
+            pytest.fail(f"bench {' '.join(COMMANDS[key])} did not finish in 600 s")
+        assert process.returncode == 0, f"bench {' '.join(COMMANDS[key])} exited {process.returncode}\n{err[-3000:]}"
+        lines = [line for line in out.splitlines() if line.strip()]
+        assert len(lines) == 1, f"expected one JSON line on stdout, got {len(lines)}:\n{out[-2000:]}"
+        results[key] = json.loads(lines[0])
+    return results
+
+
+def _positive(value, where: str) -> None:
+    assert isinstance(value, (int, float)) and not isinstance(value, bool), f"{where}: {value!r} is not a number"
+    assert math.isfinite(value) and value > 0, f"{where}: {value!r} is not finite and positive"
+
+
+def _timed_entry(entry, where: str) -> None:
+    assert isinstance(entry, dict), f"{where}: {entry!r}"
+    for key in TIME_KEYS:
+        _positive(entry[key], f"{where}.{key}")
+    assert entry["median_us"] <= entry["p99_us"] <= entry["max_us"], where
+    assert isinstance(entry["ticks"], int) and entry["ticks"] >= 1, where
+
+
+def test_quick_bench_has_every_field(outputs):
+    result = outputs["quick"]
+    assert result["quick"] is True
+    assert set(SCENARIOS) <= set(result["scenarios"])
+    for name in SCENARIOS:
+        block = result["scenarios"][name]
+        for key in TIMED:
+            assert key in block, f"{name}.{key} missing (a peer that is not installed must be null)"
+            if key in PEERS and not peers.available(key):
+                assert block[key] is None, f"{name}.{key}: not importable here, must be null"
+                continue
+            _timed_entry(block[key], f"{name}.{key}")
+        assert isinstance(block["ours"]["qp_ticks"], int) and block["ours"]["qp_ticks"] >= 0
+        # (A quick walk stops after 5 s, before the plan ends: balance, not completion.)
+        assert block["walk"]["max_zmp_violation_m"] <= 1e-3, f"{name}: the benchmark walk fell"
+        # The closed form is the MPC's unconstrained optimum: equal where the MPC took it.
+        assert block["closed_form"]["max_jerk_mismatch_vs_ours"] < 1e-6
+        ratios = block["ratios"]
+        _positive(ratios["ours_over_closed_form"], f"{name}.ratios.ours_over_closed_form")
+        for key in PEERS:
+            ratio = ratios[f"{key}_over_ours"]
+            if block[key] is None:
+                assert ratio is None
+            else:
+                _positive(ratio, f"{name}.ratios.{key}_over_ours")
+                assert ratio == pytest.approx(block[key]["median_us"] / block["ours"]["median_us"], rel=1e-2)
+        for key in ("daqp_model", "qpmpc_daqp"):  # exact solvers: the same optimum as the MPC's
+            if block[key] is not None:
+                assert block[key]["agrees"] is True, (name, key, block[key])
+                assert block[key]["ticks_compared"] >= 1
+        if block["cvxpy"] is not None:
+            assert block["cvxpy"]["max_cost_excess_rel"] < 1e-6, block["cvxpy"]
+        pushed = block["pushed"]
+        assert pushed["ours"]["qp_ticks"] > 0, f"{name}: the pushed walk never needed the QP"
+        _timed_entry(pushed["ours"]["qp_ticks_only"], f"{name}.pushed.ours.qp_ticks_only")
+        if peers.available("daqp_model"):
+            _timed_entry(pushed["daqp_model"]["qp_ticks_only"], f"{name}.pushed.daqp_model.qp_ticks_only")
+            assert pushed["daqp_model"]["agrees"] is True, pushed["daqp_model"]
+    scaling = result["scaling"]
+    assert scaling["N"] == [16, 32, 64, 128, 256]
+    assert len(scaling["median_us"]) == len(scaling["N"])
+    for value in scaling["median_us"]:
+        _positive(value, "scaling.median_us")
+    assert isinstance(scaling["exponent"], float) and math.isfinite(scaling["exponent"])
+    assert "realtime" in result and result["realtime"] is None  # --quick: no realtime run
+    for key, target in result["targets"].items():
+        assert set(target) >= {"value", "target", "met"}, key
+
+
+@pytest.mark.parametrize("key", ["json_push", "push_json"])
+def test_push_contract_in_both_option_orders(outputs, key):
+    result = outputs[key]
+    for direction in ("lateral", "forward"):
+        block = result["push"][direction]
+        _positive(block["limit_mps"], f"push.{direction}.limit_mps")
+        for method in ("proxqp", "riccati", "preview"):
+            value = block[method]
+            assert isinstance(value, float) and 0.0 <= value <= 1.25 * block["limit_mps"] + 1e-9, (direction, method)
+            assert block["ratios"][method] == pytest.approx(value / block["limit_mps"], abs=2e-3)
+        _positive(block["limit_with_margin_mps"], f"push.{direction}.limit_with_margin_mps")
+    for n in ("16", "32"):
+        ratio = result["horizons"][n]["lateral_ratio"]
+        assert isinstance(ratio, float) and 0.0 < ratio <= 1.25
+
+
+def test_options_before_or_after_the_mode():
+    parser = bench.build_parser()
+    for args in (["--json", "--quick", "push"], ["push", "--json", "--quick"], ["--json", "push", "--quick"]):
+        options = parser.parse_args(args)
+        assert (options.mode, options.json, options.quick) == ("push", True, True), args
+    options = parser.parse_args(["scaling"])
+    assert (options.mode, options.json, options.quick) == ("scaling", False, False)
+    options = parser.parse_args([])
+    assert options.mode is None and not options.json
+    options = parser.parse_args(["soak"])
+    assert options.duration is None  # soak's own default (600 s) applies
+    with pytest.raises(SystemExit):
+        parser.parse_args(["soak", "--duration", "-1"])
+
+
+def _fake_realtime(monkeypatch, fail: str | None = None) -> list:
+    calls = []
+
+    def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int) -> dict:
+        calls.append((rate_hz, scenario, duration_s, domain_id))
+        if scenario == fail:
+            raise RuntimeError("mpc_node exited with 1")
+        return {"rate_hz": 0.99 * rate_hz, "miss_pct": 0.5, "latency_median_us": 300.0 + rate_hz,
+                "latency_p99_us": 900.0, "scenario": scenario}
+
+    module = types.ModuleType("lipm_mpc_ros.benchmarks.realtime")
+    module.measure = measure
+    monkeypatch.setitem(sys.modules, "lipm_mpc_ros.benchmarks.realtime", module)
+    return calls
+
+
+def test_realtime_block_through_a_fake_measure(monkeypatch, capsys):
+    calls = _fake_realtime(monkeypatch)
+    assert bench.main(["realtime", "--json", "--duration", "2.5", "--domain-id", "77"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert sorted(calls) == sorted([(100.0, "S1", 2.5, 77), (500.0, "S1", 2.5, 77), (100.0, "S3", 2.5, 77)])
+    assert set(result["realtime"]) == {"100Hz_S1", "500Hz_S1", "100Hz_S3"}
+    for key, entry in result["realtime"].items():
+        for field in REALTIME_KEYS:
+            _positive(entry[field], f"realtime.{key}.{field}")
+    assert result["realtime"]["500Hz_S1"]["rate_hz"] == pytest.approx(495.0)
+    assert "scenarios" not in result and "errors" not in result
+
+
+def test_realtime_failure_is_reported_not_hidden(monkeypatch, capsys):
+    _fake_realtime(monkeypatch, fail="S3")
+    assert bench.main(["--json", "realtime", "--duration", "1", "--domain-id", "78"]) == 1
+    result = json.loads(capsys.readouterr().out)
+    assert result["realtime"]["100Hz_S3"] is None
+    assert result["realtime"]["100Hz_S1"]["rate_hz"] == pytest.approx(99.0)
+    assert any("100Hz_S3" in error and "exited" in error for error in result["errors"])
+
+
+def test_peers_solve_the_mpcs_problem_on_an_active_tick():
+    """A pushed state at mid single support: the constraints bind, every installed peer finds the MPC's plan."""
+    from lipm_mpc_ros.controller import WalkingController
+    from lipm_mpc_ros.mpc import WalkingMpc
+
+    settings = walks.scenario_settings(0.1, 16)
+    timeline = WalkingController(settings).check_plan(walks.benchmark_plan())
+    t = walks.PUSH_TIME
+    zmp, com, velocity = (timeline.zmp_reference(np.array([t])), *timeline.com_reference(np.array([t])))
+    state = np.vstack([com, velocity + [0.0, -0.05], (settings.gravity / settings.com_height) * (com - zmp)])
+    mpc = WalkingMpc(settings)
+    ours = mpc.solve(t, state, timeline)
+    assert ours.source != "unconstrained" and not ours.fallback, ours.message
+    # The peers keep zmp_margin; the MPC gives it up only when it cannot be kept (larger pushes).
+    assert getattr(ours, "margin", settings.zmp_margin) == settings.zmp_margin, ours.message
+    data = peers.TickData(mpc, timeline).compute(t, state)
+    evaluate = peers.CostEvaluator(mpc)
+    best = evaluate(data, state, ours.jerks)
+    unconstrained = -np.linalg.solve(mpc.cost.hessian, data.gradient)
+    assert evaluate(data, state, unconstrained) > best * (1 + 1e-3)  # the constraints matter here
+    checked = 0
+    for name in peers.PEERS + peers.EXTRA_PEERS:
+        if not peers.available(name):
+            continue
+        jerks = peers.make_peer(name, WalkingMpc(settings), timeline).solve(t, state)
+        cost = evaluate(data, state, jerks)
+        if name == "qpmpc_proxqp":  # qpsolvers' default accuracy: close, not exact (reported as such)
+            assert cost <= best * (1 + 1e-3), name
+            continue
+        assert cost <= best * (1 + peers.COST_TOLERANCE), (name, cost, best)
+        assert np.abs(jerks[0] - ours.jerk).max() <= peers.JERK_TOLERANCE, (name, jerks[0], ours.jerk)
+        checked += 1
+    assert checked >= 1 or not peers.available("daqp_model")
+
+
+def test_tick_data_is_the_condensed_qp_of_the_mpc():
+    """The peers' per-tick vectors equal those of ``WalkingMpc.condensed_qp`` (the QP the MPC solves)."""
+    import daqp
+
+    from lipm_mpc_ros.controller import WalkingController
+    from lipm_mpc_ros.mpc import WalkingMpc
+
+    settings = walks.scenario_settings(0.05, 32)
+    timeline = WalkingController(settings).check_plan(walks.benchmark_plan())
+    t = 3.0
+    zmp, com, velocity = (timeline.zmp_reference(np.array([t])), *timeline.com_reference(np.array([t])))
+    state = np.vstack([com, velocity + [0.05, 0.12], (settings.gravity / settings.com_height) * (com - zmp)])
+    mpc = WalkingMpc(settings)
+    qp = mpc.condensed_qp(t, state, timeline)
+    n = mpc.n_samples
+    # Solve the core's QP exactly and compare with the peer's loop on its own data.
+    finite = qp.upper < 1e19
+    bu = np.concatenate([np.where(qp.box_upper < 1e19, qp.box_upper, 1e30), qp.upper[finite]])
+    bl = np.concatenate([np.where(qp.box_lower > -1e19, qp.box_lower, -1e30), np.maximum(qp.lower[finite], -1e30)])
+    x, _, flag, _ = daqp.solve(qp.hessian, qp.gradient, qp.constraints[finite], bu, bl)
+    assert flag == 1
+    reference = qp.jerks(np.asarray(x))
+    peer = peers.DaqpModelPeer(WalkingMpc(settings), timeline)
+    jerks = peer.solve(t, state)
+    assert np.allclose(jerks, reference, atol=1e-6 * max(1.0, np.abs(reference).max())), np.abs(jerks - reference).max()
+    gradient = peers.TickData(mpc, timeline).compute(t, state).gradient
+    assert np.allclose(mpc.basis.T @ gradient[:, 0], qp.gradient[:n])
