@@ -76,7 +76,9 @@ lipm_mpc:
     # Preview control: weight R of the jerk increment. Range [1e-15, 1e+12].
     preview_weight_input: 1.0e-06
     # --- Inputs.
-    # [s] Age past which the CoM state is stale and motion commands stop. Range [0.001, 10].
+    # [s] Age past which the CoM state is stale: the node goes on open loop on its own prediction. Range [0.001, 10].
     state_timeout: 0.1
+    # [s] How long the walk goes on open loop on the node's own prediction once the state is stale (older than state_timeout); past it the walk stops at the footstep in progress (0: at once). Range [0, 10].
+    max_open_loop: 1.0
     # [s] Age past which a measured ZMP is no longer used to estimate the CoM acceleration. Range [0, 10].
     zmp_timeout: 0.05

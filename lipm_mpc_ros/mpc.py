@@ -434,7 +434,7 @@ class WalkingMpc:
         return matrix
 
     def _warm_start(self, t: float, n_rows: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """The last solved tick's active rows and multipliers, moved onto this tick's constraint points.
+        """The last QP tick's active rows and multipliers, moved onto this tick's constraint points.
 
         A polygon row (point ``p``, edge ``j``) of the tick at ``t'`` constrains
         the instant ``t' + offset_p``; here it becomes the row of the first
@@ -481,8 +481,7 @@ class WalkingMpc:
         if isinstance(self._solver, WorkingSetProxQp):
             start_rows = np.flatnonzero(excess.reshape(-1) > 0.0)
             result = self._solver.solve(rows, g_w, b, start_rows, spent, self._warm_start(t, len(b)))
-            if result.solved:
-                self._active_time = t
+            self._active_time = t
         else:
             qp_gradient = np.concatenate([g_w, np.zeros(self.n_points)])
             result = self._solver.solve(qp_gradient, self._primal_matrix(rows), np.full(len(b), -INFINITY),

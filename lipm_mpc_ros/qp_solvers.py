@@ -148,7 +148,7 @@ class WorkingSetProxQp:
         single_threaded_linear_algebra()
         self.eps_abs, self.max_iterations, self.time_budget = eps_abs, max_iterations, time_budget
         self.tolerance, self.max_rounds = feasibility_tolerance, max_rounds
-        #: Rows with a positive multiplier at the last solved call, and those multipliers.
+        #: Rows with a positive multiplier at the last call (solved or not), and those multipliers.
         self.active: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=int), np.zeros(0))
 
     def solve(self, rows: SoftRows, gradient: np.ndarray, bound: np.ndarray, initial_rows: np.ndarray,
@@ -212,7 +212,9 @@ class WorkingSetProxQp:
             if time.perf_counter() - start > self.time_budget:
                 status = "TIME_BUDGET"
                 break
-        if solved:
+        if np.all(np.isfinite(multipliers)):
+            # Also after a budget ran out: the next tick resumes from this iterate
+            # (a starved solver keeps converging across ticks).
             keep = multipliers > 0
             self.active = (np.flatnonzero(keep), multipliers[keep])
         return QpResult(np.concatenate([w, slacks]), solved, f"PROXQP_{status}" if not status.startswith("PROXQP")

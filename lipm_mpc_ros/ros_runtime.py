@@ -9,10 +9,15 @@ where the SingleThreadedExecutor misses ticks), and returns the exit code:
 * 0 after SIGINT, SIGTERM or an external shutdown;
 * 2 when the configuration is invalid (a rejected parameter or plan file):
   one error line is logged, no traceback.
+
+:class:`TriggeredTick` is the control loop's trigger: one tick per control
+period, run by the arrival of the measurement when one comes in time (no
+wait for a timer), by a watchdog timer otherwise.
 """
 
 from __future__ import annotations
 
+import math
 import signal
 import threading
 from collections.abc import Callable
@@ -24,6 +29,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.timer import Timer
 
 from .exceptions import LipmMpcError
 
@@ -67,3 +73,113 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
     return 0
+
+
+class TriggeredTick:
+    """One ``tick(t)`` per control period ``P``: on an event (a state's arrival) if it comes in time, else on a timer.
+
+    Each period is a slot with a centre ``s``: the first :meth:`event` in
+    ``[s - P/2, s + P/2)`` ticks at once (if the last tick is ``P/2`` old);
+    if none comes, the watchdog timer ticks at ``s + P/2``. The next centre is
+    ``s + P``, pulled halfway to where the event came (``s + P + (t - s)/2``),
+    so that the slots lock onto the events' phase: with states at the control
+    rate every state ticks the
+    moment it arrives; faster states tick once per slot; slower or missing
+    ones leave the watchdog to tick every ``P`` (on whatever the tick does
+    without a new state). The slots never run more than ``P/2`` ahead of a
+    grid that advances ``P`` a slot, so the ticks come ``P`` apart on average
+    however fast the events are; consecutive ticks are between ``P/2`` and
+    ``2 P`` apart. A stall or a clock jump restarts the slots from now.
+
+    Times are the node clock's seconds (``use_sim_time`` works: the timer is
+    on the node clock). ``tick`` is called from the event's callback or from
+    the timer's, never both at once (one executor thread).
+
+    Args:
+        node: Node that owns the timer (a :class:`~lipm_mpc_ros.ros_diagnostics.GuardedNode`:
+            its failures are counted under ``source``).
+        period: Control period ``P``, in s.
+        tick: Called with the tick's time in s.
+        now: The node clock's time in s, or None while it has none (a simulated clock before ``/clock``).
+    """
+
+    #: Half width of a slot, in periods: how early or late an event still ticks its slot.
+    WINDOW: float = 0.5
+    #: How much of an event's offset from its slot's centre the next centre takes.
+    PULL: float = 0.5
+
+    def __init__(self, node: Node, period: float, tick: Callable[[float], None], now: Callable[[], float | None],
+                 source: str = "control tick") -> None:
+        self._tick, self._now = tick, now
+        self.period = float(period)
+        self._centre: float | None = None  # of the next slot
+        self._nominal = math.nan  # a grid P apart that the slots may run at most P/2 ahead of
+        self._last = -math.inf  # time of the last tick
+        self.event_ticks = 0
+        self.watchdog_ticks = 0
+        self._timer: Timer = node.guarded_timer(self.period, self.on_timer, source)
+
+    def set_period(self, period: float) -> None:
+        """A new control period: the slots restart (the next event ticks; the watchdog in ``period``)."""
+        self.period = float(period)
+        self._centre = None
+        self._arm(self._now())
+
+    def event(self, t: float) -> bool:
+        """A state arrived at ``t``: tick now if its slot has not ticked yet; whether it ticked."""
+        centre, P = self._centre, self.period
+        locked = self._locked(t)
+        if locked and (t < centre - self.WINDOW * P or t - self._last < self.WINDOW * P):
+            return False  # early: the slot's tick will use it (this state or a newer one)
+        if locked:
+            self._advance(centre + P + self.PULL * (t - centre), t)
+        else:
+            self._centre = self._nominal = t + P
+        self.event_ticks += 1
+        self._run(t)
+        return True
+
+    def on_timer(self) -> None:
+        """The watchdog: tick if the slot's window has passed without an event, else wait for it."""
+        t = self._now()
+        if t is None:
+            return
+        centre, P = self._centre, self.period
+        locked = self._locked(t)
+        if locked and t < centre + self.WINDOW * P - 1e-6 * P:
+            self._arm(t)  # an event ticked meanwhile
+            return
+        if locked:
+            self._advance(centre + P, t)
+        else:
+            self._centre = self._nominal = t + (1.0 - self.WINDOW) * P
+        self.watchdog_ticks += 1
+        self._run(t)
+
+    def _advance(self, following: float, t: float) -> None:
+        """The next slot's centre: ``following``, but never more than half a period ahead of a grid that
+        advances ``P`` a slot (so the ticks are ``P`` apart on average) nor within half a period of ``t``."""
+        P = self.period
+        nominal = self._nominal + P
+        self._centre = max(following, nominal - self.WINDOW * P, t + (1.0 - self.WINDOW) * P)
+        self._nominal = max(nominal, self._centre)
+
+    def _run(self, t: float) -> None:
+        self._last = t
+        self._arm(t)
+        self._tick(t)
+
+    def _locked(self, t: float) -> bool:
+        """Whether the slots still apply at ``t`` (not before the first tick, after a stall or a clock jump)."""
+        return self._centre is not None and abs(t - self._centre) <= 4.0 * self.period
+
+    def _arm(self, t: float | None) -> None:
+        """Fire the timer at the next slot's end."""
+        if t is None or self._centre is None:
+            delay = self.period
+        else:
+            delay = self._centre + self.WINDOW * self.period - t
+        if not math.isfinite(delay) or delay <= 0.0:
+            delay = 1e-6
+        self._timer.timer_period_ns = max(1, round(delay * 1e9))
+        self._timer.reset()

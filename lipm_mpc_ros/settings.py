@@ -68,7 +68,7 @@ class ControllerSettings:
     preview_weight_error: float = setting(1.0, "Preview control: weight Q_e of the integrated ZMP error", "", 1e-12, 1e12)
     preview_weight_input: float = setting(1e-6, "Preview control: weight R of the jerk increment", "", 1e-15, 1e12)
     # Inputs.
-    state_timeout: float = setting(0.1, "Age past which the CoM state is stale and motion commands stop", "s", 0.001, 10.0)
+    state_timeout: float = setting(0.1, "Age past which the CoM state is stale: the node goes on open loop on its own prediction", "s", 0.001, 10.0)
     zmp_timeout: float = setting(0.05, "Age past which a measured ZMP is no longer used to estimate the CoM acceleration", "s", 0.0, 10.0)
 
     @property

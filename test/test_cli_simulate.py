@@ -84,7 +84,7 @@ def test_parameter_file_lists_every_setting_at_its_default():
     assert load_settings(str(path)) == ControllerSettings()
     values = yaml.safe_load(path.read_text())["lipm_mpc"]["ros__parameters"]
     names = [f.name for f in describe()]
-    assert set(values) == set(names) | {"world_frame", "left_foot_id", "right_foot_id"}
+    assert set(values) == set(names) | {"world_frame", "left_foot_id", "right_foot_id", "max_open_loop"}
     assert values["world_frame"] == "odom"
     assert values["left_foot_id"] == "left" and values["right_foot_id"] == "right"
     for f in describe():

@@ -173,16 +173,19 @@ def test_huge_plan_keeps_the_control_period(ros):
     publishes every control period. rclpy converts the whole message to Python
     before the callback runs, so the length check alone does not achieve it.
     """
+    # zmp_reference carries the node's tick time (jerk_command carries the stamp
+    # of the state it answers, which is this test process's own clock).
+    ticks = ros.node.record_zmp_reference()
     mpc, jerk, diagnostics, _ = start_mpc_alone(ros)
     publish_and_expect_walking(ros, diagnostics, walking_plan(steps=4), delay=5.0)
     msg = _too_many(ros.node.now())
     t, ros_t = time.monotonic(), ros.node.now()
     ros.node.publish_plan(msg)
     wait_plan_status(ros, diagnostics, rejected, t, timeout=10.0, message="the huge plan rejected")
-    ros.wait_for(lambda: len(jerk.stamped_since(ros_t + 1.0)) > 0, 5.0, "1 s of jerks after the huge plan")
-    stamps = np.array([m.stamp for m in jerk.stamped_since(ros_t - 0.2)])
+    ros.wait_for(lambda: len(ticks.stamped_since(ros_t + 1.0)) > 0, 5.0, "1 s of ticks after the huge plan")
+    stamps = np.array([m.stamp for m in ticks.stamped_since(ros_t - 0.2)])
     gaps = np.diff(stamps)
-    print(f"huge plan: rejected; max jerk_command stamp gap {gaps.max() * 1e3:.0f} ms"
+    print(f"huge plan: rejected; max zmp_reference (tick) stamp gap {gaps.max() * 1e3:.0f} ms"
           f" at {stamps[gaps.argmax()] - ros_t:+.3f} s from the publication")
     assert mpc.alive()
     assert gaps.max() < 5 * PERIOD, f"no jerk_command for {gaps.max() * 1e3:.0f} ms"
@@ -203,34 +206,35 @@ def test_empty_plan_cancels_and_stands(ros):
 
 
 # --------------------------------------------------------------- bad state
-def test_stale_state_stops_then_resumes(ros):
-    # Moving at 0.2 m/s: the controller commands non-zero jerks to stop, so "zero jerks" means something.
+def test_stale_state_goes_open_loop_then_resumes(ros):
+    # Moving at 0.2 m/s: the controller commands non-zero jerks to stop.
     mpc, jerk, diagnostics, source = start_mpc_alone(ros, velocity=(0.2, 0.0))
     ros.wait_for(lambda: any(np.abs(jerk_xyz(m)).max() > 1e-3 for m in jerk.since(time.monotonic() - 0.1)),
                  3.0, "non-zero jerk while the state is fresh and moving")
     fresh = diagnostics.latest(MPC_STATUS)
     assert fresh.level != ERROR, fresh
 
-    t_pause, ros_pause = time.monotonic(), ros.node.now()
+    t_pause = time.monotonic()
     source.pause()
     stale = wait_plan_status(ros, diagnostics, lambda s: s.level == ERROR and "stale" in s.message.lower(), t_pause,
                              timeout=2.0, message="ERROR stale state")
-    ros.wait_for(lambda: len(jerk.stamped_since(ros_pause + DEFAULTS.state_timeout + 0.1)) > 30, 3.0, "0.3 s of jerks")
-    t_resume = ros.node.now()
+    assert "open loop" in stale.message.lower(), stale.message
+    assert stale.value("control") == "open loop", stale.values
+    ros.wait_for(lambda: len(jerk.since(stale.receipt)) > 30, 3.0, "0.3 s of jerks while stale")
+    t_resume = time.monotonic()
     source.resume()
-    # Jerks clearly after the timeout and before the resume are zero.
-    window = [m for m in jerk.stamped_since(ros_pause + DEFAULTS.state_timeout + 3 * PERIOD)
-              if m.stamp < t_resume]
+    # While stale the node goes on with its own prediction (it was stopping a
+    # moving CoM): the commands are not all zero, and all finite.
+    msgs, receipts = jerk.snapshot()
+    window = [m for m, t in zip(msgs, receipts) if stale.receipt <= t < t_resume]
     assert len(window) > 20
-    assert all(np.all(jerk_xyz(m) == 0.0) for m in window), "non-zero jerk with a stale state"
-    print(f"stale: {stale.message=!r} after {stale.receipt - t_pause:.3f} s; state_age_s={stale.value('state_age_s')}")
+    assert any(np.abs(jerk_xyz(m)).max() > 0.0 for m in window), "zero jerks while open loop"
+    print(f"stale: {stale.message=!r} after {stale.receipt - t_pause:.3f} s; values={stale.values}")
 
-    t_back = time.monotonic()
-    ok = wait_plan_status(ros, diagnostics, lambda s: s.level != ERROR, t_back, timeout=2.0,
+    ok = wait_plan_status(ros, diagnostics, lambda s: s.level != ERROR, t_resume, timeout=2.0,
                           message="no ERROR once the state is back")
-    ros.wait_for(lambda: any(np.abs(jerk_xyz(m)).max() > 1e-3 for m in jerk.since(time.monotonic() - 0.1)),
-                 3.0, "non-zero jerk again after resuming")
-    print(f"resumed after {ok.receipt - t_back:.3f} s: level={ok.level} {ok.message=!r}")
+    assert ok.value("control") == "closed loop", ok.values
+    print(f"resumed after {ok.receipt - t_resume:.3f} s: level={ok.level} {ok.message=!r}")
     assert_alive_and_finite(ros, mpc, jerk)
 
 

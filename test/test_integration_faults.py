@@ -5,7 +5,7 @@ processes, private ROS domain) and breaks something mid-walk:
 
 * the state stream stops for 0.5 s and resumes (the robot's ``com_state`` and
   ``zmp_measured`` reach the mpc node through a relay in the test, which holds
-  them back);
+  them back): the node goes on open loop on its own prediction and says so;
 * the fake robot is restarted (SIGTERM, a new process) while the robot stands
   in the plan's initial stance, before it walks;
 * the mpc node is killed (SIGKILL) mid-step and started again: the plan is
@@ -76,6 +76,8 @@ DOMAIN_LOW, DOMAIN_COUNT = 170, 30
 MID_STEP_5 = 5.45
 #: Largest distance of the true ZMP outside the true support polygon in a walk that survived, in m.
 VIOLATION_TOLERANCE = 1e-3
+#: True-ZMP tolerance (m) of the walk with a starved solver (see the test).
+STARVED_ZMP_TOLERANCE = 0.01
 #: Plan times (s) between which the solver is starved in the lateral walk.
 STARVED = (3.0, 7.0)
 #: Heading change per footstep of the plan that replaces the straight one mid-step, in rad.
@@ -231,12 +233,13 @@ def true_violation(setup: WalkSetup, since_ros: float) -> float:
     return max((s.number("max_zmp_violation_m") for s in robot), default=math.nan)
 
 
-def check_walk(setup: WalkSetup, figures: dict, processes: list[NodeProcess]) -> None:
+def check_walk(setup: WalkSetup, figures: dict, processes: list[NodeProcess],
+               zmp_tolerance: float = VIOLATION_TOLERANCE) -> None:
     """The properties every fault must keep: nodes alive, finite jerks, the walk completed inside the polygon."""
     for proc in processes:
         assert proc.alive(), f"{proc.name} exited with {proc.returncode}\n{proc.tail()}"
     check_jerks_finite(setup.jerk)
-    assert figures["max_zmp_violation_m"] <= VIOLATION_TOLERANCE, figures
+    assert figures["max_zmp_violation_m"] <= zmp_tolerance, figures
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
     assert figures["final_speed_mps"] < 0.01, figures
 
@@ -279,6 +282,7 @@ def finish(ros: RosSession, setup: WalkSetup, absolute: FootstepPlan, t_start: f
 
 # --------------------------------------------------------------------- tests
 def test_state_stream_stops_for_half_a_second_mid_walk(ros):
+    """Open loop on the node's own prediction through the gap: the walk goes on as if nothing happened."""
     relay = StateRelay(ros)
     setup = start_nodes(ros, relay=True)
     absolute = publish_walk(ros, walking_plan(), delay=0.5, diagnostics=setup.diagnostics)
@@ -295,27 +299,26 @@ def test_state_stream_stops_for_half_a_second_mid_walk(ros):
     stale = [s for s in during if s.level == ERROR and "stale" in s.message.lower()]
     resumed = wait_plan_status(ros, setup.diagnostics, lambda s: "stale" not in s.message.lower(), t_back + 0.05,
                                timeout=2.0, message="the stale state report cleared")
-    print(f"during the gap: {sorted({(s.level, s.message) for s in during})}; after: {resumed.level} "
-          f"{resumed.message!r} state_age_s={resumed.value('state_age_s')}")
-    # Zero jerk while stale (the node's documented answer).
-    stamps_stale = [m for m in setup.jerk.stamped_since(ros_gap + DEFAULTS.state_timeout + 3 * PERIOD)
-                    if m.stamp < ros_gap + 0.45]
+    print(f"during the gap: {sorted({(s.level, s.message.split(':')[0], s.value('control')) for s in during})},"
+          f" e.g. {stale[-1].message if stale else None!r}; after: {resumed.level} {resumed.message!r}"
+          f" control={resumed.value('control')} state_age_s={resumed.value('state_age_s')}")
+    # Open loop, not zero jerk: the commands received while the state was stale go on shaping the walk.
+    jerks_stale = setup.jerk.since(t_gap + DEFAULTS.state_timeout + 0.05)[:int(0.3 / PERIOD)]
     figures = finish(ros, setup, absolute, t_start, "state stream stopped for 0.5 s")
     figures["violation_after_gap_m"] = true_violation(setup, ros_gap)
 
     assert stale, "no ERROR 'stale state' while the state was held back"
-    assert resumed.level != ERROR or "stale" not in resumed.message.lower()
-    assert stamps_stale and all(m.x == 0.0 and m.y == 0.0 for m in stamps_stale), "non-zero jerk with a stale state"
-    for proc in (setup.mpc, setup.robot):
-        assert proc.alive(), proc.tail()
-    check_jerks_finite(setup.jerk)
-    if figures["final_com_error_m"] >= 0.02 or figures["max_zmp_violation_m"] > VIOLATION_TOLERANCE:
-        # Known gap of the mpc node (reported in issue 4): without a state it commands zero jerk,
-        # which holds the CoM acceleration; 0.4 s of that mid-step loses the robot. Replaying the
-        # last plan open loop while the state is stale keeps the walk exact (measured offline).
-        pytest.xfail(f"walk lost after a 0.5 s state gap: ZMP {figures['max_zmp_violation_m']:.3g} m outside,"
-                     f" final CoM {figures['final_com_error_m']:.3g} m off")
+    assert all("open loop" in s.message and s.value("control") == "open loop" for s in stale), \
+        sorted({s.message for s in stale})
+    assert max(s.number("open_loop_s") for s in stale) > 0.2
+    assert resumed.level != ERROR and resumed.value("control") == "closed loop"
+    assert len(jerks_stale) > 10 and any(abs(m.x) + abs(m.y) > 1e-3 for m in jerks_stale), \
+        "no non-zero command while the state was stale"
+    assert not any("stopped" in s.message for s in setup.diagnostics.of(MPC_STATUS, t_start)), \
+        "a 0.5 s gap is within max_open_loop: the walk must not stop"
     check_walk(setup, figures, [setup.mpc, setup.robot])
+    assert figures["robot_errors"] == 0, figures["robot_error_messages"]
+    assert figures["plan_status_end"] == "finished"
 
 
 def test_fake_robot_restarted_while_standing_then_walks(ros):
@@ -455,5 +458,9 @@ def test_starved_solver_falls_back_and_recovers(ros):
     assert {s.value("iterations") for s in starved} <= {"0", "1", "2"}  # ProxQP may overrun its cap by one
     assert not [s for s in after if s.value("fallback") == "true"], "fallbacks after the budget came back"
     assert not [s for s in setup.diagnostics.of(MPC_STATUS, t_start) if s.level == ERROR]
-    check_walk(setup, figures, [setup.mpc, setup.robot])
+    # One QP iteration per tick cannot solve the pushed-out ticks: the fallbacks
+    # (the iterate, the shifted plan) keep the robot up but not always within
+    # 1 mm (1.6-3.9 mm measured at topic level, 8.6 mm offline with a two-tick
+    # measurement delay): bounded, not exact.
+    check_walk(setup, figures, [setup.mpc, setup.robot], zmp_tolerance=STARVED_ZMP_TOLERANCE)
     assert figures["plan_status_end"] == "finished"

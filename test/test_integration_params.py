@@ -32,7 +32,7 @@ from lipm_mpc_ros.settings import ControllerSettings, describe
 pytestmark = pytest.mark.ros
 
 DEFAULTS = ControllerSettings()
-NODE_ONLY = {"world_frame": "odom", "left_foot_id": "left", "right_foot_id": "right"}
+NODE_ONLY = {"world_frame": "odom", "left_foot_id": "left", "right_foot_id": "right", "max_open_loop": 1.0}
 
 #: Values the node must refuse: (name, value, why).
 INVALID = [

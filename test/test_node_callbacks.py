@@ -39,12 +39,17 @@ from lipm_mpc_ros.ros_messages import (
     diagnostic_values,
     odometry_msg,
     plan_to_path,
+    point_msg,
     seconds_to_stamp,
     time_to_seconds,
 )
+from lipm_mpc_ros.model import LipmModel
+from lipm_mpc_ros.ros_diagnostics import GuardedNode
 from lipm_mpc_ros.ros_parameters import parameter_descriptor
+from lipm_mpc_ros.ros_runtime import TriggeredTick
 from lipm_mpc_ros.settings import ControllerSettings, describe
 from lipm_mpc_ros.support_polygon import sole
+from lipm_mpc_ros.timeline import FootGeometry, Timeline
 
 pytestmark = pytest.mark.ros
 
@@ -159,7 +164,7 @@ def robot(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[FakeRobotNode, Publ
 # ------------------------------------------------------------ mpc node
 def test_without_state_the_command_is_zero_and_the_state_stale(mpc) -> None:
     node, published = mpc
-    callback(node, "on_tick")()
+    callback(node, "on_timer")()
     jerk = published.messages["/jerk_command"][-1]
     assert (jerk.vector.x, jerk.vector.y, jerk.header.frame_id) == (0.0, 0.0, "odom")
     node.diagnostics.publish()
@@ -167,15 +172,16 @@ def test_without_state_the_command_is_zero_and_the_state_stale(mpc) -> None:
     assert (status.name, status.hardware_id, status.level, status.message) == (
         "lipm_mpc: controller", "lipm_mpc", ERROR, "stale state")
     assert set(diagnostic_values(status)) == {
-        "solve_time_us", "iterations", "source", "fallback", "max_violation_m", "state_age_s", "plan_status",
-        "plan_steps", "rejected_messages", "method", "horizon_steps"}
+        "solve_time_us", "iterations", "source", "fallback", "max_violation_m", "state_age_s", "control",
+        "open_loop_s", "plan_status", "plan_steps", "rejected_messages", "method", "horizon_steps"}
+    assert diagnostic_values(status)["control"] == "none"
 
 
 def test_fresh_state_and_a_plan_give_a_full_horizon(mpc) -> None:
     node, published = mpc
     send_plan(node, walk(node, delay=-1.2))  # in the weight shift already
     callback(node, "com_state")(state())
-    callback(node, "on_tick")()
+    node.tick(now(node))  # whatever triggers it (calls µs apart: the trigger would wait)
     assert len(published.messages["/predicted_com"][-1].poses) == ControllerSettings().horizon_steps
     assert len(published.messages["/support_polygon"][-1].polygon.points) >= 4
     assert published.messages["/jerk_command"][-1].vector.y != 0.0
@@ -185,29 +191,34 @@ def test_fresh_state_and_a_plan_give_a_full_horizon(mpc) -> None:
     assert (values["plan_status"], values["plan_steps"], values["method"]) == ("walking", "6", "proxqp")
 
 
-def test_old_state_is_stale_and_tracking_resumes_with_a_fresh_one(mpc) -> None:
+def test_a_state_stale_on_arrival_is_rejected_and_tracking_starts_with_a_fresh_one(mpc) -> None:
     node, published = mpc
     callback(node, "com_state")(state(stamp=seconds_to_stamp(now(node) - 1.0)))
-    callback(node, "on_tick")()
+    callback(node, "on_timer")()
     node.diagnostics.publish()
-    assert published.last_status().message == "stale state"
-    assert float(diagnostic_values(published.last_status())["state_age_s"]) >= 1.0
-    callback(node, "com_state")(state())
-    callback(node, "on_tick")()
+    assert published.last_status().message == "stale state"  # ERROR outranks the rejection's WARN
+    assert node.incidents.rejected == 1 and not node.predictor.has_measurement
+    assert published.messages["/jerk_command"][-1].vector.x == 0.0
+    fresh = seconds_to_stamp(now(node))
+    callback(node, "com_state")(state(stamp=fresh))
+    node.tick(now(node))
     node.diagnostics.publish()
-    assert published.last_status().level == OK
+    status = published.last_status()
+    assert status.level == WARN and status.message.startswith("rejected com_state: stamp is 1.000 s old")
+    assert diagnostic_values(published.last_status())["control"] == "closed loop"
+    assert published.messages["/jerk_command"][-1].header.stamp == fresh  # the stamp of the state used
 
 
 def test_plan_over_max_plan_steps_is_rejected_with_a_reason_and_the_previous_plan_stays(mpc) -> None:
     node, published = mpc
     assert node.set_parameters([Parameter("max_plan_steps", value=10)])[0].successful
-    callback(node, "on_tick")()
+    callback(node, "on_timer")()
     send_plan(node, walk(node, steps=6))  # 8 poses
     previous = node.controller.plan
     send_plan(node, walk(node, steps=9))  # 11 poses
     assert node.controller.plan is previous
     callback(node, "com_state")(state())
-    callback(node, "on_tick")()
+    node.tick(now(node))  # whatever triggers it (calls µs apart: the trigger would wait)
     node.diagnostics.publish()
     status = published.last_status()
     assert status.level == WARN
@@ -221,7 +232,7 @@ def test_empty_plan_cancels_with_a_warning(mpc) -> None:
     send_plan(node, walk(node))
     send_plan(node, Path())
     callback(node, "com_state")(state())
-    callback(node, "on_tick")()
+    node.tick(now(node))  # whatever triggers it (calls µs apart: the trigger would wait)
     node.diagnostics.publish()
     assert node.controller.plan is None
     assert (published.last_status().level, published.last_status().message) == (WARN, "plan cancelled: standing")
@@ -237,7 +248,7 @@ def test_rejected_parameter_leaves_the_node_unchanged(mpc) -> None:
         assert not result.successful and reason in result.reason
     assert node.parameters.value == ControllerSettings()
     callback(node, "com_state")(state())
-    callback(node, "on_tick")()
+    node.tick(now(node))  # whatever triggers it (calls µs apart: the trigger would wait)
     assert node.controller.settings == ControllerSettings()
 
 
@@ -263,11 +274,10 @@ def test_accepted_parameters_apply_at_the_next_tick(mpc) -> None:
     assert all(r.successful for r in results)
     assert node.controller.settings.horizon_steps == 16  # not before the tick
     callback(node, "com_state")(state())
-    callback(node, "on_tick")()
+    node.tick(now(node))
     assert node.controller.settings.horizon_steps == 24
     assert len(published.messages["/predicted_com"][-1].poses) == 24
-    (timer,) = [t for t in node.timers if t.callback.__name__ == "on_tick"]
-    assert timer.timer_period_ns == 2_000_000
+    assert node.ticks.period == 0.002
 
 
 def test_parameters_are_declared_from_the_settings_metadata(mpc) -> None:
@@ -286,7 +296,7 @@ def test_simulated_clock_before_the_first_clock_message_reports_no_clock() -> No
     node = MpcNode(parameter_overrides=[Parameter("use_sim_time", value=True)])
     try:
         callback(node, "com_state")(state(stamp=seconds_to_stamp(5.0)))
-        callback(node, "on_tick")()
+        callback(node, "on_timer")()
         status = node.diagnostics.publish().status[0]
         assert (status.level, status.message) == (ERROR, "no clock")
         assert node.incidents.failures == 0 and node.incidents.rejected == 0
@@ -301,7 +311,7 @@ stamps = st.one_of(st.just(None), st.floats(-0.5, 0.05), st.builds(
 @st.composite
 def mpc_events(draw):
     """One input of the mpc node: a CoM state, a ZMP, a plan, a tick, a diagnostics status."""
-    kind = draw(st.sampled_from(["com_state", "zmp_measured", "footstep_plan", "on_tick", "on_tick", "publish"]))
+    kind = draw(st.sampled_from(["com_state", "zmp_measured", "footstep_plan", "on_timer", "on_timer", "publish"]))
     stamp = draw(stamps)
     if kind == "com_state":
         msg = state((draw(values), draw(values)), (draw(values), draw(values)))
@@ -362,15 +372,196 @@ def test_fuzz_parameters(mpc, changes) -> None:
     for name, value, tick in changes:
         result = node.set_parameters([Parameter(name, value=value)])[0]
         assert result.successful or result.reason
-        callback(node, "com_state")(state((0.01, 0.0)))
+        callback(node, "com_state")(state((0.01, 0.0)))  # ticks when its slot is due (rarely: calls µs apart)
         if tick:
-            callback(node, "on_tick")()
+            node.tick(now(node))  # the tick itself, whatever triggers it
             assert node.controller.settings == node.parameters.value
     assert node.parameters.value == ControllerSettings(**{f.name: node.get_parameter(f.name).value
                                                           for f in describe(ControllerSettings)})
-    callback(node, "on_tick")()
+    callback(node, "on_timer")()
     assert node.incidents.failures == 0, node.incidents.last_failure
     assert published.messages["/jerk_command"]
+
+
+# ------------------------------------------------- tick trigger, dead reckoning
+class FakeClock:
+    """Times for :class:`TriggeredTick` called by hand (its timer is never spun here)."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+        self.ticks: list[float] = []
+
+    def tick(self, t: float) -> None:
+        self.ticks.append(t)
+
+
+@pytest.fixture
+def trigger() -> Iterator[tuple[TriggeredTick, FakeClock]]:
+    node, clock = GuardedNode("trigger_test"), FakeClock()
+    yield TriggeredTick(node, 0.01, clock.tick, lambda: clock.t), clock
+    node.destroy_node()
+
+
+def test_states_at_the_control_rate_tick_the_moment_they_arrive(trigger) -> None:
+    ticks, clock = trigger
+    arrivals = 100.0 + 0.003 + 0.01 * np.arange(50) + np.random.default_rng(1).uniform(-0.002, 0.002, 50)
+    for t in arrivals:
+        assert ticks.event(float(t)), t
+        clock.t = float(t) + 0.004  # the watchdog, if it fires between two states, has nothing to do
+        ticks.on_timer()
+    assert clock.ticks == pytest.approx(arrivals.tolist())
+    assert (ticks.event_ticks, ticks.watchdog_ticks) == (50, 0)
+
+
+def test_faster_states_tick_once_a_period_and_missing_ones_leave_it_to_the_watchdog(trigger) -> None:
+    ticks, clock = trigger
+    events = 100.0 + 0.004 * np.arange(250)  # 250 Hz of states for a 100 Hz loop, 1 s
+    for t in events:
+        ticks.event(float(t))
+    assert set(clock.ticks) <= set(events.tolist())  # each at a state's arrival
+    assert len(clock.ticks) in (99, 100, 101) and np.diff(clock.ticks).min() >= 0.005 - 1e-9
+    assert np.diff(clock.ticks).max() <= 0.02 + 1e-9
+    count, last = len(clock.ticks), clock.ticks[-1]
+    for k in range(1, 30):  # no more states: the timer fires every millisecond, ticks every period
+        clock.t = last + 0.001 * k
+        ticks.on_timer()
+    watchdog = clock.ticks[count:]
+    assert len(watchdog) == 2 and watchdog[1] - watchdog[0] == pytest.approx(0.01)
+    assert 0.01 <= watchdog[0] - last <= 0.02 + 1e-9 and ticks.watchdog_ticks == 2
+
+
+def test_the_watchdog_ticks_every_period_without_states(trigger) -> None:
+    ticks, clock = trigger
+    for k in range(100):
+        clock.t = 100.0 + 0.001 * k
+        ticks.on_timer()
+    assert len(clock.ticks) == 10 and np.diff(clock.ticks) == pytest.approx(0.01)
+    clock.t += 5.0  # a stall: no burst of ticks to catch up
+    ticks.on_timer()
+    ticks.on_timer()
+    assert len(clock.ticks) == 11
+
+
+class ClosedLoop:
+    """An mpc node on a clock set by hand, walking a plan with an exact LIPM robot (callbacks called directly).
+
+    Each control period the robot's state and ZMP are delivered 0.3 ms after they are measured, and the
+    command applies from when the node sent it (the clock does not move during a tick). ``gap`` = (start,
+    end) times (s from the plan start) without state: the node ticks on its watchdog alone. The robot's
+    support polygons are those of the node's plan (a stopped walk puts no foot down after the stop).
+    """
+
+    PERIOD = 0.01
+
+    def __init__(self, overrides: list[Parameter] | None = None, plan_delay: float = 0.5) -> None:
+        self.node = MpcNode(parameter_overrides=[Parameter("use_sim_time", value=True), *(overrides or [])])
+        self.clock = self.node.get_clock()
+        self.t0 = 100.0
+        self.set_time(self.t0)
+        self.jerks: list[tuple[float, np.ndarray]] = []
+        self.node._jerk_pub.publish = lambda msg: self.jerks.append(
+            (self.now(), np.array([msg.vector.x, msg.vector.y])))
+        self.plan = walking_plan(steps=6).shifted(self.t0 + plan_delay)
+        send_plan(self.node, plan_to_path(self.plan, "odom", ("left", "right")))
+        self.robot, self.model = LipmRobot(np.zeros(2)), LipmModel()
+        self.robot.advance(self.t0)
+        self.timeline = Timeline.from_plan(self.plan, FootGeometry(), self.model.omega)
+        self.balance = BalanceMonitor()
+        self.statuses: list[tuple[float, object]] = []
+        self._k = 0  # control periods run
+
+    def set_time(self, t: float) -> None:
+        self.clock.set_ros_time_override(rclpy.time.Time(nanoseconds=round(t * 1e9),
+                                                         clock_type=self.clock.clock_type))
+
+    def now(self) -> float:
+        return time_to_seconds(self.clock.now())
+
+    def run(self, until: float, gap: tuple[float, float] = (math.inf, math.inf)) -> None:
+        start = self.plan.steps[0].t
+        while (t := self.t0 + self._k * self.PERIOD) < start + until:
+            self._k += 1
+            k = self._k
+            self.robot.advance(t)
+            state = self.robot.state.copy()
+            if self.node.controller.plan is not self.timeline.plan:  # the feet do what the node's plan says
+                self.timeline = Timeline.from_plan(self.node.controller.plan, FootGeometry(), self.model.omega)
+            self.balance.check(self.timeline.support_polygon(t), self.model.zmp(state))
+            sent = len(self.jerks)
+            self.set_time(t + 0.0003)
+            if gap[0] <= t - start < gap[1]:
+                self.node.tick(t + 0.0003)  # what the watchdog does
+            else:
+                callback(self.node, "com_state")(odometry_msg(state[0], state[1], 0.8, "odom", "com",
+                                                              seconds_to_stamp(t)))
+                callback(self.node, "zmp_measured")(point_msg(self.model.zmp(state), "odom", seconds_to_stamp(t)))
+            assert len(self.jerks) == sent + 1, f"no tick at {t - start:.3f} s"
+            self.robot.command(self.jerks[-1][0], self.jerks[-1][1])  # from when the node says it sent it
+            if k % 10 == 0:
+                self.statuses.append((t - start, self.node.diagnostics.publish().status[0]))
+
+    def close(self) -> None:
+        self.node.destroy_node()
+
+
+def test_open_loop_through_a_state_gap_commands_what_closed_loop_would() -> None:
+    """0.5 s without state mid-step: the prediction is exact, so the commands are the gapless walk's."""
+    runs = {}
+    for name, gap in (("gapless", (math.inf, math.inf)), ("gap", (3.45, 3.95))):
+        loop = ClosedLoop()
+        try:
+            loop.run(5.5, gap)
+            runs[name] = loop
+        finally:
+            loop.close()
+    gapless, gap = (np.array([j for _, j in runs[n].jerks]) for n in ("gapless", "gap"))
+    assert np.abs(gap - gapless).max() < 1e-4 * max(1.0, np.abs(gapless).max())
+    assert np.abs(gapless).max() > 1.0  # a walk, not a standstill
+    loop = runs["gap"]
+    assert loop.balance.max_violation == 0.0
+    during = [status for t, status in loop.statuses if 3.6 <= t < 3.95]
+    assert during and all(s.level == ERROR and "open loop" in s.message for s in during)
+    assert {diagnostic_values(s)["control"] for s in during} == {"open loop"}
+    after = [status for t, status in loop.statuses if t >= 4.0]
+    assert after and all(s.level == OK and diagnostic_values(s)["control"] == "closed loop" for s in after)
+
+
+def test_past_max_open_loop_the_walk_stops_on_the_footstep_in_progress() -> None:
+    loop = ClosedLoop([Parameter("max_open_loop", value=0.2)])
+    try:
+        loop.run(3.45)  # mid single support on step 4 (touchdown 3.2 s), step 5 swinging
+        full = loop.node.controller.plan
+        loop.run(4.3, gap=(3.45, 4.3))  # 0.85 s blind: stop at 0.3 s, the state is back after step 6 would lift off
+        stopped = loop.node.controller.plan
+        assert stopped.steps == full.steps[:6]
+        loop.run(9.0)
+        status = loop.node.diagnostics.publish().status[0]
+        assert status.level == WARN and status.message.startswith("walk stopped: no state for 0.3")
+        assert diagnostic_values(status)["plan_status"].startswith("stopped: no state")
+        assert loop.node.controller.plan is stopped  # stays stopped until a new plan
+        com = loop.robot.state[0]
+        assert np.linalg.norm(com - stopped.final_stance_center) < 0.01 and np.abs(loop.robot.state[1]).max() < 0.01
+        assert loop.balance.max_violation == 0.0
+    finally:
+        loop.close()
+
+
+def test_a_stop_before_the_walk_is_undone_when_the_state_returns_in_time() -> None:
+    loop = ClosedLoop(plan_delay=3.0)
+    try:
+        loop.run(-2.5)
+        full = loop.node.controller.plan
+        loop.run(-0.9, gap=(-2.5, -0.9))  # 1.6 s blind in the initial stance: stopped
+        assert loop.node.controller.plan.steps == full.steps[:2]
+        loop.run(-0.8)  # the state is back 1.8 s before the first lift-off: the walk resumes
+        assert loop.node.controller.plan is full
+        loop.run(6.5)
+        assert loop.balance.max_violation == 0.0
+        assert np.linalg.norm(loop.robot.state[0] - full.final_stance_center) < 0.01
+        assert diagnostic_values(loop.node.diagnostics.publish().status[0])["plan_status"] == "finished"
+        assert [s for t, s in loop.statuses if "stopped" in s.message and t < -0.9]  # it did stop
+    finally:
+        loop.close()
 
 
 # ------------------------------------------------------------ fake robot

@@ -35,7 +35,6 @@ import argparse
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -47,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ..footsteps import FootstepPlan, walking_plan
+from .processes import child_env, start_node, stop
 
 PROG = "bench soak"
 #: Default duration of a soak, in s.
@@ -136,26 +136,6 @@ def circle_segment(start: tuple[float, float, float], steps: int = SEGMENT_STEPS
     return walking_plan(steps=steps, turn_per_step=TURN_PER_STEP, start=start)
 
 
-def _child_env(domain: int, log_dir: str) -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("HOME", str(Path.home()))
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env["ROS_LOG_DIR"] = log_dir
-    return env
-
-
-def _stop(process: subprocess.Popen, timeout: float = 5.0) -> int | None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGTERM)
-        try:
-            process.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait(timeout=5.0)
-    return process.returncode
-
-
 def soak(duration: float, domain: int, progress=None) -> dict:
     """Run the nodes for ``duration`` s of walking on ``domain``; the figures (see :func:`summarize`)."""
     os.environ["ROS_DOMAIN_ID"] = str(domain)
@@ -170,7 +150,7 @@ def soak(duration: float, domain: int, progress=None) -> dict:
 
     say = progress or (lambda _: None)
     log_dir = tempfile.mkdtemp(prefix="lipm_soak_")
-    env = _child_env(domain, log_dir)
+    env = child_env(domain, log_dir)
     processes: dict[str, subprocess.Popen] = {}
     record = Record()
     rclpy.init()
@@ -226,9 +206,7 @@ def soak(duration: float, domain: int, progress=None) -> dict:
 
     try:
         for name, module in (("fake_robot", "lipm_mpc_ros.fake_robot_node"), ("mpc_node", "lipm_mpc_ros.mpc_node")):
-            processes[name] = subprocess.Popen(
-                [sys.executable, "-m", module], env=env, stdin=subprocess.DEVNULL,
-                stdout=open(Path(log_dir) / f"{name}.log", "wb"), stderr=subprocess.STDOUT)
+            processes[name] = start_node(module, env, Path(log_dir) / f"{name}.log")
         spin_until(lambda: "mpc" in plan_steps_seen and "robot" in plan_steps_seen, 30.0, "both nodes' diagnostics")
         spin_until(lambda: plan_publisher.get_subscription_count() >= 2, 30.0, "the plan subscriptions")
         # A first plan that is the initial stance alone: once both nodes have it, the link is up.
@@ -268,7 +246,7 @@ def soak(duration: float, domain: int, progress=None) -> dict:
         result["logs"] = log_dir
         return result
     finally:
-        codes = {name: _stop(process) for name, process in processes.items()}
+        codes = {name: stop(process) for name, process in processes.items()}
         say(f"nodes stopped: exit codes {codes}")
         executor.shutdown()
         node.destroy_node()

@@ -45,7 +45,7 @@ PARAMS_FILE_NAME = "lipm_mpc.yaml"
 
 
 #: Parameters of the lipm_mpc node that are not controller settings (not used offline).
-NODE_PARAMETERS = frozenset({"world_frame", "left_foot_id", "right_foot_id", "use_sim_time"})
+NODE_PARAMETERS = frozenset({"world_frame", "left_foot_id", "right_foot_id", "use_sim_time", "max_open_loop"})
 
 
 class InputError(Exception):

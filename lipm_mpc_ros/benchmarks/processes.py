@@ -1,0 +1,65 @@
+"""Node processes of the topic-level benchmarks (``soak``, ``realtime``): environment, start, stop.
+
+The nodes run as ``python -m <module> --ros-args ...`` children of the
+benchmark (the deployment's own code paths). Facts this relies on
+(``/work/shared/ros-on-pypi.md``): no fork after ``rclpy.init`` (plain
+``subprocess``), a child needs ``HOME``/``ROS_LOG_DIR``, and SIGTERM then
+SIGKILL stops a node reliably.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+
+def child_env(domain: int, log_dir: str) -> dict[str, str]:
+    """The environment of a node process on ROS domain ``domain``, logging under ``log_dir``.
+
+    Discovery stays on loopback unless the environment says otherwise.
+    """
+    env = dict(os.environ)
+    env.setdefault("HOME", str(Path.home()))
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["ROS_LOG_DIR"] = log_dir
+    return env
+
+
+def ros_parameter(value: Any) -> str:
+    """``value`` as the text of ``-p name:=value`` (floats keep a decimal point, so ROS types them double)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def start_node(module: str, env: Mapping[str, str], log_path: Path,
+               params: Mapping[str, Any] | None = None, extra_args: Sequence[str] = ()) -> subprocess.Popen:
+    """Start ``python -m module [--ros-args -p k:=v ...]``; stdout and stderr go to ``log_path``."""
+    command = [sys.executable, "-m", module]
+    if params or extra_args:
+        command += ["--ros-args", *extra_args]
+        for key, value in (params or {}).items():
+            command += ["-p", f"{key}:={ros_parameter(value)}"]
+    with open(log_path, "wb") as log:  # the child keeps its own descriptor
+        return subprocess.Popen(command, env=dict(env), stdin=subprocess.DEVNULL, stdout=log,
+                                stderr=subprocess.STDOUT)
+
+
+def stop(process: subprocess.Popen, timeout: float = 5.0) -> int | None:
+    """SIGTERM, then SIGKILL after ``timeout`` s; the exit code (negative: killed by that signal)."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=5.0)
+    return process.returncode

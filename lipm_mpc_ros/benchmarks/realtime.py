@@ -1,0 +1,394 @@
+"""``bench realtime``: the control loop's rate, deadline misses and latency, measured at topic level.
+
+What runs: the fake robot and the mpc node as separate processes
+(:mod:`.processes`), the robot publishing ``com_state`` at the control rate
+(``state_period`` = ``control_period`` = 1 / ``rate_hz``), the mpc node with the
+scenario's horizon, and a small rclpy node in this process that publishes
+the footstep plan (the walk in circles of :func:`.soak.circle_segment`, one
+segment after another until ``duration_s`` is over) and records, for every
+``com_state`` and ``jerk_command``, its header stamp and its arrival time
+here (``time.monotonic``; raw subscriptions, the stamp read from the CDR
+bytes, so that recording costs a few microseconds). Nothing is measured
+inside the nodes.
+
+Scenarios (:data:`SCENARIOS`): ``S1`` = T 0.1 s, N 16; ``S3`` = T 0.01 s,
+N 160 (the same 1.6 s horizon, ten times the samples).
+
+Figures, over the ``duration_s`` s that start when the walk starts:
+
+* ``ticks``, ``rate_hz``: ``jerk_command`` messages received, and per s (the
+  achieved control rate; ``target_hz`` is the one asked for);
+* ``miss_pct``: deadline misses per 100 control periods. The deadline of a
+  command is half a period after the next one was due: a gap ``g`` between
+  two consecutive commands misses ``max(0, floor(g / P - 0.5))`` periods
+  (``g`` in [1.5 P, 2.5 P): one, a late command or a period without one;
+  [2.5 P, 3.5 P): two, ...). ``max_gap_ms``, ``p99_gap_ms``: the gaps;
+* ``latency_median_us``, ``latency_p99_us``: from a ``com_state``'s arrival
+  here to the arrival of the ``jerk_command`` computed from it. The command
+  names its state: its ``header.stamp`` is the stamp of the ``com_state`` it
+  was computed from (the mpc node's interface), so the first command
+  carrying a state's stamp is the one that state produced
+  (``latency_method`` = ``stamp``; ``matched_pct`` of the commands carry a
+  new state's stamp). With a node that stamps its commands otherwise (the
+  timer-driven node before this interface), no command matches and the
+  latency falls back to the arrival of the first command after the state's
+  (``latency_method`` = ``next_command``, an upper bound of the state's wait
+  for a tick, ignoring which state the command used); that figure is
+  always given too, as ``next_command_median_us`` / ``_p99_us``;
+* ``solve_time_us_median`` / ``_p99`` (the node's diagnostics, 10 Hz),
+  ``max_zmp_violation_m`` (the robot's true ZMP outside its true support
+  polygon), ``nonfinite_commands``, and the load average before and after.
+
+Both arrivals are taken in this process, so the latency includes the
+delivery of the command to a subscriber but not that of the state (the two
+deliveries are alike, on loopback); a loaded machine (2 shared cores here)
+inflates every figure: give ``os.getloadavg()`` with them.
+
+Usage: ``python -m lipm_mpc_ros.benchmarks.realtime [--rate 100] [--scenario S1] [--duration 60] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import struct
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..footsteps import FootstepPlan
+from .processes import child_env, start_node, stop
+from .soak import MPC_STATUS, ROBOT_STATUS, circle_segment
+
+PROG = "bench realtime"
+#: Scenario name → (sampling_period T in s, horizon_steps N).
+SCENARIOS: dict[str, tuple[float, int]] = {"S1": (0.1, 16), "S3": (0.01, 160)}
+#: Footsteps per plan segment (0.8 s each).
+SEGMENT_STEPS: int = 60
+#: How long to wait for the nodes to start and match, in s.
+STARTUP_TIMEOUT: float = 60.0
+
+_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time at the start of a little-endian CDR header
+_VECTOR = struct.Struct("<3d")
+
+
+def cdr_stamp_ns(data: bytes) -> int:
+    """``header.stamp`` (ns) of a serialized stamped message (plain CDR, little endian)."""
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def cdr_vector(data: bytes) -> tuple[float, float, float]:
+    """``vector`` of a serialized ``geometry_msgs/Vector3Stamped`` (plain CDR, little endian)."""
+    (length,) = struct.unpack_from("<I", data, 12)
+    offset = 16 + length  # after frame_id; doubles align to 8 from the start of the CDR body (byte 4)
+    offset += (-(offset - 4)) % 8
+    return _VECTOR.unpack_from(data, offset)
+
+
+def deadline_misses(arrivals: np.ndarray, period: float) -> int:
+    """Control periods missed in a sequence of command arrival times (s): see the module docstring."""
+    if len(arrivals) < 2:
+        return 0
+    gaps = np.diff(arrivals) / period
+    return int(np.sum(np.maximum(0.0, np.floor(gaps - 0.5))))
+
+
+def match_latencies(state_stamps: np.ndarray, state_arrivals: np.ndarray, jerk_stamps: np.ndarray,
+                    jerk_arrivals: np.ndarray) -> np.ndarray:
+    """Latency (s) of each state to the first command carrying its stamp (states no command names: none).
+
+    Stamps are integer ns; arrivals monotonic s; both sequences in arrival order.
+    """
+    first_arrival: dict[int, float] = {}
+    for stamp, arrival in zip(jerk_stamps.tolist(), jerk_arrivals.tolist()):
+        first_arrival.setdefault(stamp, arrival)
+    seen: set[int] = set()
+    latencies = []
+    for stamp, arrival in zip(state_stamps.tolist(), state_arrivals.tolist()):
+        command = first_arrival.get(stamp)
+        if command is not None and stamp not in seen and command >= arrival:
+            latencies.append(command - arrival)
+        seen.add(stamp)
+    return np.array(latencies)
+
+
+def next_command_latencies(state_arrivals: np.ndarray, jerk_arrivals: np.ndarray) -> np.ndarray:
+    """For each state arrival (s), the time to the next command arrival (states after the last command: none)."""
+    index = np.searchsorted(jerk_arrivals, state_arrivals, side="right")
+    inside = index < len(jerk_arrivals)
+    return jerk_arrivals[index[inside]] - state_arrivals[inside]
+
+
+def _percentiles_us(values: np.ndarray) -> tuple[float, float]:
+    if not len(values):
+        return math.nan, math.nan
+    return round(float(np.median(values)) * 1e6, 1), round(float(np.percentile(values, 99)) * 1e6, 1)
+
+
+def summarize(rate_hz: float, scenario: str, duration_s: float, states: tuple[np.ndarray, np.ndarray],
+              jerks: tuple[np.ndarray, np.ndarray], jerk_values: np.ndarray, solve_us: Sequence[float],
+              max_violation: float) -> dict:
+    """The figures of the module docstring from what was recorded in the window.
+
+    Args:
+        states: ``com_state`` stamps (int ns) and arrival times (s), in arrival order.
+        jerks: ``jerk_command`` stamps (int ns) and arrival times (s), in arrival order.
+        jerk_values: (m, 3) the commanded jerks.
+        solve_us: The mpc node's reported solve times, in µs.
+        max_violation: Worst true ZMP distance outside the support polygon the robot reported, in m.
+    """
+    period = 1.0 / rate_hz
+    (state_stamps, state_arrivals), (jerk_stamps, jerk_arrivals) = states, jerks
+    gaps = np.diff(jerk_arrivals) if len(jerk_arrivals) > 1 else np.array([duration_s])
+    matched = match_latencies(state_stamps, state_arrivals, jerk_stamps, jerk_arrivals)
+    following = next_command_latencies(state_arrivals, jerk_arrivals)
+    new_stamps = len(set(jerk_stamps.tolist()) & set(state_stamps.tolist()))
+    matched_pct = 100.0 * new_stamps / max(len(jerk_arrivals), 1)
+    by_stamp = matched_pct >= 50.0
+    median, p99 = _percentiles_us(matched if by_stamp else following)
+    next_median, next_p99 = _percentiles_us(following)
+    solve = np.array([v for v in solve_us if math.isfinite(v)])
+    return {
+        "rate_hz": round(len(jerk_arrivals) / duration_s, 2),
+        "target_hz": rate_hz,
+        "scenario": scenario,
+        "duration_s": round(duration_s, 3),
+        "miss_pct": round(100.0 * deadline_misses(jerk_arrivals, period) / (duration_s / period), 3),
+        "latency_median_us": median,
+        "latency_p99_us": p99,
+        "latency_method": "stamp" if by_stamp else "next_command",
+        "matched_pct": round(matched_pct, 1),
+        "next_command_median_us": next_median,
+        "next_command_p99_us": next_p99,
+        "ticks": int(len(jerk_arrivals)),
+        "states": int(len(state_arrivals)),
+        "max_gap_ms": round(float(gaps.max()) * 1e3, 2),
+        "p99_gap_ms": round(float(np.percentile(gaps, 99)) * 1e3, 2),
+        "nonfinite_commands": int(np.sum(~np.all(np.isfinite(jerk_values), axis=1))) if len(jerk_values) else 0,
+        "solve_time_us_median": round(float(np.median(solve)), 1) if len(solve) else math.nan,
+        "solve_time_us_p99": round(float(np.percentile(solve, 99)), 1) if len(solve) else math.nan,
+        "max_zmp_violation_m": max_violation,
+    }
+
+
+def node_parameters(rate_hz: float, scenario: str) -> tuple[dict, dict]:
+    """ROS parameters of the mpc node and of the fake robot for ``rate_hz`` and ``scenario``.
+
+    Raises:
+        ValueError: for an unknown scenario or a rate outside (0, 2000] Hz.
+    """
+    if scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r} (one of {', '.join(SCENARIOS)})")
+    if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= 2000.0):
+        raise ValueError(f"rate_hz must be in (0, 2000], got {rate_hz!r}")
+    period = 1.0 / rate_hz
+    sampling_period, horizon_steps = SCENARIOS[scenario]
+    mpc = {"control_period": period, "sampling_period": sampling_period, "horizon_steps": horizon_steps}
+    robot = {"state_period": period, "integration_period": min(0.001, period)}
+    return mpc, robot
+
+
+def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
+            progress: Callable[[str], None] | None = None) -> dict:
+    """Run the nodes at ``rate_hz`` on ``scenario`` for ``duration_s`` s of walking; the figures.
+
+    The nodes run on ROS domain ``domain_id`` with discovery on loopback
+    (unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise); this process's
+    rclpy context is private to the call.
+
+    Returns:
+        ``{"rate_hz" (achieved), "target_hz", "scenario", "miss_pct", "latency_median_us",
+        "latency_p99_us", "ticks", "max_gap_ms", ...}`` (module docstring),
+        plus ``load_before``/``load_after`` (1-minute load average) and ``logs``.
+
+    Raises:
+        ValueError: for a bad rate, scenario or duration.
+        RuntimeError: if a node exits or the nodes do not start and match.
+    """
+    if not (math.isfinite(duration_s) and duration_s > 0.0):
+        raise ValueError(f"duration_s must be a positive number of seconds, got {duration_s!r}")
+    mpc_params, robot_params = node_parameters(rate_hz, scenario)
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Vector3Stamped
+    from nav_msgs.msg import Odometry
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.context import Context
+    from rclpy.experimental import EventsExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from ..ros_messages import PLAN_QOS, RELIABLE_QOS, plan_to_path
+
+    say = progress or (lambda _: None)
+    log_dir = tempfile.mkdtemp(prefix="lipm_realtime_")
+    env = child_env(domain_id, log_dir)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = rclpy.create_node("realtime_bench", context=context)
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
+    processes = {}
+    # Arrivals first, all else after the run: (stamp ns, monotonic s) per message, appended in the callbacks.
+    states: list[tuple[int, float]] = []
+    jerks: list[tuple[int, float]] = []
+    jerk_raw: list[bytes] = []
+    seen: dict[str, str] = {}
+    solve_us: list[tuple[float, float]] = []
+    worst = {"violation": 0.0}
+    events: list[tuple[float, str, int, str]] = []  # non-OK statuses: (arrival, node, level, message)
+    clock = time.monotonic
+
+    def on_state(data: bytes) -> None:
+        states.append((cdr_stamp_ns(data), clock()))
+
+    def on_jerk(data: bytes) -> None:
+        jerks.append((cdr_stamp_ns(data), clock()))
+        jerk_raw.append(data)
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        t = clock()
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            level = status.level[0] if isinstance(status.level, (bytes, bytearray)) else int(status.level)
+            if level:
+                events.append((t, status.hardware_id, level, status.message))
+            if status.name == MPC_STATUS:
+                seen["mpc"] = values.get("plan_steps", "")
+                solve_us.append((t, float(values.get("solve_time_us", "nan"))))
+            elif status.name == ROBOT_STATUS:
+                seen["robot"] = status.message
+                violation = float(values.get("max_zmp_violation_m", "nan"))
+                if math.isfinite(violation):
+                    worst["violation"] = max(worst["violation"], violation)
+
+    stream = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(Odometry, "com_state", on_state, stream, raw=True)
+    node.create_subscription(Vector3Stamped, "jerk_command", on_jerk, stream, raw=True)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, RELIABLE_QOS)
+    plan_publisher = node.create_publisher(PathMsg, "footstep_plan", PLAN_QOS)
+
+    def check_alive() -> None:
+        for name, process in processes.items():
+            if process.poll() is not None:
+                raise RuntimeError(f"{name} exited with {process.returncode} (logs in {log_dir})")
+
+    def spin_until(predicate: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = clock() + timeout
+        while not predicate():
+            check_alive()
+            if clock() > deadline:
+                raise RuntimeError(f"timed out waiting for {what} (logs in {log_dir})")
+            executor.spin_once(timeout_sec=0.05)
+
+    def now() -> float:
+        return node.get_clock().now().nanoseconds * 1e-9
+
+    def publish(plan: FootstepPlan, t0: float) -> FootstepPlan:
+        plan_publisher.publish(plan_to_path(plan, "odom", ("left", "right"), t0))
+        return plan.shifted(t0)
+
+    load_before = os.getloadavg()[0]
+    try:
+        processes["fake_robot"] = start_node("lipm_mpc_ros.fake_robot_node", env,
+                                             Path(log_dir) / "fake_robot.log", robot_params)
+        processes["mpc_node"] = start_node("lipm_mpc_ros.mpc_node", env, Path(log_dir) / "mpc_node.log",
+                                           mpc_params)
+        spin_until(lambda: "mpc" in seen and "robot" in seen, STARTUP_TIMEOUT, "both nodes' diagnostics")
+        spin_until(lambda: plan_publisher.get_subscription_count() >= 2, STARTUP_TIMEOUT, "the plan subscriptions")
+        # The initial stance alone first: once both nodes report it, a plan published next arrives at once.
+        stance = circle_segment((0.0, 0.0, 0.0), 0)
+        publish(FootstepPlan(stance.steps[:2]), now() - 1.0)
+        spin_until(lambda: seen.get("mpc") == "2" and seen.get("robot") != "no plan", STARTUP_TIMEOUT,
+                   "the plan link")
+        absolute = publish(circle_segment((0.0, 0.0, 0.0), SEGMENT_STEPS), now() + 0.5)
+        say(f"{rate_hz:g} Hz, {scenario}: walking for {duration_s:g} s on ROS domain {domain_id} (logs in {log_dir})")
+        t_start = clock()
+        first = (len(states), len(jerks))
+        while clock() - t_start < duration_s:
+            executor.spin_once(timeout_sec=0.02)
+            if now() > absolute.last_touchdown + 1.5:  # standing: the next segment from here
+                centre, last = absolute.final_stance_center, absolute.steps[-1]
+                absolute = publish(circle_segment((float(centre[0]), float(centre[1]), last.yaw), SEGMENT_STEPS),
+                                   now() + 0.5)
+        t_end = clock()
+        check_alive()
+    finally:
+        codes = {name: stop(process) for name, process in processes.items()}
+        say(f"nodes stopped: exit codes {codes}")
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+    state_stamps, state_arrivals = _window(states[first[0]:], t_start, t_end)
+    jerk_stamps, jerk_arrivals = _window(jerks[first[1]:], t_start, t_end)
+    values = np.array([cdr_vector(data) for data, (_, t) in zip(jerk_raw[first[1]:], jerks[first[1]:])
+                       if t_start <= t <= t_end]).reshape(-1, 3)
+    result = summarize(rate_hz, scenario, t_end - t_start, (state_stamps, state_arrivals),
+                       (jerk_stamps, jerk_arrivals), values,
+                       [v for t, v in solve_us if t_start <= t <= t_end], worst["violation"])
+    inside = [e for e in events if t_start <= e[0] <= t_end]
+    result.update({"load_before": round(load_before, 2), "load_after": round(os.getloadavg()[0], 2),
+                   "exit_codes": codes, "logs": log_dir,
+                   "warn_statuses": sum(1 for e in inside if e[2] == 1),
+                   "error_statuses": sum(1 for e in inside if e[2] >= 2),
+                   "first_errors": [f"{e[0] - t_start:.2f} s {e[1]}: {e[3]}" for e in inside if e[2] >= 2][:5],
+                   "messages": sorted({f"{e[1]}: {e[3]}" for e in inside})[:10]})
+    return result
+
+
+def _window(rows: Sequence[tuple[int, float]], start: float, end: float) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps ns as int64, arrivals s) of the rows that arrived in [start, end]."""
+    inside = [r for r in rows if start <= r[1] <= end]
+    return np.array([r[0] for r in inside], dtype=np.int64), np.array([r[1] for r in inside], dtype=float)
+
+
+def _text(result: dict) -> str:
+    return (f"{result['target_hz']:g} Hz {result['scenario']}: {result['ticks']} ticks ({result['rate_hz']} Hz), "
+            f"miss {result['miss_pct']} %, max gap {result['max_gap_ms']} ms, latency ({result['latency_method']}) "
+            f"median {result['latency_median_us']} us, p99 {result['latency_p99_us']} us; next command median "
+            f"{result['next_command_median_us']} us, p99 {result['next_command_p99_us']} us; solve median "
+            f"{result['solve_time_us_median']} us, p99 {result['solve_time_us_p99']} us; max ZMP violation "
+            f"{result['max_zmp_violation_m'] * 1e3:.2f} mm; load {result['load_before']} -> {result['load_after']}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description="Rate, deadline misses and state-to-command latency "
+                                     "of the mpc node, measured at topic level.")
+    parser.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="control rate (default 100)")
+    parser.add_argument("--scenario", choices=sorted(SCENARIOS), default="S1", help="horizon (default S1)")
+    parser.add_argument("--duration", type=float, default=60.0, metavar="S", help="walking time (default 60)")
+    parser.add_argument("--domain-id", type=int, default=None, metavar="ID",
+                        help="ROS domain (default: $ROS_DOMAIN_ID, else 150 + pid mod 50)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status (1 if a node died or did not start, 2 on bad arguments)."""
+    options = build_parser().parse_args(args)
+    domain = options.domain_id
+    if domain is None:
+        domain = int(os.environ["ROS_DOMAIN_ID"]) if os.environ.get("ROS_DOMAIN_ID") else 150 + os.getpid() % 50
+    try:
+        result = measure(options.rate, options.scenario, options.duration, domain,
+                         progress=lambda line: print(f"{PROG}: {line}", file=sys.stderr))
+    except ValueError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    except RuntimeError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 1
+    print(json.dumps(result) if options.json else _text(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
