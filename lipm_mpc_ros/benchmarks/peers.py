@@ -59,6 +59,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..controller import WalkingController
 from ..horizon import sample_references
 from ..mpc import WalkingMpc
 from .walks import WalkTimes, time_stats
@@ -504,9 +505,21 @@ def run_peer(name: str, walk: WalkTimes, limit: int | None = None, time_budget: 
             limit = fit if limit is None else min(limit, fit)
         indices = subsample(len(ticks), limit)
     times, jerk_gap, cost_excess, compared = [], 0.0, 0.0, 0
+    # Ours again on the same ticks, each timed just before the peer: the ratio is
+    # then taken in the same seconds of the run, whatever the machine's load did
+    # since the walk (a fresh controller; the measured ZMP gives it the state's
+    # acceleration back).
+    replay = WalkingController(walk.settings)
+    replay.set_plan(walk.plan)
+    ours_times = []
+    zmp_factor = walk.settings.com_height / walk.settings.gravity
     margin = walk.settings.zmp_margin
     for i in indices:
         tick = ticks[i]
+        zmp = tick.state[0] - zmp_factor * tick.state[2]
+        start = time.perf_counter()
+        replay.step(tick.t, tick.state[0], tick.state[1], zmp)
+        ours_times.append(time.perf_counter() - start)
         start = time.perf_counter()
         jerks = peer.solve(tick.t, tick.state)
         times.append(time.perf_counter() - start)
@@ -524,6 +537,9 @@ def run_peer(name: str, walk: WalkTimes, limit: int | None = None, time_budget: 
     entry = time_stats(times)
     qp = walk.qp_mask[indices] if len(indices) else np.zeros(0, dtype=bool)
     entry["qp_ticks_only"] = time_stats(np.asarray(times)[qp]) if qp.any() else None
+    entry["ours_same_ticks"] = time_stats(ours_times)
+    entry["over_ours_same_ticks"] = (round(float(np.median(times) / np.median(ours_times)), 3)
+                                     if len(times) else None)
     entry.update({
         "ticks_of_walk": len(ticks),
         "ticks_compared": compared,

@@ -148,6 +148,11 @@ def scenario_block(name: str, quick: bool, peer_ticks: int | None, progress=_say
     budget = peer_budget if peer_budget is not None else (QUICK_PEER_BUDGET if quick else PEER_BUDGET)
     block.update(peers.run_peers(record, peer_ticks, budget, progress=progress))
     ours = block["ours"]["median_us"]
+    # Peer median / ours' median over the walk. Each peer entry also has ours
+    # re-timed on the peer's own ticks, alternately with it (``ours_same_ticks``,
+    # ``over_ours_same_ticks``): robust to the load drifting during the run, but
+    # it makes ours pay for the caches the peer just evicted (measured 1.5x
+    # slower behind qpmpc and cvxpy, the same behind the light daqp loop).
     ratios = {f"{key}_over_ours": _ratio((block[key] or {}).get("median_us"), ours)
               for key in peers.PEERS + peers.EXTRA_PEERS + ("preview",)}
     ratios["ours_over_closed_form"] = _ratio(ours, block["closed_form"]["median_us"])
