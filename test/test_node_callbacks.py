@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections import defaultdict
 from collections.abc import Iterator
 
@@ -204,7 +205,8 @@ def test_a_state_stale_on_arrival_is_rejected_and_tracking_starts_with_a_fresh_o
     node.tick(now(node))
     node.diagnostics.publish()
     status = published.last_status()
-    assert status.level == WARN and status.message.startswith("rejected com_state: stamp is 1.000 s old")
+    # The node's clock moved on since the stamp was made (a ms or more on a busy machine).
+    assert status.level == WARN and re.match(r"rejected com_state: stamp is 1\.0\d\d s old", status.message), status
     assert diagnostic_values(published.last_status())["control"] == "closed loop"
     assert published.messages["/jerk_command"][-1].header.stamp == fresh  # the stamp of the state used
 
