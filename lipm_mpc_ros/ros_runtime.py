@@ -10,6 +10,9 @@ where the SingleThreadedExecutor misses ticks), and returns the exit code:
 * 2 when the configuration is invalid (a rejected parameter or plan file):
   one error line is logged, no traceback.
 
+The objects made before spinning are frozen out of the garbage collector
+(``gc.freeze``), so that its full collections stay short while the loop runs.
+
 :class:`TriggeredTick` is the control loop's trigger: one tick per control
 period, run by the arrival of the measurement when one comes in time (no
 wait for a timer), by a watchdog timer otherwise.
@@ -17,6 +20,7 @@ wait for a timer), by a watchdog timer otherwise.
 
 from __future__ import annotations
 
+import gc
 import math
 import signal
 import threading
@@ -60,6 +64,12 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
             return EXIT_CONFIGURATION_ERROR
         executor = EventsExecutor()
         executor.add_node(node)
+        # What exists now (imports, the node, its solver) lives as long as the
+        # process: freezing it out of the garbage collector's reach keeps a full
+        # collection from scanning it while the loop runs (20-30 ms measured for
+        # the ~50,000 startup objects; a pause that long is two missed ticks).
+        gc.collect()
+        gc.freeze()
         while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
