@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -145,6 +146,19 @@ class CondensedQp:
         return float(0.5 * x @ self.hessian @ x + self.gradient @ x)
 
 
+class _Plan(NamedTuple):
+    """What one constrained solve applies, and how it got there."""
+
+    jerks: np.ndarray      # (n, 2)
+    source: str
+    fallback: bool
+    iterations: int
+    qp_time: float         # s
+    message: str
+    objective: float
+    max_violation: float   # m
+
+
 class WalkingMpc:
     """The constrained walking MPC for fixed settings (rebuild it when they change).
 
@@ -197,7 +211,7 @@ class WalkingMpc:
         self._box = (lower, upper)
         self._build_limit_rows()
         if s.solver == "daqp":
-            self._solver = DaqpSolver(self._qp_hessian, self._box, 0, s.solver_eps_abs, s.solver_max_iterations,
+            self._solver = DaqpSolver(self._qp_hessian, self._box, s.solver_eps_abs, s.solver_max_iterations,
                                       s.solver_time_budget)
         else:
             self._solver = WorkingSetProxQp(s.solver_eps_abs, s.solver_max_iterations, s.solver_time_budget)
@@ -232,7 +246,7 @@ class WalkingMpc:
         start = time.perf_counter()
         s, N = self.settings, self.n_samples
         times = t + self._sample_offsets
-        whitened, zmp_points, dcm_final = self._unconstrained(times, state, timeline)
+        whitened, zmp_points = self._unconstrained(times, state, timeline)
         normals, offsets = timeline.halfplanes(t + self.point_offsets)
         margin = s.zmp_margin
         excess = np.matmul(normals, zmp_points[:, :, None])[:, :, 0] - (offsets - margin)  # (P, MAX_EDGES)
@@ -245,28 +259,29 @@ class WalkingMpc:
             objective = -0.5 * float(np.vdot(whitened, whitened))
             max_violation = worst
         else:
+            bounds = self._polygon_bounds(normals, offsets, state, margin)
             relief = s.zmp_margin - min(s.zmp_margin_min, s.zmp_margin)
             relieved = relief > 0 and t < self._relieved_until
             if relieved:
-                margin = s.zmp_margin - relief
-                result = self._solve_constrained(t, state, -whitened, normals, offsets, margin, unconstrained,
-                                                 excess - relief)
+                margin -= relief
+                plan = self._solve_constrained(t, state, -whitened, normals, bounds + relief, unconstrained,
+                                               excess - relief)
             else:
-                result = self._solve_constrained(t, state, -whitened, normals, offsets, margin, unconstrained,
-                                                 excess)
-                if relief > 0 and result[-1] > RELIEF_THRESHOLD:
+                plan = self._solve_constrained(t, state, -whitened, normals, bounds, unconstrained, excess)
+                if relief > 0 and plan.max_violation > RELIEF_THRESHOLD:
                     # Keeping the full margin is infeasible (the slacks are in use):
                     # give it up to zmp_margin_min rather than plan outside it, for
                     # one sampling period before trying the full margin again.
-                    relieved, margin, first = True, s.zmp_margin - relief, result
+                    relieved, margin, first = True, margin - relief, plan
                     self._relieved_until = t + s.sampling_period - 1e-9
-                    result = self._solve_constrained(t, state, -whitened, normals, offsets, margin, unconstrained,
-                                                     excess - relief, spent=(first[3], first[4]),
-                                                     others=[("fallback:full_margin", first[0])])
-                    result = result[:3] + (result[3] + first[3], result[4] + first[4]) + result[5:]
+                    plan = self._solve_constrained(t, state, -whitened, normals, bounds + relief, unconstrained,
+                                                   excess - relief, spent=(first.iterations, first.qp_time),
+                                                   others=[("fallback:full_margin", first.jerks)])
+                    plan = plan._replace(iterations=plan.iterations + first.iterations,
+                                         qp_time=plan.qp_time + first.qp_time)
             if relieved:
-                result = result[:5] + (f"margin relieved to {margin * 1e3:.1f} mm; {result[5]}",) + result[6:]
-            jerks, source, fallback, iterations, qp_time, message, objective, max_violation = result
+                plan = plan._replace(message=f"margin relieved to {margin * 1e3:.1f} mm; {plan.message}")
+            jerks, source, fallback, iterations, qp_time, message, objective, max_violation = plan
         self._previous = (t, jerks)
         states = (self._sample_state @ state + self._sample_input @ jerks).reshape(-1, 3, 2)
         if source == "unconstrained":
@@ -304,30 +319,31 @@ class WalkingMpc:
         margin = self.settings.zmp_margin if margin is None else margin
         refs = sample_references(timeline, self.horizon.sample_times(t))
         normals, offsets = timeline.halfplanes(t + self.point_offsets)
-        bounds = (offsets - margin - np.einsum("pjd,pd->pj", normals, self.point_state @ state))
-        return normals, bounds, self.cost.gradient(state, refs)
+        return normals, self._polygon_bounds(normals, offsets, state, margin), self.cost.gradient(state, refs)
+
+    def _polygon_bounds(self, normals: np.ndarray, offsets: np.ndarray, state: np.ndarray,
+                        margin: float) -> np.ndarray:
+        """Right-hand sides (P, MAX_EDGES) of the polygon rows: the edge offsets less ``margin`` and the free response."""
+        return offsets - margin - np.einsum("pjd,pd->pj", normals, self.point_state @ state)
 
     # ------------------------------------------------------------- internals
-    def _inputs(self, times: np.ndarray, state: np.ndarray, timeline: Timeline) -> tuple[np.ndarray, np.ndarray]:
-        """The stacked inputs ``v`` (see :meth:`_build_unconstrained_map`) and the final DCM reference."""
+    def _inputs(self, times: np.ndarray, state: np.ndarray, timeline: Timeline) -> np.ndarray:
+        """The stacked inputs ``v`` (see :meth:`_build_unconstrained_map`)."""
         N = len(times)
         zmp, com, velocity = timeline.references(times)
-        dcm_final = com[-1] + velocity[-1] / timeline.omega
         v = np.empty((self._n_inputs, 2))
         v[:3] = state
         v[3:3 + N] = zmp
         v[3 + N:3 + 2 * N] = velocity
         if self._use_position:
             v[3 + 2 * N:3 + 3 * N] = com
-        v[-1] = dcm_final
-        return v, dcm_final
+        v[-1] = com[-1] + velocity[-1] / timeline.omega  # final DCM reference
+        return v
 
     def _unconstrained(self, times, state, timeline):
-        """Whitened unconstrained optimum (N, 2), its ZMP at the points (P, 2), final DCM reference (2,)."""
-        v, dcm_final = self._inputs(times, state, timeline)
-        out = self._unconstrained_map @ v
-        N = self.n_samples
-        return out[:N], out[N:], dcm_final
+        """Whitened unconstrained optimum (N, 2) and its ZMP at the points (P, 2)."""
+        out = self._unconstrained_map @ self._inputs(times, state, timeline)
+        return out[:self.n_samples], out[self.n_samples:]
 
     def _qp_gradient(self, gradient: np.ndarray) -> np.ndarray:
         return np.concatenate([self.basis.T @ gradient[:, 0], self.basis.T @ gradient[:, 1],
@@ -353,12 +369,6 @@ class WalkingMpc:
             samples = self.horizon.samples
             need[samples] = np.maximum(need[samples], (np.abs(value) - limit).max(axis=1))
         return need
-
-    def _violation(self, jerks, state, normals, bounds) -> float:
-        worst = float(self._violation_per_point(jerks, state, normals, bounds).max(initial=0.0))
-        if self.settings.jerk_limit > 0:
-            worst = max(worst, float(np.abs(jerks).max()) - self.settings.jerk_limit)
-        return worst
 
     def _objective(self, jerks: np.ndarray, gradient: np.ndarray, slack: np.ndarray | float) -> float:
         """Half-form cost of ``jerks`` with the given slacks (constant terms left out)."""
@@ -464,16 +474,16 @@ class WalkingMpc:
         return float(0.5 * np.sum(w * w) + np.sum(whitened_gradient * w)
                      + 0.5 * np.sum(self.slack_weights * need * need))
 
-    def _solve_constrained(self, t, state, whitened_gradient, normals, offsets, margin,
-                           unconstrained, excess, spent=(0, 0.0), others=()):
+    def _solve_constrained(self, t, state, whitened_gradient, normals, bounds, unconstrained, excess,
+                           spent=(0, 0.0), others=()) -> _Plan:
         """QP, then the best of {solver, shifted previous, unconstrained} by true cost.
 
+        ``bounds``: the polygon rows' right-hand sides (:meth:`_polygon_bounds`);
+        ``excess``: the unconstrained optimum's violation of them, per row;
         ``spent``: iterations and seconds of the tick's QP budgets already used;
         ``others``: more (name, jerks) candidates.
-        Returns (jerks, source, fallback, iterations, qp_time, message, objective, max_violation).
         """
         s, N = self.settings, self.n_samples
-        bounds = offsets - margin - np.einsum("pjd,pd->pj", normals, self.point_state @ state)
         rows = self._soft_rows(normals)
         b = self._row_bounds(state, bounds)
         qp_start = time.perf_counter()
@@ -508,5 +518,5 @@ class WalkingMpc:
         message = f"{result.status}, {result.iterations} iterations, {qp_time * 1e3:.2f} ms"
         if source != name:
             message += f"; applied {source.split(':', 1)[1]} (cost {merits[best]:.6g} vs solver {merits[0]:.6g})"
-        return (jerks, source, source != name, result.iterations, qp_time, message, merits[best],
-                float(needs[best].max(initial=0.0)))
+        return _Plan(jerks, source, source != name, result.iterations, qp_time, message, merits[best],
+                     float(needs[best].max(initial=0.0)))

@@ -220,7 +220,7 @@ class WorkingSetProxQp:
         return QpResult(np.concatenate([w, slacks]), solved, f"PROXQP_{status}" if not status.startswith("PROXQP")
                         else status, iterations - spent[0])
 
-    def _dual(self, C: np.ndarray, slack: np.ndarray, W: float, gradient: np.ndarray, bound: np.ndarray,
+    def _dual(self, C: np.ndarray, slack: np.ndarray, W: np.ndarray, gradient: np.ndarray, bound: np.ndarray,
               guess: np.ndarray, budget: int, deadline: float) -> tuple[np.ndarray, int, str, bool]:
         """Solve the reduced dual with ProxQP from ``guess``; returns (λ, iterations, status, solved).
 
@@ -284,7 +284,6 @@ class DaqpSolver:
     Args:
         hessian: (n, n) constant Hessian of ``x = [w, s]``.
         box: ``(lb, ub)`` constant bounds on x.
-        n_constraints: Unused (rows come with each call).
         eps_abs: Primal feasibility tolerance.
         max_iterations: Iteration budget of one solve.
         time_budget: Wall-time budget of one solve, in s.
@@ -292,8 +291,8 @@ class DaqpSolver:
 
     name = "daqp"
 
-    def __init__(self, hessian: np.ndarray, box: tuple[np.ndarray, np.ndarray], n_constraints: int,
-                 eps_abs: float, max_iterations: int, time_budget: float) -> None:
+    def __init__(self, hessian: np.ndarray, box: tuple[np.ndarray, np.ndarray], eps_abs: float,
+                 max_iterations: int, time_budget: float) -> None:
         import daqp  # noqa: F401  (checked here so a missing install fails at configuration)
 
         self.hessian, self.max_iterations, self.time_budget = hessian, max_iterations, time_budget

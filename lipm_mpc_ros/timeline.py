@@ -69,8 +69,8 @@ class Timeline:
         for k, polygon in enumerate(polygons):
             if polygon is not None:
                 normals[k], offsets[k] = polygon.padded_halfplanes()
-        self._normals, self._offsets = normals, offsets
-        # The same with a leading unused row, indexed by searchsorted(phase_starts, t, "right") directly.
+        # Half-planes per phase after a leading unused row: indexed by
+        # searchsorted(phase_starts, t, "right") (phase index + 1) directly.
         self._padded_normals = np.concatenate([normals[:1], normals])
         self._padded_offsets = np.concatenate([offsets[:1], offsets])
         self._knot_times = np.asarray(knot_times, dtype=float)
