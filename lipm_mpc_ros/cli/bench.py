@@ -52,6 +52,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from .arguments import positive_float, positive_int  # argparse and math only: no numpy yet
+
 PROG = "bench"
 #: Realtime configurations: name → (control rate in Hz, scenario).
 REALTIME: dict[str, tuple[float, str]] = {"100Hz_S1": (100.0, "S1"), "500Hz_S1": (500.0, "S1"),
@@ -365,26 +367,6 @@ def _common(sub: bool) -> argparse.ArgumentParser:
     return parser
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     from ..benchmarks.walks import SCENARIOS
 
@@ -393,18 +375,18 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="mode", metavar="MODE")
     scenarios = sub.add_parser("scenarios", parents=[_common(True)], help="per-tick solve times, S1-S3, vs the peers")
     scenarios.add_argument("--scenario", action="append", choices=sorted(SCENARIOS), help="only these (repeatable)")
-    scenarios.add_argument("--peer-ticks", type=_count, default=None, metavar="K",
+    scenarios.add_argument("--peer-ticks", type=positive_int, default=None, metavar="K",
                            help=f"ticks the cold peers are timed on (default {PEER_TICKS}, quick {QUICK_PEER_TICKS})")
     sub.add_parser("scaling", parents=[_common(True)], help="median per-tick time vs N at 1.6 s of horizon")
     realtime = sub.add_parser("realtime", parents=[_common(True)], help="both nodes: rate, misses, latency")
-    realtime.add_argument("--duration", type=_positive, default=REALTIME_DURATION, metavar="S",
+    realtime.add_argument("--duration", type=positive_float, default=REALTIME_DURATION, metavar="S",
                           help=f"seconds per configuration (default {REALTIME_DURATION:g})")
     realtime.add_argument("--domain-id", type=int, default=None, metavar="ID",
                           help="ROS domain (default $ROS_DOMAIN_ID, else 150 + pid mod 50)")
     push = sub.add_parser("push", parents=[_common(True)], help="survivable pushes vs the capturability limit")
     push.add_argument("--both-signs", action="store_true", default=None, help="also the inward lateral push")
     soak = sub.add_parser("soak", parents=[_common(True)], help="the nodes for a long time: RSS, solve-time drift")
-    soak.add_argument("--duration", type=_positive, default=None, metavar="S", help="walking time in s (default 600)")
+    soak.add_argument("--duration", type=positive_float, default=None, metavar="S", help="walking time in s (default 600)")
     soak.add_argument("--domain-id", type=int, default=None, metavar="ID",
                       help="ROS domain (default $ROS_DOMAIN_ID, else 150 + pid mod 50)")
     return parser

@@ -38,6 +38,7 @@ from ..exceptions import LipmMpcError, PlanError, SettingsError
 from ..footsteps import FootstepPlan, load_plan
 from ..settings import METHODS, ControllerSettings, describe, load_settings, parameters_from_file, with_values
 from ..simulation import TRAJECTORY_HEADER, RobotOptions, WalkResult, parse_push, simulate_walk
+from .arguments import positive_float
 
 PROG = "simulate"
 NODE_NAME = "lipm_mpc"
@@ -66,16 +67,6 @@ def default_params_file() -> Path | None:
     return candidate if candidate.is_file() else None
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG,
@@ -86,12 +77,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="footstep plan: steps: [{foot, x, y, yaw, t}, ...], t in s from the plan's start")
     parser.add_argument("--push", action="append", default=[], metavar="T:VX:VY",
                         help="add VX, VY m/s to the CoM velocity at plan time T s (repeatable)")
-    parser.add_argument("--com-height-true", type=_positive_float, default=None, metavar="H",
+    parser.add_argument("--com-height-true", type=positive_float, default=None, metavar="H",
                         help="true CoM height of the simulated robot in m (default: the controller's com_height)")
     parser.add_argument("--params", metavar="PARAMS.yaml",
                         help=f"ROS 2 parameter file (section {NODE_NAME}) applied over the defaults")
     parser.add_argument("--method", choices=METHODS, help="controller method (overrides the parameter files)")
-    parser.add_argument("--duration", type=_positive_float, default=None, metavar="S",
+    parser.add_argument("--duration", type=positive_float, default=None, metavar="S",
                         help="simulated time in s from the first footstep (default: until 3 s after the last touchdown)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the figures of the walk")
     parser.add_argument("--trajectory", metavar="OUT.csv",
