@@ -13,7 +13,8 @@ import os
 import signal
 import subprocess
 import sys
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -63,3 +64,21 @@ def stop(process: subprocess.Popen, timeout: float = 5.0) -> int | None:
             process.kill()
             process.wait(timeout=5.0)
     return process.returncode
+
+
+def check_alive(processes: Mapping[str, subprocess.Popen], log_dir: str) -> None:
+    """Raise RuntimeError if one of the node ``processes`` has exited."""
+    for name, process in processes.items():
+        if process.poll() is not None:
+            raise RuntimeError(f"{name} exited with {process.returncode} (logs in {log_dir})")
+
+
+def spin_until(executor: Any, predicate: Callable[[], bool], timeout: float, what: str,
+               processes: Mapping[str, subprocess.Popen], log_dir: str) -> None:
+    """Spin ``executor`` until ``predicate()``; RuntimeError if a node exits or ``timeout`` s pass."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        check_alive(processes, log_dir)
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"timed out waiting for {what} (logs in {log_dir})")
+        executor.spin_once(timeout_sec=0.05)

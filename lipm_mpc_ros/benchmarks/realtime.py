@@ -63,7 +63,8 @@ from pathlib import Path
 import numpy as np
 
 from ..footsteps import FootstepPlan
-from .processes import child_env, start_node, stop
+from .processes import check_alive, child_env, start_node, stop
+from .processes import spin_until as processes_spin_until
 from .soak import MPC_STATUS, ROBOT_STATUS, circle_segment
 
 PROG = "bench realtime"
@@ -275,18 +276,8 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, RELIABLE_QOS)
     plan_publisher = node.create_publisher(PathMsg, "footstep_plan", PLAN_QOS)
 
-    def check_alive() -> None:
-        for name, process in processes.items():
-            if process.poll() is not None:
-                raise RuntimeError(f"{name} exited with {process.returncode} (logs in {log_dir})")
-
     def spin_until(predicate: Callable[[], bool], timeout: float, what: str) -> None:
-        deadline = clock() + timeout
-        while not predicate():
-            check_alive()
-            if clock() > deadline:
-                raise RuntimeError(f"timed out waiting for {what} (logs in {log_dir})")
-            executor.spin_once(timeout_sec=0.05)
+        processes_spin_until(executor, predicate, timeout, what, processes, log_dir)
 
     def now() -> float:
         return node.get_clock().now().nanoseconds * 1e-9
@@ -319,7 +310,7 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
                 absolute = publish(circle_segment((float(centre[0]), float(centre[1]), last.yaw), SEGMENT_STEPS),
                                    now() + 0.5)
         t_end = clock()
-        check_alive()
+        check_alive(processes, log_dir)
     finally:
         codes = {name: stop(process) for name, process in processes.items()}
         say(f"nodes stopped: exit codes {codes}")

@@ -47,6 +47,7 @@ import numpy as np
 
 from ..footsteps import FootstepPlan, walking_plan
 from .processes import child_env, start_node, stop
+from .processes import spin_until as processes_spin_until
 
 PROG = "bench soak"
 #: Default duration of a soak, in s.
@@ -189,14 +190,7 @@ def soak(duration: float, domain: int, progress=None) -> dict:
     plan_publisher = node.create_publisher(PathMsg, "footstep_plan", PLAN_QOS)
 
     def spin_until(predicate, timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            for name, process in processes.items():
-                if process.poll() is not None:
-                    raise RuntimeError(f"{name} exited with {process.returncode} (logs in {log_dir})")
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out waiting for {what} (logs in {log_dir})")
-            executor.spin_once(timeout_sec=0.05)
+        processes_spin_until(executor, predicate, timeout, what, processes, log_dir)
 
     def now() -> float:
         return node.get_clock().now().nanoseconds * 1e-9
