@@ -65,7 +65,7 @@ test: $(VENV)/.installed
 
 demo: export ROS_DOMAIN_ID := $(ROS_DOMAIN_ID)
 demo: $(VENV)/.installed
-	$(VENV_PY) -m lipm_mpc_ros.demo
+	$(VENV_PY) -m lipm_mpc_ros.ros.demo
 
 # Installs colcon + ament_package into a throwaway venv, copies the package into
 # a temporary workspace, runs `colcon build` and checks the install tree.

@@ -71,9 +71,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'mpc_node = lipm_mpc_ros.mpc_node:main',
-            'fake_robot_node = lipm_mpc_ros.fake_robot_node:main',
-            'footstep_plan_publisher = lipm_mpc_ros.footstep_plan_publisher:main',
+            'mpc_node = lipm_mpc_ros.ros.mpc_node:main',
+            'fake_robot_node = lipm_mpc_ros.ros.fake_robot_node:main',
+            'footstep_plan_publisher = lipm_mpc_ros.ros.footstep_plan_publisher:main',
             'simulate = lipm_mpc_ros.cli.simulate:main',
             'bench = lipm_mpc_ros.cli.bench:main',
         ],

@@ -2,7 +2,7 @@
 
 Each field of :class:`ControllerSettings` carries its unit, range and
 description in its metadata; the ROS node declares its parameters from them
-(:mod:`ros_parameters`), the CLI reads the same names from a parameter file,
+(:mod:`ros.parameters`), the CLI reads the same names from a parameter file,
 and :func:`validate` checks the cross-field rules with a reason.
 """
 

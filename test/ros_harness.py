@@ -46,9 +46,9 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 REPO = Path(__file__).resolve().parents[1]
-MPC_MODULE = "lipm_mpc_ros.mpc_node"
-FAKE_ROBOT_MODULE = "lipm_mpc_ros.fake_robot_node"
-PLAN_PUBLISHER_MODULE = "lipm_mpc_ros.footstep_plan_publisher"
+MPC_MODULE = "lipm_mpc_ros.ros.mpc_node"
+FAKE_ROBOT_MODULE = "lipm_mpc_ros.ros.fake_robot_node"
+PLAN_PUBLISHER_MODULE = "lipm_mpc_ros.ros.footstep_plan_publisher"
 MPC_NAME = "lipm_mpc"
 FAKE_ROBOT_NAME = "fake_robot"
 MPC_STATUS = "lipm_mpc: controller"
@@ -412,9 +412,9 @@ def plan_message(plan, t0: float = 0.0, frame: str = WORLD,
     """``plan`` (touchdown times relative to ``t0``, absolute ROS time in s) as a footstep Path.
 
     Goes through the nodes' own converter,
-    ``lipm_mpc_ros.ros_messages.plan_to_path(plan, frame, foot_ids, t0)``.
+    ``lipm_mpc_ros.ros.messages.plan_to_path(plan, frame, foot_ids, t0)``.
     """
-    from lipm_mpc_ros import ros_messages
+    from lipm_mpc_ros.ros import messages as ros_messages
 
     return ros_messages.plan_to_path(plan, frame, foot_ids, t0)
 

@@ -203,4 +203,4 @@ def test_pip_editable_install_puts_scripts_in_venv_bin(tmp_path: Path, installer
         script = venv / "bin" / exe
         assert script.is_file() and os.access(script, os.X_OK), f"{script} missing"
         assert not (venv / "lib" / PKG / exe).exists()
-    assert "lipm_mpc_ros.mpc_node" in (venv / "bin" / "mpc_node").read_text()
+    assert "lipm_mpc_ros.ros.mpc_node" in (venv / "bin" / "mpc_node").read_text()

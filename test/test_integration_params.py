@@ -179,11 +179,11 @@ def test_params_file_and_overrides(ros, tmp_path):
 
 
 @pytest.mark.parametrize("module, name, params, words", [
-    ("lipm_mpc_ros.mpc_node", "lipm_mpc", {"horizon_steps": 0}, ("horizon_steps",)),
-    ("lipm_mpc_ros.mpc_node", "lipm_mpc", {"sampling_period": 0.005}, ("sampling_period", "control_period")),
-    ("lipm_mpc_ros.mpc_node", "lipm_mpc", {"method": "foo"}, ("method",)),
-    ("lipm_mpc_ros.fake_robot_node", "fake_robot", {"com_height": -1.0}, ("com_height",)),
-    ("lipm_mpc_ros.footstep_plan_publisher", "footstep_plan_publisher", {"plan_file": "/nonexistent/plan.yaml"},
+    ("lipm_mpc_ros.ros.mpc_node", "lipm_mpc", {"horizon_steps": 0}, ("horizon_steps",)),
+    ("lipm_mpc_ros.ros.mpc_node", "lipm_mpc", {"sampling_period": 0.005}, ("sampling_period", "control_period")),
+    ("lipm_mpc_ros.ros.mpc_node", "lipm_mpc", {"method": "foo"}, ("method",)),
+    ("lipm_mpc_ros.ros.fake_robot_node", "fake_robot", {"com_height": -1.0}, ("com_height",)),
+    ("lipm_mpc_ros.ros.footstep_plan_publisher", "footstep_plan_publisher", {"plan_file": "/nonexistent/plan.yaml"},
      ("plan",)),
 ], ids=["mpc_range", "mpc_cross_field", "mpc_choice", "fake_robot_range", "publisher_bad_plan_file"])
 def test_invalid_start_configuration_exits_2(ros, module, name, params, words):

@@ -29,11 +29,11 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import Header
 
 from lipm_mpc_ros.exceptions import PlanError
-from lipm_mpc_ros.fake_robot_node import BalanceMonitor, DelayLine, FakeRobotNode, LipmRobot
-from lipm_mpc_ros.footstep_plan_publisher import FootstepPlanPublisher
+from lipm_mpc_ros.ros.fake_robot_node import BalanceMonitor, DelayLine, FakeRobotNode, LipmRobot
+from lipm_mpc_ros.ros.footstep_plan_publisher import FootstepPlanPublisher
 from lipm_mpc_ros.footsteps import walking_plan
-from lipm_mpc_ros.mpc_node import MpcNode
-from lipm_mpc_ros.ros_messages import (
+from lipm_mpc_ros.ros.mpc_node import MpcNode
+from lipm_mpc_ros.ros.messages import (
     ERROR,
     OK,
     WARN,
@@ -45,9 +45,9 @@ from lipm_mpc_ros.ros_messages import (
     time_to_seconds,
 )
 from lipm_mpc_ros.model import LipmModel
-from lipm_mpc_ros.ros_diagnostics import GuardedNode
-from lipm_mpc_ros.ros_parameters import parameter_descriptor
-from lipm_mpc_ros.ros_runtime import TriggeredTick
+from lipm_mpc_ros.ros.diagnostics import GuardedNode
+from lipm_mpc_ros.ros.parameters import parameter_descriptor
+from lipm_mpc_ros.ros.runtime import TriggeredTick
 from lipm_mpc_ros.settings import ControllerSettings, describe
 from lipm_mpc_ros.support_polygon import sole
 from lipm_mpc_ros.timeline import FootGeometry, Timeline

@@ -1,4 +1,4 @@
-"""Conversions of lipm_mpc_ros.ros_messages, without a ROS graph (no rclpy.init).
+"""Conversions of lipm_mpc_ros.ros.messages, without a ROS graph (no rclpy.init).
 
 Each conversion from a message either returns checked values or raises
 ValueError/PlanError naming the field; hypothesis throws NaN, ±Inf, 1e300,
@@ -19,10 +19,10 @@ from nav_msgs.msg import Odometry, Path
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Header
 
-from lipm_mpc_ros import ros_messages
+from lipm_mpc_ros.ros import messages as ros_messages
 from lipm_mpc_ros.exceptions import PlanError, SettingsError
 from lipm_mpc_ros.footsteps import FootstepPlan, walking_plan
-from lipm_mpc_ros.ros_messages import (
+from lipm_mpc_ros.ros.messages import (
     ERROR,
     OK,
     WARN,

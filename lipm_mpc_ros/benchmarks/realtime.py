@@ -225,7 +225,7 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
     from rclpy.experimental import EventsExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from ..ros_messages import PLAN_QOS, RELIABLE_QOS, plan_to_path
+    from ..ros.messages import PLAN_QOS, RELIABLE_QOS, plan_to_path
 
     say = progress or (lambda _: None)
     log_dir = tempfile.mkdtemp(prefix="lipm_realtime_")
@@ -288,9 +288,9 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
 
     load_before = os.getloadavg()[0]
     try:
-        processes["fake_robot"] = start_node("lipm_mpc_ros.fake_robot_node", env,
+        processes["fake_robot"] = start_node("lipm_mpc_ros.ros.fake_robot_node", env,
                                              Path(log_dir) / "fake_robot.log", robot_params)
-        processes["mpc_node"] = start_node("lipm_mpc_ros.mpc_node", env, Path(log_dir) / "mpc_node.log",
+        processes["mpc_node"] = start_node("lipm_mpc_ros.ros.mpc_node", env, Path(log_dir) / "mpc_node.log",
                                            mpc_params)
         spin_until(lambda: "mpc" in seen and "robot" in seen, STARTUP_TIMEOUT, "both nodes' diagnostics")
         spin_until(lambda: plan_publisher.get_subscription_count() >= 2, STARTUP_TIMEOUT, "the plan subscriptions")

@@ -1,7 +1,7 @@
 """``bench soak``: the nodes in closed loop for a long time; memory growth and solve-time drift.
 
 What runs (topic level, the deployment's own code paths): the fake robot and
-the mpc node as separate processes (``python -m lipm_mpc_ros.fake_robot_node``
+the mpc node as separate processes (``python -m lipm_mpc_ros.ros.fake_robot_node``
 / ``mpc_node``, default parameters: 100 Hz control, 1 kHz robot integration),
 and a small rclpy node in this process that publishes the footstep plans and
 records ``/diagnostics`` and ``jerk_command``. The robot walks in circles
@@ -147,7 +147,7 @@ def soak(duration: float, domain: int, progress=None) -> dict:
     from nav_msgs.msg import Path as PathMsg
     from rclpy.executors import SingleThreadedExecutor
 
-    from ..ros_messages import PLAN_QOS, RELIABLE_QOS, plan_to_path
+    from ..ros.messages import PLAN_QOS, RELIABLE_QOS, plan_to_path
 
     say = progress or (lambda _: None)
     log_dir = tempfile.mkdtemp(prefix="lipm_soak_")
@@ -199,7 +199,7 @@ def soak(duration: float, domain: int, progress=None) -> dict:
         plan_publisher.publish(plan_to_path(plan, "odom", ("left", "right"), t0))
 
     try:
-        for name, module in (("fake_robot", "lipm_mpc_ros.fake_robot_node"), ("mpc_node", "lipm_mpc_ros.mpc_node")):
+        for name, module in (("fake_robot", "lipm_mpc_ros.ros.fake_robot_node"), ("mpc_node", "lipm_mpc_ros.ros.mpc_node")):
             processes[name] = start_node(module, env, Path(log_dir) / f"{name}.log")
         spin_until(lambda: "mpc" in plan_steps_seen and "robot" in plan_steps_seen, 30.0, "both nodes' diagnostics")
         spin_until(lambda: plan_publisher.get_subscription_count() >= 2, 30.0, "the plan subscriptions")

@@ -26,7 +26,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from .settings import ControllerSettings, describe, with_values
+from ..settings import ControllerSettings, describe, with_values
 
 S = TypeVar("S")
 

@@ -1,13 +1,13 @@
 """The MPC node ``lipm_mpc``: footstep plan and CoM state in, CoM jerk out.
 
 A thin adapter around :class:`~lipm_mpc_ros.controller.WalkingController`:
-messages are converted by :mod:`ros_messages`, parameters held by
-:mod:`ros_parameters`, health reported by :mod:`ros_diagnostics`, the CoM
+messages are converted by :mod:`messages`, parameters held by
+:mod:`parameters`, health reported by :mod:`diagnostics`, the CoM
 predicted by :mod:`state_prediction`.
 
 Tick. One control tick per ``control_period``, triggered by the arrival of a
 ``com_state`` when one comes in time, by a watchdog timer otherwise
-(:class:`~lipm_mpc_ros.ros_runtime.TriggeredTick`; both on the node clock, so
+(:class:`~lipm_mpc_ros.ros.runtime.TriggeredTick`; both on the node clock, so
 ``use_sim_time`` works): a state is used the moment it arrives, not up to a
 period later. Each tick predicts the CoM state at the tick's time from the
 newest measurement (its stamp is when it was measured) and the jerks
@@ -42,7 +42,7 @@ dropped footstep would have lifted off; otherwise it stays stopped (WARN
 Parameter changes are applied at the next tick (the core rebuilds what they
 affect; a new ``control_period`` restarts the tick's slots).
 
-Run: ``python -m lipm_mpc_ros.mpc_node --ros-args --params-file config/lipm_mpc.yaml``.
+Run: ``python -m lipm_mpc_ros.ros.mpc_node --ros-args --params-file config/lipm_mpc.yaml``.
 """
 
 from __future__ import annotations
@@ -56,11 +56,14 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
 from nav_msgs.msg import Odometry, Path
 
-from .controller import WalkingController
-from .exceptions import PlanError
-from .footsteps import FootstepPlan
-from .ros_diagnostics import Condition, DiagnosticsReporter, GuardedNode, Report
-from .ros_messages import (
+from ..controller import WalkingController
+from ..exceptions import PlanError
+from ..footsteps import FootstepPlan
+from ..settings import ControllerSettings, describe, setting
+from ..solution import Solution
+from ..state_prediction import StatePredictor, stopping_plan
+from .diagnostics import Condition, DiagnosticsReporter, GuardedNode, Report
+from .messages import (
     ERROR,
     PLAN_QOS,
     RELIABLE_QOS,
@@ -80,11 +83,8 @@ from .ros_messages import (
     serialized_path_to_plan,
     vector_msg,
 )
-from .ros_parameters import SettingsParameters
-from .ros_runtime import TriggeredTick, run
-from .settings import ControllerSettings, describe, setting
-from .solution import Solution
-from .state_prediction import StatePredictor, stopping_plan
+from .parameters import SettingsParameters
+from .runtime import TriggeredTick, run
 
 _ZERO = np.zeros(2)
 #: How long after the last ``zmp_measured`` a state waits for the ZMP measured with it, in s.

@@ -27,7 +27,7 @@ from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
-from .ros_messages import ERROR, OK, RELIABLE_QOS, WARN, diagnostic_array, diagnostic_status, time_to_seconds
+from .messages import ERROR, OK, RELIABLE_QOS, WARN, diagnostic_array, diagnostic_status, time_to_seconds
 
 #: Period of the diagnostics, in s (steady time).
 DIAGNOSTICS_PERIOD: float = 0.1

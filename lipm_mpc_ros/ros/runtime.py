@@ -35,7 +35,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.timer import Timer
 
-from .exceptions import LipmMpcError
+from ..exceptions import LipmMpcError
 
 #: Exit code of a node started with an invalid configuration.
 EXIT_CONFIGURATION_ERROR: int = 2
@@ -106,7 +106,7 @@ class TriggeredTick:
     the timer's, never both at once (one executor thread).
 
     Args:
-        node: Node that owns the timer (a :class:`~lipm_mpc_ros.ros_diagnostics.GuardedNode`:
+        node: Node that owns the timer (a :class:`~lipm_mpc_ros.ros.diagnostics.GuardedNode`:
             its failures are counted under ``source``).
         period: Control period ``P``, in s.
         tick: Called with the tick's time in s.

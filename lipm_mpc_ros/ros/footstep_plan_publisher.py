@@ -9,7 +9,7 @@ then keeps spinning; a parameter change publishes the new plan, a bad one is
 rejected with its reason. A bad plan file at start: one error line and exit
 code 2.
 
-Run: ``python -m lipm_mpc_ros.footstep_plan_publisher --ros-args -p plan_file:=config/plans/straight.yaml``.
+Run: ``python -m lipm_mpc_ros.ros.footstep_plan_publisher --ros-args -p plan_file:=config/plans/straight.yaml``.
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ from typing import Any
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 
-from .footsteps import FootstepPlan, load_plan, walking_plan
-from .ros_diagnostics import GuardedNode
-from .ros_messages import PLAN_QOS, FrameSettings, plan_to_path, time_to_seconds
-from .ros_parameters import SettingsParameters
-from .ros_runtime import run
-from .settings import setting
+from ..footsteps import FootstepPlan, load_plan, walking_plan
+from ..settings import setting
+from .diagnostics import GuardedNode
+from .messages import PLAN_QOS, FrameSettings, plan_to_path, time_to_seconds
+from .parameters import SettingsParameters
+from .runtime import run
 
 #: How often the publisher checks whether the clock runs before its (re)publication, in s (steady time).
 PUBLISH_POLL_PERIOD: float = 0.05

@@ -1,6 +1,6 @@
 """Demo: walk a footstep plan over ROS with the fake robot, then summarize and plot it.
 
-``python -m lipm_mpc_ros.demo`` (``make demo``) starts ``fake_robot_node`` and
+``python -m lipm_mpc_ros.ros.demo`` (``make demo``) starts ``fake_robot_node`` and
 ``mpc_node`` as processes (logs in ``out/``), has ``footstep_plan_publisher``
 publish the plan (the default 10 straight steps, or ``--plan FILE``), records
 the CoM state, true ZMP, ZMP reference, support polygon, diagnostics and jerk
@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import PlanError
-from .footsteps import FootstepPlan, load_plan, walking_plan
-from .settings import ControllerSettings
-from .timeline import FootGeometry
+from ..exceptions import PlanError
+from ..footsteps import FootstepPlan, load_plan, walking_plan
+from ..settings import ControllerSettings
+from ..timeline import FootGeometry
 
 MPC_STATUS = "lipm_mpc: controller"
 ROBOT_STATUS = "fake_robot: balance"
@@ -42,7 +42,7 @@ SETTLE_TIME = 3.0
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m lipm_mpc_ros.demo", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m lipm_mpc_ros.ros.demo", description=__doc__.split("\n\n")[0])
     parser.add_argument("--plan", type=Path, help="footstep plan YAML (default: 10 steps straight ahead)")
     parser.add_argument("--duration", type=float,
                         help=f"seconds to record from the plan's start (default: last touchdown + {SETTLE_TIME} s)")
@@ -100,7 +100,8 @@ class Recorder:
     def __init__(self, node) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
-        from nav_msgs.msg import Odometry, Path as PathMsg
+        from nav_msgs.msg import Odometry
+        from nav_msgs.msg import Path as PathMsg
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         self.node = node
@@ -199,9 +200,9 @@ def main(argv: list[str] | None = None) -> int:
         return proc
 
     # Nodes first (subprocess only: never fork after rclpy.init).
-    robot = start("lipm_mpc_ros.fake_robot_node",
+    robot = start("lipm_mpc_ros.ros.fake_robot_node",
                   {"initial_com_x": float(start_centre[0]), "initial_com_y": float(start_centre[1])}, "fake_robot.log")
-    mpc = start("lipm_mpc_ros.mpc_node", {}, "mpc_node.log")
+    mpc = start("lipm_mpc_ros.ros.mpc_node", {}, "mpc_node.log")
 
     import rclpy
     from rclpy.experimental import EventsExecutor
@@ -240,10 +241,10 @@ def main(argv: list[str] | None = None) -> int:
             plan_params = {"start_delay": float(args.start_delay)}
             if args.plan:
                 plan_params["plan_file"] = str(args.plan.resolve())
-            start("lipm_mpc_ros.footstep_plan_publisher", plan_params, "footstep_plan_publisher.log")
+            start("lipm_mpc_ros.ros.footstep_plan_publisher", plan_params, "footstep_plan_publisher.log")
             ok = spin_until(lambda: recorder.plan_messages, 20.0, "the footstep plan")
         if ok:
-            from .ros_messages import path_to_plan
+            from .messages import path_to_plan
 
             walked_plan = path_to_plan(recorder.plan_messages[-1], "odom", "left", "right", settings.max_plan_steps)
             t_first = walked_plan.steps[0].t
@@ -318,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
     # -------------------------------------------------------------------- plot
     if not args.no_plot:
         try:
-            from .plotting import plot_walk
+            from ..plotting import plot_walk
         except ImportError as error:
             print(f"plot skipped: lipm_mpc_ros.plotting unavailable ({error})")
         else:

@@ -16,7 +16,7 @@ time, plus Gaussian noise from a generator seeded by ``seed``) and the
 noiseless ``true_zmp``. Its diagnostics status ``fake_robot: balance`` is
 ERROR while the true ZMP leaves the true support polygon.
 
-Run: ``python -m lipm_mpc_ros.fake_robot_node --ros-args --params-file config/fake_robot.yaml``.
+Run: ``python -m lipm_mpc_ros.ros.fake_robot_node --ros-args --params-file config/fake_robot.yaml``.
 """
 
 from __future__ import annotations
@@ -30,10 +30,13 @@ import numpy as np
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from nav_msgs.msg import Odometry, Path
 
-from .footsteps import FootstepPlan
-from .model import LipmModel, integrate
-from .ros_diagnostics import Condition, DiagnosticsReporter, GuardedNode, Report
-from .ros_messages import (
+from ..footsteps import FootstepPlan
+from ..model import LipmModel, integrate
+from ..settings import setting
+from ..support_polygon import SupportPolygon
+from ..timeline import FootGeometry, Timeline
+from .diagnostics import Condition, DiagnosticsReporter, GuardedNode, Report
+from .messages import (
     ERROR,
     OK,
     PLAN_QOS,
@@ -48,11 +51,8 @@ from .ros_messages import (
     serialized_path_to_plan,
     vector_to_array,
 )
-from .ros_parameters import SettingsParameters
-from .ros_runtime import run
-from .settings import setting
-from .support_polygon import SupportPolygon
-from .timeline import FootGeometry, Timeline
+from .parameters import SettingsParameters
+from .runtime import run
 
 #: Longest clock step integrated at once, in s; a longer (or backward) jump restarts the time base.
 MAX_INTEGRATION_STEP: float = 1.0

@@ -37,10 +37,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Header
 
-from .exceptions import PlanError, SettingsError
-from .footsteps import FEET, Foot, Footstep, FootstepPlan
-from .settings import setting
-from .support_polygon import SupportPolygon
+from ..exceptions import PlanError, SettingsError
+from ..footsteps import FEET, Foot, Footstep, FootstepPlan
+from ..settings import setting
+from ..support_polygon import SupportPolygon
 
 # ------------------------------------------------------------------ QoS
 #: ``footstep_plan``: latched, so a node started late still gets the plan.

@@ -1,0 +1,14 @@
+"""The ROS 2 adapters of lipm_mpc_ros: everything that imports rclpy or ROS messages.
+
+* :mod:`.mpc_node`, :mod:`.fake_robot_node`, :mod:`.footstep_plan_publisher`:
+  the three nodes (``ros2 run lipm_mpc_ros <name>``);
+* :mod:`.demo`: starts them as processes and walks a plan (``make demo``);
+* :mod:`.messages` (conversions between messages and core objects, QoS),
+  :mod:`.parameters` (ROS parameters declared from the core's settings),
+  :mod:`.diagnostics` (``/diagnostics`` and guarded callbacks),
+  :mod:`.runtime` (spinning, signals, the state-triggered tick): shared by
+  the nodes, written once.
+
+Imports go one way: these modules import the core (``lipm_mpc_ros.*``), the
+core never imports them.
+"""
