@@ -270,3 +270,210 @@ def push_limits(timeline: Timeline, time: float, directions: dict[str, np.ndarra
     grid = kwargs.pop("grid", None) or zmp_grid(timeline, time, kwargs.pop("grid_step", GRID_STEP),
                                                 kwargs.pop("settle_time", SETTLE_TIME))
     return {name: push_limit(timeline, time, d, grid=grid, **kwargs) for name, d in directions.items()}
+
+
+# --------------------------------------------------------------------------------------------------
+# The limit of stepping: footstep positions as LP variables too.
+#
+# With the touchdown times and yaws fixed and the (x, y) positions of the footsteps that touch down
+# after ``time + lock`` free inside the reach limits of :mod:`footstep_reach`, the single-support
+# constraint of sole j is linear in (z, p_j): ``N_j (z - p_j) <= b_j`` with ``N_j, b_j`` the half-planes
+# of the sole at the origin with its planned yaw. Double support is the hull of two soles, which is not
+# linear in their positions; here the ZMP of a double support with a moving sole is a *weighted pair of
+# points*, one in each sole, ``z = (1 - s) u + s v``, ``u`` in the sole left, ``v`` in the sole landed,
+# with the weight ``s`` fixed in time by a schedule: ``ramp`` (the ZMP reference's: 0 → 1 across the
+# double support) or ``immediate`` (1 from the touchdown on: the weight is on the landed sole at once);
+# into the final stance the weight goes to 1/2, and the DCM ends at ``(u + v)/2``. Every such ZMP is
+# inside the hull, so every path the LP finds is one a robot can follow: each schedule's figure, and
+# so their maximum (``schedule="best"``), is a LOWER bound of the N-step limit of this model, reach and
+# timing (the hull allows more: any weight at any instant), and the exact limit of a controller that
+# treats double support with that schedule. Double supports whose two soles are already down keep the
+# exact hull, so with every footstep fixed the LP is the exact fixed-footstep limit.
+
+#: Weight schedules of a double support with a moving sole: the ZMP reference's ramp, or all on the sole landed.
+SCHEDULES: tuple[str, ...] = ("ramp", "immediate")
+#: Grid step of the stepping LP's ZMP path, in s.
+STEPPING_GRID_STEP: float = 0.01
+
+
+@dataclass(frozen=True)
+class SteppingPushLimit:
+    """The largest push caught with footsteps that may move, and where they go.
+
+    Attributes:
+        limit: Largest velocity change along ``direction``, in m/s.
+        direction: Unit (2,) push direction, world frame.
+        time: Instant of the push, in s.
+        adjusted: Indices of the footsteps that were free to move.
+        positions: (len(adjusted), 2) where they go at the limit, in m.
+        planned: (len(adjusted), 2) their planned positions, in m.
+        fixed_limit: The same LP with every footstep fixed (the fixed-footstep
+            limit: with every sole fixed, double supports are exact hulls), in m/s.
+        schedule: The double-support weight schedule of the figure (one of :data:`SCHEDULES`).
+    """
+
+    limit: float
+    direction: np.ndarray
+    time: float
+    adjusted: tuple[int, ...]
+    positions: np.ndarray
+    planned: np.ndarray
+    fixed_limit: float
+    schedule: str
+
+
+def _stepping_phases(plan, ds: float) -> list[tuple[float, float, str, tuple[int, ...]]]:
+    """Phases ``(start, end, kind, feet)`` of the timing model (see :mod:`timeline`)."""
+    steps = plan.steps
+    t = [s.t for s in steps]
+    phases = [(-np.inf, t[1] + ds, "initial", (0, 1))]
+    for i in range(2, len(steps)):
+        phases.append((t[i - 1] + ds, t[i], "single", (i - 1,)))
+        final = i == len(steps) - 1
+        phases.append((t[i], np.inf if final else t[i] + ds, "final" if final else "double", (i - 1, i)))
+    return [p for p in phases if p[1] > p[0]]
+
+
+def stepping_push_limit(plan, geometry, omega: float, time: float, direction: np.ndarray, reach,
+                        nominal_dcm: np.ndarray | None = None, lock: float = 0.0,
+                        grid_step: float = STEPPING_GRID_STEP, settle_time: float = SETTLE_TIME,
+                        tolerance: float = 0.0, adjust: bool = True,
+                        schedule: str = "best") -> SteppingPushLimit:
+    """Largest CoM velocity change along ``direction`` at ``time`` caught by a ZMP path and a footstep placement.
+
+    Args:
+        plan: The planned footsteps (:class:`~lipm_mpc_ros.footsteps.FootstepPlan`).
+        geometry: Soles and double-support duration (:class:`~lipm_mpc_ros.timeline.FootGeometry`).
+        omega: ``√(g/h)`` of the pendulum, in 1/s.
+        time: Instant of the push, in s.
+        direction: (2,) push direction, world frame.
+        reach: :class:`~lipm_mpc_ros.footstep_reach.StepReach` of every moved footstep.
+        nominal_dcm: DCM just before the push, in m (default: the plan's DCM reference).
+        lock: Footsteps touching down before ``time + lock`` stay where planned, in s.
+        grid_step: ZMP grid step, in s.
+        settle_time: How long the grid runs past the last touchdown, in s.
+        tolerance: Allowed ZMP distance outside every edge, in m.
+        adjust: False fixes every footstep (then ``limit == fixed_limit``).
+
+    Returns:
+        The limit (a lower bound of the N-step limit: see the comment above), the placement that reaches it,
+        and the fixed-footstep limit of the same LP.
+
+    Raises:
+        CapturabilityError: if the nominal DCM is not capturable or the LP fails.
+    """
+    from scipy import sparse
+
+    from .footstep_reach import reach_rows
+    from .support_polygon import double_support, sole
+    from .timeline import Timeline
+
+    direction = np.asarray(direction, dtype=float)
+    norm = float(np.linalg.norm(direction))
+    if not np.isfinite(norm) or norm == 0.0:
+        raise ValueError(f"push direction must be a non-zero finite vector, got {direction.tolist()}")
+    direction = direction / norm
+    steps = plan.steps
+    ds = geometry.double_support_duration
+    if nominal_dcm is None:
+        nominal_dcm = Timeline.from_plan(plan, geometry, omega).dcm_reference(np.array([time]))[0]
+    nominal_dcm = np.asarray(nominal_dcm, dtype=float)
+
+    if schedule == "best":
+        candidates = [stepping_push_limit(plan, geometry, omega, time, direction, reach, nominal_dcm, lock, grid_step,
+                                          settle_time, tolerance, adjust, schedule=name) for name in SCHEDULES]
+        return max(candidates, key=lambda r: r.limit)
+    if schedule not in SCHEDULES:
+        raise ValueError(f"schedule must be one of {SCHEDULES + ('best',)}, got {schedule!r}")
+
+    def solve(adjustable: list[int]) -> tuple[float, np.ndarray]:
+        column = {j: 2 * k for k, j in enumerate(adjustable)}
+        local = {j: sole(0.0, 0.0, steps[j].yaw, geometry.foot_length, geometry.foot_width) for j in range(len(steps))}
+        phases = _stepping_phases(plan, ds)
+        end = max(time, plan.last_touchdown) + settle_time
+        boundaries = [p[0] for p in phases if time < p[0] < end] + [p[1] for p in phases if time < p[1] < end]
+        regular = time + grid_step * np.arange(1, int(np.floor((end - time) / grid_step + 1e-9)) + 1)
+        times = np.unique(np.concatenate([[time], regular, boundaries, [end]]))
+        times = times[np.concatenate([[True], np.diff(times) > MIN_INTERVAL])]
+        decay = np.exp(-omega * (times - time))
+        weights = list(decay[:-1] - decay[1:])
+        middles = list(0.5 * (times[:-1] + times[1:]))
+        weights.append(float(decay[-1]))            # ξ_f: the final stance, from `end` on
+        middles.append(np.inf)
+        n_p = 2 * len(adjustable)
+        # Variable layout: [p (n_p) | per interval: 2 or 4 | Δv].
+        rows, cols, vals, bounds = [], [], [], []
+        eq = np.zeros((2, 0)).tolist()
+        eq_entries: list[tuple[int, int, float]] = []   # (axis, column, coefficient)
+        n = n_p
+        n_row = 0
+
+        def add_polygon_rows(var: int, foot: int, normals_world: np.ndarray, offsets: np.ndarray) -> None:
+            nonlocal n_row
+            for normal, offset in zip(normals_world, offsets):
+                rows.extend([n_row, n_row]); cols.extend([var, var + 1]); vals.extend(normal)
+                bound = offset + tolerance
+                if foot in column:
+                    rows.extend([n_row, n_row]); cols.extend([column[foot], column[foot] + 1]); vals.extend(-normal)
+                elif foot >= 0:
+                    bound += normal @ steps[foot].position
+                bounds.append(bound)
+                n_row += 1
+
+        phase_starts = np.array([p[0] for p in phases])
+        for w, m in zip(weights, middles):
+            k = int(np.searchsorted(phase_starts, m, side="right") - 1)
+            start, stop, kind, feet = phases[k]
+            moving = [f for f in feet if f in column]
+            if kind == "single" or not moving:
+                if kind == "single":
+                    polygon = local[feet[0]]
+                    add_polygon_rows(n, feet[0], polygon.normals, polygon.offsets)
+                else:
+                    hull = double_support(*(sole(steps[f].x, steps[f].y, steps[f].yaw, geometry.foot_length,
+                                                 geometry.foot_width) for f in feet))
+                    add_polygon_rows(n, -1, hull.normals, hull.offsets)
+                eq_entries += [(0, n, w), (1, n + 1, w)]
+                n += 2
+                continue
+            ramp = min(1.0, max(0.0, (m - start) / ds)) if ds > 0 and np.isfinite(m) else 1.0
+            if schedule == "immediate":
+                ramp = 1.0
+            s = 0.5 * ramp if kind == "final" else ramp
+            for f, share, var in ((feet[0], 1.0 - s, n), (feet[1], s, n + 2)):
+                polygon = local[f]
+                add_polygon_rows(var, f, polygon.normals, polygon.offsets)
+                eq_entries += [(0, var, w * share), (1, var + 1, w * share)]
+            n += 4
+        if adjustable:
+            A_reach, b_reach = reach_rows(plan, adjustable, reach)
+            for r in range(len(A_reach)):
+                nz = np.flatnonzero(A_reach[r])
+                rows.extend([n_row] * len(nz)); cols.extend(nz.tolist()); vals.extend(A_reach[r, nz].tolist())
+                bounds.append(b_reach[r])
+                n_row += 1
+        n_var = n + 1
+        A_ub = sparse.csr_matrix((vals, (rows, cols)), shape=(n_row, n_var))
+        er = [e[0] for e in eq_entries] + [0, 1]
+        ec = [e[1] for e in eq_entries] + [n, n]
+        ev = [e[2] for e in eq_entries] + [-direction[0] / omega, -direction[1] / omega]
+        A_eq = sparse.csr_matrix((ev, (er, ec)), shape=(2, n_var))
+        cost = np.zeros(n_var)
+        cost[-1] = -1.0
+        result = linprog(cost, A_ub=A_ub, b_ub=np.array(bounds), A_eq=A_eq, b_eq=nominal_dcm,
+                         bounds=[(None, None)] * n + [(0.0, None)], method="highs")
+        del eq
+        if result.status == 2:
+            raise CapturabilityError(f"the DCM {nominal_dcm.round(4).tolist()} m at t = {time:.3f} s is not"
+                                     " capturable even without a push")
+        if not result.success:
+            raise CapturabilityError(f"stepping LP failed at t = {time:.3f} s: {result.message}")
+        return float(result.x[-1]), result.x[:n_p].reshape(-1, 2)
+
+    adjustable = [j for j in range(2, len(steps)) if steps[j].t > time + lock] if adjust else []
+    fixed_limit, _ = solve([])
+    limit, positions = solve(adjustable) if adjustable else (fixed_limit, np.zeros((0, 2)))
+    planned = np.array([steps[j].position for j in adjustable]).reshape(-1, 2)
+    return SteppingPushLimit(limit=limit, direction=direction, time=float(time), adjusted=tuple(adjustable),
+                             positions=positions, planned=planned, fixed_limit=fixed_limit,
+                             schedule=schedule)
