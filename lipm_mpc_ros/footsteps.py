@@ -86,6 +86,23 @@ class FootstepPlan:
                 )
 
 
+def keep_landed(plan: FootstepPlan, walked: FootstepPlan, t: float) -> FootstepPlan:
+    """``plan`` with its footsteps that had landed by ``t`` on ``walked`` put back where they landed.
+
+    A footstep of ``plan`` counts as the same as one of ``walked`` when it has the same index, foot and
+    touchdown time (to 1 µs); a footstep on the ground does not move when a later plan says otherwise.
+    """
+    steps = list(plan.steps)
+    changed = False
+    for i, (new, old) in enumerate(zip(plan.steps, walked.steps)):
+        if old.t > t:
+            break
+        if new.foot == old.foot and abs(new.t - old.t) <= 1e-6 and (new.x, new.y, new.yaw) != (old.x, old.y, old.yaw):
+            steps[i] = Footstep(new.foot, old.x, old.y, old.yaw, new.t)
+            changed = True
+    return FootstepPlan(tuple(steps)) if changed else plan
+
+
 def check_plan(steps: Sequence[Footstep]) -> None:
     """Check the plan's structure: ≥ 2 steps, finite values, alternating feet, times.
 

@@ -9,17 +9,6 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-#: Topic-level tests run node processes on a shared 2-core machine, where DDS
-#: discovery and scheduling stalls of several hundred ms were seen under load:
-#: each may run once more after a failure (a real defect fails both runs).
-TOPIC_LEVEL_RERUNS = 1
-
-
-def pytest_collection_modifyitems(config, items):
-    for item in items:
-        if Path(str(item.fspath)).name.startswith("test_integration_"):
-            item.add_marker(pytest.mark.flaky(reruns=TOPIC_LEVEL_RERUNS))
-
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
 def pytest_runtest_makereport(item, call):

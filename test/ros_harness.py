@@ -7,7 +7,15 @@ them through a :class:`TestNode` spun by an EventsExecutor in a background
 thread. Recorders keep every message (as a compact :class:`Sample`) with its
 receipt time; :func:`wait_for` polls a predicate with a timeout (never a
 fixed sleep, discovery can take a few seconds). Time is ROS time in seconds
-(system clock) unless a name says ``monotonic``.
+unless a name says ``monotonic``: the system clock, or in lockstep (the
+default of :func:`start_walk_nodes`) the simulated time the fake robot owns
+and publishes on ``/clock`` (both nodes and the test node on ``use_sim_time``):
+it advances one control period only once the mpc node has answered the
+robot's state, so a loaded machine slows a walk down but cannot change it.
+Waits for what happens in a walk are on that clock (:func:`wait_until_ros_time`),
+with wall-clock timeouts generous enough to be a safety net only
+(:data:`SIM_TIMEOUT_FACTOR`); a test that needs something done at one
+instant pauses the simulation there (:func:`pause_at`, :func:`resume`).
 
 Facts this relies on (measured, /work/shared/ros-on-pypi.md): no fork after
 ``rclpy.init`` (processes are started with ``subprocess``), children need
@@ -61,6 +69,10 @@ OK, WARN, ERROR = 0, 1, 2
 PLAN_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Recorders: reliable, deep enough for a burst at 100 Hz.
 RECORD_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+#: Wall-clock seconds allowed per simulated second in the waits on simulated time (a safety net, not a figure).
+SIM_TIMEOUT_FACTOR = 30.0
+#: Wall-clock seconds added to every wait on simulated time (node start, discovery).
+SIM_TIMEOUT_MARGIN = 60.0
 
 
 def now_monotonic() -> float:
@@ -522,8 +534,17 @@ class TestNode:
                 self._errors.append(error)
 
     def now(self) -> float:
-        """ROS time of the node clock, in s."""
+        """ROS time of the node clock, in s (simulated, 0 before the first ``/clock``, after :meth:`use_sim_time`)."""
         return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def use_sim_time(self) -> None:
+        """Follow ``/clock`` from now on (the fake robot's, in lockstep)."""
+        result = self.node.set_parameters([Parameter("use_sim_time", value=True)])[0]
+        assert result.successful, result.reason
+
+    @property
+    def sim_time(self) -> bool:
+        return bool(self.node.get_parameter("use_sim_time").value)
 
     # recorders ---------------------------------------------------------------
     def record(self, topic: str, msg_type: type, qos: QoSProfile = RECORD_QOS) -> Recorder:
@@ -573,10 +594,12 @@ class TestNode:
     def publish_plan(self, msg: PathMsg) -> None:
         self.plan_publisher.publish(msg)
 
-    def publish_push(self, vx: float, vy: float) -> None:
+    def publish_push(self, vx: float, vy: float, at: float | None = None) -> None:
+        """A CoM velocity change (m/s) for the fake robot, stamped ``at`` (ROS time, s; default now): in
+        lockstep it takes effect at that simulated instant if it has not passed."""
         msg = Vector3Stamped()
         msg.header.frame_id = WORLD
-        set_stamp(msg.header.stamp, self.now())
+        set_stamp(msg.header.stamp, self.now() if at is None else at)
         msg.vector.x, msg.vector.y = float(vx), float(vy)
         self.publisher("push", Vector3Stamped).publish(msg)
 
@@ -724,12 +747,31 @@ class WalkSetup:
     com: Recorder
     true_zmp: Recorder | None
     diagnostics: DiagnosticsRecorder
+    lockstep: bool = False
+
+
+def lockstep_params(mpc_params: Mapping[str, Any] | None, robot_params: Mapping[str, Any] | None,
+                    lockstep: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The nodes' parameters with lockstep added: the robot owns the clock, both nodes on ``use_sim_time``.
+
+    The robot's step is the mpc node's ``control_period`` (given or its default).
+    """
+    mpc, robot = dict(mpc_params or {}), dict(robot_params or {})
+    if lockstep:
+        from lipm_mpc_ros.settings import ControllerSettings
+
+        period = mpc.get("control_period", ControllerSettings().control_period)
+        mpc.setdefault("use_sim_time", True)
+        robot = {"lockstep": True, "use_sim_time": True, "lockstep_period": period, **robot}
+    return mpc, robot
 
 
 def start_walk_nodes(ros: RosSession, mpc_params: Mapping[str, Any] | None = None,
                      robot_params: Mapping[str, Any] | None = None, mpc_args: Sequence[str] = (),
-                     timeout: float = 15.0, record_true_zmp: bool = False) -> WalkSetup:
-    """Start the fake robot and the MPC node; return once both publish and both see the plan topic."""
+                     timeout: float = 30.0, record_true_zmp: bool = False, lockstep: bool = True,
+                     robot_args: Sequence[str] = ()) -> WalkSetup:
+    """Start the fake robot and the MPC node (in lockstep unless told otherwise, the test node on the
+    simulated clock); return once both publish and both see the plan topic."""
     node = ros.node
     setup = WalkSetup(
         mpc=None, robot=None,  # type: ignore[arg-type]
@@ -737,15 +779,21 @@ def start_walk_nodes(ros: RosSession, mpc_params: Mapping[str, Any] | None = Non
         diagnostics=node.record_diagnostics())
     if record_true_zmp:
         setup.true_zmp = node.record_true_zmp()
-    setup.robot = ros.start_fake_robot(robot_params)
+    mpc_params, robot_params = lockstep_params(mpc_params, robot_params, lockstep)
+    setup.lockstep = lockstep
+    if lockstep:
+        node.use_sim_time()
+    setup.robot = ros.start_fake_robot(robot_params, robot_args)
     setup.mpc = ros.start_mpc(mpc_params, mpc_args)
     wait_nodes_ready(ros, setup, timeout)
     return setup
 
 
-def wait_nodes_ready(ros: RosSession, setup: WalkSetup, timeout: float = 15.0, plan_subscribers: int = 2) -> None:
+def wait_nodes_ready(ros: RosSession, setup: WalkSetup, timeout: float = 30.0, plan_subscribers: int = 2) -> None:
     ros.wait_for(lambda: len(setup.jerk) > 0, timeout, "first jerk_command from the mpc node")
     ros.wait_for(lambda: len(setup.com) > 0, timeout, "first com_state from the fake robot")
+    if ros.node.sim_time:
+        ros.wait_for(lambda: ros.node.now() > 0.0, timeout, "the simulated clock")
     ros.wait_for(lambda: setup.diagnostics.of(MPC_STATUS) and setup.diagnostics.of(ROBOT_STATUS), timeout,
                  "diagnostics of both nodes")
     ros.node.wait_for_subscribers(ros.node.plan_publisher, plan_subscribers, timeout,
@@ -776,7 +824,8 @@ def confirm_plan_link(ros: RosSession, diagnostics: DiagnosticsRecorder, plan, r
     ros.wait_for(lambda: any(s.value("plan_steps") == "2" for s in diagnostics.of(MPC_STATUS, t)), timeout,
                  "mpc node got the stance plan")
     if robot:
-        ros.wait_for(lambda: any(s.message != "no plan" for s in diagnostics.of(ROBOT_STATUS, t)), timeout,
+        ros.wait_for(lambda: any(math.isfinite(float(s.value("zmp_margin_m", "nan")))
+                                 for s in diagnostics.of(ROBOT_STATUS, t)), timeout,
                      "fake robot got the stance plan")
     return time.monotonic() - t
 
@@ -795,8 +844,56 @@ def publish_walk(ros: RosSession, plan, delay: float = 0.5, diagnostics: Diagnos
     return relative.shifted(t0)
 
 
-def wait_until_ros_time(ros: RosSession, t: float, margin: float = 30.0) -> None:
-    ros.wait_for(lambda: ros.node.now() >= t, max(t - ros.node.now(), 0.0) + margin, f"ROS time {t:.2f}")
+def wait_until_ros_time(ros: RosSession, t: float, margin: float | None = None) -> None:
+    """Wait until the test node's clock reads ``t`` (s).
+
+    On the simulated clock the wall-clock timeout is :data:`SIM_TIMEOUT_FACTOR`
+    times the simulated time to go plus :data:`SIM_TIMEOUT_MARGIN`: a safety
+    net (a load that slows the simulation down does not change what happens in it).
+    """
+    ahead = max(t - ros.node.now(), 0.0)
+    if ros.node.sim_time:
+        timeout = ahead * SIM_TIMEOUT_FACTOR + (SIM_TIMEOUT_MARGIN if margin is None else margin)
+    else:
+        timeout = ahead + (30.0 if margin is None else margin)
+    ros.wait_for(lambda: ros.node.now() >= t, timeout, f"ROS time {t:.2f}")
+
+
+def robot_client(ros: RosSession) -> ParameterClient:
+    """The fake robot's parameter client (made once per session)."""
+    client = ros.node.__dict__.get("_robot_client")
+    if client is None:
+        client = ros.node.parameter_client(FAKE_ROBOT_NAME, timeout=30.0)
+        ros.node.__dict__["_robot_client"] = client
+    return client
+
+
+def pause_at(ros: RosSession, diagnostics: DiagnosticsRecorder, t: float, exact: bool = False,
+             period: float = 0.01) -> float:
+    """Lockstep: hold the simulation once its time reaches ``t`` (s); returns the time it holds at.
+
+    The simulation holds at the first step at or after ``t`` (if ``t`` has
+    passed when the robot gets the request, at its current step: with
+    ``exact``, that fails the test, as a pause later than one step ``period``
+    after ``t``).
+    """
+    result = robot_client(ros).set("lockstep_pause_at", float(t))
+    assert result.successful, result.reason
+    since = time.monotonic()
+    status = ros.wait_for(lambda: next((s for s in diagnostics.of(ROBOT_STATUS, since)
+                                        if s.value("clock") == "lockstep paused"
+                                        and s.number("sim_time_s") >= t - 1e-6), None),
+                          max(t - ros.node.now(), 0.0) * SIM_TIMEOUT_FACTOR + SIM_TIMEOUT_MARGIN,
+                          f"the simulation paused at {t:.2f} s")
+    at = status.number("sim_time_s")
+    assert not exact or at < t + period - 1e-6, f"paused at {at:.3f} s, asked for {t:.3f} s: the request came late"
+    return at
+
+
+def resume(ros: RosSession, until: float = 0.0) -> None:
+    """Lockstep: let the simulation run again (up to ``until`` s, if given)."""
+    result = robot_client(ros).set("lockstep_pause_at", float(until))
+    assert result.successful, result.reason
 
 
 def wait_plan_status(ros: RosSession, diagnostics: DiagnosticsRecorder, predicate: Callable[[Status], bool],
@@ -810,18 +907,41 @@ def wait_plan_status(ros: RosSession, diagnostics: DiagnosticsRecorder, predicat
     return ros.wait_for(found, timeout, message or "mpc diagnostics status")
 
 
+def stamp_figures(stamps: Sequence[float], t_from: float, t_to: float, period: float) -> dict[str, float]:
+    """:func:`arrival_figures` of the commands by the state each answers: distinct stamps in [t_from, t_to] (s).
+
+    In lockstep a command's stamp is the simulated instant it was computed
+    for, so these are the control loop's figures in simulated time.
+    """
+    return arrival_figures(sorted({round(t, 9) for t in stamps}), t_from, t_to, period)
+
+
 def walk_figures(setup: WalkSetup, plan, t_from: float, t_to: float, period: float) -> dict[str, Any]:
-    """The figures of a finished walk (``t_from``/``t_to`` monotonic window of the jerk count)."""
+    """The figures of a finished walk; ``t_from``/``t_to``: window of the jerk count, ROS time in lockstep
+    (the commands' stamps), else monotonic (their receipt)."""
     last_com = setup.com.last()
     com = position_xy(last_com)
     velocity = np.array([last_com.vx, last_com.vy])
     robot = setup.diagnostics.of(ROBOT_STATUS)
-    mpc = setup.diagnostics.of(MPC_STATUS, t_from)
+    if setup.lockstep:
+        mpc = [s for s in setup.diagnostics.of(MPC_STATUS) if t_from <= s.stamp]
+    else:
+        mpc = setup.diagnostics.of(MPC_STATUS, t_from)
     solve = np.array([s.number("solve_time_us") for s in mpc if "solve_time_us" in s.values]) if mpc else np.zeros(1)
     margins = [m for s in robot if "zmp_margin_m" in s.values and math.isfinite(m := s.number("zmp_margin_m"))]
     t0 = plan.steps[0].t
-    figures = arrival_figures(setup.jerk.snapshot()[1], t_from, t_to, period)
-    stamps = [m.stamp for m, t in zip(*setup.jerk.snapshot()) if t_from <= t <= t_to]
+    if setup.lockstep:
+        stamps = [m.stamp for m in setup.jerk.snapshot()[0] if t_from <= m.stamp <= t_to]
+        figures = stamp_figures(stamps, t_from, t_to, period)
+        # A command whose stamp another one carries already was not triggered by a new state (a watchdog tick).
+        figures["repeated_stamps"] = len(stamps) - len({round(t, 9) for t in stamps})
+        before = [s for s in robot if s.stamp < t_from and "lockstep_timeouts" in s.values]
+        if before and "lockstep_timeouts" in robot[-1].values:
+            figures["lockstep_timeouts_in_window"] = (int(robot[-1].value("lockstep_timeouts"))
+                                                      - int(before[-1].value("lockstep_timeouts")))
+    else:
+        figures = arrival_figures(setup.jerk.snapshot()[1], t_from, t_to, period)
+        stamps = [m.stamp for m, t in zip(*setup.jerk.snapshot()) if t_from <= t <= t_to]
     figures.update({
         "final_com": com.round(4).tolist(),
         "final_com_error_m": float(np.linalg.norm(com - plan.final_stance_center)),
@@ -829,6 +949,7 @@ def walk_figures(setup: WalkSetup, plan, t_from: float, t_to: float, period: flo
         "max_zmp_violation_m": robot[-1].number("max_zmp_violation_m"),
         "worst_zmp_margin_m": max(margins) if margins else float("nan"),
         "robot_errors": sum(1 for s in robot if s.level == ERROR),
+        "lockstep_timeouts": robot[-1].value("lockstep_timeouts", "-"),  # since the robot started (its start too)
         "robot_error_messages": sorted({s.message for s in robot if s.level == ERROR})[:3],
         "robot_error_times_s": [round(s.stamp - t0, 2) for s in robot if s.level == ERROR][:5],
         "mpc_levels": {lvl: sum(1 for s in mpc if s.level == lvl) for lvl in (OK, WARN, ERROR)},

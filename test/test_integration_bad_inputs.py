@@ -1,8 +1,12 @@
 """Bad inputs to the mpc node: it stays alive, keeps commanding finite jerks and says why.
 
-Plan and state faults are checked on the mpc node alone, fed by the test's own
-``com_state`` at 100 Hz (a robot at rest); standing without a plan and a good
-plan after bad ones are checked in closed loop with the fake robot.
+Plans, a cancel, non-finite states, standing without a plan and a good plan
+after bad ones are checked in closed loop with the fake robot, in lockstep
+(simulated time owned by the robot, both nodes on ``use_sim_time``: what the
+node answers does not depend on the load; a bad plan comes with the
+simulation paused, at one instant). A stale and a missing state are checked
+on the mpc node alone, fed by the test's own ``com_state`` at 100 Hz (a robot
+at rest, wall clock: staleness is the wall clock's; the timeouts are generous).
 """
 
 from __future__ import annotations
@@ -22,11 +26,13 @@ from ros_harness import (
     confirm_plan_link,
     format_figures,
     jerk_xyz,
+    pause_at,
     plan_message,
     plan_steps,
     position_xy,
     publish_walk,
     raw_path,
+    resume,
     start_walk_nodes,
     wait_plan_status,
     wait_until_ros_time,
@@ -53,6 +59,13 @@ def start_mpc_alone(ros, params=None, velocity=(0.0, 0.0), with_state=True):
     return mpc, jerk, diagnostics, source
 
 
+def start_standing(ros, params=None):
+    """The mpc node with the fake robot standing at the origin, in lockstep (simulated time, both on
+    ``use_sim_time``): the node's answers do not depend on the load. Returns (mpc, jerk, diagnostics, setup)."""
+    setup = start_walk_nodes(ros, params)
+    return setup.mpc, setup.jerk, setup.diagnostics, setup
+
+
 def publish_and_expect_walking(ros, diagnostics, plan, delay: float = 0.5):
     """Publish ``plan`` (relative times) to start ``delay`` s from now; wait until the mpc node walks it."""
     ros.node.wait_for_subscribers(ros.node.plan_publisher, 1, processes=ros.processes)
@@ -65,7 +78,7 @@ def publish_and_expect_walking(ros, diagnostics, plan, delay: float = 0.5):
 
 def assert_alive_and_finite(ros, mpc, jerk, seconds: float = 0.3):
     count = len(jerk)
-    ros.wait_for(lambda: len(jerk) >= count + int(seconds / PERIOD * 0.5), seconds + 2.0, "jerk_command keeps coming")
+    ros.wait_for(lambda: len(jerk) >= count + int(seconds / PERIOD * 0.5), seconds + 20.0, "jerk_command keeps coming")
     assert mpc.alive(), mpc.tail()
     check_jerks_finite(jerk)
 
@@ -147,13 +160,16 @@ BAD_PLANS = [
 
 @pytest.mark.parametrize("builder, words", [b[1:] for b in BAD_PLANS], ids=[b[0] for b in BAD_PLANS])
 def test_bad_plan_rejected_previous_plan_stays(ros, builder, words):
-    mpc, jerk, diagnostics, _ = start_mpc_alone(ros)
+    mpc, jerk, diagnostics, _ = start_standing(ros)
     plan = walking_plan(steps=4)
-    publish_and_expect_walking(ros, diagnostics, plan, delay=5.0)  # still in its initial stance after the test
+    confirm_plan_link(ros, diagnostics, plan)
+    publish_and_expect_walking(ros, diagnostics, plan, delay=5.0)
+    held = pause_at(ros, diagnostics, ros.node.now())  # the bad plan comes at this instant, in the initial stance
 
     t_bad = time.monotonic()
-    ros.node.publish_plan(builder(ros.node.now()))
-    status = wait_plan_status(ros, diagnostics, rejected, t_bad, message="plan_status rejected")
+    ros.node.publish_plan(builder(held))
+    status = wait_plan_status(ros, diagnostics, rejected, t_bad, timeout=10.0, message="plan_status rejected")
+    resume(ros)
     reason = status.value("plan_status")
     print(f"{status.level=} {status.message=!r} plan_status={reason!r}")
     assert status.level >= WARN, f"rejection reported at level {status.level}"
@@ -173,36 +189,57 @@ def test_huge_plan_keeps_the_control_period(ros):
     publishes every control period. rclpy converts the whole message to Python
     before the callback runs, so the length check alone does not achieve it.
     """
-    # zmp_reference carries the node's tick time (jerk_command carries the stamp
-    # of the state it answers, which is this test process's own clock).
+    # zmp_reference carries the node's tick time. In lockstep a node busy converting would pause simulated
+    # time, not open a gap in it: what is checked is that no tick is lost to the huge plan (the wall-clock
+    # cost is printed, not asserted: it depends on the load; the length check before any conversion is
+    # tested in-process, test_node_callbacks.py).
     ticks = ros.node.record_zmp_reference()
-    mpc, jerk, diagnostics, _ = start_mpc_alone(ros)
+    mpc, _, diagnostics, _ = start_standing(ros)
+    confirm_plan_link(ros, diagnostics, walking_plan(steps=4))
     publish_and_expect_walking(ros, diagnostics, walking_plan(steps=4), delay=5.0)
     msg = _too_many(ros.node.now())
     t, ros_t = time.monotonic(), ros.node.now()
     ros.node.publish_plan(msg)
-    wait_plan_status(ros, diagnostics, rejected, t, timeout=10.0, message="the huge plan rejected")
-    ros.wait_for(lambda: len(ticks.stamped_since(ros_t + 1.0)) > 0, 5.0, "1 s of ticks after the huge plan")
-    stamps = np.array([m.stamp for m in ticks.stamped_since(ros_t - 0.2)])
+    wait_plan_status(ros, diagnostics, rejected, t, timeout=20.0, message="the huge plan rejected")
+    wall = time.monotonic() - t
+    wait_until_ros_time(ros, ros_t + 1.2)
+    stamps = np.array(sorted({m.stamp for m in ticks.stamped_since(ros_t - 0.2)}))
     gaps = np.diff(stamps)
-    print(f"huge plan: rejected; max zmp_reference (tick) stamp gap {gaps.max() * 1e3:.0f} ms"
-          f" at {stamps[gaps.argmax()] - ros_t:+.3f} s from the publication")
+    print(f"huge plan: rejected, reported {wall:.3f} s (wall) after its publication; max zmp_reference (tick)"
+          f" stamp gap {gaps.max() * 1e3:.0f} ms (simulated) at {stamps[gaps.argmax()] - ros_t:+.3f} s")
     assert mpc.alive()
-    assert gaps.max() < 5 * PERIOD, f"no jerk_command for {gaps.max() * 1e3:.0f} ms"
+    assert gaps.max() < 1.5 * PERIOD, f"no tick for {gaps.max() * 1e3:.0f} ms of simulated time"
 
 
 def test_empty_plan_cancels_and_stands(ros):
-    mpc, jerk, diagnostics, _ = start_mpc_alone(ros)
+    """Cancelled mid-step: the mpc node finishes the step in progress and stands; the robot keeps its feet."""
+    mpc, jerk, diagnostics, setup = start_standing(ros)
     plan = walking_plan(steps=4)
-    publish_and_expect_walking(ros, diagnostics, plan)
+    absolute = publish_walk(ros, plan, delay=0.5, diagnostics=diagnostics)
+    t_cancel = pause_at(ros, diagnostics, absolute.steps[2].t + 0.4, exact=True)  # step 3 swinging
     t = time.monotonic()
     ros.node.publish_plan(raw_path([]))
-    status = wait_plan_status(ros, diagnostics, lambda s: s.level == WARN and s.value("plan_status") == "none", t,
-                              message="WARN and plan_status none after an empty plan")
-    print(f"empty plan: {status.message=!r} values={status.values}")
+    status = wait_plan_status(ros, diagnostics, lambda s: s.level == WARN and cancelled(s), t, timeout=10.0,
+                              message="WARN and plan_status cancelled after an empty plan")
+    ros.wait_for(lambda: any(s.value("plan_steps") == "4" for s in diagnostics.of(ROBOT_STATUS, t)), 10.0,
+                 "the fake robot keeps the stance up to the step in progress (4 footsteps)")
+    resume(ros)
+    print(f"empty plan at plan time {t_cancel - absolute.steps[0].t:.2f} s: {status.message=!r} values={status.values}")
+    wait_until_ros_time(ros, absolute.steps[3].t + 3.0)
     assert_alive_and_finite(ros, mpc, jerk)
-    # Standing: no support polygon, zero planned steps.
-    assert diagnostics.latest(MPC_STATUS).value("plan_status") == "none"
+    robot = [s for s in diagnostics.of(ROBOT_STATUS) if s.stamp >= t_cancel]
+    assert robot and not [s for s in robot if s.level == ERROR], sorted({s.message for s in robot if s.level == ERROR})
+    assert not [s for s in robot if s.message == "no plan"], "the robot lost its feet on the cancel"
+    assert cancelled(diagnostics.latest(MPC_STATUS))
+    # Standing on the last two soles: between the stance foot and the one that was swinging.
+    com = position_xy(setup.com.last())
+    middle = (np.array([absolute.steps[2].x, absolute.steps[2].y]) + np.array([absolute.steps[3].x,
+                                                                                absolute.steps[3].y])) / 2.0
+    assert np.linalg.norm(com - middle) < 0.02, (com, middle)
+
+
+def cancelled(status) -> bool:
+    return (status.value("plan_status") or "").startswith(("cancelled", "none"))
 
 
 # --------------------------------------------------------------- bad state
@@ -210,17 +247,17 @@ def test_stale_state_goes_open_loop_then_resumes(ros):
     # Moving at 0.2 m/s: the controller commands non-zero jerks to stop.
     mpc, jerk, diagnostics, source = start_mpc_alone(ros, velocity=(0.2, 0.0))
     ros.wait_for(lambda: any(np.abs(jerk_xyz(m)).max() > 1e-3 for m in jerk.since(time.monotonic() - 0.1)),
-                 3.0, "non-zero jerk while the state is fresh and moving")
+                 10.0, "non-zero jerk while the state is fresh and moving")
     fresh = diagnostics.latest(MPC_STATUS)
     assert fresh.level != ERROR, fresh
 
     t_pause = time.monotonic()
     source.pause()
     stale = wait_plan_status(ros, diagnostics, lambda s: s.level == ERROR and "stale" in s.message.lower(), t_pause,
-                             timeout=2.0, message="ERROR stale state")
+                             timeout=10.0, message="ERROR stale state")
     assert "open loop" in stale.message.lower(), stale.message
     assert stale.value("control") == "open loop", stale.values
-    ros.wait_for(lambda: len(jerk.since(stale.receipt)) > 30, 3.0, "0.3 s of jerks while stale")
+    ros.wait_for(lambda: len(jerk.since(stale.receipt)) > 30, 10.0, "0.3 s of jerks while stale")
     t_resume = time.monotonic()
     source.resume()
     # While stale the node goes on with its own prediction (it was stopping a
@@ -231,7 +268,7 @@ def test_stale_state_goes_open_loop_then_resumes(ros):
     assert any(np.abs(jerk_xyz(m)).max() > 0.0 for m in window), "zero jerks while open loop"
     print(f"stale: {stale.message=!r} after {stale.receipt - t_pause:.3f} s; values={stale.values}")
 
-    ok = wait_plan_status(ros, diagnostics, lambda s: s.level != ERROR, t_resume, timeout=2.0,
+    ok = wait_plan_status(ros, diagnostics, lambda s: s.level != ERROR, t_resume, timeout=10.0,
                           message="no ERROR once the state is back")
     assert ok.value("control") == "closed loop", ok.values
     print(f"resumed after {ok.receipt - t_resume:.3f} s: level={ok.level} {ok.message=!r}")
@@ -243,7 +280,7 @@ def test_no_state_at_start_is_stale(ros):
     t = time.monotonic()
     status = wait_plan_status(ros, diagnostics, lambda s: s.level == ERROR and "stale" in s.message.lower(), t - 5,
                               message="ERROR stale state without any com_state")
-    ros.wait_for(lambda: len(jerk) > 20, 3.0, "jerks")
+    ros.wait_for(lambda: len(jerk) > 20, 10.0, "jerks")
     assert all(np.all(jerk_xyz(m) == 0.0) for m in jerk.snapshot()[0])
     assert status.value("plan_status") == "none"
     assert_alive_and_finite(ros, mpc, jerk)
@@ -255,13 +292,15 @@ def test_no_state_at_start_is_stale(ros):
     ((0.0, 0.0), (-math.inf, math.nan)),
 ], ids=["nan_position", "inf_position", "inf_nan_velocity"])
 def test_non_finite_state_rejected(ros, com, velocity):
-    mpc, jerk, diagnostics, source = start_mpc_alone(ros)
-    ros.wait_for(lambda: (s := diagnostics.latest(MPC_STATUS)) and s.level != ERROR, 3.0, "no ERROR with a fresh state")
+    mpc, jerk, diagnostics, _ = start_standing(ros)  # the good states: the robot's, in lockstep (never stale)
+    source = ros.node.state_source()
+    source.pause()  # only the injected ones
+    ros.wait_for(lambda: (s := diagnostics.latest(MPC_STATUS)) and s.level != ERROR, 10.0, "no ERROR with a fresh state")
     before = int(diagnostics.latest(MPC_STATUS).value("rejected_messages"))
     t = time.monotonic()
     source.inject(10, com, velocity)  # beside the good 100 Hz stream
     status = wait_plan_status(ros, diagnostics, lambda s: int(s.value("rejected_messages")) >= before + 5, t,
-                              message="5 more rejected messages")
+                              timeout=20.0, message="5 more rejected messages")
     warned = [s for s in diagnostics.of(MPC_STATUS, t) if s.level >= WARN]
     print(f"non-finite state: rejected_messages {before} → {status.value('rejected_messages')};"
           f" WARN messages {sorted({s.message for s in warned})}")
@@ -277,9 +316,9 @@ def test_non_finite_state_rejected(ros, com, velocity):
 def test_no_plan_robot_stands(ros):
     start = (0.3, -0.2)
     setup = start_walk_nodes(ros, robot_params={"initial_com_x": start[0], "initial_com_y": start[1]})
-    t0 = time.monotonic()
-    ros.wait_for(lambda: time.monotonic() > t0 + 3.0, 5.0, "3 s standing")
-    coms = np.array([position_xy(m) for m in setup.com.since(t0)])
+    t0 = ros.node.now()
+    wait_until_ros_time(ros, t0 + 3.0)  # 3 s standing (simulated: lockstep)
+    coms = np.array([position_xy(m) for m in setup.com.stamped_since(t0)])
     drift = float(np.linalg.norm(coms - start, axis=1).max())
     status = setup.diagnostics.latest(MPC_STATUS)
     robot = setup.diagnostics.latest(ROBOT_STATUS)
@@ -296,14 +335,17 @@ def test_bad_plans_then_good_plan_walks(ros):
     setup = start_walk_nodes(ros)
     com0 = position_xy(setup.com.last())
     confirm_plan_link(ros, setup.diagnostics, walking_plan(steps=4))
-    t_bad_start = time.monotonic()
+    t_bad_start, ros_bad_start = time.monotonic(), ros.node.now()
     published = {}
     # Not the 10,000-step plan here: the fake robot takes it (no limits of its own) and stalls
     # for seconds building its timeline (see test_huge_plan_keeps_the_control_period).
     for name, builder, words in [b for b in BAD_PLANS if b[0] != "too_many_steps"]:
         t = time.monotonic()
         published[name] = round(t - t_bad_start, 2)
-        ros.node.publish_plan(builder(ros.node.now()))
+        # Far ahead: the fake robot takes some of these (it checks less than the mpc node), and in lockstep
+        # simulated time runs as fast as the nodes answer: a plan starting 0.5 s ahead would lift a foot
+        # under the standing robot while the test waits for the next rejection.
+        ros.node.publish_plan(builder(ros.node.now() + 60.0))
         status = wait_plan_status(
             ros, setup.diagnostics,
             lambda s: rejected(s) and any(w in s.value("plan_status").lower() for w in words), t,
@@ -312,23 +354,23 @@ def test_bad_plans_then_good_plan_walks(ros):
     ros.node.publish_plan(raw_path([]))
     coms = np.array([position_xy(m) for m in setup.com.snapshot()[0]])
     assert float(np.linalg.norm(coms - com0, axis=1).max()) < 0.01, "moved while refusing plans"
-    # The fake robot kept publishing its state through the bad plans (it converts them too).
-    receipt = np.array(setup.com.snapshot()[1])
-    bad_phase = receipt[receipt >= t_bad_start]
+    # The fake robot kept publishing its state through the bad plans (it converts them too), one a step of
+    # simulated time (lockstep: a stall of either process pauses the simulation, it does not open a gap in it).
+    bad_phase = np.array(sorted({m.stamp for m in setup.com.stamped_since(ros_bad_start)}))
     state_gap = float(np.diff(bad_phase).max()) if len(bad_phase) > 1 else float("nan")
     stale = [s for s in setup.diagnostics.of(MPC_STATUS, t_bad_start) if "stale" in s.message]
     print(f"bad plans: {time.monotonic() - t_bad_start:.2f} s, com_state max gap {state_gap * 1e3:.0f} ms,"
           f" mpc stale reports {len(stale)} at {[round(s.receipt - t_bad_start, 2) for s in stale]}"
           f" (published at {published})")
-    assert state_gap < 0.1, f"fake robot stopped publishing com_state for {state_gap:.2f} s"
+    assert state_gap < 1.5 * PERIOD, f"fake robot stopped publishing com_state for {state_gap:.2f} s"
     assert not stale
 
     plan = walking_plan(steps=4)
     absolute = publish_walk(ros, plan, delay=0.5, diagnostics=setup.diagnostics)
     t_start = time.monotonic()
-    wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_status") == "walking", t_start)
+    wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_status") == "walking", t_start, timeout=30.0)
     wait_until_ros_time(ros, absolute.last_touchdown + 3.0)
-    figures = walk_figures(setup, absolute, t_start, time.monotonic(), PERIOD)
+    figures = walk_figures(setup, absolute, absolute.steps[0].t, absolute.last_touchdown + 3.0, PERIOD)
     print(format_figures("good plan after bad ones", figures))
     check_jerks_finite(setup.jerk)
     assert figures["robot_errors"] == 0, figures["robot_error_messages"]

@@ -1,24 +1,33 @@
 """Faults at topic level: the nodes as processes, the world misbehaving around them.
 
 Each test walks a plan with the fake robot and the mpc node (separate
-processes, private ROS domain) and breaks something mid-walk:
+processes, private ROS domain) and breaks something mid-walk. The robot runs
+in lockstep: it owns simulated time (``/clock``), which advances one control
+period once the mpc node has answered its state, so that each fault happens
+at a chosen simulated instant and what follows does not depend on the
+machine's load. Where something must be done at one instant, the test pauses
+the simulation there (``lockstep_pause_at``), does it, and lets it run on:
 
-* the state stream stops for 0.5 s and resumes (the robot's ``com_state`` and
-  ``zmp_measured`` reach the mpc node through a relay in the test, which holds
-  them back): the node goes on open loop on its own prediction and says so;
-* the fake robot is restarted (SIGTERM, a new process) while the robot stands
-  in the plan's initial stance, before it walks;
-* the mpc node is killed (SIGKILL) mid-step and started again: the plan is
-  latched (transient local) so the new node gets it without a republish and
-  resumes from the measured state. A new Python process needs 1-3 s before
-  it commands anything, and the fake robot holds the last jerk meanwhile
-  (any LIPM falls in a fraction of that), so this test runs on a simulated
-  clock (``use_sim_time``, ``/clock`` from the test) that is held while the
-  node restarts, as a paused simulator would be;
+* the state stream stops for 0.5 s of simulated time and resumes (the robot's
+  ``com_state`` and ``zmp_measured`` reach the mpc node through a relay in the
+  test, which holds them back): the robot, without the answer to its state,
+  steps on after ``lockstep_timeout``, then on the mpc node's watchdog ticks;
+  the node goes on open loop on its own prediction and says so;
+* the fake robot is restarted (SIGTERM, a new process that takes the clock and
+  the CoM up where the old one left them, as a simulator restarted from its
+  last state) while the robot stands in the plan's initial stance;
+* the mpc node is killed (SIGKILL) mid-step and started again while the
+  simulation is paused (a new Python process needs seconds before it
+  commands anything): the plan is latched (transient local) so the new node
+  gets it without a republish and resumes from the measured state;
 * the plan is replaced mid-step by one that turns;
 * the solver is starved (``solver_max_iterations`` = 1 through the
-  parameter service) for 4 s of a sideways walk, whose outward steps need
-  the QP, then given its budget back.
+  parameter service) for 4 s of the straight walk, during which the robot is
+  pushed sideways at mid single support (stamped: the robot applies it at
+  that simulated instant), then given its budget back; the ticks that need
+  the QP are found by the same walk and push run offline (the core's
+  controller on an exact LIPM, as the fake robot is), and the simulation is
+  paused on them to read what the node reports.
 
 For each: no node exits, every ``jerk_command`` is finite, the diagnostics
 say what happened, and the walk completes (CoM within 2 cm of the final
@@ -28,6 +37,7 @@ where it can. The figures are printed (``pytest -s``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -37,13 +47,10 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
-from rosgraph_msgs.msg import Clock
 from ros_harness import (
     ERROR,
-    MPC_MODULE,
     MPC_NAME,
     MPC_STATUS,
-    OK,
     RECORD_QOS,
     ROBOT_STATUS,
     WARN,
@@ -54,16 +61,20 @@ from ros_harness import (
     check_jerks_finite,
     confirm_plan_link,
     format_figures,
+    pause_at,
     plan_message,
+    position_xy,
     publish_walk,
-    set_stamp,
-    wait_nodes_ready,
+    resume,
+    start_walk_nodes,
     wait_plan_status,
     wait_until_ros_time,
     walk_figures,
 )
 
+from lipm_mpc_ros.controller import WalkingController
 from lipm_mpc_ros.footsteps import Footstep, FootstepPlan, walking_plan
+from lipm_mpc_ros.model import LipmModel, integrate
 from lipm_mpc_ros.settings import ControllerSettings
 
 pytestmark = pytest.mark.ros
@@ -78,10 +89,16 @@ MID_STEP_5 = 5.45
 VIOLATION_TOLERANCE = 1e-3
 #: True-ZMP tolerance (m) of the walk with a starved solver (see the test).
 STARVED_ZMP_TOLERANCE = 0.01
-#: Plan times (s) between which the solver is starved in the lateral walk.
+#: Plan times (s) between which the solver is starved in the straight walk.
 STARVED = (3.0, 7.0)
+#: The push of the starved walk: CoM velocity change (m/s) at MID_STEP_5, sideways (as in ``bench push``).
+PUSH = (0.0, -0.12)
 #: Heading change per footstep of the plan that replaces the straight one mid-step, in rad.
 TURN = 0.15
+#: Starved ticks that need the QP on which the simulation is paused to read the node's report.
+READS = 4
+#: Simulated time without state (s), and when the test reads the node's report in it (s after its start).
+GAP, GAP_READ = 0.5, 0.4
 
 
 @pytest.fixture
@@ -134,74 +151,10 @@ class StateRelay:
 RELAYED = ["-r", "com_state:=robot/com_state", "-r", "zmp_measured:=robot/zmp_measured"]
 
 
-class SimClock:
-    """``/clock`` from the test: simulated time that follows the wall clock in ``step`` s, or is held.
-
-    While held it keeps publishing the same time, so a node started meanwhile
-    has a clock (its time does not move, so its timers do not fire). Sim time
-    never runs ahead of the wall clock: after a stall of the publishing
-    thread it resumes without a burst.
-    """
-
-    def __init__(self, ros: RosSession, start: float = 100.0, step: float = 0.002) -> None:
-        self._publisher = ros.node.node.create_publisher(Clock, "/clock", 10)
-        self._step = step
-        self._time = start
-        self._held = threading.Event()
-        self._stop = threading.Event()
-        self._lock = threading.Lock()
-        self._thread = threading.Thread(target=self._run, name="sim-clock", daemon=True)
-        self._thread.start()
-
-    @property
-    def time(self) -> float:
-        with self._lock:
-            return self._time
-
-    def _run(self) -> None:
-        msg = Clock()
-        deadline = time.monotonic()
-        while not self._stop.is_set():
-            deadline += self._step
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -10 * self._step:
-                deadline = time.monotonic()  # stalled: no catching up
-            with self._lock:
-                if not self._held.is_set():
-                    self._time += self._step
-                now = self._time
-            set_stamp(msg.clock, now)
-            self._publisher.publish(msg)
-
-    def hold(self) -> None:
-        self._held.set()
-
-    def step(self, dt: float) -> float:
-        """While held: move the time by ``dt`` s at once (the nodes' timers due in it fire); the new time."""
-        with self._lock:
-            self._time += dt
-            return self._time
-
-    def release(self) -> None:
-        self._held.clear()
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-
-
-def start_nodes(ros: RosSession, mpc_params=None, robot_params=None, robot_args=(), relay: bool = False,
-                timeout: float = 20.0) -> WalkSetup:
-    """Recorders, then the fake robot and the mpc node; returns once both publish and see the plan topic."""
-    node = ros.node
-    setup = WalkSetup(mpc=None, robot=None, jerk=node.record_jerk(), com=node.record_com_state(),  # type: ignore
-                      true_zmp=node.record_true_zmp(), diagnostics=node.record_diagnostics())
-    setup.robot = ros.start_fake_robot(robot_params, list(robot_args) + (RELAYED if relay else []))
-    setup.mpc = ros.start_mpc(mpc_params)
-    wait_nodes_ready(ros, setup, timeout)
-    return setup
+def start_nodes(ros: RosSession, mpc_params=None, robot_params=None, relay: bool = False) -> WalkSetup:
+    """Recorders, then the fake robot (lockstep) and the mpc node (sim time); once both publish and see the plan."""
+    return start_walk_nodes(ros, mpc_params, robot_params, record_true_zmp=True,
+                            robot_args=RELAYED if relay else ())
 
 
 def restart_process(ros: RosSession, old: NodeProcess, params=None, kill: bool = False) -> NodeProcess:
@@ -244,17 +197,27 @@ def check_walk(setup: WalkSetup, figures: dict, processes: list[NodeProcess],
     assert figures["final_speed_mps"] < 0.01, figures
 
 
-def statuses_between(setup: WalkSetup, name: str, t_from: float, t_to: float) -> list:
-    return [s for s in setup.diagnostics.of(name, t_from) if s.receipt <= t_to]
+def statuses_stamped(setup: WalkSetup, name: str, t_from: float, t_to: float) -> list:
+    """Statuses of ``name`` stamped (ROS time of the node) in [t_from, t_to]."""
+    return [s for s in setup.diagnostics.of(name) if t_from <= s.stamp <= t_to]
+
+
+def paused_statuses(ros: RosSession, setup: WalkSetup, name: str, count: int = 3) -> list:
+    """``count`` statuses of ``name`` received while the simulation is paused (what the node says at that instant)."""
+    since = time.monotonic()
+    return ros.wait_for(lambda: (found := setup.diagnostics.of(name, since))[count - 1:] and found, 10.0,
+                        f"{count} statuses of {name} while paused")
 
 
 def turning_continuation(plan: FootstepPlan, stance: int, turn: float, steps: int) -> FootstepPlan:
-    """``plan`` up to footstep ``stance`` (the support foot now), then ``steps`` footsteps turning ``turn`` rad each.
+    """From the stance of ``plan`` footsteps ``stance - 1`` and ``stance`` (the support foot now and the swing
+    foot's landing: the robot's stance, which a new plan must start from), ``steps`` footsteps turning ``turn``
+    rad each.
 
     Same timing (0.8 s a step), step length 0.2 m and width 0.2 m as
     :func:`walking_plan`; the last footstep closes the feet.
     """
-    kept = list(plan.steps[:stance + 1])
+    kept = list(plan.steps[stance - 1:stance + 1])
     support = kept[-1]
     side = 0.1 if support.foot == "left" else -0.1
     mx, my = support.x + side * math.sin(support.yaw), support.y - side * math.cos(support.yaw)  # walking line
@@ -270,14 +233,58 @@ def turning_continuation(plan: FootstepPlan, stance: int, turn: float, steps: in
     return FootstepPlan(tuple(kept))
 
 
-def finish(ros: RosSession, setup: WalkSetup, absolute: FootstepPlan, t_start: float, title: str,
-           wait=None) -> dict:
-    """Wait until 3 s after the last touchdown; the walk's figures (printed)."""
-    (wait or (lambda t: wait_until_ros_time(ros, t)))(absolute.last_touchdown + 3.0)
-    figures = walk_figures(setup, absolute, t_start, time.monotonic(), PERIOD)
+def finish(ros: RosSession, setup: WalkSetup, absolute: FootstepPlan, title: str) -> dict:
+    """Wait until 3 s (simulated) after the last touchdown; the walk's figures (printed)."""
+    t_end = absolute.last_touchdown + 3.0
+    wait_until_ros_time(ros, t_end)
+    figures = walk_figures(setup, absolute, absolute.steps[0].t, t_end, PERIOD)
     figures["plan_status_end"] = setup.diagnostics.latest(MPC_STATUS).value("plan_status")
     print(format_figures(title, figures))
     return figures
+
+
+def offline_fallbacks(plan: FootstepPlan, starved: tuple[float, float], push: tuple[float, tuple[float, float]]
+                      ) -> list[float]:
+    """Tick times (s) at which the controller falls back with one solver iteration, for ``plan`` walked offline.
+
+    The walk of the topic-level test: the core's controller every control
+    period from the exact state of a LIPM robot with the same model, the
+    jerk held from the tick's time; ``solver_max_iterations`` 1 from the tick
+    after ``starved[0]`` (a parameter applies at the next tick) to
+    ``starved[1]``; ``push`` = (time, CoM velocity change) added to the state
+    of the tick at that time.
+    """
+    controller = WalkingController(DEFAULTS)
+    controller.set_plan(plan)
+    starved_settings = dataclasses.replace(DEFAULTS, solver_max_iterations=1)
+    model = LipmModel(DEFAULTS.com_height, DEFAULTS.gravity)
+    state = np.zeros((3, 2))  # the fake robot's initial CoM: the middle of the initial stance
+    found, t, k = [], plan.steps[0].t - 0.5, 0
+    while t < starved[1]:
+        if starved[0] < t - 1e-9 and controller.settings != starved_settings:
+            controller.update_settings(starved_settings)
+        if abs(t - push[0]) < 1e-9:
+            state[1] += push[1]
+        solution = controller.step(t, state[0].copy(), state[1].copy(), model.zmp(state))
+        if solution.fallback and t < starved[1] - PERIOD:
+            found.append(t)
+        state = integrate(state, solution.jerk, PERIOD)
+        k += 1
+        t = plan.steps[0].t - 0.5 + k * PERIOD
+    return found
+
+
+def middles_of_runs(times: list[float], shortest: int = 5) -> list[float]:
+    """The middle time of each run of at least ``shortest`` consecutive ticks in ``times`` (s)."""
+    runs, current = [], []
+    for t in times:
+        if current and t - current[-1] > 1.5 * PERIOD:
+            runs.append(current)
+            current = []
+        current.append(t)
+    if current:
+        runs.append(current)
+    return [run[len(run) // 2] for run in runs if len(run) >= shortest]
 
 
 # --------------------------------------------------------------------- tests
@@ -286,35 +293,36 @@ def test_state_stream_stops_for_half_a_second_mid_walk(ros):
     relay = StateRelay(ros)
     setup = start_nodes(ros, relay=True)
     absolute = publish_walk(ros, walking_plan(), delay=0.5, diagnostics=setup.diagnostics)
-    t_start = time.monotonic()
-    wait_until_ros_time(ros, absolute.steps[0].t + MID_STEP_5)
-    t_gap, ros_gap = time.monotonic(), ros.node.now()
+    plan_t0 = absolute.steps[0].t
+    t_gap = pause_at(ros, setup.diagnostics, plan_t0 + MID_STEP_5, exact=True)
     relay.pause()
-    ros.wait_for(lambda: time.monotonic() >= t_gap + 0.5, 2.0, "0.5 s without state")
+    t_read = pause_at(ros, setup.diagnostics, t_gap + GAP_READ, exact=True)  # (the pause moves on: the walk to it)
+    during = paused_statuses(ros, setup, MPC_STATUS)
+    t_back = pause_at(ros, setup.diagnostics, t_gap + GAP, exact=True)
     relay.resume()
-    t_back = time.monotonic()
-    print(f"state held back for {t_back - t_gap:.3f} s ({relay.held} messages) from plan time "
-          f"{ros_gap - absolute.steps[0].t:.3f} s")
-    during = statuses_between(setup, MPC_STATUS, t_gap + DEFAULTS.state_timeout + 0.15, t_back)
+    wall_back = time.monotonic()
+    resume(ros)
+    print(f"state held back from plan time {t_gap - plan_t0:.3f} s to {t_back - plan_t0:.3f} s"
+          f" ({relay.held} messages), node read at {t_read - plan_t0:.3f} s")
     stale = [s for s in during if s.level == ERROR and "stale" in s.message.lower()]
-    resumed = wait_plan_status(ros, setup.diagnostics, lambda s: "stale" not in s.message.lower(), t_back + 0.05,
-                               timeout=2.0, message="the stale state report cleared")
+    resumed = wait_plan_status(ros, setup.diagnostics, lambda s: "stale" not in s.message.lower(), wall_back,
+                               timeout=30.0, message="the stale state report cleared")
     print(f"during the gap: {sorted({(s.level, s.message.split(':')[0], s.value('control')) for s in during})},"
           f" e.g. {stale[-1].message if stale else None!r}; after: {resumed.level} {resumed.message!r}"
           f" control={resumed.value('control')} state_age_s={resumed.value('state_age_s')}")
-    # Open loop, not zero jerk: the commands received while the state was stale go on shaping the walk.
-    jerks_stale = setup.jerk.since(t_gap + DEFAULTS.state_timeout + 0.05)[:int(0.3 / PERIOD)]
-    figures = finish(ros, setup, absolute, t_start, "state stream stopped for 0.5 s")
-    figures["violation_after_gap_m"] = true_violation(setup, ros_gap)
+    # Open loop, not zero jerk: the commands of the gap (stamped with the last state's stamp) shape the walk.
+    jerks_stale = [m for m in setup.jerk.snapshot()[0] if abs(m.stamp - t_gap) < 1e-6][1:]
+    figures = finish(ros, setup, absolute, "state stream stopped for 0.5 s")
+    figures["violation_after_gap_m"] = true_violation(setup, t_gap)
 
-    assert stale, "no ERROR 'stale state' while the state was held back"
+    assert len(stale) == len(during), sorted({s.message for s in during})
     assert all("open loop" in s.message and s.value("control") == "open loop" for s in stale), \
         sorted({s.message for s in stale})
-    assert max(s.number("open_loop_s") for s in stale) > 0.2
+    assert min(s.number("open_loop_s") for s in stale) == pytest.approx(GAP_READ - DEFAULTS.state_timeout, abs=0.02)
     assert resumed.level != ERROR and resumed.value("control") == "closed loop"
-    assert len(jerks_stale) > 10 and any(abs(m.x) + abs(m.y) > 1e-3 for m in jerks_stale), \
-        "no non-zero command while the state was stale"
-    assert not any("stopped" in s.message for s in setup.diagnostics.of(MPC_STATUS, t_start)), \
+    assert len(jerks_stale) > 0.8 * GAP / PERIOD and any(abs(m.x) + abs(m.y) > 1e-3 for m in jerks_stale), \
+        f"{len(jerks_stale)} commands while the state was held back, or all zero"
+    assert not any("stopped" in s.message for s in setup.diagnostics.of(MPC_STATUS)), \
         "a 0.5 s gap is within max_open_loop: the walk must not stop"
     check_walk(setup, figures, [setup.mpc, setup.robot])
     assert figures["robot_errors"] == 0, figures["robot_error_messages"]
@@ -322,108 +330,92 @@ def test_state_stream_stops_for_half_a_second_mid_walk(ros):
 
 
 def test_fake_robot_restarted_while_standing_then_walks(ros):
+    """The simulation stops with the robot's process and goes on with the new one: the walk is not disturbed."""
     setup = start_nodes(ros)
     plan = walking_plan(steps=4)
     confirm_plan_link(ros, setup.diagnostics, plan)
-    # The walk starts 12 s from now: the robot restarts in its initial stance (a restart took 2.8-5.4 s here).
-    t0 = ros.node.now() + 12.0
+    stopped = pause_at(ros, setup.diagnostics, ros.node.now())  # standing in the initial stance
+    t0 = stopped + 1.0
+    wall = time.monotonic()
     ros.node.publish_plan(plan_message(plan, t0))
     absolute = plan.shifted(t0)
-    t_start = time.monotonic()
-    wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_steps") == str(len(plan)), t_start)
+    wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_steps") == str(len(plan)), wall, timeout=30.0)
+    ros.wait_for(lambda: any(s.value("plan_steps") == str(len(plan)) for s in setup.diagnostics.of(ROBOT_STATUS, wall)),
+                 30.0, "the old fake robot got the plan")
+    com = position_xy(setup.com.last())
     old_robot = setup.robot
     t_restart = time.monotonic()
-    setup.robot = restart_process(ros, old_robot)
+    setup.robot = restart_process(ros, old_robot, {
+        "lockstep": True, "use_sim_time": True, "lockstep_period": PERIOD, "lockstep_start": stopped + PERIOD,
+        "initial_com_x": float(com[0]), "initial_com_y": float(com[1])})
     assert old_robot.returncode == 0, old_robot.tail()
-    stale = wait_plan_status(ros, setup.diagnostics, lambda s: s.level == ERROR and "stale" in s.message.lower(),
-                             t_restart, timeout=5.0, message="ERROR stale state while the robot is down")
-    back = wait_plan_status(ros, setup.diagnostics, lambda s: s.level != ERROR, stale.receipt, timeout=20.0,
-                            message="the mpc node tracking again")
-    ros.wait_for(lambda: any(s.message != "no plan" for s in setup.diagnostics.of(ROBOT_STATUS, t_restart)), 10.0,
+    ros.wait_for(lambda: any(s.hardware_id == "fake_robot" and s.value("plan_steps") == str(len(plan))
+                             for s in setup.diagnostics.of(ROBOT_STATUS, t_restart)), 30.0,
                  "the new fake robot got the latched plan")
-    print(f"robot down {back.receipt - t_restart:.2f} s: mpc said {stale.message!r}, then {back.level} "
-          f"{back.message!r}; plan time at recovery {ros.node.now() - t0:+.2f} s")
-    assert ros.node.now() < t0, "the restart took longer than the initial stance: test timing broken"
-    figures = finish(ros, setup, absolute, t_start, "fake robot restarted before the walk")
+    resume(ros)
+    ros.wait_for(lambda: ros.node.now() > stopped + 0.5, 60.0, "the new robot's simulation running")
+    back = [s for s in setup.diagnostics.of(MPC_STATUS, t_restart) if s.stamp > stopped + 0.2]
+    print(f"robot restarted at plan time {stopped - t0:+.2f} s in {time.monotonic() - t_restart:.2f} s (wall);"
+          f" mpc after it: {sorted({(s.level, s.message) for s in back})}")
+    figures = finish(ros, setup, absolute, "fake robot restarted before the walk")
+    mpc_errors = [s for s in setup.diagnostics.of(MPC_STATUS) if s.level == ERROR and s.stamp > absolute.steps[0].t - 1]
+    assert not mpc_errors, sorted({s.message for s in mpc_errors})  # simulated time stood still meanwhile
     check_walk(setup, figures, [setup.mpc, setup.robot])
+    assert figures["robot_errors"] == 0, figures["robot_error_messages"]
     assert figures["plan_status_end"] == "finished"
 
 
 def test_mpc_killed_and_restarted_mid_walk_resumes_on_the_latched_plan(ros):
-    clock = SimClock(ros)
-    sim = {"use_sim_time": True}
-    try:
-        setup = start_nodes(ros, mpc_params=sim, robot_params=sim)
-        plan = walking_plan()
-        confirm_plan_link(ros, setup.diagnostics, plan)
-        t0 = clock.time + 0.5
-        ros.node.publish_plan(plan_message(plan, t0))  # latched by the test's publisher
-        absolute = plan.shifted(t0)
-        t_start = time.monotonic()
-
-        def wait_sim(t: float) -> None:
-            ros.wait_for(lambda: clock.time >= t, max(t - clock.time, 0.0) * 3 + 30.0, f"sim time {t:.2f}")
-
-        wait_sim(t0 + MID_STEP_5)
-        clock.hold()
-        t_kill, sim_kill = time.monotonic(), clock.time
-        old_endpoints = endpoints(ros)
-        setup.mpc = restart_process(ros, setup.mpc, sim, kill=True)
-        # The new node: latched plan, then its first (stale: the clock is held) status.
-        status = wait_plan_status(ros, setup.diagnostics,
-                                  lambda s: s.hardware_id == MPC_NAME and s.value("plan_steps") == str(len(plan)),
-                                  t_kill, timeout=20.0, message="the new mpc node reports the latched plan")
-        # The killed node's endpoints linger in the graph (its lease has not expired): wait for the new ones.
-        ros.wait_for(lambda: all(endpoints(ros)[k] - old_endpoints[k] for k in old_endpoints), 15.0,
-                     "the new node's jerk_command publisher and com_state subscription")
-        # Then step the held clock one control period at a time until the new node reports a fresh state
-        # (the robot publishes one per step; a step costs the robot 10 ms on the dead node's last jerk).
-        steps = 0
-        while True:
-            t_step = time.monotonic()
-            clock.step(PERIOD)
-            steps += 1
-            try:
-                wait_plan_status(ros, setup.diagnostics, lambda s: s.hardware_id == MPC_NAME and s.level != ERROR,
-                                 t_step, timeout=0.5)
-                break
-            except AssertionError:
-                assert steps < 20, "the new mpc node never got the robot's state"
-        restart_s = time.monotonic() - t_kill
-        print(f"mpc node restarted in {restart_s:.2f} s (clock held at plan time {sim_kill - t0:.3f} s, then"
-              f" {steps} step(s) of {PERIOD} s): {status.level} {status.message!r}"
-              f" plan_status={status.value('plan_status')}")
-        jerks_before = len(setup.jerk)
-        clock.release()
-        t_release = time.monotonic()
-        ros.wait_for(lambda: len(setup.jerk) > jerks_before + 10, 10.0, "jerk_command from the new node")
-        resumed = wait_plan_status(ros, setup.diagnostics, lambda s: s.level != ERROR, t_release, timeout=5.0,
-                                   message="the new node tracking")
-        print(f"after the release: {resumed.level} {resumed.message!r} source={resumed.value('source')}")
-        figures = finish(ros, setup, absolute, t_start, "mpc node killed and restarted mid-step", wait=wait_sim)
-        assert status.value("plan_status") == "walking"
-        assert figures["robot_errors"] == 0, figures["robot_error_messages"]
-        check_walk(setup, figures, [setup.mpc, setup.robot])
-        assert figures["plan_status_end"] == "finished"
-    finally:
-        clock.close()
+    setup = start_nodes(ros)
+    plan = walking_plan()
+    confirm_plan_link(ros, setup.diagnostics, plan)
+    t0 = ros.node.now() + 0.5
+    ros.node.publish_plan(plan_message(plan, t0))  # latched by the test's publisher
+    absolute = plan.shifted(t0)
+    sim_kill = pause_at(ros, setup.diagnostics, t0 + MID_STEP_5)
+    t_kill = time.monotonic()
+    old_endpoints = endpoints(ros)
+    setup.mpc = restart_process(ros, setup.mpc, {"use_sim_time": True}, kill=True)
+    # The new node: the latched plan, and the robot's clock (sent again while paused).
+    status = wait_plan_status(ros, setup.diagnostics,
+                              lambda s: s.hardware_id == MPC_NAME and s.value("plan_steps") == str(len(plan))
+                              and s.value("plan_status") == "walking", t_kill, timeout=30.0,
+                              message="the new mpc node reports the latched plan, walking")
+    # The killed node's endpoints linger in the graph (its lease has not expired): wait for the new ones.
+    ros.wait_for(lambda: all(endpoints(ros)[k] - old_endpoints[k] for k in old_endpoints), 30.0,
+                 "the new node's jerk_command publisher and com_state subscription")
+    print(f"mpc node restarted in {time.monotonic() - t_kill:.2f} s with the simulation paused at plan time"
+          f" {sim_kill - t0:.3f} s: {status.level} {status.message!r} plan_status={status.value('plan_status')}")
+    jerks_before = len(setup.jerk)
+    wall_resume = time.monotonic()
+    resume(ros)
+    ros.wait_for(lambda: len(setup.jerk) > jerks_before + 10, 30.0, "jerk_command from the new node")
+    resumed = wait_plan_status(ros, setup.diagnostics, lambda s: s.hardware_id == MPC_NAME and s.level != ERROR,
+                               wall_resume, timeout=30.0, message="the new node tracking")
+    print(f"after the resume: {resumed.level} {resumed.message!r} source={resumed.value('source')}")
+    figures = finish(ros, setup, absolute, "mpc node killed and restarted mid-step")
+    assert figures["robot_errors"] == 0, figures["robot_error_messages"]
+    check_walk(setup, figures, [setup.mpc, setup.robot])
+    assert figures["plan_status_end"] == "finished"
 
 
 def test_plan_replaced_mid_step_by_a_turning_one(ros):
     setup = start_nodes(ros)
     plan = walking_plan()
     absolute = publish_walk(ros, plan, delay=0.5, diagnostics=setup.diagnostics)
-    t_start = time.monotonic()
-    # Mid single support on footstep 5 (index 6): keep the plan up to it, then turn TURN rad a step.
-    turning = turning_continuation(absolute, stance=6, turn=TURN, steps=6)
-    wait_until_ros_time(ros, absolute.steps[0].t + MID_STEP_5)
-    t_replace = time.monotonic()
+    # Mid single support on footstep 5 (index 6), footstep index 7 swinging: from that stance, turn TURN rad a step.
+    turning = turning_continuation(absolute, stance=7, turn=TURN, steps=6)
+    t_replace = pause_at(ros, setup.diagnostics, absolute.steps[0].t + MID_STEP_5)
+    wall = time.monotonic()
     ros.node.publish_plan(plan_message(turning, 0.0))
-    status = wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_steps") == str(len(turning)), t_replace,
-                              timeout=2.0, message="the turning plan taken")
-    print(f"plan replaced at plan time {ros.node.now() - absolute.steps[0].t:.3f} s; taken after "
-          f"{status.receipt - t_replace:.3f} s: {status.level} {status.message!r}")
-    figures = finish(ros, setup, turning, t_start, "plan replaced mid-step by a turning one")
+    status = wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_steps") == str(len(turning)), wall,
+                              timeout=30.0, message="the turning plan taken by the mpc node")
+    ros.wait_for(lambda: any(s.value("plan_steps") == str(len(turning)) for s in setup.diagnostics.of(ROBOT_STATUS, wall)),
+                 30.0, "the turning plan taken by the fake robot")
+    resume(ros)
+    print(f"plan replaced at plan time {t_replace - absolute.steps[0].t:.3f} s (simulation paused):"
+          f" {status.level} {status.message!r}")
+    figures = finish(ros, setup, turning, "plan replaced mid-step by a turning one")
     assert figures["robot_errors"] == 0, figures["robot_error_messages"]
     check_walk(setup, figures, [setup.mpc, setup.robot])
     assert figures["plan_status_end"] == "finished"
@@ -431,36 +423,47 @@ def test_plan_replaced_mid_step_by_a_turning_one(ros):
 
 
 def test_starved_solver_falls_back_and_recovers(ros):
-    """The lateral walk needs the QP for about 170 ms at each outward step: 3 of them fall in the starved window."""
+    """Pushed sideways, the walk needs the QP for a while: the ticks that do, starved, fall back."""
+    plan = walking_plan()
+    t0 = plan.steps[0].t
+    relative_starved = (t0 + STARVED[0], t0 + STARVED[1])
+    needed = middles_of_runs(offline_fallbacks(plan, relative_starved, (t0 + MID_STEP_5, PUSH)))
+    assert needed, "the offline walk never falls back: the push does not need the QP any more"
+    needed = [needed[round(k * (len(needed) - 1) / (READS - 1))] for k in range(READS)] if len(needed) > READS else needed
     setup = start_nodes(ros)
     client = ros.node.parameter_client()
-    absolute = publish_walk(ros, walking_plan(step_length=0.0, lateral_step=-0.1), delay=0.5,
-                            diagnostics=setup.diagnostics)
-    t_start, plan_t0 = time.monotonic(), absolute.steps[0].t
-    wait_until_ros_time(ros, plan_t0 + STARVED[0])
-    t_starve = time.monotonic()
+    absolute = publish_walk(ros, plan, delay=0.5, diagnostics=setup.diagnostics)
+    shift = absolute.steps[0].t - plan.steps[0].t
+    t_starve = pause_at(ros, setup.diagnostics, absolute.steps[0].t + STARVED[0])
     result = client.set("solver_max_iterations", 1)
     assert result.successful, result.reason
-    wait_until_ros_time(ros, plan_t0 + STARVED[1])
+    ros.node.publish_push(*PUSH, at=absolute.steps[0].t + MID_STEP_5)
+    ros.wait_for(lambda: "pushed" in setup.robot.output(), 30.0, "the robot got the push (for its stamp)")
+    read = []
+    for t in needed:  # the simulation paused on each tick that needs the QP: what the node says there
+        at = pause_at(ros, setup.diagnostics, t + shift, exact=True)
+        read.append((round(at - absolute.steps[0].t, 3), paused_statuses(ros, setup, MPC_STATUS)[-1]))
+    pause_at(ros, setup.diagnostics, absolute.steps[0].t + STARVED[1])
     result = client.set("solver_max_iterations", DEFAULTS.solver_max_iterations)
     assert result.successful, result.reason
-    t_fed = time.monotonic()
     assert client.get(["solver_max_iterations"]) == {"solver_max_iterations": DEFAULTS.solver_max_iterations}
-    figures = finish(ros, setup, absolute, t_start, f"solver starved (1 iteration) for {t_fed - t_starve:.1f} s")
-    starved = statuses_between(setup, MPC_STATUS, t_starve + 0.1, t_fed)
-    fallbacks = [s for s in starved if s.value("fallback") == "true"]
-    after = setup.diagnostics.of(MPC_STATUS, t_fed + 0.1)
-    print(f"starved: {len(fallbacks)} of {len(starved)} statuses report a fallback, iterations "
-          f"{sorted({s.value('iterations') for s in starved})}, e.g. {fallbacks[0].message if fallbacks else None!r};"
+    t_fed = ros.node.now()
+    resume(ros)
+    figures = finish(ros, setup, absolute, f"solver starved (1 iteration) from {t_starve - absolute.steps[0].t:.2f}"
+                                           f" s to {t_fed - absolute.steps[0].t:.2f} s, pushed by {PUSH} m/s at"
+                                           f" {MID_STEP_5} s")
+    starved = statuses_stamped(setup, MPC_STATUS, t_starve + 2 * PERIOD, t_fed - PERIOD)
+    after = statuses_stamped(setup, MPC_STATUS, t_fed + 2 * PERIOD, math.inf)
+    print(f"paused on {[(t, s.value('fallback'), s.value('source'), s.value('iterations')) for t, s in read]};"
+          f" starved: iterations {sorted({s.value('iterations') for s in starved})};"
           f" after: sources {sorted({s.value('source') for s in after})}")
-    assert fallbacks, "no fallback reported while starved"
-    assert all(s.level == WARN and "fallback" in s.message.lower() for s in fallbacks)
+    assert all(s.value("fallback") == "true" for _, s in read), "no fallback reported on a starved tick that needs the QP"
+    assert all(s.level == WARN and "fallback" in s.message.lower() for _, s in read)
     assert {s.value("iterations") for s in starved} <= {"0", "1", "2"}  # ProxQP may overrun its cap by one
     assert not [s for s in after if s.value("fallback") == "true"], "fallbacks after the budget came back"
-    assert not [s for s in setup.diagnostics.of(MPC_STATUS, t_start) if s.level == ERROR]
+    assert not [s for s in setup.diagnostics.of(MPC_STATUS) if s.level == ERROR and s.stamp >= absolute.steps[0].t]
     # One QP iteration per tick cannot solve the pushed-out ticks: the fallbacks
     # (the iterate, the shifted plan) keep the robot up but not always within
-    # 1 mm (1.6-3.9 mm measured at topic level, 8.6 mm offline with a two-tick
-    # measurement delay): bounded, not exact.
+    # 1 mm: bounded, not exact.
     check_walk(setup, figures, [setup.mpc, setup.robot], zmp_tolerance=STARVED_ZMP_TOLERANCE)
     assert figures["plan_status_end"] == "finished"

@@ -3,6 +3,8 @@
 Set during a walk (accepted → applied at the next tick; rejected → a reason,
 the old value stays, the node keeps publishing), describe (description and
 range from the settings metadata), and ``--params-file`` with ``-p`` overrides.
+The walk runs in lockstep (simulated time owned by the fake robot): the
+control loop's figures are counted in simulated time, whatever the load.
 """
 
 from __future__ import annotations
@@ -59,7 +61,7 @@ def test_set_parameters_during_walk(ros):
     plan = walking_plan(steps=6)
     absolute = publish_walk(ros, plan, delay=0.5, diagnostics=setup.diagnostics)
     t_start = time.monotonic()
-    wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_status") == "walking", t_start)
+    wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_status") == "walking", t_start, timeout=30.0)
     wait_until_ros_time(ros, absolute.steps[1].t + 0.5)  # walking: first step in the air
 
     # A valid change through the service, applied from the next tick on.
@@ -68,12 +70,12 @@ def test_set_parameters_during_walk(ros):
     result = client.set("horizon_steps", 32)
     assert result.successful, result.reason
     assert client.get(["horizon_steps"]) == {"horizon_steps": 32}
-    ros.wait_for(lambda: any(m.n == 32 for m in predicted.since(t_set)), 2.0, "predicted_com with 32 poses")
+    ros.wait_for(lambda: any(m.n == 32 for m in predicted.since(t_set)), 30.0, "predicted_com with 32 poses")
     t_applied = time.monotonic()
-    ros.wait_for(lambda: len(predicted.since(t_applied + 0.3)) > 0, 2.0, "predicted_com after the change")
+    ros.wait_for(lambda: len(predicted.since(t_applied + 0.3)) > 0, 30.0, "predicted_com after the change")
     later = predicted.since(t_applied + 0.05)
     assert later and all(m.n == 32 for m in later), sorted({m.n for m in later})
-    status = wait_plan_status(ros, setup.diagnostics, lambda s: s.value("horizon_steps") == "32", t_set)
+    status = wait_plan_status(ros, setup.diagnostics, lambda s: s.value("horizon_steps") == "32", t_set, timeout=30.0)
     assert status.value("plan_status") == "walking"
 
     # Invalid values: rejected with a reason, nothing changes, publishing goes on.
@@ -88,19 +90,21 @@ def test_set_parameters_during_walk(ros):
         assert client.get([name]) == before
     print("rejection reasons:\n  " + "\n  ".join(f"{k}: {v}" for k, v in reasons.items()))
     count = len(setup.jerk)
-    ros.wait_for(lambda: len(setup.jerk) > count + 20, 2.0, "jerk_command keeps coming")
+    ros.wait_for(lambda: len(setup.jerk) > count + 20, 30.0, "jerk_command keeps coming")
     assert all(m.n == 32 for m in predicted.since(time.monotonic() - 0.2))
 
     wait_until_ros_time(ros, absolute.last_touchdown + 3.0)
-    figures = walk_figures(setup, absolute, t_start, time.monotonic(), DEFAULTS.control_period)
+    figures = walk_figures(setup, absolute, absolute.steps[0].t, absolute.last_touchdown + 3.0,
+                           DEFAULTS.control_period)
     print(format_figures("walk with parameter changes", figures))
     check_jerks_finite(setup.jerk)
     assert setup.mpc.alive() and setup.robot.alive()
     assert figures["robot_errors"] == 0, figures["robot_error_messages"]
     assert figures["max_zmp_violation_m"] <= 0.001
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
-    # A parameter change never drops a tick.
-    assert figures["max_gap_s"] < 5 * DEFAULTS.control_period, figures
+    # A parameter change never drops a tick: a command answering every state, one a control period of
+    # simulated time (lockstep: what the machine's scheduler does cannot change it).
+    assert figures["max_gap_s"] < 1.5 * DEFAULTS.control_period and figures["ratio"] >= 0.99, figures
     assert not [s for s in setup.diagnostics.of(MPC_STATUS, t_start) if s.level == ERROR]
 
 

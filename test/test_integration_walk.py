@@ -3,7 +3,9 @@
 The fake robot integrates the commanded jerk and judges balance against its
 true support polygon; the test records what goes over the wire and checks
 the walk ends standing on the final stance, never outside the support polygon,
-with a jerk command every control period.
+with a jerk command every control period. The robot runs in lockstep (it owns
+simulated time, both nodes on ``use_sim_time``): the verdict does not depend on
+the machine's load, and the control period is counted in simulated time.
 """
 
 from __future__ import annotations
@@ -34,13 +36,15 @@ CONTROL_PERIOD = ControllerSettings().control_period
 
 def walk_and_check(ros, plan, title: str) -> dict:
     setup = start_walk_nodes(ros)
+    wall_start = time.monotonic()
     absolute = publish_walk(ros, plan, delay=0.5, diagnostics=setup.diagnostics)
-    t_start = time.monotonic()
-    wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_status") == "walking", t_start,
-                     timeout=3.0, message="plan_status walking")
-    wait_until_ros_time(ros, absolute.last_touchdown + 3.0)
-    t_end = time.monotonic()
+    t_start = absolute.steps[0].t
+    wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_status") == "walking", time.monotonic(),
+                     timeout=30.0, message="plan_status walking")
+    t_end = absolute.last_touchdown + 3.0
+    wait_until_ros_time(ros, t_end)
     figures = walk_figures(setup, absolute, t_start, t_end, CONTROL_PERIOD)
+    figures["wall_s"] = round(time.monotonic() - wall_start, 2)
     figures["touchdowns"] = len(plan) - 2
     figures["plan_status_end"] = setup.diagnostics.latest(MPC_STATUS).value("plan_status")
     print(format_figures(title, figures))
@@ -51,9 +55,12 @@ def walk_and_check(ros, plan, title: str) -> dict:
     assert figures["max_zmp_violation_m"] <= 0.001
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
     assert figures["plan_status_end"] == "finished"
-    # A jerk command every control period (loose: shared 2-core machine).
-    assert figures["ratio"] >= 0.95, figures
-    assert figures["max_gap_s"] < 5 * CONTROL_PERIOD, figures
+    # A jerk command answering every state, one a control period of simulated time.
+    assert figures["ratio"] >= 0.99, figures
+    assert figures["max_gap_s"] < 1.5 * CONTROL_PERIOD, figures
+    # Each tick triggered by its state's arrival, none by the watchdog (on simulated time, it never fires
+    # while the states come every period).
+    assert figures["repeated_stamps"] == 0, figures
     # SIGTERM → clean shutdown with exit code 0 (spec).
     assert setup.mpc.stop() == 0, setup.mpc.tail()
     assert setup.robot.stop() == 0, setup.robot.tail()

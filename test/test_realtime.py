@@ -1,4 +1,11 @@
-"""``benchmarks.realtime``: its figures from known arrivals, and a short run of the nodes (structure only, no timing)."""
+"""``benchmarks.realtime``: its figures from known arrivals, and a short run of the nodes (structure only, no timing).
+
+The short run is on the wall clock (it measures real time): it asserts what
+the package controls (the figures are there and finite, every command
+finite, the nodes alive and stopped cleanly, the commands named by the
+states they answer), never what the machine's scheduler decides (rates,
+misses, latencies, the robot's balance under stalls).
+"""
 
 from __future__ import annotations
 
@@ -72,6 +79,24 @@ def test_a_short_run_gives_every_figure() -> None:
         assert isinstance(result[key], (int, float)) and math.isfinite(result[key]), (key, result[key])
     assert result["target_hz"] == 100.0 and result["scenario"] == "S1" and result["rate_hz"] > 0.0
     assert result["ticks"] > 0 and result["states"] > 0 and 0.0 <= result["miss_pct"] <= 100.0
-    assert result["latency_method"] == "stamp"  # the node stamps each command with its state's stamp
+    # The node stamps each command with its state's stamp: some commands carry a state's stamp (how many
+    # depends on the load: a watchdog tick repeats the last stamp).
+    assert result["matched_pct"] > 0.0
     assert result["nonfinite_commands"] == 0
-    assert result["exit_codes"] == {"fake_robot": 0, "mpc_node": 0}
+    assert result["exit_codes"] == {"fake_robot": 0, "mpc_node": 0, "echo_source": 0, "echo": 0}
+    # The bare pair beside ours, same figures, and the comparison.
+    bare = result["bare"]
+    for key in ("rate_hz", "miss_pct", "latency_median_us", "latency_p99_us", "max_gap_ms", "matched_pct"):
+        assert isinstance(bare[key], (int, float)) and math.isfinite(bare[key]), (key, bare[key])
+    assert bare["ticks"] > 0 and bare["matched_pct"] > 0.0  # the echo carries its state's stamp
+    assert result["vs_bare"]["miss_pp"] == pytest.approx(result["miss_pct"] - bare["miss_pct"], abs=1e-3)
+    assert result["vs_bare"]["latency_p99_ratio"] == pytest.approx(
+        result["latency_p99_us"] / bare["latency_p99_us"], rel=0.01)
+
+
+def test_the_bare_pair_is_compared_in_points_and_as_a_ratio() -> None:
+    ours = {"miss_pct": 1.25, "latency_p99_us": 900.0}
+    assert realtime.compare_with_bare(ours, {"miss_pct": 0.5, "latency_p99_us": 600.0}) == {
+        "miss_pp": 0.75, "latency_p99_ratio": 1.5}
+    assert math.isnan(realtime.compare_with_bare(ours, {"miss_pct": 0.0, "latency_p99_us": math.nan})[
+        "latency_p99_ratio"])

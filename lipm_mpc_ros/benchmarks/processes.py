@@ -42,9 +42,10 @@ def ros_parameter(value: Any) -> str:
 
 
 def start_node(module: str, env: Mapping[str, str], log_path: Path,
-               params: Mapping[str, Any] | None = None, extra_args: Sequence[str] = ()) -> subprocess.Popen:
-    """Start ``python -m module [--ros-args -p k:=v ...]``; stdout and stderr go to ``log_path``."""
-    command = [sys.executable, "-m", module]
+               params: Mapping[str, Any] | None = None, extra_args: Sequence[str] = (),
+               pre_args: Sequence[str] = ()) -> subprocess.Popen:
+    """Start ``python -m module [pre_args...] [--ros-args -p k:=v ...]``; stdout and stderr go to ``log_path``."""
+    command = [sys.executable, "-m", module, *pre_args]
     if params or extra_args:
         command += ["--ros-args", *extra_args]
         for key, value in (params or {}).items():

@@ -44,6 +44,16 @@ delivery of the command to a subscriber but not that of the state (the two
 deliveries are alike, on loopback); a loaded machine (2 shared cores here)
 inflates every figure: give ``os.getloadavg()`` with them.
 
+The floor. In the same run, at the same rate and on the same machine load,
+a bare pair of rclpy processes (:mod:`.echo_pair`: an ``Odometry`` source on
+a timer and an echo that answers each with a ``Vector3Stamped`` carrying its
+stamp, no computation) is measured the same way: ``bare`` holds its
+``rate_hz``, ``miss_pct``, ``latency_median_us``, ``latency_p99_us``,
+``max_gap_ms`` and ``matched_pct``, and ``vs_bare`` our distance to it:
+``miss_pp`` (our misses minus the bare pair's, in percentage points) and
+``latency_p99_ratio`` (our latency p99 over the bare pair's). What the bare
+pair misses, the machine misses (targets: within 0.5 pp and 1.5×).
+
 Usage: ``python -m lipm_mpc_ros.benchmarks.realtime [--rate 100] [--scenario S1] [--duration 60] [--json]``.
 """
 
@@ -226,6 +236,7 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from ..ros.messages import PLAN_QOS, RELIABLE_QOS, plan_to_path
+    from . import echo_pair
 
     say = progress or (lambda _: None)
     log_dir = tempfile.mkdtemp(prefix="lipm_realtime_")
@@ -241,6 +252,8 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
     states: list[tuple[int, float]] = []
     jerks: list[tuple[int, float]] = []
     jerk_raw: list[bytes] = []
+    bare_states: list[tuple[int, float]] = []
+    bare_jerks: list[tuple[int, float]] = []
     seen: dict[str, str] = {}
     solve_us: list[tuple[float, float]] = []
     worst = {"violation": 0.0}
@@ -253,6 +266,12 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
     def on_jerk(data: bytes) -> None:
         jerks.append((cdr_stamp_ns(data), clock()))
         jerk_raw.append(data)
+
+    def on_bare_state(data: bytes) -> None:
+        bare_states.append((cdr_stamp_ns(data), clock()))
+
+    def on_bare_jerk(data: bytes) -> None:
+        bare_jerks.append((cdr_stamp_ns(data), clock()))
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
         t = clock()
@@ -273,6 +292,8 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
     stream = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     node.create_subscription(Odometry, "com_state", on_state, stream, raw=True)
     node.create_subscription(Vector3Stamped, "jerk_command", on_jerk, stream, raw=True)
+    node.create_subscription(Odometry, echo_pair.STATE_TOPIC, on_bare_state, stream, raw=True)
+    node.create_subscription(Vector3Stamped, echo_pair.COMMAND_TOPIC, on_bare_jerk, stream, raw=True)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, RELIABLE_QOS)
     plan_publisher = node.create_publisher(PathMsg, "footstep_plan", PLAN_QOS)
 
@@ -292,7 +313,12 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
                                              Path(log_dir) / "fake_robot.log", robot_params)
         processes["mpc_node"] = start_node("lipm_mpc_ros.ros.mpc_node", env, Path(log_dir) / "mpc_node.log",
                                            mpc_params)
+        for role, cls in echo_pair.ROLES.items():
+            processes[cls.NAME] = start_node(echo_pair.__name__, env, Path(log_dir) / f"{cls.NAME}.log",
+                                             {"rate_hz": float(rate_hz)} if role == "source" else None,
+                                             pre_args=[role])
         spin_until(lambda: "mpc" in seen and "robot" in seen, STARTUP_TIMEOUT, "both nodes' diagnostics")
+        spin_until(lambda: len(bare_jerks) > 0, STARTUP_TIMEOUT, "the bare pair's first echo")
         spin_until(lambda: plan_publisher.get_subscription_count() >= 2, STARTUP_TIMEOUT, "the plan subscriptions")
         # The initial stance alone first: once both nodes report it, a plan published next arrives at once.
         stance = circle_segment((0.0, 0.0, 0.0), 0)
@@ -302,7 +328,7 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
         absolute = publish(circle_segment((0.0, 0.0, 0.0), SEGMENT_STEPS), now() + 0.5)
         say(f"{rate_hz:g} Hz, {scenario}: walking for {duration_s:g} s on ROS domain {domain_id} (logs in {log_dir})")
         t_start = clock()
-        first = (len(states), len(jerks))
+        first = (len(states), len(jerks), len(bare_states), len(bare_jerks))
         while clock() - t_start < duration_s:
             executor.spin_once(timeout_sec=0.02)
             if now() > absolute.last_touchdown + 1.5:  # standing: the next segment from here
@@ -325,6 +351,10 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
     result = summarize(rate_hz, scenario, t_end - t_start, (state_stamps, state_arrivals),
                        (jerk_stamps, jerk_arrivals), values,
                        [v for t, v in solve_us if t_start <= t <= t_end], worst["violation"])
+    bare = summarize(rate_hz, scenario, t_end - t_start, _window(bare_states[first[2]:], t_start, t_end),
+                     _window(bare_jerks[first[3]:], t_start, t_end), np.zeros((0, 3)), [], 0.0)
+    result["bare"] = {key: bare[key] for key in BARE_KEYS}
+    result["vs_bare"] = compare_with_bare(result, result["bare"])
     inside = [e for e in events if t_start <= e[0] <= t_end]
     result.update({"load_before": round(load_before, 2), "load_after": round(os.getloadavg()[0], 2),
                    "exit_codes": codes, "logs": log_dir,
@@ -333,6 +363,18 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
                    "first_errors": [f"{e[0] - t_start:.2f} s {e[1]}: {e[3]}" for e in inside if e[2] >= 2][:5],
                    "messages": sorted({f"{e[1]}: {e[3]}" for e in inside})[:10]})
     return result
+
+
+#: Figures of the bare pair kept in ``bare``.
+BARE_KEYS: tuple[str, ...] = ("rate_hz", "miss_pct", "latency_median_us", "latency_p99_us", "max_gap_ms",
+                              "matched_pct", "ticks", "states")
+
+
+def compare_with_bare(ours: dict, bare: dict) -> dict:
+    """``miss_pp``: our misses minus the bare pair's (percentage points); ``latency_p99_ratio``: ours over its."""
+    ratio = ours["latency_p99_us"] / bare["latency_p99_us"] if bare["latency_p99_us"] > 0 else math.nan
+    return {"miss_pp": round(ours["miss_pct"] - bare["miss_pct"], 3),
+            "latency_p99_ratio": round(ratio, 2) if math.isfinite(ratio) else math.nan}
 
 
 def _window(rows: Sequence[tuple[int, float]], start: float, end: float) -> tuple[np.ndarray, np.ndarray]:
@@ -347,7 +389,11 @@ def _text(result: dict) -> str:
             f"median {result['latency_median_us']} us, p99 {result['latency_p99_us']} us; next command median "
             f"{result['next_command_median_us']} us, p99 {result['next_command_p99_us']} us; solve median "
             f"{result['solve_time_us_median']} us, p99 {result['solve_time_us_p99']} us; max ZMP violation "
-            f"{result['max_zmp_violation_m'] * 1e3:.2f} mm; load {result['load_before']} -> {result['load_after']}")
+            f"{result['max_zmp_violation_m'] * 1e3:.2f} mm; load {result['load_before']} -> {result['load_after']}"
+            + (f"\n  bare pair: {b['ticks']} echoes ({b['rate_hz']} Hz), miss {b['miss_pct']} %, max gap "
+               f"{b['max_gap_ms']} ms, latency median {b['latency_median_us']} us, p99 {b['latency_p99_us']} us;"
+               f" ours - bare: {v['miss_pp']} pp of misses, latency p99 x{v['latency_p99_ratio']}"
+               if (b := result.get("bare")) and (v := result.get("vs_bare")) else ""))
 
 
 def build_parser() -> argparse.ArgumentParser:

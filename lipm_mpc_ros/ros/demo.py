@@ -6,7 +6,8 @@ publish the plan (the default 10 straight steps, or ``--plan FILE``), records
 the CoM state, true ZMP, ZMP reference, support polygon, diagnostics and jerk
 commands until 3 s after the last touchdown (or ``--duration`` s after the
 plan's start), prints a summary, writes ``out/demo_walk.png`` and stops the
-nodes (SIGTERM, then SIGKILL).
+nodes (SIGTERM, then SIGKILL). Every topic of the walk is also recorded as a
+ROS 2 bag, ``out/demo_walk.mcap`` (:class:`~lipm_mpc_ros.ros.recorder.BagRecorder`).
 
 Exit code 0 when the walk completed (final CoM within 2 cm of the final stance
 centre, the fake robot never reported a fall), 1 otherwise, 2 on bad arguments
@@ -39,6 +40,22 @@ ROBOT_STATUS = "fake_robot: balance"
 FINAL_TOLERANCE = 0.02
 #: Recording goes on this long after the last touchdown by default (s).
 SETTLE_TIME = 3.0
+#: What the summary counts in the mpc node's log: a tick that raised, a state too old to close the loop on.
+MPC_LOG_INCIDENTS = ("controller failed", "stale state")
+
+
+def count_log_lines(path: Path, needles: tuple[str, ...] = MPC_LOG_INCIDENTS) -> dict[str, int]:
+    """How many lines of the log file ``path`` contain each of ``needles`` (all 0 for a missing file)."""
+    counts = dict.fromkeys(needles, 0)
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError:
+        return counts
+    for line in lines:
+        for needle in needles:
+            if needle in line:
+                counts[needle] += 1
+    return counts
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -212,6 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     executor = EventsExecutor()
     executor.add_node(node)
     recorder = Recorder(node)
+    from .recorder import BagRecorder
+
+    bag = BagRecorder(node, args.out / "demo_walk.mcap")
     interrupted = False
     failure = ""
 
@@ -260,6 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         failure = "interrupted"
     finally:
         codes = {proc.name: proc.stop() for proc in reversed(processes)}
+        bag.close()
         try:
             executor.shutdown()
         except Exception:
@@ -269,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
             rclpy.shutdown()
 
     print(f"node exit codes: {codes}; logs in {args.out}/")
+    recorded = bag.counts()
+    print(f"bag: {bag.path} ({sum(recorded.values())} messages on {len(recorded)} topics)")
     if walked_plan is None or not ok:
         print(f"demo failed: {failure}", file=sys.stderr)
         for proc in processes:
@@ -314,6 +337,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  support polygons received: {recorder.polygons}")
     if mpc_warnings:
         print(f"  mpc WARN/ERROR messages: {mpc_warnings[:5]}")
+    incidents = count_log_lines(mpc.log)
+    stale_statuses = sum(1 for e in walk_mpc if "stale state" in e["_message"])
+    print("  mpc node log: " + ", ".join(f"{n} '{needle}' line(s)" for needle, n in incidents.items())
+          + f" ({mpc.log}); diagnostics: {stale_statuses} 'stale state' status(es) during the walk")
     print(f"  walk {'completed' if completed else 'NOT completed'}")
 
     # -------------------------------------------------------------------- plot
