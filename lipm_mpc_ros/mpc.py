@@ -1,7 +1,10 @@
 """ZMP-constrained walking MPC: condensed QP, ProxQP on working sets, checked, with fallbacks.
 
-Decision variables per tick: the x and y jerks of the N samples and one slack
-per constraint point (the next control tick and the N samples). The cost, in
+Decision variables per tick: the x and y jerks of the intervals (each control
+period of the first sample, then the samples) and one slack per interval end.
+The ZMP constraint points are the interval ends and the phase changes that
+fall inside the first sample's intervals (off the tick grid; they share their
+interval's slack), see :meth:`WalkingMpc.constraint_points`. The cost, in
 the half form ``½ Uᵀ H U + gᵀ U`` per axis, is::
 
     Σ_k  Q_z (z_k - z*_k)² + Q_v (c'_k - c'*_k)² + Q_c (c_k - c*_k)² + R u_k²
@@ -10,7 +13,8 @@ the half form ``½ Uᵀ H U + gᵀ U`` per axis, is::
 
 under ``n · z_p <= b - margin + s_p`` for every edge of the support polygon at
 each constraint point ``p``, ``s >= 0``, and the optional jerk/velocity/
-acceleration bounds. The jerks are whitened (``U = L⁻ᵀ w`` with ``H = L Lᵀ``)
+acceleration bounds, hard and checked where their extremes are (so they hold
+at every instant: :meth:`WalkingMpc.bound_excess`). The jerks are whitened (``U = L⁻ᵀ w`` with ``H = L Lᵀ``)
 so that the QP's Hessian is the identity. H, the whitening and the maps below
 depend only on the settings; per tick only vectors change.
 
@@ -21,15 +25,18 @@ Each tick:
    meets every constraint it is the QP's optimum too (the slack cost is
    separable and minimal at zero) and is applied — most ticks of a nominal walk;
 2. otherwise the QP is solved (:class:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp`)
-   under an iteration and a wall-time budget. If keeping ``zmp_margin`` is
-   infeasible (the slacks are needed, e.g. after a push), it is solved again
-   with the margin relieved to ``zmp_margin_min`` (and the next ticks of
-   that sampling period start there): the margin is a reserve for model
-   errors, spent only when the alternative is to plan outside it;
+   under an iteration budget and ``solver_time_budget`` as a deadline. If a
+   solve that converged still needs the ZMP slacks (more than
+   :data:`RELIEF_THRESHOLD`, in m), keeping ``zmp_margin`` is infeasible (e.g.
+   after a push): it is solved again, with a full budget of its own, with the
+   margin relieved to ``zmp_margin_min`` (and the next ticks of that sampling
+   period start there): the margin is a reserve for model errors, spent only
+   when the alternative is to plan outside it;
 3. the solver's answer is not trusted: its true cost (recomputed, violation
    included) is compared with the shifted previous plan and the unconstrained
-   optimum, and the best is applied; anything but the solver's answer is
-   reported as a fallback.
+   optimum, and the best that meets the bounds is applied; anything but the
+   solver's answer is reported as a fallback, and a tick where no candidate
+   meets the bounds as "bounds infeasible from this state".
 """
 
 from __future__ import annotations
@@ -41,17 +48,20 @@ from typing import NamedTuple
 import numpy as np
 
 from .horizon import Horizon, References, sample_references, walking_horizon
-from .model import LipmModel
+from .model import LipmModel, transition
 from .qp_solvers import INFINITY, DaqpSolver, SoftRows, WorkingSetProxQp, single_threaded_linear_algebra
 from .settings import ControllerSettings
 from .solution import Solution
 from .support_polygon import MAX_EDGES
-from .timeline import Timeline
+from .timeline import PHASE_TOLERANCE, Timeline
 
 #: Constraint tolerance under which the unconstrained optimum is accepted, in m.
 FEASIBILITY_TOLERANCE: float = 1e-9
-#: Planned violation of ``zmp_margin`` (m) past which the margin is relieved to ``zmp_margin_min``.
+#: Planned violation of ``zmp_margin`` by the ZMP rows (m) of a converged solve past which the margin
+#: is relieved to ``zmp_margin_min``.
 RELIEF_THRESHOLD: float = 1e-4
+#: Excess of a hard bound (its own unit, relative to the bound) past which a plan does not meet it.
+BOUND_TOLERANCE: float = 1e-6
 #: How much more the ZMP slacks of the first sample's points weigh than the later ones'.
 NEAR_SLACK_FACTOR: float = 100.0
 #: Slack unit in the QP, in m: small enough to keep the QP well scaled, large enough
@@ -156,7 +166,30 @@ class _Plan(NamedTuple):
     qp_time: float         # s
     message: str
     objective: float
-    max_violation: float   # m
+    max_violation: float   # m: the ZMP slack the plan needs (the margin's violation)
+    converged: bool        # the solver's answer is the QP's optimum and was applied
+
+
+class ConstraintPoints(NamedTuple):
+    """The ZMP constraint points of one tick: every interval end, then every phase change inside an interval.
+
+    Attributes:
+        times: (P,) the points' instants, in s.
+        normals: (P, E, 2) and offsets: (P, E): the support polygon there
+            (:meth:`~lipm_mpc_ros.timeline.Timeline.halfplanes`).
+        state: (P, 3) the ZMP's dependence on ``X0`` (per axis).
+        input: (P, n) its dependence on the jerks.
+        basis: (P, n) its dependence on the whitened jerks (``input @ basis``).
+        slack: (P,) each point's slack: an interval end its own, a phase change its interval's.
+    """
+
+    times: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+    state: np.ndarray
+    input: np.ndarray
+    basis: np.ndarray
+    slack: np.ndarray
 
 
 class WalkingMpc:
@@ -182,19 +215,23 @@ class WalkingMpc:
         self.hessian_inverse = self.basis @ self.basis.T
         self.slack_scale = SLACK_SCALE
         # Constraint points: the end of every interval (each control tick of the
-        # first sample, then the samples).
+        # first sample, then the samples), one slack each; the phase changes
+        # inside intervals are added per tick (:meth:`constraint_points`).
         self.point_offsets = self.horizon.offsets
         self._sample_offsets = self.horizon.offsets[self.horizon.samples]
         self.point_state, self.point_input = self.horizon.output(self.model.zmp_row)  # (P, 3), (P, N)
         self.n_points = N
-        k = self.horizon.samples
-        self.velocity_map = tuple(m[k] for m in self.horizon.output(np.array([0.0, 1.0, 0.0])))
-        self.acceleration_map = tuple(m[k] for m in self.horizon.output(np.array([0.0, 0.0, 1.0])))
+        # The state at the start of each interval, X_{j-1} = start_state[j] @ X0 + start_input[j] @ U.
+        self._start_state = np.concatenate([np.eye(3)[None], self.horizon.state_matrix[:-1]])
+        self._start_input = np.concatenate([np.zeros((1, 3, N)), self.horizon.input_matrix[:-1]])
         self.n_variables = 2 * N + self.n_points
-        self._state_limits = [(m, lim) for m, lim in (
-            (self.velocity_map, s.com_velocity_limit), (self.acceleration_map, s.com_acceleration_limit)) if lim > 0]
         self._point_basis = self.point_input @ self.basis  # (P, N): ZMP at the points per w
+        self._point_slack = np.arange(N)
+        #: Index of the last interval of the first sample (control periods): phase changes inside the
+        #: intervals up to it get constraint points of their own.
+        self._near_end = int(self.horizon.samples[0])
         # The predicted states at the samples, as two 2D maps: (3N, 3) from X0, (3N, n) from U.
+        k = self.horizon.samples
         self._sample_state = self.horizon.state_matrix[k].reshape(3 * len(k), 3)
         self._sample_input = self.horizon.input_matrix[k].reshape(3 * len(k), N)
         self._build_unconstrained_map()
@@ -217,7 +254,10 @@ class WalkingMpc:
             self._solver = WorkingSetProxQp(s.solver_eps_abs, s.solver_max_iterations, s.solver_time_budget)
         self._previous: tuple[float, np.ndarray] | None = None
         self._relieved_until = -np.inf  # time until which the margin stays relieved, s
-        self._active_time: float | None = None  # tick of the solver's last active set, s
+        #: The tick of the solver's last active set: (t, point times, polygon rows), or None.
+        self._active_points: tuple[float, np.ndarray, int] | None = None
+        #: QP solve phases of the last tick: 0 (unconstrained optimum), 1, or 2 (margin relieved).
+        self.qp_phases = 0
 
     def _build_unconstrained_map(self) -> None:
         """One matrix from the tick's inputs to the unconstrained optimum and its ZMP.
@@ -225,7 +265,7 @@ class WalkingMpc:
         Per axis the inputs are ``v = [X0 (3), z* (N), c'* (N), c* (N, only if
         weighted), ξ*_N (1)]``; ``[w*; z_points] = map @ v`` gives the whitened
         unconstrained optimum ``w* = -basisᵀ g`` and the ZMP it yields at every
-        constraint point, in one product per tick.
+        interval end, in one product per tick.
         """
         c, s = self.cost, self.settings
         blocks = [c.state_gradient, -c.zmp_gradient, -c.velocity_gradient]
@@ -244,44 +284,43 @@ class WalkingMpc:
     def solve(self, t: float, state: np.ndarray, timeline: Timeline) -> Solution:
         """Plan from ``state`` (3, 2) = [c, c', c''] × (x, y) at time ``t`` (s)."""
         start = time.perf_counter()
-        s, N = self.settings, self.n_samples
+        s = self.settings
         times = t + self._sample_offsets
-        whitened, zmp_points = self._unconstrained(times, state, timeline)
-        normals, offsets = timeline.halfplanes(t + self.point_offsets)
+        points = self.constraint_points(t, timeline)
+        whitened, zmp_points = self._unconstrained(times, state, timeline, points)
         margin = s.zmp_margin
-        excess = np.matmul(normals, zmp_points[:, :, None])[:, :, 0] - (offsets - margin)  # (P, MAX_EDGES)
+        excess = np.matmul(points.normals, zmp_points[:, :, None])[:, :, 0] - (points.offsets - margin)  # (P, E)
         unconstrained = self.basis @ whitened
         worst = max(float(excess.max()), 0.0)
-        if self._state_limits or s.jerk_limit > 0:
-            worst = max(worst, self._limit_violation(unconstrained, state))
-        if worst <= FEASIBILITY_TOLERANCE:
+        bound_excess = self.bound_excess(unconstrained, state)
+        self.qp_phases = 0
+        if worst <= FEASIBILITY_TOLERANCE and bound_excess <= 0.0:
             jerks, source, fallback, iterations, qp_time, message = unconstrained, "unconstrained", False, 0, 0.0, ""
             objective = -0.5 * float(np.vdot(whitened, whitened))
             max_violation = worst
         else:
-            bounds = self._polygon_bounds(normals, offsets, state, margin)
+            bounds = self._polygon_bounds(points, state, margin)
             relief = s.zmp_margin - min(s.zmp_margin_min, s.zmp_margin)
             relieved = relief > 0 and t < self._relieved_until
             if relieved:
                 margin -= relief
-                plan = self._solve_constrained(t, state, -whitened, normals, bounds + relief, unconstrained,
-                                               excess - relief)
+                plan = self._solve_constrained(t, state, -whitened, points, bounds + relief, unconstrained)
             else:
-                plan = self._solve_constrained(t, state, -whitened, normals, bounds, unconstrained, excess)
-                if relief > 0 and plan.max_violation > RELIEF_THRESHOLD:
-                    # Keeping the full margin is infeasible (the slacks are in use):
-                    # give it up to zmp_margin_min rather than plan outside it, for
-                    # one sampling period before trying the full margin again.
+                plan = self._solve_constrained(t, state, -whitened, points, bounds, unconstrained)
+                if relief > 0 and plan.converged and plan.max_violation > RELIEF_THRESHOLD:
+                    # Keeping the full margin is infeasible for the ZMP rows (a converged
+                    # solve needs their slacks): give it up to zmp_margin_min rather than
+                    # plan outside it, for one sampling period before trying the full
+                    # margin again. The relieved solve has a full budget of its own.
                     relieved, margin, first = True, margin - relief, plan
                     self._relieved_until = t + s.sampling_period - 1e-9
-                    plan = self._solve_constrained(t, state, -whitened, normals, bounds + relief, unconstrained,
-                                                   excess - relief, spent=(first.iterations, first.qp_time),
+                    plan = self._solve_constrained(t, state, -whitened, points, bounds + relief, unconstrained,
                                                    others=[("fallback:full_margin", first.jerks)])
                     plan = plan._replace(iterations=plan.iterations + first.iterations,
                                          qp_time=plan.qp_time + first.qp_time)
             if relieved:
                 plan = plan._replace(message=f"margin relieved to {margin * 1e3:.1f} mm; {plan.message}")
-            jerks, source, fallback, iterations, qp_time, message, objective, max_violation = plan
+            jerks, source, fallback, iterations, qp_time, message, objective, max_violation, _ = plan
         self._previous = (t, jerks)
         states = (self._sample_state @ state + self._sample_input @ jerks).reshape(-1, 3, 2)
         if source == "unconstrained":
@@ -298,35 +337,98 @@ class WalkingMpc:
         """Forget the previous plan (a new robot state or plan discontinuity)."""
         self._previous = None
         self._relieved_until = -np.inf
-        self._active_time = None
+        self._active_points = None
+
+    def constraint_points(self, t: float, timeline: Timeline) -> ConstraintPoints:
+        """The ZMP constraint points of the tick at ``t``: every interval end, and every phase
+        change (lift-off, touchdown) that falls inside an interval rather than on its end.
+
+        An interval end within :data:`~lipm_mpc_ros.timeline.PHASE_TOLERANCE` of a
+        phase change is at it, and there (as at a phase change inside an interval)
+        the ZMP is constrained to the polygon both phases share (the sole). With
+        the ZMP constrained at every phase change, what is applied between two
+        points stays in one polygon, whose edges the cubic ZMP can overshoot
+        between the points by at most ``max|c''| dt²/8`` (25 µm at 2 m/s² and 10 ms).
+        """
+        ends = t + self.point_offsets
+        changes = timeline.phase_changes(t + PHASE_TOLERANCE, ends[self._near_end] - PHASE_TOLERANCE)
+        if len(changes):
+            interval = np.searchsorted(ends, changes)  # ends[j-1] < change <= ends[j]
+            begin = t + self.horizon.starts[interval]
+            inside = (ends[interval] - changes > PHASE_TOLERANCE) & (changes - begin > PHASE_TOLERANCE)
+            changes, interval, begin = changes[inside], interval[inside], begin[inside]
+        if not len(changes):
+            normals, offsets = timeline.halfplanes(ends)
+            return ConstraintPoints(ends, normals, offsets, self.point_state, self.point_input, self._point_basis,
+                                    self._point_slack)
+        state_rows = np.empty((len(changes), 3))
+        input_rows = np.empty((len(changes), self.n_samples))
+        for k, (j, since) in enumerate(zip(interval, changes - begin)):
+            A, B = transition(float(since))
+            row = self.model.zmp_row @ A
+            state_rows[k] = row @ self._start_state[j]
+            input_rows[k] = row @ self._start_input[j]
+            input_rows[k, j] += self.model.zmp_row @ B
+        times = np.concatenate([ends, changes])
+        normals, offsets = timeline.halfplanes(times)
+        return ConstraintPoints(times, normals, offsets, np.vstack([self.point_state, state_rows]),
+                                np.vstack([self.point_input, input_rows]),
+                                np.vstack([self._point_basis, input_rows @ self.basis]),
+                                np.concatenate([self._point_slack, interval]))
 
     def condensed_qp(self, t: float, state: np.ndarray, timeline: Timeline, margin: float | None = None) -> CondensedQp:
         """The QP this MPC solves at ``t`` from ``state``, as dense matrices (``margin``: default ``zmp_margin``).
 
         For reference solvers and benchmarks; :meth:`solve` does not build it.
         """
-        normals, bounds, gradient = self._tick_data(t, state, timeline, margin)
-        rows = self._soft_rows(normals)
+        points, bounds, gradient = self._tick_data(t, state, timeline, margin)
+        rows = self._soft_rows(points)
         return CondensedQp(
             hessian=self._qp_hessian.copy(), gradient=self._qp_gradient(gradient),
-            constraints=self._primal_matrix(rows), lower=np.full(len(rows.slack), -INFINITY),
+            constraints=self._primal_matrix(rows), lower=np.full(rows.n_rows, -INFINITY),
             upper=np.minimum(self._row_bounds(state, bounds), INFINITY), box_lower=self._box[0].copy(),
             box_upper=self._box[1].copy(), basis=self.basis,
         )
 
-    def _tick_data(self, t: float, state: np.ndarray, timeline: Timeline, margin: float | None = None):
-        """Polygon normals, right-hand sides and cost gradient of one tick (the QP's data, unwhitened)."""
-        margin = self.settings.zmp_margin if margin is None else margin
-        refs = sample_references(timeline, self.horizon.sample_times(t))
-        normals, offsets = timeline.halfplanes(t + self.point_offsets)
-        return normals, self._polygon_bounds(normals, offsets, state, margin), self.cost.gradient(state, refs)
+    def merit(self, jerks: np.ndarray, t: float, state: np.ndarray, timeline: Timeline,
+              margin: float | None = None) -> float:
+        """True cost of the plan ``jerks`` (n, 2) at ``t``: jerks clipped to their bound, least ZMP slack.
 
-    def _polygon_bounds(self, normals: np.ndarray, offsets: np.ndarray, state: np.ndarray,
-                        margin: float) -> np.ndarray:
-        """Right-hand sides (P, MAX_EDGES) of the polygon rows: the edge offsets less ``margin`` and the free response."""
-        return offsets - margin - np.einsum("pjd,pd->pj", normals, self.point_state @ state)
+        The QP's objective where the plan meets the bounds (for checks against reference solvers).
+        """
+        points, bounds, gradient = self._tick_data(t, state, timeline, margin)
+        if self.settings.jerk_limit > 0:
+            jerks = np.clip(jerks, -self.settings.jerk_limit, self.settings.jerk_limit)
+        return self._objective(jerks, gradient, self._zmp_need(jerks, points, bounds))
+
+    def bound_excess(self, jerks: np.ndarray, state: np.ndarray) -> float:
+        """Worst excess of the optional bounds by ``jerks`` from ``state``, relative to each bound (≤ 0: met).
+
+        The velocity bound is checked at every interval end and at the middle
+        control point of each interval's quadratic (their hull holds the whole
+        curve), the acceleration bound at every interval end (it is linear in
+        between), the jerk bound on every jerk: so a plan that meets them meets
+        them at every instant.
+        """
+        worst = -np.inf
+        for mx, mu, limit in self._state_limits:
+            worst = max(worst, float((np.abs(mx @ state + mu @ jerks).max() - limit) / limit))
+        if self.settings.jerk_limit > 0:
+            worst = max(worst, float(np.abs(jerks).max() - self.settings.jerk_limit) / self.settings.jerk_limit)
+        return worst
 
     # ------------------------------------------------------------- internals
+    def _tick_data(self, t: float, state: np.ndarray, timeline: Timeline, margin: float | None = None):
+        """Constraint points, polygon right-hand sides and cost gradient of one tick (the QP's data, unwhitened)."""
+        margin = self.settings.zmp_margin if margin is None else margin
+        refs = sample_references(timeline, self.horizon.sample_times(t))
+        points = self.constraint_points(t, timeline)
+        return points, self._polygon_bounds(points, state, margin), self.cost.gradient(state, refs)
+
+    def _polygon_bounds(self, points: ConstraintPoints, state: np.ndarray, margin: float) -> np.ndarray:
+        """Right-hand sides (P, E) of the polygon rows: the edge offsets less ``margin`` and the free response."""
+        return points.offsets - margin - np.einsum("pjd,pd->pj", points.normals, points.state @ state)
+
     def _inputs(self, times: np.ndarray, state: np.ndarray, timeline: Timeline) -> np.ndarray:
         """The stacked inputs ``v`` (see :meth:`_build_unconstrained_map`)."""
         N = len(times)
@@ -340,34 +442,27 @@ class WalkingMpc:
         v[-1] = com[-1] + velocity[-1] / timeline.omega  # final DCM reference
         return v
 
-    def _unconstrained(self, times, state, timeline):
+    def _unconstrained(self, times, state, timeline, points: ConstraintPoints):
         """Whitened unconstrained optimum (N, 2) and its ZMP at the points (P, 2)."""
         out = self._unconstrained_map @ self._inputs(times, state, timeline)
-        return out[:self.n_samples], out[self.n_samples:]
+        whitened, zmp = out[:self.n_samples], out[self.n_samples:]
+        if len(points.times) > self.n_points:  # phase changes inside intervals
+            extra = slice(self.n_points, None)
+            zmp = np.vstack([zmp, points.state[extra] @ state + points.basis[extra] @ whitened])
+        return whitened, zmp
 
     def _qp_gradient(self, gradient: np.ndarray) -> np.ndarray:
         return np.concatenate([self.basis.T @ gradient[:, 0], self.basis.T @ gradient[:, 1],
                                np.zeros(self.n_points)])
 
-    def _limit_violation(self, jerks: np.ndarray, state: np.ndarray) -> float:
-        """Worst violation of the optional velocity/acceleration/jerk bounds by ``jerks``."""
-        worst = 0.0
-        for (mx, mu), limit in self._state_limits:
-            worst = max(worst, float((np.abs(mx @ state + mu @ jerks) - limit).max()))
-        if self.settings.jerk_limit > 0:
-            worst = max(worst, float(np.abs(jerks).max()) - self.settings.jerk_limit)
-        return worst
-
-    def _violation_per_point(self, jerks: np.ndarray, state: np.ndarray, normals: np.ndarray,
-                             bounds: np.ndarray) -> np.ndarray:
-        """Smallest slack each constraint point needs for ``jerks`` (N, 2), in m (or m/s, m/s²)."""
-        zmp = self.point_input @ jerks  # (P, 2), the part that depends on the jerks
-        excess = np.einsum("pjd,pd->pj", normals, zmp) - bounds
-        need = np.maximum(excess.max(axis=1), 0.0)
-        for (mx, mu), limit in self._state_limits:
-            value = mx @ state + mu @ jerks
-            samples = self.horizon.samples
-            need[samples] = np.maximum(need[samples], (np.abs(value) - limit).max(axis=1))
+    def _zmp_need(self, jerks: np.ndarray, points: ConstraintPoints, bounds: np.ndarray) -> np.ndarray:
+        """Smallest slack (N,) each slack variable needs for ``jerks`` (n, 2) to meet the polygon rows, in m."""
+        zmp = points.input @ jerks  # (P, 2), the part that depends on the jerks
+        excess = np.maximum((np.einsum("pjd,pd->pj", points.normals, zmp) - bounds).max(axis=1), 0.0)
+        if len(excess) == self.n_points:
+            return excess
+        need = np.zeros(self.n_points)
+        np.maximum.at(need, points.slack, excess)
         return need
 
     def _objective(self, jerks: np.ndarray, gradient: np.ndarray, slack: np.ndarray | float) -> float:
@@ -375,12 +470,6 @@ class WalkingMpc:
         quadratic = 0.5 * np.einsum("ka,kl,la->", jerks, self.cost.hessian, jerks)
         return float(quadratic + np.sum(gradient * jerks)
                      + 0.5 * np.sum(self.slack_weights * np.square(slack)))
-
-    def _merit(self, jerks, state, gradient, normals, bounds) -> float:
-        """True cost of a candidate plan: jerks clipped to their bound, least slack."""
-        if self.settings.jerk_limit > 0:
-            jerks = np.clip(jerks, -self.settings.jerk_limit, self.settings.jerk_limit)
-        return self._objective(jerks, gradient, self._violation_per_point(jerks, state, normals, bounds))
 
     def _shifted_previous(self, t: float) -> np.ndarray | None:
         """The previous plan's jerks resampled on the current horizon (last one held)."""
@@ -394,40 +483,54 @@ class WalkingMpc:
         return jerks[np.clip(index, 0, len(jerks) - 1)]
 
     def _build_limit_rows(self) -> None:
-        """The optional bound rows in the whitened variables (they do not depend on the polygons).
+        """The optional bound rows in the whitened variables (they do not depend on the polygons), all hard.
 
-        Order (after the polygon rows): per velocity/acceleration bound, axis
-        and sign one row per sample (softened by that sample's slack), then the
-        jerk bounds (+ then - per axis, hard).
+        Velocity: at every interval end and at the middle Bézier control point
+        of every interval's quadratic velocity, ``c'_{j-1} + c''_{j-1} d_j / 2``
+        (but the first interval's, fixed by the measured state); acceleration:
+        at every interval end. Order (after the polygon rows): per bound, axis
+        and sign those rows, then the jerk bounds (+ then - per axis).
         """
-        N = self.n_samples
-        samples = self.horizon.samples
-        blocks, slack = [], []
-        for (_, mu), _ in self._state_limits:
+        s, N = self.settings, self.n_samples
+        self._state_limits: list[tuple[np.ndarray, np.ndarray, float]] = []  # (mx (R, 3), mu (R, N), limit)
+        if s.com_velocity_limit > 0:
+            ends = self.horizon.output(np.array([0.0, 1.0, 0.0]))
+            middle_rows = np.column_stack([np.zeros(N), np.ones(N), self.horizon.durations / 2.0])[1:]  # (N-1, 3)
+            middle_state = np.einsum("ki,kij->kj", middle_rows, self._start_state[1:])
+            middle_input = np.einsum("ki,kij->kj", middle_rows, self._start_input[1:])
+            self._state_limits.append((np.vstack([ends[0], middle_state]), np.vstack([ends[1], middle_input]),
+                                       s.com_velocity_limit))
+        if s.com_acceleration_limit > 0:
+            mx, mu = self.horizon.output(np.array([0.0, 0.0, 1.0]))
+            self._state_limits.append((mx, mu, s.com_acceleration_limit))
+        blocks = []
+        for _, mu, _ in self._state_limits:
             for axis in range(2):
                 for sign in (1.0, -1.0):
-                    block = np.zeros((len(samples), 2 * N))
+                    block = np.zeros((len(mu), 2 * N))
                     block[:, axis * N:(axis + 1) * N] = sign * mu @ self.basis
                     blocks.append(block)
-                    slack.append(samples)
-        if self.settings.jerk_limit > 0:
+        if s.jerk_limit > 0:
             for axis in range(2):
                 for sign in (1.0, -1.0):
                     block = np.zeros((N, 2 * N))
                     block[:, axis * N:(axis + 1) * N] = sign * self.basis
                     blocks.append(block)
-                    slack.append(np.full(N, -1))
-        self._limit_rows = (np.vstack(blocks), np.concatenate(slack)) if blocks else (None, None)
+        if blocks:
+            extra = np.vstack(blocks)
+            self._limit_rows = (extra, np.full(len(extra), -1))
+        else:
+            self._limit_rows = (None, None)
 
-    def _soft_rows(self, normals: np.ndarray) -> SoftRows:
+    def _soft_rows(self, points: ConstraintPoints) -> SoftRows:
         """The constraint rows of this tick in the whitened variables (polygon rows first)."""
-        return SoftRows(normals, self._point_basis, *self._limit_rows,
-                        self.slack_weights * SLACK_SCALE**2)
+        return SoftRows(points.normals, points.basis, *self._limit_rows, self.slack_weights * SLACK_SCALE**2,
+                        points.slack)
 
     def _row_bounds(self, state: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-        """Right-hand sides ``b`` of the rows of :meth:`_soft_rows` (``bounds``: the polygon's, (P, MAX_EDGES))."""
+        """Right-hand sides ``b`` of the rows of :meth:`_soft_rows` (``bounds``: the polygon's, (P, E))."""
         parts = [bounds.reshape(-1)]
-        for (mx, _), limit in self._state_limits:
+        for mx, _, limit in self._state_limits:
             for axis in range(2):
                 free = mx @ state[:, axis]
                 parts += [limit - free, limit + free]
@@ -437,33 +540,34 @@ class WalkingMpc:
 
     def _primal_matrix(self, rows: SoftRows) -> np.ndarray:
         """The rows with their slack columns: the primal QP's constraint matrix over ``[w, s]``."""
-        matrix = np.zeros((len(rows.slack), self.n_variables))
+        matrix = np.zeros((rows.n_rows, self.n_variables))
         matrix[:, :2 * self.n_samples] = rows.dense()
         soft = np.flatnonzero(rows.slack >= 0)
         matrix[soft, 2 * self.n_samples + rows.slack[soft]] = -self.slack_scale
         return matrix
 
-    def _warm_start(self, t: float, n_rows: int) -> tuple[np.ndarray, np.ndarray] | None:
+    def _warm_start(self, t: float, points: ConstraintPoints, rows: SoftRows) -> tuple[np.ndarray, np.ndarray] | None:
         """The last QP tick's active rows and multipliers, moved onto this tick's constraint points.
 
         A polygon row (point ``p``, edge ``j``) of the tick at ``t'`` constrains
-        the instant ``t' + offset_p``; here it becomes the row of the first
-        point at or after that instant, same edge (points already past are
-        dropped). The bound rows keep their index.
+        the instant of its point; here it becomes the row of the first point at
+        or after that instant, same edge (points already past are dropped). The
+        bound rows keep their place after the polygon rows.
         """
-        rows, multipliers = self._solver.active
-        if self._active_time is None or not len(rows) or t < self._active_time:
+        active, multipliers = self._solver.active
+        if self._active_points is None or not len(active) or t < self._active_points[0]:
             return None
-        P = self.n_points
-        polygon = rows < P * MAX_EDGES
-        point, edge = np.divmod(rows[polygon], MAX_EDGES)
-        instants = self._active_time + self.point_offsets[point]
-        new_point = np.searchsorted(t + self.point_offsets, instants - 1e-9)
-        keep = new_point < P
-        mapped = np.zeros(n_rows)
-        np.maximum.at(mapped, new_point[keep] * MAX_EDGES + edge[keep], multipliers[polygon][keep])
-        extra = rows[~polygon]
-        extra_keep = extra < n_rows
+        _, old_times, old_polygon_rows = self._active_points
+        polygon = active < old_polygon_rows
+        point, edge = np.divmod(active[polygon], MAX_EDGES)
+        order = np.argsort(points.times, kind="stable")
+        position = np.searchsorted(points.times[order], old_times[point] - PHASE_TOLERANCE)
+        keep = position < len(order)
+        new_point = order[position[keep]]
+        mapped = np.zeros(rows.n_rows)
+        np.maximum.at(mapped, new_point * MAX_EDGES + edge[keep], multipliers[polygon][keep])
+        extra = active[~polygon] - old_polygon_rows + rows.n_polygon_rows
+        extra_keep = extra < rows.n_rows
         mapped[extra[extra_keep]] = multipliers[~polygon][extra_keep]
         index = np.flatnonzero(mapped)
         return index, mapped[index]
@@ -474,24 +578,30 @@ class WalkingMpc:
         return float(0.5 * np.sum(w * w) + np.sum(whitened_gradient * w)
                      + 0.5 * np.sum(self.slack_weights * need * need))
 
-    def _solve_constrained(self, t, state, whitened_gradient, normals, bounds, unconstrained, excess,
-                           spent=(0, 0.0), others=()) -> _Plan:
+    def _solve_constrained(self, t, state, whitened_gradient, points: ConstraintPoints, bounds, unconstrained,
+                           others=()) -> _Plan:
         """QP, then the best of {solver, shifted previous, unconstrained} by true cost.
 
         ``bounds``: the polygon rows' right-hand sides (:meth:`_polygon_bounds`);
-        ``excess``: the unconstrained optimum's violation of them, per row;
-        ``spent``: iterations and seconds of the tick's QP budgets already used;
-        ``others``: more (name, jerks) candidates.
+        ``others``: more (name, jerks) candidates. The QP gets a full
+        ``solver_time_budget`` from now, as a deadline.
+
+        A candidate that breaks a hard bound (velocity, acceleration; jerks are
+        clipped to theirs) is applied only when none meets them: then the bounds
+        are reported infeasible from this state.
         """
         s, N = self.settings, self.n_samples
-        rows = self._soft_rows(normals)
+        self.qp_phases += 1
+        rows = self._soft_rows(points)
         b = self._row_bounds(state, bounds)
         qp_start = time.perf_counter()
         g_w = whitened_gradient.T.reshape(-1)  # [g_x; g_y] in the whitened variables
         if isinstance(self._solver, WorkingSetProxQp):
-            start_rows = np.flatnonzero(excess.reshape(-1) > 0.0)
-            result = self._solver.solve(rows, g_w, b, start_rows, spent, self._warm_start(t, len(b)))
-            self._active_time = t
+            # Every row the unconstrained optimum (w = -g, no slack) violates: polygon and bounds.
+            start_rows = np.flatnonzero(rows.product(-g_w) - b > 0.0)
+            result = self._solver.solve(rows, g_w, b, start_rows, qp_start + s.solver_time_budget,
+                                        self._warm_start(t, points, rows))
+            self._active_points = (t, points.times, rows.n_polygon_rows)
         else:
             qp_gradient = np.concatenate([g_w, np.zeros(self.n_points)])
             result = self._solver.solve(qp_gradient, self._primal_matrix(rows), np.full(len(b), -INFINITY),
@@ -509,14 +619,22 @@ class WalkingMpc:
         candidates += list(others)
         if s.jerk_limit > 0:
             candidates = [(n, np.clip(j, -s.jerk_limit, s.jerk_limit)) for n, j in candidates]
-        needs = [self._violation_per_point(j, state, normals, bounds) for _, j in candidates]
-        merits = [self._whitened_merit(j, whitened_gradient, need) for (_, j), need in zip(candidates, needs)]
-        best = int(np.argmin(merits))
-        if result.solved and merits[0] <= merits[best] + 1e-9 * abs(merits[best]):
-            best = 0
+        needs = [self._zmp_need(j, points, bounds) for _, j in candidates]
+        merits = np.array([self._whitened_merit(j, whitened_gradient, need) for (_, j), need in zip(candidates, needs)])
+        excess = np.array([self.bound_excess(j, state) for _, j in candidates])
+        feasible = excess <= BOUND_TOLERANCE
+        if feasible.any():
+            best = int(np.argmin(np.where(feasible, merits, np.inf)))
+            if result.solved and feasible[0] and merits[0] <= merits[best] + 1e-9 * abs(merits[best]):
+                best = 0
+        else:
+            best = int(np.argmin(excess))
         source, jerks = candidates[best]
         message = f"{result.status}, {result.iterations} iterations, {qp_time * 1e3:.2f} ms"
+        if not feasible.any():
+            message += f"; bounds infeasible from this state (best plan {excess[best] * 100:.3g} % over)"
         if source != name:
             message += f"; applied {source.split(':', 1)[1]} (cost {merits[best]:.6g} vs solver {merits[0]:.6g})"
-        return _Plan(jerks, source, source != name, result.iterations, qp_time, message, merits[best],
-                     float(needs[best].max(initial=0.0)))
+        fallback = source != name or not feasible.any()
+        return _Plan(jerks, source, fallback, result.iterations, qp_time, message, float(merits[best]),
+                     float(needs[best].max(initial=0.0)), source == name and not fallback)

@@ -4,7 +4,9 @@ Both solve the MPC's whitened, soft-constrained QP ``min ½‖w‖² + gᵀw + �
 s.t. ``C w - s <= b``, ``s >= 0``: :class:`WorkingSetProxQp` by constraint
 generation with ProxQP on the small dual of each working set, warm-started
 from the previous tick's active rows and multipliers; :class:`DaqpSolver` on
-the whole primal QP. Neither is trusted: the MPC checks what they return.
+the whole primal QP. ProxQP's answer on each working set is polished to the
+exact multipliers of the rows it found active (:meth:`WorkingSetProxQp._polish`).
+Neither is trusted: the MPC checks what they return.
 """
 
 from __future__ import annotations
@@ -18,16 +20,23 @@ from threadpoolctl import threadpool_limits
 
 #: What the solvers take as an infinite bound.
 INFINITY: float = 1e20
-#: Outer (proximal) and inner (Newton) ProxQP iterations per call: the budgets
-#: are checked between calls, so one call is the granularity of the time bound.
-OUTER_CHUNK: int = 5
+#: Inner (Newton) ProxQP iterations per outer one in a call; the deadline is checked between calls.
 INNER_CHUNK: int = 10
-#: The same for the very first (cold) call.
-COLD_OUTER: int = 10
-COLD_INNER: int = 20
-#: Relative duality-gap tolerance and proximal parameter of the dual solves.
-DUALITY_GAP_REL: float = 1e-10
+#: Outer iterations of the first call of a dual solve (before its time per iteration is known).
+FIRST_OUTER: int = 1
+#: Share of the time budget one call may take (its measured time per iteration sizes it): the
+#: deadline is overshot by at most this much.
+CHUNK_SHARE: float = 0.2
+#: Proximal parameter of the dual solves.
 PROXIMAL_RHO: float = 1e-10
+#: Regularization of the hard rows in the (Jacobi-scaled, unit-diagonal) dual: it keeps the dual
+#: positive definite when hard rows are dependent (a bound's + and - rows, many active jerk
+#: bounds). It is a penalty ``1/(2 ε)`` on each hard row's violation, in the scaled units: at the
+#: dual's optimum a hard row is violated by ``ε λ``, far below the tolerances.
+HARD_ROW_REGULARIZATION: float = 1e-9
+#: A hard row left violated by more than this share of its bound (or of 1) at a converged
+#: reduced problem: the hard rows are infeasible.
+INFEASIBILITY_RATIO: float = 1e-6
 
 
 def single_threaded_linear_algebra() -> None:
@@ -73,17 +82,20 @@ class SoftRows:
         point_basis: (P, n) ``Φ``.
         extra: (m_e, 2n) the other rows, or None.
         extra_slack: (m_e,) their slack indices (-1: hard).
-        slack_weight: ``W``, one per slack (P,), or one for all.
+        slack_weight: ``W``, one per slack (S,), or one for all (then S = P).
+        point_slack: (P,) the slack of each point's rows (default: point p, slack p).
     """
 
     def __init__(self, normals: np.ndarray, point_basis: np.ndarray, extra: np.ndarray | None,
-                 extra_slack: np.ndarray | None, slack_weight: np.ndarray | float) -> None:
+                 extra_slack: np.ndarray | None, slack_weight: np.ndarray | float,
+                 point_slack: np.ndarray | None = None) -> None:
         self.normals, self.point_basis, self.extra = normals, point_basis, extra
         P, E, _ = normals.shape
         self.n_polygon_rows, self.edges = P * E, E
-        self.n_slacks = P
-        self.slack_weight = np.broadcast_to(np.asarray(slack_weight, dtype=float), (P,))
-        polygon_slack = np.repeat(np.arange(P), E)
+        weight = np.asarray(slack_weight, dtype=float)
+        self.n_slacks = P if weight.ndim == 0 else len(weight)
+        self.slack_weight = np.broadcast_to(weight, (self.n_slacks,))
+        polygon_slack = np.repeat(np.arange(P) if point_slack is None else np.asarray(point_slack), E)
         self.slack = polygon_slack if extra is None else np.concatenate([polygon_slack, extra_slack])
 
     @property
@@ -152,20 +164,27 @@ class WorkingSetProxQp:
         self.active: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=int), np.zeros(0))
 
     def solve(self, rows: SoftRows, gradient: np.ndarray, bound: np.ndarray, initial_rows: np.ndarray,
-              spent: tuple[int, float] = (0, 0.0),
+              deadline: float | None = None,
               warm_start: tuple[np.ndarray, np.ndarray] | None = None) -> QpResult:
         """Minimize with linear term ``gradient`` (n,) under ``C w - s <= bound`` (m,).
 
         Args:
-            initial_rows: Rows to start the reduced set with (e.g. those the
-                unconstrained optimum violates).
-            spent: Iterations and seconds of the tick's budgets already used.
+            initial_rows: Rows to start the reduced set with (e.g. every row
+                the unconstrained optimum violates).
+            deadline: :func:`time.perf_counter` time past which no round and no
+                ProxQP call starts (default: ``time_budget`` from now).
             warm_start: Rows and their multipliers to start from (e.g. the
                 previous tick's :attr:`active`, mapped onto this tick's rows).
 
-        Returns ``x = [w, s]``.
+        Returns ``x = [w, s]``. Status ``PROXQP_HARD_ROWS_UNMET`` (not solved):
+        the reduced problem converged, the polish failed, and a hard row is
+        still violated by more than :data:`INFEASIBILITY_RATIO` of its bound:
+        the hard rows cannot all be met, or the reduced dual is too
+        ill-conditioned for ProxQP (seen with 40 active jerk rows, condition
+        number 1e17).
         """
-        start = time.perf_counter() - spent[1]
+        if deadline is None:
+            deadline = time.perf_counter() + self.time_budget
         W = rows.slack_weight
         finite = bound < INFINITY / 2
         active = np.zeros(len(bound), dtype=bool)
@@ -175,105 +194,253 @@ class WorkingSetProxQp:
             active[warm_start[0]] = True
             multipliers[warm_start[0]] = warm_start[1]
         active &= finite
-        iterations, status, solved = spent[0], "NO_ROUND", False
+        iterations, status, solved = 0, "NO_ROUND", False
         w = -gradient
         slacks = np.zeros(rows.n_slacks)
+        hard = rows.slack < 0
         for _ in range(self.max_rounds):
             index = np.flatnonzero(active)
             budget = self.max_iterations - iterations
             if budget <= 0 or len(index) == 0:
                 break
+            if time.perf_counter() >= deadline:
+                status, solved = "TIME_BUDGET", False
+                break
             reduced = rows.take(index)
             lam, rounds_iterations, status, solved = self._dual(
-                reduced, rows.slack[index], W, gradient, bound[index], multipliers[index], budget,
-                start + self.time_budget)
+                reduced, rows.slack[index], W, gradient, bound[index], multipliers[index], budget, deadline)
             iterations += rounds_iterations
             if not np.all(np.isfinite(lam)):
                 solved = False
                 break
             lam = np.maximum(lam, 0.0)
+            polished = self._polish(reduced, rows.slack[index], W, gradient, bound[index], lam, deadline)
+            if polished is not lam:
+                lam, solved = polished, True
+                status = "PROXQP_SOLVED" if status == "PROXQP_SOLVED" else f"{status}_POLISHED"
             multipliers[:] = 0.0
             multipliers[index] = lam
             w = -(gradient + reduced.T @ lam)
             slacks = np.zeros(rows.n_slacks)
             soft = rows.slack[index] >= 0
             np.add.at(slacks, rows.slack[index][soft], lam[soft] / W[rows.slack[index][soft]])
-            excess = rows.product(w) - bound
-            has_slack = rows.slack >= 0
-            excess[has_slack] -= slacks[rows.slack[has_slack]]
+            excess = self._excess(rows, w, slacks, bound)
+            if solved and polished is lam and self._hard_rows_unmet(excess[index], bound[index], hard[index]):
+                # The dual was too ill-conditioned for its answer to meet the hard rows:
+                # the reduced problem as it is (primal), if there is time left.
+                w_p, slacks_p, lam_p, primal_iterations, status, solved = self._primal(
+                    reduced, rows.slack[index], W, gradient, bound[index], self.max_iterations - iterations, deadline)
+                iterations += primal_iterations
+                if solved:
+                    w, slacks = w_p, slacks_p
+                    multipliers[:] = 0.0
+                    multipliers[index] = lam_p
+                    excess = self._excess(rows, w, slacks, bound)
+                    status = "PROXQP_SOLVED_PRIMAL"
             violated = (excess > self.tolerance) & finite & ~active
             if not solved:
                 break
             if not violated.any():
+                # Converged on every row it holds; a hard row still violated means the hard
+                # rows cannot all be met.
+                if self._hard_rows_unmet(excess[index], bound[index], hard[index]):
+                    status, solved = "HARD_ROWS_UNMET", False
                 break
             solved = False
             active |= violated
             status = "ROWS_ADDED"
-            if time.perf_counter() - start > self.time_budget:
-                status = "TIME_BUDGET"
-                break
         if np.all(np.isfinite(multipliers)):
             # Also after a budget ran out: the next tick resumes from this iterate
             # (a starved solver keeps converging across ticks).
             keep = multipliers > 0
             self.active = (np.flatnonzero(keep), multipliers[keep])
         return QpResult(np.concatenate([w, slacks]), solved, f"PROXQP_{status}" if not status.startswith("PROXQP")
-                        else status, iterations - spent[0])
+                        else status, iterations)
 
-    def _dual(self, C: np.ndarray, slack: np.ndarray, W: np.ndarray, gradient: np.ndarray, bound: np.ndarray,
-              guess: np.ndarray, budget: int, deadline: float) -> tuple[np.ndarray, int, str, bool]:
-        """Solve the reduced dual with ProxQP from ``guess``; returns (λ, iterations, status, solved).
+    def _run(self, qp, guess: np.ndarray | None, budget: int, deadline: float) -> tuple[np.ndarray, int, str, bool]:
+        """Run an initialized ProxQP problem in calls sized to the deadline (see :meth:`_dual`).
 
-        ProxQP has no time limit and its ``max_iter`` bounds outer iterations
-        only, so it runs in chunks of a few iterations, each resuming from the
-        previous result, until it converges, ``budget`` iterations are spent or
-        ``deadline`` (perf_counter time) passes.
+        Returns (x, iterations, status, solved).
         """
-        m = len(bound)
-        inverse_weight = np.where(slack >= 0, 1.0 / W[np.maximum(slack, 0)], 0.0)
-        same = slack[:, None] == slack[None, :]
-        hessian = C @ C.T + same * inverse_weight[:, None]
-        linear = C @ gradient + bound
-        qp = proxsuite.proxqp.dense.QP(m, 0, 0, True)
         settings = qp.settings
-        settings.eps_abs, settings.eps_rel = self.eps_abs, 0.0
-        settings.check_duality_gap = True
-        # The multipliers of softened rows reach W × slack (1e4 and more): an
-        # absolute duality gap of eps_abs alone is out of reach there (ProxQP
-        # ran out of iterations 1e-11 away from the optimum), so the gap is
-        # also accepted relative to the objective's terms.
-        settings.eps_duality_gap_abs, settings.eps_duality_gap_rel = self.eps_abs, DUALITY_GAP_REL
-        settings.verbose = False
-        # A small proximal step (rho) suits these dense, ill-conditioned duals
-        # (eigenvalues 1e-6 to 20): 7 iterations instead of 150 on a measured one.
-        qp.init(hessian, linear, None, None, None, None, None, np.zeros(m), np.full(m, INFINITY),
-                compute_preconditioner=False, rho=PROXIMAL_RHO)
         done = proxsuite.proxqp.QPSolverOutput
         iterations, first = 0, True
-        warm = bool(np.any(guess > 0.0))
+        warm = guess is not None
         if warm:
             settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+        per_iteration, spent = 0.0, 0.0  # s: the mean time of an iteration so far, and of the calls
+        chunk_time = CHUNK_SHARE * self.time_budget
+        status, solved, x = "NO_CALL", False, np.zeros(qp.model.dim)
         while True:
-            inner = max(1, min(budget - iterations, COLD_INNER if first else INNER_CHUNK))
+            now = time.perf_counter()
+            left = budget - iterations
+            if now >= deadline or left <= 0:
+                status = "PROXQP_TIME_BUDGET" if now >= deadline else "PROXQP_MAX_ITER_REACHED"
+                break
+            if first:
+                outer, inner = FIRST_OUTER, INNER_CHUNK
+            else:
+                fits = int(min(chunk_time, deadline - now) / per_iteration) if per_iteration > 0 else INNER_CHUNK
+                if fits < 1:
+                    status = "PROXQP_TIME_BUDGET"
+                    break
+                inner = min(INNER_CHUNK, fits)
+                outer = max(1, fits // inner)
+            inner = max(1, min(inner, left))
             settings.max_iter_in = inner
-            settings.max_iter = max(1, min(COLD_OUTER if first else OUTER_CHUNK, (budget - iterations) // inner))
+            settings.max_iter = max(1, min(outer, left // inner))
             if first and warm:
                 qp.solve(guess, None, None)
             else:
                 qp.solve()
+            elapsed = time.perf_counter() - now
             info = qp.results.info
             iterations += int(info.iter)
-            finite = bool(np.all(np.isfinite(qp.results.x)))
-            if info.status == done.PROXQP_SOLVED or not finite or info.status != done.PROXQP_MAX_ITER_REACHED:
-                break
-            if iterations >= budget or time.perf_counter() > deadline:
+            spent += elapsed
+            per_iteration = spent / max(iterations, 1)
+            x = qp.results.x
+            finite = bool(np.all(np.isfinite(x)))
+            status = info.status.name
+            solved = info.status == done.PROXQP_SOLVED and finite
+            if solved or not finite or info.status != done.PROXQP_MAX_ITER_REACHED:
                 break
             if first:
                 # proxsuite 0.8.0 crashed when this was set before a first solve.
                 settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
                 first = False
-        solved = info.status == done.PROXQP_SOLVED and finite
-        return qp.results.x.copy(), iterations, info.status.name, solved
+        return x.copy(), iterations, status, solved
+
+    def _primal(self, C: np.ndarray, slack: np.ndarray, W: np.ndarray, gradient: np.ndarray, bound: np.ndarray,
+                budget: int, deadline: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, str, bool]:
+        """The reduced problem solved as it is (primal) by ProxQP: its Hessian is ``diag(I, W)``.
+
+        For the working sets whose dual is too ill-conditioned (many active
+        jerk rows: ``C_R C_Rᵀ`` is then a block of ``H⁻¹``). Returns (w, slacks
+        (S,), λ (rows), iterations, status, solved).
+        """
+        n, m = C.shape[1], len(bound)
+        used = np.unique(slack[slack >= 0])
+        column = np.full(len(W), -1)
+        column[used] = n + np.arange(len(used))
+        dim = n + len(used)
+        hessian = np.zeros((dim, dim))
+        hessian[np.arange(n), np.arange(n)] = 1.0
+        hessian[column[used], column[used]] = W[used]
+        rows = np.zeros((m, dim))
+        rows[:, :n] = C
+        soft = np.flatnonzero(slack >= 0)
+        rows[soft, column[slack[soft]]] = -1.0
+        lower_box = np.full(dim, -INFINITY)
+        lower_box[n:] = 0.0
+        qp = proxsuite.proxqp.dense.QP(dim, 0, m, True)
+        qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.verbose = self.eps_abs, 0.0, False
+        qp.init(hessian, np.concatenate([gradient, np.zeros(len(used))]), None, None, rows, np.full(m, -INFINITY),
+                bound, lower_box, np.full(dim, INFINITY))
+        x, iterations, status, solved = self._run(qp, None, budget, deadline)
+        slacks = np.zeros(len(W))
+        slacks[used] = np.maximum(x[n:], 0.0)
+        return x[:n], slacks, np.maximum(qp.results.z[:m], 0.0), iterations, status, solved
+
+    def _polish(self, C: np.ndarray, slack: np.ndarray, W: np.ndarray, gradient: np.ndarray, bound: np.ndarray,
+                lam: np.ndarray, deadline: float, rounds: int = 12) -> np.ndarray:
+        """The reduced problem's exact multipliers from ProxQP's, by a few active-set steps.
+
+        ProxQP's dual tolerance bounds the dual residual, not the rows: on
+        nearly dependent rows (neighbouring points, tiny jerk weight) an
+        answer within ``eps_abs`` left a row 2.5 mm outside, and the hard rows'
+        regularization leaves them violated by ``ε λ``. From ProxQP's answer,
+        the rows guessed active ``A = {i: μ_i + e_i > 0}`` (Jacobi-scaled
+        multiplier ``μ`` and row excess ``e``) get the exact multipliers of
+        ``H_AA λ_A = -(C_A g + b_A)`` (least squares: dependent active rows,
+        such as a jerk bound and the ZMP one tick ahead that only that jerk
+        moves, leave it singular but consistent), the others zero; repeated
+        with one row leaving (the most negative multiplier) or joining (the most
+        violated) at a time. ``lam`` itself is returned unless the result is
+        exact (λ >= 0, every row met to its tolerance). No step starts past ``deadline``.
+        """
+        inverse_weight = np.where(slack < 0, 0.0, 1.0 / W[np.maximum(slack, 0)])
+        hessian = C @ C.T + (slack[:, None] == slack[None, :]) * inverse_weight[:, None]
+        scale = 1.0 / np.sqrt(np.maximum(np.diag(hessian), 1e-300))
+        scaled = hessian * scale[:, None] * scale[None, :]
+        linear = scale * (C @ gradient + bound)
+        tolerance = scale * self._row_tolerance(C, slack)
+        mu = lam / scale
+        support = mu - (scaled @ mu + linear) > 0.0
+        for _ in range(rounds):
+            if time.perf_counter() >= deadline:
+                break
+            index = np.flatnonzero(support)
+            candidate = np.zeros_like(mu)
+            if len(index):
+                candidate[index] = np.linalg.lstsq(scaled[np.ix_(index, index)], -linear[index], rcond=1e-13)[0]
+            excess = -(scaled @ candidate + linear)
+            if candidate.min(initial=0.0) >= -1e-12 * max(float(candidate.max(initial=0.0)), 1.0) \
+                    and np.all(excess <= tolerance):
+                return scale * np.maximum(candidate, 0.0)
+            # One row at a time (a whole-set update cycled on ill-conditioned duals):
+            # the most negative multiplier's row leaves, else the most violated row joins.
+            if candidate.min(initial=0.0) < 0.0:
+                support[int(np.argmin(candidate))] = False
+            else:
+                support[int(np.argmax(excess - tolerance))] = True
+        return lam
+
+    @staticmethod
+    def _excess(rows: SoftRows, w: np.ndarray, slacks: np.ndarray, bound: np.ndarray) -> np.ndarray:
+        """Each row's violation at ``(w, slacks)``, in the rows' units (≤ 0: met)."""
+        excess = rows.product(w) - bound
+        soft = rows.slack >= 0
+        excess[soft] -= slacks[rows.slack[soft]]
+        return excess
+
+    @staticmethod
+    def _hard_rows_unmet(excess: np.ndarray, bound: np.ndarray, hard: np.ndarray) -> bool:
+        """Whether a hard row is violated by more than :data:`INFEASIBILITY_RATIO` of its bound (or of 1)."""
+        return bool(np.any(excess[hard] > INFEASIBILITY_RATIO * np.maximum(np.abs(bound[hard]), 1.0)))
+
+    def _row_tolerance(self, C: np.ndarray, slack: np.ndarray) -> np.ndarray:
+        """Violation accepted per row: :attr:`tolerance` in m for the polygon rows, relative to the row's
+        norm in the whitened variables for the hard (bound) rows (their units and scales differ)."""
+        return np.where(slack < 0, self.tolerance * np.maximum(np.linalg.norm(C, axis=1), 1.0), self.tolerance)
+
+    def _dual(self, C: np.ndarray, slack: np.ndarray, W: np.ndarray, gradient: np.ndarray, bound: np.ndarray,
+              guess: np.ndarray, budget: int, deadline: float) -> tuple[np.ndarray, int, str, bool]:
+        """Solve the reduced dual with ProxQP from ``guess``; returns (λ, iterations, status, solved).
+
+        The dual is Jacobi-scaled (unit diagonal: ``λ = D μ``) and its hard rows
+        regularized (:data:`HARD_ROW_REGULARIZATION`). ProxQP has no time limit
+        and its ``max_iter`` bounds outer iterations only, so it runs in calls
+        of a few iterations, each resuming from the previous result: the first
+        call is one outer iteration; each next one is sized by the measured time
+        per iteration to take at most :data:`CHUNK_SHARE` of the budget and to
+        end by ``deadline`` (perf_counter time); none starts past it, nor past
+        ``budget`` iterations.
+        """
+        m = len(bound)
+        hard = slack < 0
+        inverse_weight = np.where(hard, 0.0, 1.0 / W[np.maximum(slack, 0)])
+        same = slack[:, None] == slack[None, :]
+        hessian = C @ C.T + same * inverse_weight[:, None]
+        diagonal = np.diag(hessian).copy()
+        scale = 1.0 / np.sqrt(np.where(diagonal > 0.0, diagonal, 1.0))
+        hessian *= scale[:, None] * scale[None, :]
+        hessian[np.flatnonzero(hard), np.flatnonzero(hard)] += HARD_ROW_REGULARIZATION
+        linear = scale * (C @ gradient + bound)
+        qp = proxsuite.proxqp.dense.QP(m, 0, 0, True)
+        settings = qp.settings
+        settings.eps_abs, settings.eps_rel = self.eps_abs, 0.0
+        # No duality-gap test: on duals made degenerate by hard rows it kept ProxQP
+        # iterating (500-5000 iterations where the residuals met eps_abs after 5-34);
+        # exactness comes from the polish (:meth:`_polish`) and the row check after it.
+        settings.check_duality_gap = False
+        settings.verbose = False
+        # A small proximal step (rho) suits these dense, ill-conditioned duals
+        # (eigenvalues 1e-6 to 20): 7 iterations instead of 150 on a measured one.
+        qp.init(hessian, linear, None, None, None, None, None, np.zeros(m), np.full(m, INFINITY),
+                compute_preconditioner=False, rho=PROXIMAL_RHO)
+        x, iterations, status, solved = self._run(qp, guess / scale if np.any(guess > 0.0) else None, budget,
+                                                  deadline)
+        return scale * x, iterations, status, solved
 
 
 class DaqpSolver:

@@ -35,6 +35,12 @@ class SupportPolygon:
         return np.einsum("ij,ij->i", self.normals, self.vertices)
 
     @property
+    def area(self) -> float:
+        """Area in m² (shoelace formula)."""
+        x, y = self.vertices[:, 0], self.vertices[:, 1]
+        return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+    @property
     def centroid(self) -> np.ndarray:
         """Mean of the vertices, in m."""
         return self.vertices.mean(axis=0)

@@ -15,6 +15,13 @@ single-support sole's centre, and to the final stance's midpoint after
 that ZMP path (closed form per segment), so they are consistent with it:
 ``ξ = c + c'/ω`` and ``c'' = ω² (c - z)``.
 
+At a phase change the ZMP must be inside both polygons that meet there (it
+is continuous): in this timing model one of them is always a sole and the
+other the hull that contains it, so the support polygon *at* a phase change
+is the smaller one. Instants within :data:`PHASE_TOLERANCE` of a phase change
+count as at it, so that rounding (``2.69 + 0.01 = 2.6999999999999997``) never
+puts a constraint point on the wrong side of a lift-off or touchdown.
+
 All times are in s in the caller's clock, positions in m in the world frame.
 """
 
@@ -27,6 +34,10 @@ import numpy as np
 from .exceptions import PlanError
 from .footsteps import FootstepPlan
 from .support_polygon import MAX_EDGES, SupportPolygon, double_support, sole
+
+#: Instants this close to a phase change (s) count as at it: far above the rounding of
+#: times (1e-12 s at 1e4 s), far below any phase (a control period is 0.5 ms at least).
+PHASE_TOLERANCE: float = 1e-7
 
 
 @dataclass(frozen=True)
@@ -73,6 +84,7 @@ class Timeline:
         # searchsorted(phase_starts, t, "right") (phase index + 1) directly.
         self._padded_normals = np.concatenate([normals[:1], normals])
         self._padded_offsets = np.concatenate([offsets[:1], offsets])
+        self._areas = np.array([np.inf if p is None else p.area for p in polygons])
         self._knot_times = np.asarray(knot_times, dtype=float)
         self._knot_zmp = np.asarray(knot_zmp, dtype=float)
         self._prepare_references()
@@ -200,23 +212,43 @@ class Timeline:
 
     # ------------------------------------------------------- support polygons
     def phase_index(self, times: np.ndarray) -> np.ndarray:
-        """Index of the support phase at each of ``times``."""
+        """Index of the support phase at each of ``times`` (exact: a phase starts at its start time)."""
         return np.searchsorted(self._phase_starts, np.asarray(times, dtype=float), side="right") - 1
 
+    def support_index(self, times: np.ndarray) -> np.ndarray:
+        """Index of the polygon the ZMP must be in at each of ``times``.
+
+        The phase's, except within :data:`PHASE_TOLERANCE` of a phase change:
+        there the smallest of the polygons that meet (the sole, inside the hull).
+        """
+        times = np.asarray(times, dtype=float)
+        before = np.searchsorted(self._phase_starts, times - PHASE_TOLERANCE, side="right") - 1
+        after = np.searchsorted(self._phase_starts, times + PHASE_TOLERANCE, side="right") - 1
+        index = after.copy()
+        for k in np.flatnonzero(after != before):  # at a phase change (rare)
+            phases = np.arange(before[k], after[k] + 1)
+            index[k] = phases[np.argmin(self._areas[phases])]
+        return index
+
     def support_polygon(self, time: float) -> SupportPolygon | None:
-        """Support polygon at ``time``, or None when standing without known feet."""
-        return self.polygons[int(self.phase_index(np.array([time]))[0])]
+        """Support polygon at ``time`` (at a phase change: the smaller one), or None when standing without known feet."""
+        return self.polygons[int(self.support_index(np.array([time]))[0])]
 
     def halfplanes(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Padded half-planes of the support polygon at each time.
+        """Padded half-planes of the support polygon at each time (:meth:`support_polygon`'s).
 
         Returns:
             ``(normals, offsets)`` of shapes (n, MAX_EDGES, 2) and (n, MAX_EDGES):
             the ZMP ``z`` at ``times[k]`` must satisfy
             ``normals[k] @ z <= offsets[k]``; padding rows have offset ``inf``.
         """
-        k = np.searchsorted(self._phase_starts, times, "right")  # phase index + 1: rows 1.. of the padded arrays
+        k = self.support_index(times) + 1  # rows 1.. of the padded arrays
         return self._padded_normals[k], self._padded_offsets[k]
+
+    def phase_changes(self, start: float, end: float) -> np.ndarray:
+        """Times of the phase changes in ``(start, end]``, in s, ascending."""
+        starts = self._phase_starts
+        return starts[(starts > start) & (starts <= end)]
 
     @property
     def end_time(self) -> float:

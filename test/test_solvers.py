@@ -66,8 +66,7 @@ def check_against_exact(settings, plan, robot=None):
             qp = mpc.condensed_qp(t, state, timeline, solution.margin)
             x = solve_exact(qp)
             assert violation(qp, x) < 1e-9
-            normals, bounds, gradient = mpc._tick_data(t, state, timeline, solution.margin)
-            best = mpc._merit(qp.jerks(x), state, gradient, normals, bounds)
+            best = mpc.merit(qp.jerks(x), t, state, timeline, solution.margin)
             gaps.append((solution.source, (solution.objective - best) / max(abs(best), 1e-9)))
         return solution
 
@@ -112,9 +111,8 @@ def test_long_horizon_solves_to_exact_objective(solver):
         assert solution.source == solver, solution.message
         qp = mpc.condensed_qp(t, state, timeline, solution.margin)
         exact = qp.objective(solve_exact(qp))
-        normals, bounds, gradient = mpc._tick_data(t, state, timeline, solution.margin)
-        ours = mpc._merit(solution.jerks, state, gradient, normals, bounds)
-        reference = mpc._merit(qp.jerks(solve_exact(qp)), state, gradient, normals, bounds)
+        ours = mpc.merit(solution.jerks, t, state, timeline, solution.margin)
+        reference = mpc.merit(qp.jerks(solve_exact(qp)), t, state, timeline, solution.margin)
         assert abs(ours - reference) <= 1e-6 * abs(reference), (ours, reference, exact)
         checked += 1
     assert checked == 3
