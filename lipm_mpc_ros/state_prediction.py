@@ -4,7 +4,9 @@
 controller commanded since, and predicts the state ``[c, c', c'']`` × (x, y)
 at any later time by integrating those jerks exactly
 (:func:`lipm_mpc_ros.model.integrate`: the jerk is piecewise constant, held
-from each command's time to the next one's). The mpc node uses it
+from each command's time to the next one's). It is the prediction inside
+:class:`~lipm_mpc_ros.state_estimation.CoMEstimator` (which also estimates
+the acceleration); through it the mpc node uses it
 
 * every tick, to bring the newest measurement from its stamp (the time it
   was measured) to the tick's time: the command is computed for the state
@@ -132,6 +134,10 @@ class StatePredictor:
                            _finite(acceleration, "acceleration")])
         if self.measured_at is not None and t < self.measured_at:
             raise ValueError(f"measurement at {t:.6f} s is older than the latest one ({self.measured_at:.6f} s)")
+        self.take(t, state)
+
+    def take(self, t: float, state: np.ndarray) -> None:
+        """:meth:`measure` for a caller that checked its inputs: ``state`` (3, 2) finite, ``t`` not older."""
         self.measured_at, self._anchor_time, self._anchor = t, t, state
         times = self._times
         drop = 0
@@ -220,6 +226,10 @@ class StatePredictor:
     def __len__(self) -> int:
         """Commands kept (at most ``capacity``)."""
         return len(self._times)
+
+    def carry(self, state: np.ndarray, t_from: float, t_to: float) -> np.ndarray:
+        """Any ``state`` (3, 2) at ``t_from`` integrated to ``t_to`` (either direction) under the commanded jerks."""
+        return self._between(np.asarray(state, dtype=float), _finite_time(t_from, "time"), _finite_time(t_to, "time"))
 
     # ---------------------------------------------------------------- helpers
     def _between(self, state: np.ndarray, t_from: float, t_to: float) -> np.ndarray:

@@ -9,6 +9,20 @@ then keeps spinning; a parameter change publishes the new plan, a bad one is
 rejected with its reason. A bad plan file at start: one error line and exit
 code 2.
 
+Where the robot is. The regular walk starts where the robot stands: with
+``start_from_robot`` (default) and a ``com_state`` received, the initial
+stance's midpoint is the CoM's (x, y) — a standing robot's CoM is over its
+stance — instead of ``start_x``/``start_y``; so a plan republished after a
+walk (any parameter change does it) starts from where that walk ended, not
+from the origin, which the mpc node would reject (its ``max_stance_offset``).
+A plan file is published as written.
+
+When. The default ``start_delay`` (2 s) leaves room for discovery: latched
+delivery took 1.3-2.1 s in the project's measurements, and the first lift-off
+comes ``initial_stance_duration`` + ``double_support_duration`` after the
+start (1.1 s by default). A plan that still arrives less than
+``min_lift_off_lead`` before its first lift-off is shifted by the mpc node.
+
 Run: ``python -m lipm_mpc_ros.ros.footstep_plan_publisher --ros-args -p plan_file:=config/plans/straight.yaml``.
 """
 
@@ -19,13 +33,21 @@ import sys
 from dataclasses import dataclass
 from typing import Any
 
-from nav_msgs.msg import Path
+from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
 
 from ..footsteps import FootstepPlan, load_plan, walking_plan
 from ..settings import setting
 from .diagnostics import GuardedNode
-from .messages import PLAN_QOS, FrameSettings, plan_to_path, time_to_seconds
+from .messages import (
+    PLAN_QOS,
+    STREAM_QOS,
+    FrameSettings,
+    check_frame,
+    odometry_to_state,
+    plan_to_path,
+    time_to_seconds,
+)
 from .parameters import SettingsParameters
 from .runtime import run
 
@@ -51,11 +73,16 @@ class PlanPublisherSettings:
     start_x: float = setting(0.0, "x of the initial stance's midpoint", "m")
     start_y: float = setting(0.0, "y of the initial stance's midpoint", "m")
     start_yaw: float = setting(0.0, "Heading of the initial stance", "rad", -math.pi, math.pi)
-    start_delay: float = setting(0.0, "Time from publication to the plan's start (its t = 0)", "s", 0.0, 3600.0)
+    start_delay: float = setting(2.0, "Time from publication to the plan's start (its t = 0); room for discovery and"
+                                 " latched delivery (measured 1.3-2.1 s)", "s", 0.0, 3600.0)
+    start_from_robot: bool = setting(True, "Start the regular walk under the robot's CoM (from com_state) once one has"
+                                     " been received, instead of at start_x, start_y")
 
 
-def build_plan(s: PlanPublisherSettings) -> FootstepPlan:
+def build_plan(s: PlanPublisherSettings, com: tuple[float, float] | None = None) -> FootstepPlan:
     """The plan of ``plan_file``, or the regular walk of the parameters (times from the plan's start).
+
+    ``com``: the robot's CoM (x, y) in m; with ``start_from_robot`` the regular walk starts under it.
 
     Raises:
         PlanError: on an unreadable or invalid plan.
@@ -66,7 +93,7 @@ def build_plan(s: PlanPublisherSettings) -> FootstepPlan:
         steps=s.steps, step_length=s.step_length, step_width=s.step_width, turn_per_step=s.turn_per_step,
         lateral_step=s.lateral_step, single_support_duration=s.single_support_duration,
         double_support_duration=s.double_support_duration, initial_stance_duration=s.initial_stance_duration,
-        start=(s.start_x, s.start_y, s.start_yaw))
+        start=(*(com if com is not None and s.start_from_robot else (s.start_x, s.start_y)), s.start_yaw))
 
 
 class FootstepPlanPublisher(GuardedNode):
@@ -80,9 +107,17 @@ class FootstepPlanPublisher(GuardedNode):
         self.parameters = SettingsParameters(self, PlanPublisherSettings(), on_change=self._republish,
                                              check=build_plan)
         self.plan = build_plan(self.parameters.value)
+        self.com: tuple[float, float] | None = None  # the robot's, from com_state
         self._publisher = self.create_publisher(Path, "footstep_plan", PLAN_QOS)
+        self.guarded_subscription(Odometry, "com_state", self.on_com_state, STREAM_QOS)
         self._timer = self.guarded_timer(PUBLISH_POLL_PERIOD, self.publish, "publication",
                                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def on_com_state(self, msg: Odometry) -> None:
+        """Keep where the robot's CoM is (ValueError if malformed or in another frame)."""
+        check_frame(msg.header, self.frames.value.world_frame, "com_state")
+        position, _ = odometry_to_state(msg)
+        self.com = (float(position[0]), float(position[1]))
 
     def _republish(self, _: Any) -> None:
         self.plan = build_plan(self.parameters.value)
@@ -103,6 +138,8 @@ class FootstepPlanPublisher(GuardedNode):
             self.get_logger().info("waiting for a subscriber of footstep_plan", once=True)
             return
         self._timer.cancel()
+        if self.com is not None:
+            self.plan = build_plan(self.parameters.value, self.com)
         t0 = time_to_seconds(now) + self.parameters.value.start_delay
         f = self.frames.value
         self._publisher.publish(plan_to_path(self.plan, f.world_frame, f.foot_ids, t0))

@@ -1,0 +1,230 @@
+"""The CoM state estimate ``[c, c', c'']`` × (x, y): measured states and ZMPs fused with the commanded jerks.
+
+:class:`CoMEstimator` is the one owner of the CoM state the controller is
+solved from, in the mpc node and in the offline loop
+(:meth:`~lipm_mpc_ros.controller.WalkingController.step`) alike. It keeps
+the newest measured state and the jerks commanded around it
+(:class:`~lipm_mpc_ros.state_prediction.StatePredictor`, exact for the LIPM)
+and estimates the acceleration, which no sensor gives directly:
+
+* **from a measured ZMP** when there is one no farther than
+  ``zmp_timeout`` from the state (``c'' = (g/h)(c - z)``). A ZMP stamped
+  within ``zmp_pairing_tolerance`` of the state is taken as measured at the
+  same instant (two pipelines of one robot stamping one sample differently)
+  if that state is the nearest one to it in time; otherwise, the ZMP is taken at its own time and the acceleration it
+  implies is brought to the state's time through the commanded jerks
+  (solved exactly: with the state's position and velocity, ``c''(t_z) =
+  (g/h)(c(t_z) - z)`` is linear in the unknown ``c''(t)``);
+* **otherwise from an observer**: the prediction of the newest state from
+  the previous one (its acceleration and the jerks commanded between) is
+  compared with the measured velocity; an acceleration error ``e`` held over
+  the interval ``Δt`` shows as a velocity error ``e Δt``, so the
+  acceleration is corrected by ``l (v - v̂) / Δt`` with ``l = 1 - exp(-Δt/τ)``,
+  ``τ = acceleration_time_constant``. Position and velocity are taken as
+  measured. The acceleration error then decays as ``exp(-t/τ)`` whatever the
+  measurement rate (default τ = 0.05 s: 5 control periods at 100 Hz, an
+  error down to 1/e in 0.05 s and to 2 % in 0.2 s, while velocity noise of
+  σ_v reaches the acceleration as about ``σ_v/Δt · √(2l/(2-l))``, 0.044 m/s²
+  — 3.6 mm of ZMP — for 1 mm/s at 100 Hz). This is a Luenberger observer
+  on ``[c, c', c'']`` driven by the commanded jerk, with unit gain on the
+  measured position and velocity. Before any acceleration has been observed
+  (the first state, or after :meth:`CoMEstimator.reset`) it is 0 — a robot
+  at rest — and the first correction is deadbeat (``l = 1``): a node
+  restarted mid-walk has the acceleration right from its second state on.
+
+Measurements out of order are dropped and counted, never raised: a state not
+newer than the newest one (a duplicate, or one overtaken by a later state)
+cannot make the estimate fresher; likewise a ZMP not newer than the newest
+ZMP.
+
+Units: s, m, m/s, m/s², m/s³; positions in the world frame; times in the
+caller's clock (the node clock). Arrays have a last axis of 2 (x, y).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .model import LipmModel
+from .settings import ControllerSettings
+from .state_prediction import StatePredictor, _finite
+
+#: Shortest interval (s) between two states over which a first acceleration is observed (deadbeat):
+#: shorter ones would divide velocity noise by almost nothing.
+MIN_OBSERVATION_INTERVAL: float = 1e-3
+#: Acceleration sources, as :attr:`CoMEstimator.acceleration_source` reports them.
+SOURCES: tuple[str, ...] = ("none", "observer", "zmp")
+
+_ZERO = np.zeros(2)
+
+
+class CoMEstimator:
+    """The CoM state ``[c, c', c'']`` × (x, y) at any time, from measured states, ZMPs and commanded jerks.
+
+    Args:
+        settings: Read for ``com_height``, ``gravity``, ``zmp_timeout``,
+            ``zmp_pairing_tolerance`` and ``acceleration_time_constant``
+            (:meth:`configure` takes new ones).
+
+    Attributes:
+        dropped_states: States dropped for not being newer than the newest one.
+        dropped_zmps: ZMPs dropped for not being newer than the newest one.
+        acceleration_source: Where the current acceleration comes from:
+            ``zmp``, ``observer`` or ``none`` (not observed yet: 0, or the
+            prediction).
+    """
+
+    def __init__(self, settings: ControllerSettings | None = None) -> None:
+        self.predictor = StatePredictor()
+        self.configure(settings or ControllerSettings())
+        self.dropped_states = 0
+        self.dropped_zmps = 0
+        self.reset()
+
+    def configure(self, settings: ControllerSettings) -> None:
+        """Take new settings (the estimate is kept)."""
+        self._model = LipmModel(settings.com_height, settings.gravity)
+        self._time_constant = settings.acceleration_time_constant
+        self._tolerance = settings.zmp_pairing_tolerance
+        self._zmp_timeout = settings.zmp_timeout
+
+    def reset(self) -> None:
+        """Forget everything measured and commanded (counters are kept): nothing to predict from."""
+        self.predictor.reset()
+        self._state: tuple[float, np.ndarray, np.ndarray] | None = None  # newest (t, position, velocity)
+        self._previous_time = -math.inf  # of the state before the newest
+        self._zmp: tuple[float, np.ndarray] | None = None  # newest (t, ZMP)
+        self.acceleration_source = "none"
+
+    # ----------------------------------------------------------------- inputs
+    def measure_state(self, t: float, position: np.ndarray, velocity: np.ndarray) -> bool:
+        """Take the CoM position (2,) m and velocity (2,) m/s measured at ``t``; False if dropped (not newer).
+
+        Raises:
+            ValueError: if a value is not finite or not (2,).
+        """
+        t = float(t)
+        position, velocity = _finite(position, "position").copy(), _finite(velocity, "velocity").copy()
+        if not math.isfinite(t):
+            raise ValueError(f"measurement time must be finite, got {t!r}")
+        if self._state is not None and t <= self._state[0]:
+            self.dropped_states += 1
+            return False
+        acceleration = self._observed_acceleration(t, velocity)
+        if self._state is not None:
+            self._previous_time = self._state[0]
+        self._state = (t, position, velocity)
+        from_zmp = self._zmp_acceleration()
+        if from_zmp is not None:
+            acceleration = from_zmp
+            self.acceleration_source = "zmp"
+        self.predictor.take(t, np.array([position, velocity, acceleration]))
+        return True
+
+    def measure_zmp(self, t: float, zmp: np.ndarray) -> bool:
+        """Take the ZMP (2,) m measured at ``t``; False if dropped (not newer than the newest ZMP).
+
+        Raises:
+            ValueError: if a value is not finite or not (2,).
+        """
+        t = float(t)
+        zmp = _finite(zmp, "ZMP").copy()
+        if not math.isfinite(t):
+            raise ValueError(f"ZMP time must be finite, got {t!r}")
+        if self._zmp is not None and t <= self._zmp[0]:
+            self.dropped_zmps += 1
+            return False
+        self._zmp = (t, zmp)
+        acceleration = self._zmp_acceleration()
+        if acceleration is not None:
+            t_state, position, velocity = self._state
+            self.predictor.take(t_state, np.array([position, velocity, acceleration]))
+            self.acceleration_source = "zmp"
+        return True
+
+    def command(self, t: float, jerk: np.ndarray) -> None:
+        """Record that ``jerk`` (2,) m/s³ applies from ``t`` on (see :meth:`StatePredictor.command`)."""
+        self.predictor.command(t, jerk)
+
+    # ----------------------------------------------------------------- output
+    def predict(self, t: float) -> np.ndarray:
+        """The state (3, 2) — position, velocity, acceleration × (x, y) — at ``t`` (ValueError without a state)."""
+        return self.predictor.predict(t)
+
+    @property
+    def has_state(self) -> bool:
+        return self._state is not None
+
+    @property
+    def measured_at(self) -> float | None:
+        """Time of the newest state taken, in s (None without one)."""
+        return None if self._state is None else self._state[0]
+
+    @property
+    def zmp_measured_at(self) -> float | None:
+        """Time of the newest ZMP taken, in s (None without one)."""
+        return None if self._zmp is None else self._zmp[0]
+
+    @property
+    def latest(self) -> float:
+        """Time of the latest input (state, ZMP or command), in s (-inf without any)."""
+        zmp = -math.inf if self._zmp is None else self._zmp[0]
+        return max(self.predictor.latest, zmp)
+
+    def age(self, t: float) -> float:
+        """Time from the newest state to ``t``, in s (inf without one)."""
+        return math.inf if self._state is None else t - self._state[0]
+
+    def zmp_offset(self) -> float | None:
+        """Newest ZMP's time minus the newest state's, in s (None without both)."""
+        if self._state is None or self._zmp is None:
+            return None
+        return self._zmp[0] - self._state[0]
+
+    def zmp_paired(self) -> bool:
+        """Whether the newest ZMP counts as measured with the newest state.
+
+        It does when that state is the one nearest to it in time (of the
+        newest two; the newer one on a tie) and no farther than
+        ``zmp_pairing_tolerance``.
+        """
+        offset = self.zmp_offset()
+        if offset is None or abs(offset) > self._tolerance:
+            return False
+        return self._zmp[0] >= (self._previous_time + self._state[0]) / 2.0
+
+    # ---------------------------------------------------------------- helpers
+    def _observed_acceleration(self, t: float, velocity: np.ndarray) -> np.ndarray:
+        """The acceleration at ``t`` from the prediction of the previous state, corrected by the velocity error."""
+        if self._state is None or not self.predictor.has_measurement:
+            return _ZERO
+        prior = self.predictor.predict(t)
+        dt = t - self._state[0]
+        if self.acceleration_source == "none":
+            if dt < MIN_OBSERVATION_INTERVAL:
+                return prior[2]
+            gain = 1.0  # nothing observed yet: deadbeat
+        else:
+            gain = -math.expm1(-dt / self._time_constant)
+        self.acceleration_source = "observer"
+        return prior[2] + gain * (velocity - prior[1]) / dt
+
+    def _zmp_acceleration(self) -> np.ndarray | None:
+        """The newest state's acceleration from the newest ZMP; None if there are not both within ``zmp_timeout``."""
+        if self._state is None or self._zmp is None:
+            return None
+        (t, position, velocity), (t_zmp, zmp) = self._state, self._zmp
+        offset = t_zmp - t
+        if self.zmp_paired():
+            return self._model.acceleration_from_zmp(position, zmp)
+        if abs(offset) > self._zmp_timeout:
+            return None
+        # c''(t_z) = ω² (c(t_z) - z), with c(t_z) = free_c + c''(t) offset²/2 and c''(t_z) = free_a + c''(t).
+        w2 = self._model.omega ** 2
+        denominator = 1.0 - w2 * offset * offset / 2.0
+        if denominator < 0.5:  # over 0.28 s apart: not worth it
+            return None
+        free = self.predictor.carry(np.vstack([position, velocity, _ZERO]), t, t_zmp)
+        return (w2 * (free[0] - zmp) - free[2]) / denominator

@@ -1,0 +1,153 @@
+"""The CoM state estimate (ROS-free): the observer's time constant, deadbeat start, ZMP fusion, dropped inputs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lipm_mpc_ros.controller import WalkingController
+from lipm_mpc_ros.footsteps import walking_plan
+from lipm_mpc_ros.model import LipmModel, integrate
+from lipm_mpc_ros.settings import ControllerSettings
+from lipm_mpc_ros.simulation import RobotOptions, simulate_walk
+from lipm_mpc_ros.state_estimation import CoMEstimator
+
+MODEL = LipmModel()
+DT = 0.01
+
+
+class Trajectory:
+    """A true CoM trajectory under random jerks held one period each (what the estimator is told it commanded)."""
+
+    def __init__(self, seed: int = 0, start: np.ndarray | None = None) -> None:
+        rng = np.random.default_rng(seed)
+        self.jerks = rng.normal(0.0, 5.0, (400, 2))
+        self.states = [np.array([[0.1, -0.05], [0.3, 0.2], [0.6, -0.9]]) if start is None else start]
+        for jerk in self.jerks[:-1]:
+            self.states.append(integrate(self.states[-1], jerk, DT))
+
+    def time(self, k: int) -> float:
+        return 10.0 + k * DT
+
+
+def test_an_acceleration_error_decays_with_the_time_constant() -> None:
+    """A jump e of the true acceleration the model does not know: n states later the error is e·exp(-n Δt/τ)."""
+    tau = ControllerSettings().acceleration_time_constant
+    estimator, jerks = CoMEstimator(), np.random.default_rng(0).normal(0.0, 5.0, (80, 2))
+    true, jump, at = np.array([[0.1, -0.05], [0.3, 0.2], [0.6, -0.9]]), np.array([0.5, -0.3]), 20
+    errors = []
+    for k in range(80):
+        t = 10.0 + k * DT
+        estimator.measure_state(t, true[0], true[1])
+        errors.append(estimator.predict(t)[2] - true[2])
+        estimator.command(t, jerks[k])
+        if k == at:
+            true = true + np.array([[0.0, 0.0], [0.0, 0.0], jump])  # unobserved: not a commanded jerk
+        true = integrate(true, jerks[k], DT)
+    assert np.abs(errors[1:at + 1]).max() < 1e-9  # deadbeat from the second state on, then exact
+    for n in range(1, 80 - at):
+        assert errors[at + n] == pytest.approx(-jump * math.exp(-n * DT / tau), abs=1e-9), n
+    assert np.abs(errors[at + 20]).max() < 0.02 * np.abs(jump).max()  # 4 τ: 2 % left
+    assert estimator.acceleration_source == "observer"
+
+
+def test_the_first_acceleration_is_found_at_the_second_state() -> None:
+    """After a reset mid-motion the acceleration starts at 0 (unknown); the second state gives it (deadbeat)."""
+    truth = Trajectory(seed=2)
+    estimator = CoMEstimator()
+    k0 = 37
+    estimator.measure_state(truth.time(k0), truth.states[k0][0], truth.states[k0][1])
+    assert estimator.acceleration_source == "none"
+    assert np.array_equal(estimator.predict(truth.time(k0))[2], np.zeros(2))
+    estimator.command(truth.time(k0), truth.jerks[k0])
+    estimator.measure_state(truth.time(k0 + 1), truth.states[k0 + 1][0], truth.states[k0 + 1][1])
+    assert estimator.acceleration_source == "observer"
+    assert np.allclose(estimator.predict(truth.time(k0 + 1)), truth.states[k0 + 1], atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(offset=st.sampled_from([-0.04, -0.02, -0.005, 0.0, 0.005, 0.02, 0.04]), seed=st.integers(0, 5))
+def test_a_zmp_stamped_at_its_own_time_gives_the_state_acceleration_exactly(offset: float, seed: int) -> None:
+    """A ZMP measured ``offset`` s from the state (truthfully stamped): paired within the tolerance (same instant)
+    or brought to the state's time through the commanded jerks (exact). The true ZMP of the instant is used."""
+    truth = Trajectory(seed=seed)
+    estimator = CoMEstimator()
+    k = 50
+    for m in range(k - 5, k + 5):  # the commands around (the jerk history the ZMP is carried through)
+        estimator.command(truth.time(m), truth.jerks[m])
+    estimator.measure_state(truth.time(k), truth.states[k][0], truth.states[k][1])
+    t_zmp = truth.time(k) + offset
+    m = math.floor(round((t_zmp - truth.time(0)) / DT, 9))
+    true_at_zmp = integrate(truth.states[m], truth.jerks[m], t_zmp - truth.time(m))
+    assert estimator.measure_zmp(t_zmp, MODEL.zmp(true_at_zmp))
+    estimate = estimator.predict(truth.time(k))[2]
+    if abs(offset) <= ControllerSettings().zmp_pairing_tolerance:
+        # taken as the same instant: exact for offset 0, the model's c'' of the instant otherwise
+        assert estimator.zmp_paired()
+        expected = MODEL.acceleration_from_zmp(truth.states[k][0], MODEL.zmp(true_at_zmp))
+        assert estimate == pytest.approx(expected, abs=1e-12)
+    else:
+        assert not estimator.zmp_paired()
+        assert estimate == pytest.approx(truth.states[k][2], abs=1e-9)
+    assert estimator.acceleration_source == "zmp"
+
+
+def test_a_zmp_older_than_zmp_timeout_is_not_used() -> None:
+    estimator = CoMEstimator()
+    estimator.measure_zmp(0.9, np.array([0.5, 0.5]))
+    estimator.measure_state(1.0, np.zeros(2), np.zeros(2))
+    assert estimator.acceleration_source == "none" and np.array_equal(estimator.predict(1.0)[2], np.zeros(2))
+
+
+def test_the_zmp_pairs_with_the_nearest_state() -> None:
+    """A ZMP half-way between the two newest states pairs with the newer; nearer the older, with none."""
+    estimator = CoMEstimator()
+    estimator.measure_state(1.0, np.zeros(2), np.zeros(2))
+    estimator.measure_state(1.01, np.zeros(2), np.zeros(2))
+    estimator.measure_zmp(1.004, np.zeros(2))
+    assert not estimator.zmp_paired()  # the state at 1.0 is nearer: the ZMP is the previous state's
+    estimator.measure_zmp(1.005, np.zeros(2))
+    assert estimator.zmp_paired()
+
+
+def test_out_of_order_and_duplicate_measurements_are_dropped_and_counted() -> None:
+    estimator = CoMEstimator()
+    assert estimator.measure_state(1.0, np.array([0.1, 0.0]), np.zeros(2))
+    before = estimator.predict(1.0)
+    assert not estimator.measure_state(1.0, np.array([5.0, 5.0]), np.zeros(2))  # duplicate stamp
+    assert not estimator.measure_state(0.99, np.array([5.0, 5.0]), np.zeros(2))  # older
+    assert estimator.measure_zmp(1.0, np.array([0.1, 0.0]))
+    assert not estimator.measure_zmp(0.98, np.array([3.0, 3.0]))
+    assert (estimator.dropped_states, estimator.dropped_zmps) == (2, 1)
+    assert estimator.measured_at == 1.0 and np.array_equal(estimator.predict(1.0)[:2], before[:2])
+    with pytest.raises(ValueError, match="position"):
+        estimator.measure_state(2.0, np.array([math.nan, 0.0]), np.zeros(2))
+    assert estimator.measured_at == 1.0
+
+
+def test_without_zmp_the_controller_loop_walks_through_its_estimator() -> None:
+    """simulate's robot without force sensors: WalkingController.step's estimator gives the acceleration."""
+    plan = walking_plan(steps=4)
+    settings_ = ControllerSettings(solver_time_budget=1.0)
+    with_zmp = simulate_walk(plan, settings_, RobotOptions())
+    without = simulate_walk(plan, settings_, RobotOptions(measure_zmp=False))
+    assert without.completed and without.max_zmp_violation <= 1e-3
+    assert np.abs(without.jerk - with_zmp.jerk).max() < 1e-6 * max(1.0, np.abs(with_zmp.jerk).max())
+
+
+def test_the_controller_takes_the_full_state() -> None:
+    """solve(t, [c, c', c'']) and step(t, c, c', z) with z = c - (h/g) c'' give the same command."""
+    state = np.array([[0.0, 0.02], [0.1, -0.05], [0.4, -0.6]])
+    exact = ControllerSettings(solver_time_budget=1.0)  # no fallback on a busy machine
+    a, b = WalkingController(exact), WalkingController(exact)
+    plan = walking_plan(steps=3)
+    a.set_plan(plan)
+    b.set_plan(plan)
+    t = plan.steps[1].t
+    assert np.allclose(a.solve(t, state).jerk, b.step(t, state[0], state[1], MODEL.zmp(state)).jerk, atol=1e-9)
+    assert np.allclose(b.estimator.predict(t), state, atol=1e-12)
+    assert not hasattr(a, "predicted_acceleration")
