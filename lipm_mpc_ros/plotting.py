@@ -1,4 +1,4 @@
-"""Figure of one walk: top view of the feet with the CoM and ZMP paths, and x(t), y(t).
+"""Figure of one walk: top view of the feet with the CoM, ZMP and feet paths, x(t), y(t), and the feet's height.
 
 Shared by the offline simulator (``simulate --plot``) and the ROS demo. It
 draws with matplotlib's Agg canvas directly (no pyplot, no display, no global
@@ -63,7 +63,7 @@ def _view(feet: np.ndarray, com: np.ndarray, zmp: np.ndarray) -> tuple[np.ndarra
 
 
 def plot_walk(path, plan: FootstepPlan, geometry: FootGeometry, time, com, zmp, title: str = "",
-              zmp_reference=None) -> None:
+              zmp_reference=None, feet=None) -> None:
     """Save a PNG of a walk.
 
     Args:
@@ -75,10 +75,17 @@ def plot_walk(path, plan: FootstepPlan, geometry: FootGeometry, time, com, zmp, 
         zmp: (n, 2) ZMP positions in m.
         title: Figure title.
         zmp_reference: Optional (n, 2) ZMP reference in m, drawn dashed.
+        feet: Optional (n, 2, 4) left and right foot references x, y, z (m), yaw (rad)
+            (:meth:`swing_foot.FeetTrajectory.poses`): their paths in the top view, their
+            height in a third panel over time.
     """
     time = np.asarray(time, dtype=float).reshape(-1)
     com, zmp = _points(com, "com", len(time)), _points(zmp, "zmp", len(time))
     reference = None if zmp_reference is None else _points(zmp_reference, "zmp_reference", len(time))
+    if feet is not None:
+        feet = np.asarray(feet, dtype=float)
+        if feet.shape != (len(time), 2, 4):
+            raise ValueError(f"plot_walk: feet must have shape ({len(time)}, 2, 4), got {feet.shape}")
 
     steps = plan.steps
     soles = [sole(s.x, s.y, s.yaw, geometry.foot_length, geometry.foot_width) for s in steps]
@@ -89,10 +96,12 @@ def plot_walk(path, plan: FootstepPlan, geometry: FootGeometry, time, com, zmp, 
 
     figure = Figure(figsize=(14.0, 7.0), dpi=100, layout="constrained")
     FigureCanvasAgg(figure)
-    grid = figure.add_gridspec(2, 2, width_ratios=(ratio, 1.0))
+    rows = 2 if feet is None else 3
+    grid = figure.add_gridspec(rows, 2, width_ratios=(ratio, 1.0), height_ratios=(1.0,) * 2 + (0.7,) * (rows - 2))
     top = figure.add_subplot(grid[:, 0])
     axes_t = [figure.add_subplot(grid[0, 1]), None]
     axes_t[1] = figure.add_subplot(grid[1, 1], sharex=axes_t[0])
+    height_axes = figure.add_subplot(grid[2, 1], sharex=axes_t[0]) if feet is not None else None
 
     # Top view: double-support polygons (light), soles, paths.
     hulls = [double_support(soles[0], soles[1])] + [double_support(soles[i - 1], soles[i])
@@ -111,6 +120,10 @@ def plot_walk(path, plan: FootstepPlan, geometry: FootGeometry, time, com, zmp, 
     if reference is not None:
         top.plot(reference[:, 0], reference[:, 1], "--", color=REFERENCE_COLOUR, linewidth=1.0,
                  label="ZMP reference")
+    if feet is not None:
+        for side, foot in enumerate(("left", "right")):
+            top.plot(feet[:, side, 0], feet[:, side, 1], color=FOOT_COLOURS[foot], linewidth=0.9,
+                     alpha=0.8, label=f"{foot} foot path")
     top.plot(zmp[:, 0], zmp[:, 1], color=ZMP_COLOUR, linewidth=1.4, label="ZMP")
     top.plot(com[:, 0], com[:, 1], color=COM_COLOUR, linewidth=2.0, label="CoM")
     if len(com):
@@ -152,7 +165,20 @@ def plot_walk(path, plan: FootstepPlan, geometry: FootGeometry, time, com, zmp, 
     axes_t[0].set_title("CoM and ZMP over time")
     axes_t[0].legend(loc="best", fontsize=8, framealpha=0.85)
     axes_t[0].tick_params(labelbottom=False)
-    axes_t[1].set_xlabel("t [s]")
+    if height_axes is None:
+        axes_t[1].set_xlabel("t [s]")
+    else:
+        axes_t[1].tick_params(labelbottom=False)
+        for t in touchdowns:
+            height_axes.axvline(t, color="0.6", linewidth=0.6, linestyle=":")
+        for side, foot in enumerate(("left", "right")):
+            height_axes.plot(time, feet[:, side, 2] * 1e3, color=FOOT_COLOURS[foot], linewidth=1.4,
+                             label=f"{foot} foot")
+        height_axes.set_ylabel("foot z [mm]")
+        height_axes.set_xlabel("t [s]")
+        height_axes.set_title("Swing-foot height over time")
+        height_axes.grid(True, linewidth=0.4, alpha=0.5)
+        height_axes.legend(loc="upper right", fontsize=8, framealpha=0.85)
     if title:
         figure.suptitle(title)
     path = Path(path)

@@ -1,0 +1,290 @@
+"""``walking_trajectory``: the CoM and both feet as one ``trajectory_msgs/MultiDOFJointTrajectory``.
+
+What a whole-body controller consumes at every tick (issue 14): ``joint_names``
+= [``com``, ``left_foot_id``, ``right_foot_id``]; one point per sample time
+(the next tick, then every sample of the MPC horizon), ``time_from_start``
+counted from ``header.stamp`` (the tick's time). Per joint and point:
+
+* ``transforms``: the CoM at height ``com_height`` with the identity rotation;
+  each foot at its reference position (z = sole height above the ground) and
+  yaw (a rotation about z);
+* ``velocities`` and ``accelerations`` (``Twist``): linear in m/s and m/s²; a
+  foot's yaw rate (rad/s) and yaw acceleration (rad/s²) as ``angular.z``; the
+  CoM's angular part and vertical components are 0.
+
+Positions in m in ``world_frame`` (``header.frame_id``). The CoM numbers are
+exactly the arrays given (the MPC's prediction); the feet's come from
+:class:`~lipm_mpc_ros.swing_foot.FeetTrajectory`. Builders take an optional
+``out`` message filled in place (the node reuses one per tick).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from geometry_msgs.msg import Transform, Twist
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+from ..swing_foot import YAW, FeetSamples, X, Y, Z
+from .messages import set_stamp, stamp_to_seconds, yaw_from_quaternion
+
+#: Name of the CoM joint (first of ``joint_names``).
+COM_JOINT: str = "com"
+
+
+#: Doubles per point, in message order: 3 transforms (translation x, y, z; rotation x, y, z, w),
+#: 3 velocities and 3 accelerations (linear x, y, z; angular x, y, z).
+POINT_DOUBLES: int = 3 * 7 + 3 * 6 + 3 * 6
+_TRANSFORMS, _VELOCITIES, _ACCELERATIONS = 0, 21, 39
+
+
+def _point_source() -> np.ndarray:
+    """Column of each of a point's doubles in the source rows of :func:`point_values`.
+
+    Source row: c_x, c_y, c'_x, c'_y, c''_x, c''_y (0-5); per foot f (0 left, 1 right) and derivative d,
+    x, y, z, yaw at 6 + 12 f + 4 d (6-29); sin(yaw/2) left, right (30, 31); cos(yaw/2) left, right
+    (32, 33); the constants 0, 1 and com_height (34, 35, 36).
+    """
+    zero, one, height = 34, 35, 36
+    com_t, com_v, com_a = [0, 1, height, zero, zero, zero, one], [2, 3] + [zero] * 4, [4, 5] + [zero] * 4
+    columns = com_t.copy()
+    for f in range(2):
+        p = 6 + 12 * f
+        columns += [p + X, p + Y, p + Z, zero, zero, 30 + f, 32 + f]
+    columns += com_v
+    for f in range(2):
+        v = 6 + 12 * f + 4
+        columns += [v + X, v + Y, v + Z, zero, zero, v + YAW]
+    columns += com_a
+    for f in range(2):
+        a = 6 + 12 * f + 8
+        columns += [a + X, a + Y, a + Z, zero, zero, a + YAW]
+    return np.array(columns)
+
+
+_POINT_SOURCE = _point_source()
+
+
+def point_values(stamp: float, times: np.ndarray, com_states: np.ndarray, com_height: float,
+                 feet: FeetSamples) -> tuple[np.ndarray, np.ndarray]:
+    """``time_from_start`` (n,) in s and the :data:`POINT_DOUBLES` doubles of each point (n, 57).
+
+    Arguments as :func:`walking_trajectory_msg`. Raises ValueError (see there).
+    """
+    times = np.asarray(times, dtype=float).reshape(-1)
+    com_states = np.asarray(com_states, dtype=float)
+    n = len(times)
+    if com_states.shape != (n, 3, 2):
+        raise ValueError(f"com_states must have shape ({n}, 3, 2), got {com_states.shape}")
+    if len(feet.times) != n:
+        raise ValueError(f"feet are sampled at {len(feet.times)} times, expected {n}")
+    offsets = times - stamp
+    if n and offsets.min() < -1e-9:
+        raise ValueError(f"a sample is {-offsets.min():.3g} s before the stamp")
+    half_yaw = 0.5 * feet.values[:, :, 0, YAW]  # (2, n)
+    source = np.concatenate([com_states.reshape(n, 6), feet.values.transpose(1, 0, 2, 3).reshape(n, 24),
+                             np.sin(half_yaw).T, np.cos(half_yaw).T,
+                             np.broadcast_to([0.0, 1.0, float(com_height)], (n, 3))], axis=1)
+    values = source[:, _POINT_SOURCE]
+    if not np.all(np.isfinite(values)):
+        raise ValueError("walking trajectory is not finite")
+    return np.maximum(offsets, 0.0), values
+
+
+def _point(joints: int) -> MultiDOFJointTrajectoryPoint:
+    point = MultiDOFJointTrajectoryPoint()
+    point.transforms = [Transform() for _ in range(joints)]
+    point.velocities = [Twist() for _ in range(joints)]
+    point.accelerations = [Twist() for _ in range(joints)]
+    return point
+
+
+def _set_twist(twist: Twist, values: list[float]) -> None:
+    twist.linear.x, twist.linear.y, twist.linear.z, twist.angular.x, twist.angular.y, twist.angular.z = values
+
+
+def walking_trajectory_msg(stamp: float, times: np.ndarray, com_states: np.ndarray, com_height: float,
+                           feet: FeetSamples, frame: str, foot_ids: tuple[str, str],
+                           out: MultiDOFJointTrajectory | None = None) -> MultiDOFJointTrajectory:
+    """The ``walking_trajectory`` message of one tick.
+
+    Filling and publishing this object costs about 0.15 ms + 0.6 ms (rclpy's
+    conversion) for 17 points: a node publishing every tick should publish
+    :meth:`WalkingTrajectoryEncoder.encode`'s bytes instead (same message).
+
+    Args:
+        stamp: Tick time in s (``header.stamp``; ``time_from_start`` is counted from it).
+        times: (n,) sample times in s, not before ``stamp`` (e.g. the next tick, then the horizon's samples).
+        com_states: (n, 3, 2) CoM position (m), velocity (m/s), acceleration (m/s²) per axis x, y at ``times``.
+        com_height: Height of the CoM, in m (``transforms[0].translation.z``).
+        feet: Both feet's references at ``times`` (:meth:`FeetTrajectory.sample`).
+        frame: World frame id.
+        foot_ids: Joint names of the left and right foot.
+        out: A message to fill in place (its points are reused when their number matches).
+
+    Raises:
+        ValueError: on mismatched shapes, a sample before ``stamp``, or a non-finite value.
+    """
+    offsets, values = point_values(stamp, times, com_states, com_height, feet)
+    msg = out if out is not None else MultiDOFJointTrajectory()
+    set_stamp(msg.header.stamp, stamp)
+    msg.header.frame_id = frame
+    names = [COM_JOINT, foot_ids[0], foot_ids[1]]
+    if list(msg.joint_names) != names:
+        msg.joint_names = names
+    if len(msg.points) != len(offsets):
+        msg.points = [_point(3) for _ in range(len(offsets))]
+    for point, offset, row in zip(msg.points, offsets.tolist(), values.tolist(), strict=True):
+        set_stamp(point.time_from_start, offset)  # a Duration has the same sec/nanosec
+        for joint in range(3):
+            transform, first = point.transforms[joint], _TRANSFORMS + 7 * joint
+            translation, rotation = transform.translation, transform.rotation
+            translation.x, translation.y, translation.z = row[first:first + 3]
+            rotation.x, rotation.y, rotation.z, rotation.w = row[first + 3:first + 7]
+            _set_twist(point.velocities[joint], row[_VELOCITIES + 6 * joint:_VELOCITIES + 6 * joint + 6])
+            _set_twist(point.accelerations[joint], row[_ACCELERATIONS + 6 * joint:_ACCELERATIONS + 6 * joint + 6])
+    return msg
+
+
+class _CdrLayout:
+    """A CDR (little endian) message being laid out: bytes so far, alignment from the payload's start."""
+
+    HEADER = b"\x00\x01\x00\x00"  # encapsulation: CDR_LE
+
+    def __init__(self) -> None:
+        self.data = bytearray(self.HEADER)
+
+    def align(self, size: int) -> None:
+        self.data += bytes(-(len(self.data) - len(self.HEADER)) % size)
+
+    def uint32(self, value: int = 0) -> int:
+        """Append a 32-bit integer; returns its byte offset."""
+        self.align(4)
+        offset = len(self.data)
+        self.data += int(value).to_bytes(4, "little")
+        return offset
+
+    def string(self, text: str) -> None:
+        encoded = text.encode()
+        self.uint32(len(encoded) + 1)
+        self.data += encoded + b"\x00"
+
+    def doubles(self, count: int) -> int:
+        """Append ``count`` zero doubles; returns the offset of the first."""
+        self.align(8)
+        offset = len(self.data)
+        self.data += bytes(8 * count)
+        return offset
+
+
+class WalkingTrajectoryEncoder:
+    """Serialized ``walking_trajectory`` messages, built with numpy (publish the bytes).
+
+    The layout for a frame, joint names and number of points is computed
+    once; :meth:`encode` writes the tick's numbers into it. The bytes
+    deserialize to the message :func:`walking_trajectory_msg` builds from the
+    same arguments (``rclpy`` publishers accept ``bytes``).
+    """
+
+    def __init__(self, frame: str, foot_ids: tuple[str, str]) -> None:
+        self.frame, self.joint_names = frame, (COM_JOINT, foot_ids[0], foot_ids[1])
+        self._points = -1
+
+    def _layout(self, points: int) -> None:
+        cdr = _CdrLayout()
+        stamp = cdr.uint32()
+        cdr.uint32()
+        cdr.string(self.frame)
+        cdr.uint32(len(self.joint_names))
+        for name in self.joint_names:
+            cdr.string(name)
+        cdr.uint32(points)
+        blocks, durations = [], []
+        for _ in range(points):
+            for size in (7 * 3, 6 * 3, 6 * 3):  # transforms, velocities, accelerations of the 3 joints
+                cdr.uint32(3)
+                blocks.append(cdr.doubles(size) + 8 * np.arange(size))
+            durations.append(cdr.uint32())
+            cdr.uint32()
+        self._template = np.frombuffer(bytes(cdr.data), dtype=np.uint8)
+        # Byte positions of every double, in the order of point_values' columns.
+        first_bytes = np.concatenate(blocks) if points else np.zeros(0, dtype=int)
+        self._double_bytes = (first_bytes[:, None] + np.arange(8)).reshape(-1)
+        # The header's stamp, then each point's duration: (sec, nanosec) pairs.
+        self._time_bytes = (np.array([stamp] + durations, dtype=int)[:, None] + np.arange(8)).reshape(-1)
+        self._points = points
+
+    def encode(self, stamp: float, times: np.ndarray, com_states: np.ndarray, com_height: float,
+               feet: FeetSamples) -> bytes:
+        """The serialized message of :func:`walking_trajectory_msg` (same arguments, same errors)."""
+        offsets, values = point_values(stamp, times, com_states, com_height, feet)
+        if len(offsets) != self._points:
+            self._layout(len(offsets))
+        data = self._template.copy()
+        data[self._time_bytes] = _time_bytes(np.concatenate([[stamp], offsets]))
+        data[self._double_bytes] = np.ascontiguousarray(values, dtype="<f8").view(np.uint8).reshape(-1)
+        return data.tobytes()
+
+
+def _time_bytes(seconds: np.ndarray) -> np.ndarray:
+    """``(sec int32, nanosec uint32)`` of each time as little-endian bytes (rounded as :func:`set_stamp`)."""
+    sec = np.floor(seconds)
+    nanosec = np.rint((seconds - sec) * 1e9)
+    carry = nanosec >= 1e9
+    sec, nanosec = sec + carry, np.where(carry, nanosec - 1e9, nanosec)
+    pairs = np.empty((len(seconds), 2), dtype="<u4")
+    pairs[:, 0] = sec.astype(np.int64).astype("<i4").view("<u4")
+    pairs[:, 1] = nanosec.astype(np.int64)
+    return pairs.view(np.uint8).reshape(-1)
+
+
+@dataclass(frozen=True)
+class WalkingTrajectory:
+    """A ``walking_trajectory`` message as arrays (inverse of :func:`walking_trajectory_msg`).
+
+    Attributes:
+        stamp: ``header.stamp`` in s.
+        frame: ``header.frame_id``.
+        joint_names: The J joint names.
+        times: (n,) absolute sample times in s (stamp + ``time_from_start``).
+        poses: (J, n, 4) x, y, z (m) and yaw (rad, in (-π, π]) per joint.
+        velocities: (J, n, 4) linear velocity (m/s) and yaw rate (rad/s, ``angular.z``).
+        accelerations: (J, n, 4) linear acceleration (m/s²) and yaw acceleration (rad/s²).
+    """
+
+    stamp: float
+    frame: str
+    joint_names: tuple[str, ...]
+    times: np.ndarray
+    poses: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+
+    def joint(self, name: str) -> int:
+        """Index of joint ``name``. Raises ValueError if absent."""
+        return self.joint_names.index(name)
+
+
+def read_walking_trajectory(msg: MultiDOFJointTrajectory) -> WalkingTrajectory:
+    """The arrays of a ``walking_trajectory`` message (for subscribers and tests).
+
+    Raises:
+        ValueError: if a point does not have one transform, velocity and acceleration per joint,
+            or a rotation is not a valid quaternion.
+    """
+    joints, n = len(msg.joint_names), len(msg.points)
+    poses, velocities, accelerations = (np.empty((joints, n, 4)) for _ in range(3))
+    times = np.empty(n)
+    stamp = stamp_to_seconds(msg.header.stamp)
+    for k, point in enumerate(msg.points):
+        if not len(point.transforms) == len(point.velocities) == len(point.accelerations) == joints:
+            raise ValueError(f"points[{k}] must have {joints} transforms, velocities and accelerations")
+        times[k] = stamp + point.time_from_start.sec + point.time_from_start.nanosec * 1e-9
+        for j in range(joints):
+            t, v, a = point.transforms[j], point.velocities[j], point.accelerations[j]
+            poses[j, k] = t.translation.x, t.translation.y, t.translation.z, yaw_from_quaternion(t.rotation)
+            velocities[j, k] = v.linear.x, v.linear.y, v.linear.z, v.angular.z
+            accelerations[j, k] = a.linear.x, a.linear.y, a.linear.z, a.angular.z
+    return WalkingTrajectory(stamp, msg.header.frame_id, tuple(msg.joint_names), times, poses, velocities,
+                             accelerations)

@@ -1,0 +1,421 @@
+"""Swing-foot trajectories: where each foot is, at any time, for a whole-body controller.
+
+Timing (the plan's, see :mod:`.timeline`; ``ds`` is the double-support
+duration): the foot of footstep ``i >= 2`` lifts off at ``t_{i-1} + ds`` (the
+end of the double support that follows the touchdown of footstep ``i-1``) and
+touches down at ``t_i``. Outside its swings a foot stands exactly on its last
+footstep (the initial stance: footsteps 0 and 1), at height 0.
+
+Nominal swing of duration ``D`` with ``s = (t - t_lift) / D`` in [0, 1]:
+
+* horizontal position and yaw: minimum jerk (quintic)
+  ``p = p_0 + (p_1 - p_0) (10 s³ - 15 s⁴ + 6 s⁵)``, zero velocity and
+  acceleration at both ends; the yaw turns the short way (the footstep's yaw is
+  unwrapped onto the foot's current yaw, so the yaw reference is continuous
+  and equals the footstep's yaw modulo 2π);
+* height: ``z = 64 H s³ (1 - s)³`` (degree 6), zero vertical velocity and
+  acceleration at both ends, apex exactly ``H = swing_height`` at mid-swing.
+
+Moving targets (reactive stepping): :meth:`FeetTrajectory.update` compares the
+swing in progress with the one the new plan asks for. When its footstep moved
+(or its touchdown time), the rest of the swing is a new quintic per
+horizontal channel and yaw, from the foot's current position, velocity and
+acceleration to rest on the new footstep at its touchdown time, so the
+reference stays C2 from one tick to the next. The height keeps its profile
+when the swing's timing is unchanged; otherwise it too is replanned as a
+quintic from its current state to rest on the ground (no apex guarantee
+then). A retarget whose peak horizontal speed exceeds ``swing_max_speed`` is
+applied all the same and reported (:class:`Retarget`).
+
+Each foot's reference is one piecewise polynomial (one segment per stance and
+per swing, coefficients in the time since the segment's origin), so
+:meth:`FeetTrajectory.sample` evaluates it at any number of times with a few
+numpy operations. Positions in m in the world frame, yaw in rad, times in s in
+the plan's clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .footsteps import FEET, Foot, FootstepPlan
+from .settings import ControllerSettings
+
+#: Channels of a foot's polynomial, in this order: x, y, z (m) and yaw (rad).
+CHANNELS: tuple[str, ...] = ("x", "y", "z", "yaw")
+X, Y, Z, YAW = range(4)
+#: Polynomial degree of every segment (the nominal height is degree 6).
+DEGREE: int = 6
+#: Swings shorter than this (s) are instantaneous: the foot is moved, not swung.
+MIN_SWING_DURATION: float = 1e-6
+#: Changes of a target (m, rad) or a time (s) below this are no change.
+SAME_TOLERANCE: float = 1e-9
+#: Points per retarget at which its peak speed is measured.
+_SPEED_SAMPLES: int = 33
+
+_POWERS = np.arange(DEGREE + 1)
+# Derivative matrices: coefficients of d^k/dt^k of a polynomial, same layout (k = 0, 1, 2).
+_DERIVATIVE = np.zeros((3, DEGREE + 1, DEGREE + 1))
+for _k in range(3):
+    for _j in range(_k, DEGREE + 1):
+        _DERIVATIVE[_k, _j - _k, _j] = math.perm(_j, _k)
+
+
+def _wrap(angle: np.ndarray | float) -> np.ndarray | float:
+    """Angle in [-π, π)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class Retarget:
+    """A swing in progress replanned because its footstep (or touchdown time) changed.
+
+    Attributes:
+        t: When, in s.
+        foot: Which foot.
+        step: Index of the footstep in the new plan.
+        shift: Distance between the old and the new target, in m.
+        remaining: Time left until touchdown, in s.
+        peak_speed: Largest horizontal speed of the replanned swing, in m/s.
+        over_speed: Whether ``peak_speed`` exceeds ``swing_max_speed`` (applied anyway).
+    """
+
+    t: float
+    foot: Foot
+    step: int
+    shift: float
+    remaining: float
+    peak_speed: float
+    over_speed: bool
+
+
+@dataclass(frozen=True)
+class FootSamples:
+    """One foot's reference at ``n`` times (world frame).
+
+    Attributes:
+        position: (n, 3) x, y, z in m (z = height of the sole above the ground).
+        yaw: (n,) in rad (continuous: the footstep's yaw modulo 2π).
+        velocity: (n, 3) in m/s.
+        yaw_rate: (n,) in rad/s.
+        acceleration: (n, 3) in m/s².
+        yaw_acceleration: (n,) in rad/s².
+        swinging: (n,) whether the foot is in a swing (from lift-off, before touchdown).
+    """
+
+    position: np.ndarray
+    yaw: np.ndarray
+    velocity: np.ndarray
+    yaw_rate: np.ndarray
+    acceleration: np.ndarray
+    yaw_acceleration: np.ndarray
+    swinging: np.ndarray
+
+
+@dataclass(frozen=True)
+class FeetSamples:
+    """Both feet's references at ``times`` (n,), in s.
+
+    ``values`` (2, n, 3, 4) holds them all: foot (left, right), time, derivative
+    (position, velocity, acceleration), channel (x, y, z, yaw); ``left`` and
+    ``right`` are views of it.
+    """
+
+    times: np.ndarray
+    left: FootSamples
+    right: FootSamples
+    values: np.ndarray
+
+    def __getitem__(self, foot: Foot) -> FootSamples:
+        return self.left if foot == "left" else self.right
+
+
+@dataclass
+class _Piecewise:
+    """One foot's reference: segment k applies on ``[starts[k], starts[k+1])``.
+
+    Attributes:
+        starts: (K,) segment starts in s (the first is -inf).
+        origins: (K,) time at which each segment's polynomial variable is 0, in s.
+        coeffs: (K, 7, 4) coefficients (power, channel) in the time since the origin.
+        ends: (K,) touchdown time of a swing (its end); for a stance, the next lift-off.
+        swing: (K,) whether the segment is a swing.
+        steps: (K,) index of the footstep landed on (swing) or stood on (stance).
+    """
+
+    starts: np.ndarray
+    origins: np.ndarray
+    coeffs: np.ndarray
+    ends: np.ndarray
+    swing: np.ndarray
+    steps: np.ndarray
+
+    def segment(self, t: float) -> int:
+        return int(np.searchsorted(self.starts, t, "right")) - 1
+
+    def derivatives(self) -> np.ndarray:
+        """(K, 7, 12): per segment, the coefficients of position, velocity, acceleration (4 channels each)."""
+        stacked = _DERIVATIVE[None] @ self.coeffs[:, None]  # (K, 3, 7, 4)
+        return stacked.transpose(0, 2, 1, 3).reshape(len(self.coeffs), DEGREE + 1, 12)
+
+    def state(self, t: float) -> np.ndarray:
+        """(3, 4): position, velocity, acceleration per channel at ``t``."""
+        k = self.segment(t)
+        return (t - self.origins[k]) ** _POWERS @ (_DERIVATIVE @ self.coeffs[k])
+
+    def target(self, k: int) -> np.ndarray:
+        """Pose (x, y, z, yaw) at the end of segment ``k`` (a stance's: its constant pose)."""
+        if not self.swing[k]:
+            return self.coeffs[k, 0].copy()
+        return self.coeffs[k].T @ ((self.ends[k] - self.origins[k]) ** _POWERS)
+
+    def replace(self, k: int, start: float, origin: float, coeffs: np.ndarray) -> None:
+        self.starts[k], self.origins[k], self.coeffs[k] = start, origin, coeffs
+
+    def shift_yaw(self, first: int, turns: int) -> None:
+        """Add ``turns`` full turns to the yaw of segments ``first..``."""
+        self.coeffs[first:, 0, YAW] += 2.0 * np.pi * turns
+
+
+def rest_to_rest(start: np.ndarray, end: np.ndarray, duration: np.ndarray) -> np.ndarray:
+    """Minimum-jerk coefficients (m, 7, c) from ``start`` to ``end`` (m, c) over ``duration`` (m,) s.
+
+    At rest (zero velocity and acceleration) at both ends.
+    """
+    delta = end - start
+    d = duration[:, None]
+    coeffs = np.zeros((len(start), DEGREE + 1, start.shape[1]))
+    coeffs[:, 0] = start
+    coeffs[:, 3], coeffs[:, 4], coeffs[:, 5] = 10.0 * delta / d**3, -15.0 * delta / d**4, 6.0 * delta / d**5
+    return coeffs
+
+
+def to_rest(state: np.ndarray, end: np.ndarray, duration: float) -> np.ndarray:
+    """Quintic coefficients (7, c) from ``state`` to rest at ``end`` (c,) after ``duration`` s.
+
+    ``state`` (3, c): position, velocity and acceleration at the start, per channel.
+    """
+    p0, v0, a0 = state
+    h, d = end - p0, duration
+    coeffs = np.zeros((DEGREE + 1, len(end)))
+    coeffs[0], coeffs[1], coeffs[2] = p0, v0, a0 / 2.0
+    coeffs[3] = (20.0 * h - 12.0 * v0 * d - 3.0 * a0 * d**2) / (2.0 * d**3)
+    coeffs[4] = (-30.0 * h + 16.0 * v0 * d + 3.0 * a0 * d**2) / (2.0 * d**4)
+    coeffs[5] = (12.0 * h - 6.0 * v0 * d - a0 * d**2) / (2.0 * d**5)
+    return coeffs
+
+
+def swing_height_coeffs(height: float, duration: np.ndarray) -> np.ndarray:
+    """Coefficients (m, 7) of ``z = 64 H s³ (1 - s)³``, ``s = τ / D``: apex ``H`` at mid-swing, rest at both ends."""
+    d = duration
+    coeffs = np.zeros((len(d), DEGREE + 1))
+    coeffs[:, 3], coeffs[:, 4], coeffs[:, 5], coeffs[:, 6] = (
+        64.0 * height / d**3, -192.0 * height / d**4, 192.0 * height / d**5, -64.0 * height / d**6)
+    return coeffs
+
+
+_BINOMIAL = np.array([[math.comb(j, k) for j in range(DEGREE + 1)] for k in range(DEGREE + 1)], dtype=float)
+_SHIFT_POWERS = np.maximum(_POWERS[None, :] - _POWERS[:, None], 0)  # j - k above the diagonal
+
+
+def _shifted(coeffs: np.ndarray, offset: float) -> np.ndarray:
+    """Coefficients (7, c) of ``p(τ' + offset)`` in τ' (the polynomial re-expressed from a later origin)."""
+    return (_BINOMIAL * offset**_SHIFT_POWERS) @ coeffs  # _BINOMIAL is 0 below the diagonal
+
+
+def nominal_trajectories(plan: FootstepPlan, double_support_duration: float,
+                         swing_height: float) -> dict[Foot, _Piecewise]:
+    """The reference of each foot walking ``plan`` with nominal swings (no retarget).
+
+    Feet alternate: the foot of footstep 0 owns the even footsteps, the other the odd
+    ones; footstep i >= 2 is a swing from footstep i - 2.
+    """
+    steps = plan.steps
+    values = np.array([(s.x, s.y, s.yaw, s.t) for s in steps])  # (M, 4)
+    m_all = len(steps)
+    poses = np.zeros((m_all, 4))
+    poses[:, [X, Y, YAW]] = values[:, :3]
+    # Unwrap the yaw along each foot's footsteps: every turn the short way.
+    turns = _wrap(values[2:, 2] - values[:-2, 2])
+    for parity in (0, 1):
+        poses[parity + 2::2, YAW] = values[parity, 2] + np.cumsum(turns[parity::2])
+    touchdown = values[:, 3]
+    lift = touchdown[1:-1] + double_support_duration  # of footsteps 2..M-1
+    duration = touchdown[2:] - lift
+    swung = duration >= MIN_SWING_DURATION
+    safe = np.where(swung, duration, 1.0)
+    swings = rest_to_rest(poses[:-2], poses[2:], safe)  # (M-2, 7, 4): the swing to footstep i at row i - 2
+    swings[:, :, Z] = swing_height_coeffs(swing_height, safe)
+    feet: dict[Foot, _Piecewise] = {}
+    for parity in (0, 1):
+        index = np.arange(parity, m_all, 2)  # this foot's footsteps
+        m = len(index) - 1  # its swings
+        rows = index[1:] - 2
+        # Segments: stance 0, swing 1, stance 1, ..., swing m, stance m (instant swings dropped below).
+        k = 2 * m + 1
+        starts, ends = np.empty(k), np.empty(k)
+        starts[0] = -np.inf
+        starts[1::2], starts[2::2] = lift[rows], touchdown[index[1:]]
+        ends[0::2] = np.append(lift[rows], np.inf)
+        ends[1::2] = touchdown[index[1:]]
+        origins = starts.copy()
+        origins[0] = ends[0] if m else touchdown[index[0]]  # keeps τ small (a constant anyway)
+        coeffs = np.zeros((k, DEGREE + 1, 4))
+        coeffs[0::2, 0] = poses[index]
+        coeffs[1::2] = swings[rows]
+        swing = np.zeros(k, dtype=bool)
+        swing[1::2] = swung[rows]
+        step_of = np.empty(k, dtype=int)
+        step_of[0::2], step_of[1::2] = index, index[1:]
+        keep = np.ones(k, dtype=bool)
+        keep[1::2] = swung[rows]  # an instant swing: the next stance starts at its touchdown
+        feet[steps[parity].foot] = _Piecewise(starts[keep], origins[keep], coeffs[keep], ends[keep], swing[keep],
+                                              step_of[keep])
+    return feet
+
+
+class FeetTrajectory:
+    """The reference of both feet, kept C2 while the plan's footsteps move.
+
+    Call :meth:`update` once per tick with the plan being walked (the same
+    object again is free), then :meth:`sample` at the times needed (the next
+    tick, the horizon's samples). Samples are meant for times at or after the
+    last update: a retarget replaces the rest of a swing, not its past.
+
+    Attributes:
+        retargets: How many swings in progress were replanned.
+        over_speed: How many of those needed more than ``swing_max_speed``.
+        max_retarget_speed: Largest peak speed of a replanned swing, in m/s.
+        last_retarget: The latest :class:`Retarget`, if any.
+        jumps: How many times a new plan put a foot somewhere it could not
+            reach continuously (e.g. on the ground elsewhere while it was in
+            the air); the reference then jumps to the new plan.
+    """
+
+    def __init__(self, double_support_duration: float, swing_height: float = 0.05,
+                 swing_max_speed: float = 2.0) -> None:
+        if swing_height < 0.0 or not math.isfinite(swing_height):
+            raise ValueError(f"swing_height must be >= 0, got {swing_height!r}")
+        self.double_support_duration = float(double_support_duration)
+        self.swing_height = float(swing_height)
+        self.swing_max_speed = float(swing_max_speed)
+        self.plan: FootstepPlan | None = None
+        self._feet: dict[Foot, _Piecewise] = {}
+        self.retargets = 0
+        self.over_speed = 0
+        self.max_retarget_speed = 0.0
+        self.last_retarget: Retarget | None = None
+        self.jumps = 0
+
+    @classmethod
+    def from_settings(cls, settings: ControllerSettings) -> FeetTrajectory:
+        return cls(settings.double_support_duration, settings.swing_height, settings.swing_max_speed)
+
+    @property
+    def has_feet(self) -> bool:
+        """Whether a plan was ever given (before it, there is no foot to sample)."""
+        return bool(self._feet)
+
+    def update(self, t: float, plan: FootstepPlan | None) -> tuple[Retarget, ...]:
+        """Follow ``plan`` from ``t`` on; returns the swings replanned at ``t``.
+
+        A swing in progress whose footstep and times are unchanged keeps its
+        polynomial; one whose footstep or touchdown time changed is replanned
+        from the foot's state at ``t``. ``None`` (no plan: standing) keeps the
+        current references (a foot in the air lands where it was going).
+        """
+        if plan is None or plan is self.plan:
+            return ()
+        if self.plan is not None and plan.steps == self.plan.steps:
+            self.plan = plan  # the same footsteps: nothing to replan
+            return ()
+        new = nominal_trajectories(plan, self.double_support_duration, self.swing_height)
+        events: list[Retarget] = []
+        if self._feet:
+            for foot in FEET:
+                event = self._follow(t, foot, self._feet[foot], new[foot])
+                if event is not None:
+                    events.append(event)
+        self.plan, self._feet = plan, new
+        left, right = new["left"], new["right"]
+        self._stacked = (np.concatenate([left.derivatives(), right.derivatives()]),
+                         np.concatenate([left.origins, right.origins]), len(left.starts))
+        return tuple(events)
+
+    def _follow(self, t: float, foot: Foot, old: _Piecewise, new: _Piecewise) -> Retarget | None:
+        """Make ``new`` continue ``old`` at ``t`` (in place); the retarget, if one was needed."""
+        k_old, k_new = old.segment(t), new.segment(t)
+        state, planned = old.state(t), new.state(t)
+        # Same orientation, same number: put the new yaw chain on the old one's turn.
+        turns = round(float(state[0, YAW] - planned[0, YAW]) / (2.0 * np.pi))
+        if turns:
+            new.shift_yaw(0, turns)
+            planned[0, YAW] += 2.0 * np.pi * turns
+        if not new.swing[k_new]:
+            if np.max(np.abs(planned - state)) > SAME_TOLERANCE:
+                self.jumps += 1
+            return None
+        target = new.target(k_new)
+        same_target = bool(old.swing[k_old]) and np.max(np.abs(old.target(k_old) - target)) <= SAME_TOLERANCE
+        same_timing = bool(old.swing[k_old]) and abs(old.ends[k_old] - new.ends[k_new]) <= SAME_TOLERANCE \
+            and abs(old.starts[k_old] - new.starts[k_new]) <= SAME_TOLERANCE
+        if same_target and same_timing:
+            new.replace(k_new, new.starts[k_new], old.origins[k_old], old.coeffs[k_old])
+            return None
+        remaining = float(new.ends[k_new] - t)
+        if remaining < MIN_SWING_DURATION:
+            self.jumps += 1  # touching down now: nothing left to replan
+            return None
+        coeffs = np.zeros((DEGREE + 1, 4))
+        horizontal = [X, Y, YAW]
+        coeffs[:, horizontal] = to_rest(state[:, horizontal], target[horizontal], remaining)
+        if same_timing:
+            coeffs[:, Z] = _shifted(old.coeffs[k_old, :, Z], t - old.origins[k_old])
+        else:
+            coeffs[:, Z] = to_rest(state[:, [Z]], np.zeros(1), remaining)[:, 0]
+        new.replace(k_new, new.starts[k_new], t, coeffs)
+        tau = np.linspace(0.0, remaining, _SPEED_SAMPLES)
+        velocity = (tau[:, None] ** _POWERS) @ (_DERIVATIVE[1] @ coeffs[:, [X, Y]])
+        peak = float(np.sqrt((velocity**2).sum(axis=1)).max())
+        shift = float(np.hypot(*(target[:2] - (old.target(k_old)[:2] if old.swing[k_old] else state[0, :2]))))
+        event = Retarget(t=float(t), foot=foot, step=int(new.steps[k_new]), shift=shift, remaining=remaining,
+                         peak_speed=peak, over_speed=peak > self.swing_max_speed)
+        self.retargets += 1
+        self.over_speed += event.over_speed
+        self.max_retarget_speed = max(self.max_retarget_speed, peak)
+        self.last_retarget = event
+        return event
+
+    def sample(self, times: np.ndarray) -> FeetSamples:
+        """Both feet's references at ``times`` (n,), in s.
+
+        Raises:
+            RuntimeError: before the first plan (no feet known).
+        """
+        if not self._feet:
+            raise RuntimeError("no footstep plan yet: the feet are unknown")
+        times = np.asarray(times, dtype=float).reshape(-1)
+        n = len(times)
+        derivatives, origins, offset = self._stacked
+        left, right = self._feet["left"], self._feet["right"]
+        k_left = np.searchsorted(left.starts, times, "right") - 1
+        k_right = np.searchsorted(right.starts, times, "right") - 1
+        index = np.concatenate([k_left, k_right + offset])
+        powers = np.vander(np.concatenate([times, times]) - origins[index], DEGREE + 1, increasing=True)
+        values = (powers[:, None, :] @ derivatives[index])[:, 0, :].reshape(2, n, 3, 4)
+        feet = []
+        for side, (piecewise, k) in enumerate(((left, k_left), (right, k_right))):
+            swinging = piecewise.swing[k]  # a swing segment ends where the next stance starts: at touchdown
+            v = values[side]
+            feet.append(FootSamples(
+                position=v[:, 0, :3], yaw=v[:, 0, YAW], velocity=v[:, 1, :3], yaw_rate=v[:, 1, YAW],
+                acceleration=v[:, 2, :3], yaw_acceleration=v[:, 2, YAW], swinging=swinging))
+        return FeetSamples(times, feet[0], feet[1], values)
+
+    def poses(self, times: np.ndarray) -> np.ndarray:
+        """(n, 2, 4): per time, left then right foot x, y, z (m) and yaw (rad)."""
+        samples = self.sample(times)
+        return np.stack([np.column_stack([samples[f].position, samples[f].yaw]) for f in FEET], axis=1)
