@@ -12,17 +12,27 @@
   <maintainer email="maintainers@lipm-mpc.dev">lipm_mpc_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every key below resolves with rosdep for Jazzy on Ubuntu 24.04 (checked against
+       ros/rosdistro: jazzy/distribution.yaml and rosdep/python.yaml; the list and where
+       each key was found are in test/test_package_xml.py). The Python packages without
+       a rosdep key are pip installs (README, "Building with colcon"):
+       threadpoolctl (BLAS threads), mcap (bags), and for the tests rosbags. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-threadpoolctl</exec_depend>
   <!-- The rosdep key proxsuite maps to the ROS release of proxsuite; if
        `python3 -c "import proxsuite"` still fails after rosdep, install the
        PyPI wheel: `pip install proxsuite` (README, "Building with colcon"). -->
