@@ -41,7 +41,7 @@ setup(
         ('share/ament_index/resource_index/packages',
             ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.rviz')),
         ('share/' + package_name + '/config/plans', glob('config/plans/*.yaml')),
     ],
     install_requires=[
@@ -52,11 +52,13 @@ setup(
         'pyyaml',
         'proxsuite',
         'matplotlib',
+        'mcap',  # ROS 2 bags in MCAP (simulate --bag, the demo's recording): no rosdep key, a pip install
     ],
     extras_require={
         # The peers of `bench` (issue 5) are in the test extra too: test/test_bench.py
         # runs them (they install in a few seconds: 1.7 s measured with uv, wheels cached).
-        'test': ['pytest', 'pytest-rerunfailures', 'hypothesis', 'daqp', 'quadprog'] + BENCH_PEERS,
+        # rosbags and mcap-ros2-support read the bags back (test/test_bag.py), independently of the writer.
+        'test': ['pytest', 'hypothesis', 'daqp', 'quadprog', 'rosbags', 'mcap-ros2-support'] + BENCH_PEERS,
         'bench': BENCH_PEERS,
     },
     tests_require=['pytest'],

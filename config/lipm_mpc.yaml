@@ -82,3 +82,34 @@ lipm_mpc:
     max_open_loop: 1.0
     # [s] Age past which a measured ZMP is no longer used to estimate the CoM acceleration. Range [0, 10].
     zmp_timeout: 0.05
+    # [s] Largest stamp difference at which a measured ZMP counts as measured with a CoM state (the same instant); farther apart it is brought to the state's time through the commanded jerks. Range [0, 1].
+    zmp_pairing_tolerance: 0.01
+    # [s] Time constant of the CoM acceleration observer used without a measured ZMP: an acceleration error decays as exp(-t / acceleration_time_constant). Range [0.001, 10].
+    acceleration_time_constant: 0.05
+    # --- Plan checks.
+    # [m] Largest distance accepted between a new plan's initial stance and the feet the robot stands on (standing without a plan: between the stance's midpoint and the CoM). Range [0, 100].
+    max_stance_offset: 0.05
+    # What to do with a plan whose first lift-off is less than min_lift_off_lead ahead: shift it in time (only while the robot stands in its initial stance) or reject it. One of: shift, reject.
+    late_plan: shift
+    # [s] Least time from a plan's arrival to its first lift-off (the weight shift needs it). Range [0, 10].
+    min_lift_off_lead: 0.5
+    # --- Swing feet.
+    # [m] Apex height of the swing-foot trajectories above the ground (0: the feet shuffle). Range [0, 0.5].
+    swing_height: 0.05
+    # [m/s] Horizontal speed above which a swing replanned for a moved footstep is reported (it is applied anyway). Range [0.01, 100].
+    swing_max_speed: 2.0
+    # --- Reactive stepping (lipm_mpc_ros.stepping_mpc).
+    # Let the MPC move the (x, y) positions of the next footsteps to catch a push (method proxqp).
+    step_adjustment: false
+    # [s] A footstep touching down sooner than this from now no longer moves. Range [0, 10].
+    step_adjustment_lock: 0.1
+    # [m] Largest forward/backward distance of an adjusted footstep from the previous one, in the previous one's yaw frame. Range [0, 5].
+    step_reach_length: 0.4
+    # [m] Smallest sideways distance of an adjusted footstep from the previous one, towards its own side (no crossing). Range [0, 5].
+    min_step_width: 0.12
+    # [m] Largest sideways distance of an adjusted footstep from the previous one. Range [0, 5].
+    max_step_width: 0.45
+    # [m] Half-side of the box around its planned position (in its yaw frame) an adjusted footstep stays in. Range [0, 5].
+    step_adjustment_range: 0.3
+    # [1/m^2] Weight of an adjusted footstep's squared distance to its planned position. Range [1e-06, 1e+12].
+    weight_footstep: 20.0

@@ -21,6 +21,7 @@ from .exceptions import SettingsError
 
 METHODS: tuple[str, ...] = ("proxqp", "riccati", "preview")
 SOLVERS: tuple[str, ...] = ("proxqp", "daqp")
+LATE_PLAN_ACTIONS: tuple[str, ...] = ("shift", "reject")
 
 
 def setting(default: Any, description: str, unit: str = "", low: float | None = None,
@@ -70,6 +71,23 @@ class ControllerSettings:
     # Inputs.
     state_timeout: float = setting(0.1, "Age past which the CoM state is stale: the node goes on open loop on its own prediction", "s", 0.001, 10.0)
     zmp_timeout: float = setting(0.05, "Age past which a measured ZMP is no longer used to estimate the CoM acceleration", "s", 0.0, 10.0)
+    zmp_pairing_tolerance: float = setting(0.01, "Largest stamp difference at which a measured ZMP counts as measured with a CoM state (the same instant); farther apart it is brought to the state's time through the commanded jerks", "s", 0.0, 1.0)
+    acceleration_time_constant: float = setting(0.05, "Time constant of the CoM acceleration observer used without a measured ZMP: an acceleration error decays as exp(-t / acceleration_time_constant)", "s", 0.001, 10.0)
+    # Plan checks.
+    max_stance_offset: float = setting(0.05, "Largest distance accepted between a new plan's initial stance and the feet the robot stands on (standing without a plan: between the stance's midpoint and the CoM)", "m", 0.0, 100.0)
+    late_plan: str = setting("shift", "What to do with a plan whose first lift-off is less than min_lift_off_lead ahead: shift it in time (only while the robot stands in its initial stance) or reject it", choices=LATE_PLAN_ACTIONS)
+    min_lift_off_lead: float = setting(0.5, "Least time from a plan's arrival to its first lift-off (the weight shift needs it)", "s", 0.0, 10.0)
+    # Swing feet.
+    swing_height: float = setting(0.05, "Apex height of the swing-foot trajectories above the ground (0: the feet shuffle)", "m", 0.0, 0.5)
+    swing_max_speed: float = setting(2.0, "Horizontal speed above which a swing replanned for a moved footstep is reported (it is applied anyway)", "m/s", 0.01, 100.0)
+    # Reactive stepping (lipm_mpc_ros.stepping_mpc).
+    step_adjustment: bool = setting(False, "Let the MPC move the (x, y) positions of the next footsteps to catch a push (method proxqp)")
+    step_adjustment_lock: float = setting(0.1, "A footstep touching down sooner than this from now no longer moves", "s", 0.0, 10.0)
+    step_reach_length: float = setting(0.4, "Largest forward/backward distance of an adjusted footstep from the previous one, in the previous one's yaw frame", "m", 0.0, 5.0)
+    min_step_width: float = setting(0.12, "Smallest sideways distance of an adjusted footstep from the previous one, towards its own side (no crossing)", "m", 0.0, 5.0)
+    max_step_width: float = setting(0.45, "Largest sideways distance of an adjusted footstep from the previous one", "m", 0.0, 5.0)
+    step_adjustment_range: float = setting(0.3, "Half-side of the box around its planned position (in its yaw frame) an adjusted footstep stays in", "m", 0.0, 5.0)
+    weight_footstep: float = setting(20.0, "Weight of an adjusted footstep's squared distance to its planned position", "1/m^2", 1e-6, 1e12)
 
     @property
     def horizon_duration(self) -> float:
@@ -129,6 +147,10 @@ def validate(settings: ControllerSettings) -> None:
 
         if not daqp_available():
             raise SettingsError("solver", "daqp is not installed (pip install daqp)")
+    if s.min_step_width > s.max_step_width:
+        raise SettingsError("min_step_width", f"{s.min_step_width} m exceeds max_step_width = {s.max_step_width} m")
+    if s.step_adjustment and s.method != "proxqp":
+        raise SettingsError("step_adjustment", f"needs method proxqp (got {s.method})")
     if s.horizon_duration > 20.0:
         raise SettingsError("horizon_steps", f"horizon of {s.horizon_duration:.1f} s exceeds 20 s")
 

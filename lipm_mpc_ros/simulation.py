@@ -5,11 +5,18 @@ may differ from the controller's model: its true CoM height sets its true ZMP
 ``z = c - (h_true/g) c''``, its measurements (CoM position, velocity, ZMP) can
 be noisy and arrive one tick late, and pushes change its CoM velocity at
 given times. Its support polygon follows the same plan and timing model.
+
+The true ZMP is checked at every instant, not only at ticks: between two
+ticks the jerk is constant, so the ZMP is a cubic in time, and its distance
+to each edge line is extreme at the interval's ends, at the phase changes
+inside it, or where its derivative (a quadratic) vanishes
+(:func:`interval_zmp_violation`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,7 +25,15 @@ from .controller import WalkingController
 from .footsteps import FootstepPlan
 from .model import integrate
 from .settings import ControllerSettings
+from .solution import Solution
+from .steps_taken import StepsTaken
+from .swing_foot import FeetTrajectory
 from .timeline import FootGeometry, Timeline
+
+#: The robot fell: its true ZMP was outside the true support polygon by more than this, in m.
+FALL_DISTANCE: float = 1e-3
+#: A tick's QP time past this factor of ``solver_time_budget`` (per solve phase) counts as over budget.
+BUDGET_OVERSHOOT: float = 1.2
 
 
 @dataclass(frozen=True)
@@ -67,13 +82,19 @@ class WalkResult:
     com_velocity: np.ndarray
     zmp: np.ndarray
     jerk: np.ndarray
-    zmp_violation: np.ndarray  # distance of the true ZMP outside the true polygon (m), ≤ 0 inside
+    zmp_violation: np.ndarray  # worst distance of the true ZMP outside the true polygon over the tick (m), ≤ 0 inside
     solve_time: np.ndarray
     sources: list[str]
     final_stance_center: np.ndarray
     settings: ControllerSettings
     plan: FootstepPlan
     extra: dict = field(default_factory=dict)
+    steps_taken: FootstepPlan | None = None     # where the feet touched down (the plan, without step adjustment)
+    com_acceleration: np.ndarray | None = None  # (ticks, 2) true CoM acceleration at each tick, m/s²
+    qp_time: np.ndarray | None = None           # (ticks,) wall time inside the QP solver, s
+    qp_phases: np.ndarray | None = None         # (ticks,) QP solve phases of each tick (0, 1, or 2 with relief)
+    margins: np.ndarray | None = None           # (ticks,) ZMP margin each tick's plan kept, m (nan: no margin)
+    feet: np.ndarray | None = None              # (ticks, 2, 4) left, right foot reference x, y, z (m), yaw (rad)
 
     @property
     def max_zmp_violation(self) -> float:
@@ -90,9 +111,30 @@ class WalkResult:
         return float(np.linalg.norm(self.com_velocity[-1]))
 
     @property
+    def fell(self) -> bool:
+        """The true ZMP left the true support polygon by more than :data:`FALL_DISTANCE` at some instant."""
+        return bool(not np.all(np.isfinite(self.zmp_violation)) or self.max_zmp_violation > FALL_DISTANCE)
+
+    @property
     def completed(self) -> bool:
-        """Ended standing: CoM within 2 cm of the final stance centre, speed < 1 cm/s."""
-        return bool(np.all(np.isfinite(self.com)) and self.final_error < 0.02 and self.final_speed < 0.01)
+        """Walked to the end without falling: CoM within 2 cm of the final stance centre, speed < 1 cm/s."""
+        return bool(np.all(np.isfinite(self.com)) and not self.fell and self.final_error < 0.02
+                    and self.final_speed < 0.01)
+
+    @property
+    def margin_relieved_ticks(self) -> int:
+        """Ticks whose plan gave ``zmp_margin`` up (kept less than it)."""
+        if self.margins is None:
+            return 0
+        return int(np.sum(self.margins < self.settings.zmp_margin - 1e-12))
+
+    @property
+    def qp_ticks_over_budget(self) -> int:
+        """Ticks whose QP time exceeded :data:`BUDGET_OVERSHOOT` × ``solver_time_budget`` per solve phase."""
+        if self.qp_time is None:
+            return 0
+        phases = np.maximum(self.qp_phases, 1) if self.qp_phases is not None else 1
+        return int(np.sum(self.qp_time > BUDGET_OVERSHOOT * self.settings.solver_time_budget * phases))
 
     @property
     def fallbacks(self) -> int:
@@ -111,6 +153,7 @@ class WalkResult:
         times = self.solve_time * 1e6
         return {
             "completed": self.completed,
+            "fell": self.fell,
             "max_zmp_violation_m": self.max_zmp_violation,
             "final_com_error_m": self.final_error,
             "final_speed_mps": self.final_speed,
@@ -118,17 +161,45 @@ class WalkResult:
                 "median": float(np.median(times)), "p99": float(np.percentile(times, 99)), "max": float(times.max()),
             },
             "fallbacks": self.fallbacks,
+            "qp_ticks_over_budget": self.qp_ticks_over_budget,
+            "margin_relieved_ticks": self.margin_relieved_ticks,
             "ticks": int(len(self.time)),
             "qp_ticks": sum(1 for s in self.sources if s not in ("unconstrained", "riccati", "preview")),
             "method": self.settings.method,
         }
 
     def trajectory_rows(self) -> np.ndarray:
-        """Columns t, com_x, com_y, com_vx, com_vy, zmp_x, zmp_y, jerk_x, jerk_y."""
-        return np.column_stack([self.time, self.com, self.com_velocity, self.zmp, self.jerk])
+        """The columns of :data:`TRAJECTORY_HEADER`, one row per tick (NaN where not recorded)."""
+        n = len(self.time)
+        acceleration = self.com_acceleration if self.com_acceleration is not None else np.full((n, 2), np.nan)
+        feet = self.feet.reshape(n, 8) if self.feet is not None else np.full((n, 8), np.nan)
+        return np.column_stack([self.time, self.com, self.com_velocity, self.zmp, self.jerk, acceleration, feet])
 
 
-TRAJECTORY_HEADER = "t,com_x,com_y,com_vx,com_vy,zmp_x,zmp_y,jerk_x,jerk_y"
+#: CSV columns of a walk: the true CoM state, true ZMP and jerk, then the feet's references (swing_foot).
+TRAJECTORY_HEADER = ("t,com_x,com_y,com_vx,com_vy,zmp_x,zmp_y,jerk_x,jerk_y,"
+                     "com_ax,com_ay,left_x,left_y,left_z,left_yaw,right_x,right_y,right_z,right_yaw")
+
+
+@dataclass(frozen=True)
+class Tick:
+    """What the controller was given and answered at one tick (for recorders: ``simulate --bag``).
+
+    Attributes:
+        t: Tick time, in s.
+        measured_at: When the measurement given was taken, in s (``t`` minus the latency).
+        com: Measured CoM position (2,), in m.
+        velocity: Measured CoM velocity (2,), in m/s.
+        zmp: Measured ZMP (2,) in m, or None when the controller got none.
+        solution: The controller's answer (its arrays may be reused by the next tick: copy what you keep).
+    """
+
+    t: float
+    measured_at: float
+    com: np.ndarray
+    velocity: np.ndarray
+    zmp: np.ndarray | None
+    solution: Solution
 
 
 def simulate_walk(
@@ -137,12 +208,14 @@ def simulate_walk(
     robot: RobotOptions | None = None,
     duration: float | None = None,
     controller: WalkingController | None = None,
+    on_tick: Callable[[Tick], None] | None = None,
 ) -> WalkResult:
     """Walk ``plan`` in closed loop, from rest with the CoM above the initial stance centre.
 
     Args:
         duration: Simulated time in s from the plan's first step; default
             until 3 s after the last touchdown.
+        on_tick: Called at each tick, after the solve, with a :class:`Tick`.
     """
     settings = settings or ControllerSettings()
     robot = robot or RobotOptions()
@@ -151,9 +224,10 @@ def simulate_walk(
     settings = controller.settings
     h_true = robot.com_height if robot.com_height is not None else settings.com_height
     g = settings.gravity
-    true_timeline = Timeline.from_plan(
+    taken = StepsTaken(  # the true support polygons follow the feet where they touch down (reactive stepping)
         plan, FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration),
         controller.model.omega)
+    true_timeline = taken.timeline
     dt = settings.control_period
     t0 = plan.steps[0].t
     end = t0 + (duration if duration is not None else plan.last_touchdown - t0 + 3.0)
@@ -164,18 +238,17 @@ def simulate_walk(
     pushes = sorted(robot.pushes, key=lambda p: p.t)
     next_push = 0
     measurements: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    rows = {k: np.empty((n_ticks, 2)) for k in ("com", "vel", "zmp", "jerk")}
+    rows = {k: np.empty((n_ticks, 2)) for k in ("com", "vel", "acc", "zmp", "jerk")}
     times = t0 + dt * np.arange(n_ticks)
     violation = np.empty(n_ticks)
-    solve_time = np.empty(n_ticks)
+    solve_time, qp_time, qp_phases, margins = (np.empty(n_ticks) for _ in range(4))
     sources: list[str] = []
+    feet_reference, feet = FeetTrajectory.from_settings(settings), np.empty((n_ticks, 2, 4))
     for i, t in enumerate(times):
         while next_push < len(pushes) and pushes[next_push].t <= t + 1e-12:
             state[1] += [pushes[next_push].vx, pushes[next_push].vy]
             next_push += 1
         true_zmp = state[0] - (h_true / g) * state[2]
-        polygon = true_timeline.support_polygon(t)
-        violation[i] = polygon.signed_distance(true_zmp)
         measurements.append((
             state[0] + rng.normal(0.0, robot.position_noise, 2) if robot.position_noise else state[0].copy(),
             state[1] + rng.normal(0.0, robot.velocity_noise, 2) if robot.velocity_noise else state[1].copy(),
@@ -185,16 +258,76 @@ def simulate_walk(
         if len(measurements) > robot.delay_ticks + 1:
             measurements.pop(0)
         solution = controller.step(t, com_m, vel_m, zmp_m if robot.measure_zmp else None)
+        if on_tick is not None:
+            on_tick(Tick(float(t), float(times[max(0, i - robot.delay_ticks)]), com_m, vel_m,
+                         zmp_m if robot.measure_zmp else None, solution))
         jerk = np.asarray(solution.jerk, dtype=float)
-        rows["com"][i], rows["vel"][i], rows["zmp"][i], rows["jerk"][i] = state[0], state[1], true_zmp, jerk
-        solve_time[i] = solution.solve_time
+        rows["com"][i], rows["vel"][i], rows["acc"][i] = state
+        rows["zmp"][i], rows["jerk"][i] = true_zmp, jerk
+        true_timeline = taken.touch_down(t + dt, controller.adapted_plan)
+        violation[i] = interval_zmp_violation(true_timeline, t, state, jerk, dt, h_true / g)
+        solve_time[i], qp_time[i], margins[i] = solution.solve_time, solution.qp_time, solution.margin
+        qp_phases[i] = getattr(controller.solver, "qp_phases", 0)
         sources.append(solution.source)
+        feet_reference.update(t, controller.adapted_plan)  # the plan being walked (a moved footstep replans the swing)
+        feet[i] = feet_reference.poses(np.array([t]))[0]
         state = integrate(state, jerk, dt)
+    steps_taken = taken.steps_taken(controller.adapted_plan)
     return WalkResult(
         time=times, com=rows["com"], com_velocity=rows["vel"], zmp=rows["zmp"], jerk=rows["jerk"],
         zmp_violation=violation, solve_time=solve_time, sources=sources,
-        final_stance_center=plan.final_stance_center, settings=settings, plan=plan,
+        final_stance_center=steps_taken.final_stance_center, settings=settings, plan=plan, steps_taken=steps_taken,
+        com_acceleration=rows["acc"], qp_time=qp_time, qp_phases=qp_phases, margins=margins, feet=feet,
     )
+
+
+def interval_zmp_violation(timeline: Timeline, t: float, state: np.ndarray, jerk: np.ndarray, dt: float,
+                           height_over_gravity: float) -> float:
+    """Worst signed distance (m) of the ZMP to the support polygon over ``[t, t + dt]``.
+
+    ``state`` (3, 2) is ``[c, c', c'']`` at ``t``, ``jerk`` (2,) held over the
+    interval; the ZMP ``z(s) = c + c' s + c'' s²/2 + u s³/6 - (h/g)(c'' + u s)``
+    is a cubic in ``s``. The interval is split at the phase changes inside it;
+    on each piece the distance to each edge line is extreme at the piece's ends
+    or where its derivative (a quadratic in ``s``) vanishes, and the polygon's
+    signed distance (:meth:`~lipm_mpc_ros.support_polygon.SupportPolygon.signed_distance`)
+    is evaluated at all those instants. At a phase change the ZMP is checked
+    against both polygons that meet there. Positive: outside.
+    """
+    c, v, a = state
+    u = np.asarray(jerk, dtype=float)
+    k = height_over_gravity
+    cuts = np.concatenate([[0.0], timeline.phase_changes(t, t + dt) - t, [dt]])
+    cuts = cuts[(cuts >= 0.0) & (cuts <= dt)]
+    worst = -np.inf
+    for s0, s1 in itertools.pairwise(cuts):
+        polygon = timeline.polygons[int(timeline.phase_index(np.array([t + 0.5 * (s0 + s1)]))[0])]
+        if polygon is None:
+            continue
+        normals, offsets = polygon.normals, polygon.offsets
+        # d/ds (n · z) = (n·u/2) s² + (n·a) s + n·(v - k u), per edge.
+        qa, qb, qc = normals @ u / 2.0, normals @ a, normals @ (v - k * u)
+        s = np.concatenate([[s0, s1], _quadratic_roots(qa, qb, qc)])
+        s = s[(s >= s0) & (s <= s1)]
+        zmp = (c + np.outer(s, v) + np.outer(s * s / 2.0, a) + np.outer(s ** 3 / 6.0, u)
+               - k * (a + np.outer(s, u)))
+        edges = zmp @ normals.T - offsets
+        outside = edges.max(axis=1)
+        if outside.max() <= 0.0:
+            worst = max(worst, float(outside.max()))
+        else:
+            worst = max(worst, max(polygon.signed_distance(p) for p in zmp[outside > 0.0]))
+    return worst
+
+
+def _quadratic_roots(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Real roots of ``a s² + b s + c`` per entry (linear where ``a`` is 0), all in one array."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.sqrt(b * b - 4.0 * a * c)
+        quadratic = np.concatenate([(-b + root) / (2.0 * a), (-b - root) / (2.0 * a)])
+        linear = -c / b
+    roots = np.where(np.tile(a != 0.0, 2), quadratic, np.tile(linear, 2))
+    return roots[np.isfinite(roots)]
 
 
 def parse_push(text: str) -> Push:

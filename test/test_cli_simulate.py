@@ -32,7 +32,10 @@ DT = ControllerSettings().control_period
 
 JSON_FIELDS = {
     "completed": bool,
+    "fell": bool,
     "max_zmp_violation_m": float,
+    "qp_ticks_over_budget": int,
+    "margin_relieved_ticks": int,
     "final_com_error_m": float,
     "fallbacks": int,
     "ticks": int,
@@ -151,7 +154,9 @@ def test_trajectory_csv_has_one_row_per_tick(capsys, tmp_path, duration):
     out = tmp_path / "walk.csv"
     data = run_json(capsys, "--plan", STRAIGHT, "--duration", duration, "--trajectory", out)
     header, rows = read_csv(out)
-    assert ",".join(header) == TRAJECTORY_HEADER == "t,com_x,com_y,com_vx,com_vy,zmp_x,zmp_y,jerk_x,jerk_y"
+    assert ",".join(header) == TRAJECTORY_HEADER == ("t,com_x,com_y,com_vx,com_vy,zmp_x,zmp_y,jerk_x,jerk_y,"
+                                                     "com_ax,com_ay,left_x,left_y,left_z,left_yaw,"
+                                                     "right_x,right_y,right_z,right_yaw")
     assert len(rows) == math.floor(float(duration) / DT + 1e-9) + 1 == data["ticks"]
     steps = np.diff(rows[:, 0])
     assert np.all(steps > 0.0)

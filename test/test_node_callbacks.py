@@ -174,8 +174,11 @@ def test_without_state_the_command_is_zero_and_the_state_stale(mpc) -> None:
         "lipm_mpc: controller", "lipm_mpc", ERROR, "stale state")
     assert set(diagnostic_values(status)) == {
         "solve_time_us", "iterations", "source", "fallback", "max_violation_m", "state_age_s", "control",
-        "open_loop_s", "plan_status", "plan_steps", "rejected_messages", "method", "horizon_steps"}
+        "open_loop_s", "plan_status", "plan_steps", "rejected_messages", "method", "horizon_steps",
+        "acceleration_source", "zmp_age_s", "dropped_states", "dropped_zmps", "lifecycle", "swing_retargets",
+        "swing_over_speed", "max_retarget_speed_mps"}
     assert diagnostic_values(status)["control"] == "none"
+    assert diagnostic_values(status)["lifecycle"] == "active"
 
 
 def test_fresh_state_and_a_plan_give_a_full_horizon(mpc) -> None:
@@ -198,7 +201,7 @@ def test_a_state_stale_on_arrival_is_rejected_and_tracking_starts_with_a_fresh_o
     callback(node, "on_timer")()
     node.diagnostics.publish()
     assert published.last_status().message == "stale state"  # ERROR outranks the rejection's WARN
-    assert node.incidents.rejected == 1 and not node.predictor.has_measurement
+    assert node.incidents.rejected == 1 and not node.estimator.has_state
     assert published.messages["/jerk_command"][-1].vector.x == 0.0
     fresh = seconds_to_stamp(now(node))
     callback(node, "com_state")(state(stamp=fresh))
@@ -230,15 +233,24 @@ def test_plan_over_max_plan_steps_is_rejected_with_a_reason_and_the_previous_pla
 
 
 def test_empty_plan_cancels_with_a_warning(mpc) -> None:
+    """A cancel stops at the footstep in progress: before the first lift-off, the robot stands in the initial stance."""
     node, published = mpc
     send_plan(node, walk(node))
+    full = node.controller.plan
     send_plan(node, Path())
     callback(node, "com_state")(state())
     node.tick(now(node))  # whatever triggers it (calls µs apart: the trigger would wait)
     node.diagnostics.publish()
-    assert node.controller.plan is None
-    assert (published.last_status().level, published.last_status().message) == (WARN, "plan cancelled: standing")
-    assert published.messages["/support_polygon"][-1].polygon.points == []
+    assert node.controller.plan.steps == full.steps[:2]
+    assert published.last_status().level == WARN
+    assert published.last_status().message.startswith("plan cancelled: standing after footstep 1")
+    assert len(published.messages["/support_polygon"][-1].polygon.points) >= 4  # both soles, not nothing
+    node2 = MpcNode()  # without a walk: standing where the CoM is
+    try:
+        send_plan(node2, Path())
+        assert node2.controller.plan is None and node2.plan_status(now(node2)) == "cancelled: standing where the CoM is"
+    finally:
+        node2.destroy_node()
 
 
 def test_rejected_parameter_leaves_the_node_unchanged(mpc) -> None:
@@ -456,7 +468,9 @@ class ClosedLoop:
     PERIOD = 0.01
 
     def __init__(self, overrides: list[Parameter] | None = None, plan_delay: float = 0.5) -> None:
-        self.node = MpcNode(parameter_overrides=[Parameter("use_sim_time", value=True), *(overrides or [])])
+        # A generous solve budget: no fallback from the machine's load, the run is deterministic.
+        self.node = MpcNode(parameter_overrides=[Parameter("use_sim_time", value=True),
+                                                 Parameter("solver_time_budget", value=1.0), *(overrides or [])])
         self.clock = self.node.get_clock()
         self.t0 = 100.0
         self.set_time(self.t0)

@@ -5,7 +5,7 @@ Usage::
     simulate --plan PLAN.yaml [--push T:VX:VY ...] [--com-height-true H]
              [--params PARAMS.yaml] [--method proxqp|riccati|preview]
              [--duration S] [--json] [--trajectory OUT.csv] [--plot OUT.png]
-             [--seed N]
+             [--bag OUT.mcap] [--seed N] [--set NAME=VALUE ...] [--steps-taken OUT.yaml]
 
 (or ``python -m lipm_mpc_ros.cli.simulate ...``). The simulated robot starts
 at rest with its CoM above the middle of the initial stance and is driven by
@@ -14,10 +14,13 @@ tick (:func:`~lipm_mpc_ros.simulation.simulate_walk`).
 
 Settings start from the package's ``config/lipm_mpc.yaml`` (its values are the
 :class:`~lipm_mpc_ros.settings.ControllerSettings` defaults), then ``--params``
-(a ROS 2 parameter file, section ``lipm_mpc``), then ``--method``.
+(a ROS 2 parameter file, section ``lipm_mpc``), then ``--method``, then each
+``--set NAME=VALUE`` (VALUE read as a YAML scalar: ``true``, ``0.2``, ``proxqp``).
 
 Exit status: 0 when the simulation ran (whether or not the walk completed:
-see ``completed``), 2 on bad input (plan, parameters, options; one line
+see ``completed``, which means walked to the end without falling, and
+``fell``, the true ZMP more than 1 mm outside the true support polygon at
+some instant), 2 on bad input (plan, parameters, options; one line
 ``simulate: error: ...`` on stderr), 1 when an output file cannot be written.
 """
 
@@ -32,12 +35,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from ..controller import WalkingController
 from ..exceptions import LipmMpcError, PlanError, SettingsError
-from ..footsteps import FootstepPlan, load_plan
+from ..footsteps import FootstepPlan, load_plan, plan_to_dict
 from ..settings import METHODS, ControllerSettings, describe, load_settings, parameters_from_file, with_values
 from ..simulation import TRAJECTORY_HEADER, RobotOptions, WalkResult, parse_push, simulate_walk
+from ..stepping_mpc import ADJUSTED_DISTANCE, adjustments
 from .arguments import positive_float
 
 PROG = "simulate"
@@ -88,7 +93,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--trajectory", metavar="OUT.csv",
                         help=f"write the true robot state per control tick as CSV ({TRAJECTORY_HEADER})")
     parser.add_argument("--plot", metavar="OUT.png", help="write a PNG figure of the walk")
+    parser.add_argument("--bag", metavar="OUT.mcap",
+                        help="write the walk as a ROS 2 bag (MCAP) with the nodes' topics, in simulated time"
+                             " (needs rclpy, the ROS message packages and mcap)")
     parser.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the simulated robot's noise generator")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="set_values",
+                        help="set one controller setting (e.g. step_adjustment=true), after --params and --method"
+                             " (repeatable)")
+    parser.add_argument("--steps-taken", metavar="OUT.yaml",
+                        help="write the footsteps where the feet touched down, in the plan file format")
     return parser
 
 
@@ -122,7 +135,26 @@ def load_configuration(args: argparse.Namespace) -> tuple[ControllerSettings, li
             settings = with_values(settings, {"method": args.method})
         except SettingsError as error:
             raise InputError(f"--method {args.method}: {error}") from None
+    settings = apply_set_values(settings, args.set_values)
     return settings, files
+
+
+def apply_set_values(settings: ControllerSettings, texts: Sequence[str]) -> ControllerSettings:
+    """``settings`` with each ``NAME=VALUE`` of ``--set`` applied (VALUE a YAML scalar), validated."""
+    for text in texts:
+        name, sep, raw = text.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise InputError(f"--set {text!r}: must be NAME=VALUE")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else None
+        except yaml.YAMLError:
+            value = raw
+        try:
+            settings = with_values(settings, {name: value})
+        except SettingsError as error:
+            raise InputError(f"--set {text}: {error}") from None
+    return settings
 
 
 def load_pushes(texts: Sequence[str]):
@@ -150,7 +182,8 @@ def load_walk(args: argparse.Namespace, settings: ControllerSettings) -> tuple[F
 
 
 def check_outputs(args: argparse.Namespace) -> None:
-    for option, path in (("--trajectory", args.trajectory), ("--plot", args.plot)):
+    for option, path in (("--trajectory", args.trajectory), ("--plot", args.plot), ("--bag", args.bag),
+                         ("--steps-taken", args.steps_taken)):
         if path is None:
             continue
         parent = Path(path).parent
@@ -186,6 +219,10 @@ def report(result: WalkResult, args: argparse.Namespace, files: list[str], robot
         "pushes": [{"t": p.t, "vx": p.vx, "vy": p.vy} for p in robot.pushes],
         "seed": robot.seed,
     })
+    taken = result.steps_taken if result.steps_taken is not None else result.plan
+    moved = adjustments(taken, result.plan)
+    data["steps_adjusted"] = int(np.sum(moved > ADJUSTED_DISTANCE))
+    data["max_step_adjustment_m"] = float(moved.max(initial=0.0))
     return _finite_or_none(data)
 
 
@@ -205,13 +242,22 @@ def human_summary(data: dict, plan: FootstepPlan) -> str:
         f" ({data['ticks']} ticks of {data['control_period_s'] * 1e3:g} ms), method {data['method']}",
         f"completed: {'yes' if data['completed'] else 'NO'} (final CoM error {mm(data['final_com_error_m'])},"
         f" speed {'n/a' if speed is None else f'{speed * 1e3:.3f} mm/s'})",
-        f"max ZMP violation: {mm(data['max_zmp_violation_m'])}",
+        f"max ZMP violation: {mm(data['max_zmp_violation_m'])} at any instant"
+        f" ({'FELL: more than 1 mm outside the sole' if data['fell'] else 'did not fall'})",
         f"solve time: median {times['median']:.0f} us, p99 {times['p99']:.0f} us, max {times['max']:.0f} us;"
-        f" QP ticks {data['qp_ticks']}, fallbacks {data['fallbacks']}",
+        f" QP ticks {data['qp_ticks']}, fallbacks {data['fallbacks']},"
+        f" over 1.2 x budget {data['qp_ticks_over_budget']}, margin relieved {data['margin_relieved_ticks']}",
     ]
     if data["pushes"]:
         lines.append("pushes: " + ", ".join(f"{p['vx']:+g},{p['vy']:+g} m/s at {p['t']:g} s" for p in data["pushes"]))
     return "\n".join(lines)
+
+
+def write_steps_taken(path: str, result: WalkResult) -> None:
+    """The footsteps where the feet touched down, as a plan file (:func:`~lipm_mpc_ros.footsteps.plan_to_dict`)."""
+    taken = result.steps_taken if result.steps_taken is not None else result.plan
+    text = "# Footsteps where the feet touched down (simulate --steps-taken); same format as a plan file.\n"
+    Path(path).write_text(text + yaml.safe_dump(plan_to_dict(taken), sort_keys=False))
 
 
 def write_trajectory(path: str, result: WalkResult) -> None:
@@ -223,14 +269,29 @@ def write_plot(path: str, result: WalkResult, controller: WalkingController, dat
 
     reference = controller.timeline.zmp_reference(result.time) if controller.timeline is not None else None
     title = (f"{Path(data['plan']).name}: method {data['method']}, "
-             f"{'completed' if data['completed'] else 'NOT completed'}, "
+             f"{'completed' if data['completed'] else 'NOT completed'}{', FELL' if data['fell'] else ''}, "
              f"max ZMP violation {_length(data['max_zmp_violation_m'])}")
     plot_walk(path, result.plan, controller.geometry(), result.time, result.com, result.zmp,
-              title=title, zmp_reference=reference)
+              title=title, zmp_reference=reference, feet=result.feet)
 
 
 def _warn(message: str) -> None:
     print(f"{PROG}: warning: {_one_line(message)}", file=sys.stderr)
+
+
+def open_bag(path: str, controller: WalkingController, plan: FootstepPlan, robot: RobotOptions):
+    """The ``on_tick`` recorder writing ``--bag`` (ROS imported only here: the rest of simulate runs without it)."""
+    try:
+        from ..ros.recorder import SimulationRecorder
+    except ImportError as error:
+        raise InputError(f"--bag needs ROS 2 (rclpy and the message packages) and mcap (pip install mcap):"
+                         f" {error}") from None
+    try:
+        return SimulationRecorder.open(path, controller, plan, com_height=robot.com_height)
+    except ValueError as error:
+        raise InputError(f"--bag: {error}") from None
+    except OSError as error:
+        raise InputError(f"--bag: cannot write {path}: {error.strerror or error}") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -246,14 +307,19 @@ def run(args: argparse.Namespace) -> int:
             _warn(f"push at t = {push.t:g} s is after the end of the run ({end:g} s): not applied")
         elif push.t < t0 - 1e-12:
             _warn(f"push at t = {push.t:g} s is before the plan starts ({t0:g} s): applied at the first tick")
+    bag = open_bag(args.bag, controller, plan, robot) if args.bag is not None else None
     try:
-        result = simulate_walk(plan, settings, robot, duration=args.duration, controller=controller)
+        result = simulate_walk(plan, settings, robot, duration=args.duration, controller=controller, on_tick=bag)
     except LipmMpcError as error:
         raise InputError(_located(args.plan, error)) from None
+    finally:
+        if bag is not None:
+            bag.close()
     data = report(result, args, files, robot)
     outputs = (("--trajectory", args.trajectory, lambda p: write_trajectory(p, result)),
-               ("--plot", args.plot, lambda p: write_plot(p, result, controller, data)))
-    status, written = 0, []
+               ("--plot", args.plot, lambda p: write_plot(p, result, controller, data)),
+               ("--steps-taken", args.steps_taken, lambda p: write_steps_taken(p, result)))
+    status, written = 0, [] if bag is None else [args.bag]
     for option, path, write in outputs:
         if path is None:
             continue

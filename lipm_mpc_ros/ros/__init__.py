@@ -7,7 +7,10 @@
   :mod:`.parameters` (ROS parameters declared from the core's settings),
   :mod:`.diagnostics` (``/diagnostics`` and guarded callbacks),
   :mod:`.runtime` (spinning, signals, the state-triggered tick): shared by
-  the nodes, written once.
+  the nodes, written once;
+* :mod:`.bag` (ROS 2 bags in MCAP, as rosbag2 writes them), :mod:`.recorder`
+  (a walk as a bag: live subscriptions, or the offline simulation's ticks),
+  :mod:`.markers` (the RViz ``footstep_markers``).
 
 Imports go one way: these modules import the core (``lipm_mpc_ros.*``), the
 core never imports them.

@@ -6,6 +6,9 @@ Everything that crosses the wire is converted here, for all three nodes:
   and :func:`serialized_path_to_plan` for raw subscriptions);
 * CoM state ↔ ``nav_msgs/Odometry``, points and vectors ↔ their ``*Stamped``
   messages, horizons → ``nav_msgs/Path``, polygons → ``PolygonStamped``;
+* the controller's outputs of a tick (``zmp_reference``, ``com_reference``,
+  ``predicted_com``/``predicted_zmp``, ``support_polygon``, the solve's
+  diagnostic values), for the mpc node and ``simulate --bag`` alike;
 * ROS time ↔ float seconds (the core's time);
 * ``diagnostic_msgs`` statuses.
 
@@ -40,7 +43,9 @@ from std_msgs.msg import Header
 from ..exceptions import PlanError, SettingsError
 from ..footsteps import FEET, Foot, Footstep, FootstepPlan
 from ..settings import setting
+from ..solution import Solution
 from ..support_polygon import SupportPolygon
+from ..timeline import Timeline
 
 # ------------------------------------------------------------------ QoS
 #: ``footstep_plan``: latched, so a node started late still gets the plan.
@@ -371,6 +376,50 @@ def polygon_msg(polygon: SupportPolygon | None, frame: str, stamp: Time,
     vertices = [] if polygon is None else polygon.vertices.tolist()
     msg.polygon.points = [Point32(x=x, y=y, z=0.0) for x, y in vertices]
     return msg
+
+
+# --------------------------------------------------- controller outputs
+#: ``child_frame_id`` of the CoM states (``com_state``, ``com_reference``).
+COM_FRAME = "com"
+
+
+def zmp_reference_msg(timeline: Timeline, t: float, frame: str, stamp: Time,
+                      out: PointStamped | None = None) -> PointStamped:
+    """``zmp_reference``: the planned ZMP at ``t`` s (m, world frame)."""
+    return point_msg(timeline.zmp_reference(np.array([t]))[0], frame, stamp, out=out)
+
+
+def com_reference_msg(state: np.ndarray, t: float, height: float, frame: str,
+                      out: Odometry | None = None) -> Odometry:
+    """``com_reference``: the CoM state (3, 2) the command leads to at ``t`` s (the next tick), stamped ``t``."""
+    return odometry_msg(state[0], state[1], height, frame, COM_FRAME, seconds_to_stamp(t), out=out)
+
+
+def predicted_com_msg(solution: Solution, frame: str, height: float, out: Path | None = None) -> Path:
+    """``predicted_com``: the CoM at the horizon's samples, at ``height`` m."""
+    return path_msg(solution.times, solution.states[:, 0, :], frame, height, out=out)
+
+
+def predicted_zmp_msg(solution: Solution, frame: str, out: Path | None = None) -> Path:
+    """``predicted_zmp``: the ZMP at the horizon's samples (z = 0)."""
+    return path_msg(solution.times, solution.zmp, frame, out=out)
+
+
+def support_polygon_msg(timeline: Timeline, t: float, frame: str, stamp: Time,
+                        out: PolygonStamped | None = None) -> PolygonStamped:
+    """``support_polygon``: the planned support polygon at ``t`` s (empty when there is none)."""
+    return polygon_msg(timeline.support_polygon(t), frame, stamp, out=out)
+
+
+def solution_values(solution: Solution | None) -> dict[str, Any]:
+    """The values of the ``lipm_mpc: controller`` status that come from one tick's solve (zeros for none)."""
+    return {
+        "solve_time_us": 0.0 if solution is None else solution.solve_time * 1e6,
+        "iterations": 0 if solution is None else solution.iterations,
+        "source": "none" if solution is None else solution.source,
+        "fallback": solution is not None and solution.fallback,
+        "max_violation_m": 0.0 if solution is None else solution.max_violation,
+    }
 
 
 # ---------------------------------------------------------- diagnostics

@@ -2,8 +2,9 @@
 
 A thin adapter around :class:`~lipm_mpc_ros.controller.WalkingController`:
 messages are converted by :mod:`messages`, parameters held by
-:mod:`parameters`, health reported by :mod:`diagnostics`, the CoM
-predicted by :mod:`state_prediction`.
+:mod:`parameters`, health reported by :mod:`diagnostics`, the CoM state
+estimated by :mod:`~lipm_mpc_ros.state_estimation`, plans checked by
+:mod:`~lipm_mpc_ros.plan_checks`.
 
 Tick. One control tick per ``control_period``, triggered by the arrival of a
 ``com_state`` when one comes in time, by a watchdog timer otherwise
@@ -11,25 +12,63 @@ Tick. One control tick per ``control_period``, triggered by the arrival of a
 ``use_sim_time`` works): a state is used the moment it arrives, not up to a
 period later. Each tick predicts the CoM state at the tick's time from the
 newest measurement (its stamp is when it was measured) and the jerks
-commanded since, steps the controller from that state and publishes
+commanded since, solves the controller from that state and publishes
 ``jerk_command`` — stamped with the stamp of the ``com_state`` it was
 computed from, so that a consumer can tell which state a command answers and
 how old the information behind it is — then ``zmp_reference``,
-``com_reference``, ``predicted_com``, ``predicted_zmp`` and
-``support_polygon`` (those five only while they have subscribers).
+``com_reference``, ``predicted_com``, ``predicted_zmp``, ``support_polygon``
+(built by :mod:`messages`' shared builders) and ``walking_trajectory`` (the CoM
+of the MPC's prediction and both feet of
+:class:`~lipm_mpc_ros.swing_foot.FeetTrajectory`, serialized by
+:class:`~lipm_mpc_ros.ros.trajectory_messages.WalkingTrajectoryEncoder`), those
+six only while they have subscribers.
+``adapted_footstep_plan`` (latched like ``footstep_plan``) tells the plan being
+walked whenever it changes — as adapted: shifted when it came late, cut by a
+cancel or a stop, footsteps moved by reactive stepping (by more than 1 mm) —
+so that a robot's feet (or a planner) can follow it; empty without a plan.
+``footstep_markers`` (latched, :mod:`markers`) draws the plan's soles, the
+adapted ones, the support polygon and the predicted paths for RViz: on a new
+plan (starting with a DELETEALL) and every ``sampling_period`` while it has
+subscribers.
 
-Acceleration. While ``zmp_measured`` comes (one arrived in the last
-:data:`ZMP_STREAM_MEMORY` s), a state is taken when the ZMP measured with it
-(same stamp, to a quarter period) is there, and its acceleration is
-``g/h (c - z)`` (after ``zmp_timeout`` without it, the state is taken
-anyway): measured, as the timer-driven node had it, rather than carried
-from the previous ZMP through the latest commands, which assumes the robot
-applied each from when it was sent. Without ZMPs the acceleration is the
-prediction's.
+Lifecycle. The node is a managed node (``rclpy.lifecycle``): its parameters
+are declared at start (and can be set in every state), but read and
+validated, the controller (its QP) built and the topics created only by
+``configure`` (a failed configure logs why, reports it on the diagnostics
+and stays unconfigured); ``activate`` starts the commands from the next tick;
+``deactivate`` stops them (states and plans are still taken; the diagnostics
+say ``inactive``); ``cleanup`` and ``shutdown`` destroy the topics and the
+controller. ``/diagnostics`` is published in every state. With ``autostart``
+(default) the node configures and activates itself at start — an invalid
+configuration then ends the process (exit code 2), as before.
 
-Stale state. A ``com_state`` older than the newest one, or older than
-``state_timeout`` when it arrives, is rejected (WARN): it cannot make the
-state fresher. Without a state (none yet) the node commands zero jerk. Once the
+State estimate. Every ``com_state`` and ``zmp_measured`` goes into the
+node's :class:`~lipm_mpc_ros.state_estimation.CoMEstimator` the moment it
+arrives (its time is its stamp; a zero stamp: its arrival); the estimator
+is the one source of the state ``[c, c', c'']`` the controller is solved
+from. Its acceleration comes from a ZMP no farther than ``zmp_timeout``
+from the state — taken as measured with the state when it is the state's
+nearest within ``zmp_pairing_tolerance``, else brought to the state's time
+through the commanded jerks — and otherwise from its observer on the
+measured velocities (time constant ``acceleration_time_constant``). A
+measurement that is not newer than the newest of its kind (out of order, a
+duplicate) is dropped and counted (``dropped_states``, ``dropped_zmps``):
+it can never raise through a tick nor reset the estimate.
+
+Tick trigger. A state ticks the moment it arrives, except while the ZMP
+stream is aligned with the states (its last ZMP paired with a state) and
+live (one arrived in the last ``zmp_timeout``): then it waits for the ZMP
+measured with it, which ticks on arrival. A ZMP that pairs with no state
+(stamped early, or delivered after the next state) ends the alignment;
+the next paired one restores it. A waiting state is used by the watchdog
+tick if its ZMP does not come first (which ends the alignment too), so no
+state waits longer than about a control period, and a ZMP stream that
+stops costs one such wait; once ``zmp_measured`` has been silent
+``zmp_timeout``, the status says so (WARN ``zmp_measured late``: the input
+that is late is named).
+
+Stale state. A ``com_state`` older than ``state_timeout`` when it arrives is
+rejected (WARN). Without a state (none yet) the node commands zero jerk. Once the
 state is older than ``state_timeout`` it goes on open loop on its
 prediction — the plan is walked on dead reckoning — and reports ERROR
 ``stale state`` with the age; past ``max_open_loop`` more it stops the walk
@@ -38,6 +77,19 @@ at the footstep in progress and brings the predicted CoM to rest there
 module's docstring). The walk resumes if the state returns before the first
 dropped footstep would have lifted off; otherwise it stays stopped (WARN
 ``walk stopped``) until a new plan.
+
+Plans. A new plan is checked against where the robot stands and against
+now (:func:`~lipm_mpc_ros.plan_checks.admit_plan`): an initial stance
+farther than ``max_stance_offset`` from the robot's is rejected with the
+reason; a plan whose first lift-off is less than ``min_lift_off_lead``
+ahead is shifted in time (``late_plan`` = ``shift``) or rejected. A
+rejection or a shift is reported (WARN, ``plan_status``) for
+:data:`~lipm_mpc_ros.ros.diagnostics.INCIDENT_HOLD` s of node time; then the
+status tells the plan walked again. An empty plan cancels: the walk stops at
+the footstep in progress (the same cut as a lost state: the swing foot lands
+where it was going to, the robot stands on its last two footsteps); without
+a plan, the robot stands where the CoM is. A plan that comes before any
+state is walked as it is, and checked at the first state.
 
 Parameter changes are applied at the next tick (the core rebuilds what they
 affect; a new ``control_period`` restarts the tick's slots).
@@ -55,14 +107,29 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
 from nav_msgs.msg import Odometry, Path
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from visualization_msgs.msg import MarkerArray
 
 from ..controller import WalkingController
-from ..exceptions import PlanError
+from ..exceptions import LipmMpcError, PlanError
 from ..footsteps import FootstepPlan
+from ..plan_checks import admit_plan
 from ..settings import ControllerSettings, describe, setting
 from ..solution import Solution
-from ..state_prediction import StatePredictor, stopping_plan
-from .diagnostics import Condition, DiagnosticsReporter, GuardedNode, Report
+from ..state_estimation import CoMEstimator
+from ..state_prediction import stopping_plan
+from ..swing_foot import FeetTrajectory
+from .diagnostics import (
+    INCIDENT_HOLD,
+    Condition,
+    DiagnosticsReporter,
+    GuardedNode,
+    Report,
+)
+from .markers import adapted_differs, footstep_markers
 from .messages import (
     ERROR,
     PLAN_QOS,
@@ -72,23 +139,41 @@ from .messages import (
     FrameSettings,
     check_frame,
     clock_seconds,
+    com_reference_msg,
     measurement_time,
-    odometry_msg,
     odometry_to_state,
-    path_msg,
-    point_msg,
+    plan_to_path,
     point_to_array,
-    polygon_msg,
+    predicted_com_msg,
+    predicted_zmp_msg,
     seconds_to_stamp,
     serialized_path_to_plan,
+    solution_values,
+    support_polygon_msg,
     vector_msg,
+    zmp_reference_msg,
 )
 from .parameters import SettingsParameters
 from .runtime import TriggeredTick, run
+from .trajectory_messages import WalkingTrajectoryEncoder
 
 _ZERO = np.zeros(2)
-#: How long after the last ``zmp_measured`` a state waits for the ZMP measured with it, in s.
-ZMP_STREAM_MEMORY: float = 1.0
+#: Errors of a configure that mean "bad parameters", not a bug: it fails with the reason.
+_CONFIGURE_ERRORS: tuple[type[Exception], ...] = (LipmMpcError, ParameterException, ValueError)
+#: A footstep of the plan walked moved by more than this (m, rad of yaw) changes ``adapted_footstep_plan``.
+ADAPTED_PLAN_TOLERANCE: float = 1e-3
+
+
+def same_walk(a: FootstepPlan | None, b: FootstepPlan | None, tolerance: float = ADAPTED_PLAN_TOLERANCE) -> bool:
+    """Whether two plans walk the same: same feet and touchdowns, no footstep moved or turned by more than
+    ``tolerance`` (m, rad)."""
+    if a is None or b is None:
+        return a is b
+    if a is b:
+        return True
+    return len(a) == len(b) and all(
+        p.foot == q.foot and abs(p.t - q.t) <= 1e-9 and not adapted_differs(p, q, tolerance)
+        for p, q in zip(a.steps, b.steps))
 
 
 @dataclass(frozen=True)
@@ -101,83 +186,180 @@ class DeadReckoningSettings:
         "s", 0.0, 10.0)
 
 
-@dataclass(frozen=True)
-class Measurement:
-    """A measured ZMP and when it was taken.
+class MpcNode(GuardedNode, LifecycleNode):
+    """ROS adapter of the walking controller, a managed node (see the module docstring).
 
-    Attributes:
-        time: Measurement time, in s (node clock).
-        position: ZMP (2,), in m, world frame.
+    Until configured (and after ``cleanup``) :attr:`controller` and
+    :attr:`estimator` are None and the node has no topic but ``/diagnostics``.
     """
-
-    time: float
-    position: np.ndarray
-
-
-def step_from_state(controller: WalkingController, t: float, state: np.ndarray) -> Solution:
-    """One controller tick from a full CoM state (3, 2): position, velocity, acceleration × (x, y).
-
-    A thin adapter until the controller takes the state itself: it is handed
-    the ZMP of ``state``, ``c - (h/g) c''``, from which it gets ``c''`` back
-    (to about 1e-15 m/s²).
-    """
-    return controller.step(t, state[0], state[1], controller.model.zmp(state))
-
-
-class MpcNode(GuardedNode):
-    """ROS adapter of the walking controller (see the module docstring)."""
 
     NAME = "lipm_mpc"
     STATUS_NAME = "lipm_mpc: controller"
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NAME, **kwargs)
-        self.frames = SettingsParameters(self, FrameSettings())
+        autostart = self.declare_parameter("autostart", True, ParameterDescriptor(
+            description="Configure and activate at start (false: wait for the lifecycle transitions, "
+                        "e.g. ros2 lifecycle set lipm_mpc configure)", read_only=True)).value
+        self.frames = SettingsParameters(self, FrameSettings(), read=False)
         self.parameters = SettingsParameters(self, ControllerSettings(), on_change=self._queue_settings,
-                                             check=self._check_settings)
-        self.dead_reckoning = SettingsParameters(self, DeadReckoningSettings())
-        self.controller = WalkingController(self.parameters.value)
-        self.predictor = StatePredictor()
+                                             check=self._check_settings, read=False)
+        self.dead_reckoning = SettingsParameters(self, DeadReckoningSettings(), read=False)
+        self.controller: WalkingController | None = None
+        self.estimator: CoMEstimator | None = None
+        self.feet: FeetTrajectory | None = None
+        self.ticks: TriggeredTick | None = None
         self._pending: ControllerSettings | None = None
+        self._lifecycle = "unconfigured"  # unconfigured | inactive | active | finalized
+        self._configure_error: Exception | None = None
+        self._autostarting = bool(autostart)
+        self._topics: list = []  # publishers and subscriptions made by configure
+        self.diagnostics = DiagnosticsReporter(self, self.STATUS_NAME, self.report)
+        if autostart:
+            self.trigger_configure()
+            if self._configure_error is not None:
+                raise self._configure_error  # the process ends with exit code 2 (runtime.run)
+            self.trigger_activate()
+        self._autostarting = False
+
+    # --------------------------------------------------------- lifecycle
+    @property
+    def lifecycle_state(self) -> str:
+        """``unconfigured``, ``inactive``, ``active`` or ``finalized``."""
+        return self._lifecycle
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Read and validate the parameters, build the controller, create the topics; FAILURE (with the reason,
+        logged and on the diagnostics) leaves the node unconfigured."""
+        try:
+            self._configure()
+        except _CONFIGURE_ERRORS as error:
+            self._configure_error = error
+            self._destroy_topics()
+            self.controller = self.estimator = self.feet = None
+            if not self._autostarting:  # at autostart, runtime.run logs it (one line) and exits
+                self.get_logger().error(f"configure failed: {error}")
+            return TransitionCallbackReturn.FAILURE
+        self._configure_error = None
+        self._lifecycle = "inactive"
+        s = self.controller.settings
+        self.get_logger().info(f"configured: {s.method} controller, horizon {s.horizon_steps} × "
+                               f"{s.sampling_period} s, control period {s.control_period} s")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Command from the next tick on."""
+        self._lifecycle = "active"
+        self.get_logger().info("active: commanding from the next tick")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """No more commands; the estimate goes on from the measurements, assuming no jerk from now."""
+        self._lifecycle = "inactive"
+        now = clock_seconds(self.get_clock())
+        if now is not None and self.estimator is not None and self.estimator.has_state:
+            self.estimator.command(now, _ZERO)  # the robot is no longer driven by this node's jerks
+        self.get_logger().info("inactive: no more jerk_command")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Destroy the topics and the controller (back to unconfigured)."""
+        self._unconfigure()
+        self._lifecycle = "unconfigured"
+        self.get_logger().info("cleaned up: unconfigured")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._unconfigure()
+        self._lifecycle = "finalized"
+        self.get_logger().info("shut down")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._unconfigure()
+        self._lifecycle = "unconfigured"
+        return TransitionCallbackReturn.SUCCESS
+
+    def _configure(self) -> None:
+        """Parameters read and validated, controller built, topics created.
+
+        Raises:
+            SettingsError, ParameterException, ValueError: the parameters are invalid (nothing is kept).
+        """
+        frames, settings = self.frames.read(), self.parameters.read()
+        self.dead_reckoning.read()
+        controller = WalkingController(settings)
+        self.controller, self.estimator = controller, CoMEstimator(settings)
+        self.feet = FeetTrajectory.from_settings(settings)
+        self._trajectory_encoder = WalkingTrajectoryEncoder(frames.world_frame,
+                                                            (frames.left_foot_id, frames.right_foot_id))
+        self._pending = None
         self._stamp: Time | None = None  # of the newest com_state: the stamp of the commands computed from it
-        self._zmp: Measurement | None = None
         self._zmp_arrival = -math.inf  # node clock, s
-        # A state waiting for its ZMP: (arrival, time, position, velocity, stamp).
-        self._waiting: tuple[float, float, np.ndarray, np.ndarray, Time] | None = None
+        self._zmp_aligned = False  # the last ZMP paired with a state: states wait for theirs
+        self._waiting = False  # the newest state waits for its ZMP to tick
         self._control = "none"  # closed loop | open loop | stopping | none (no state: zero jerk)
         self._state_age = math.nan
         self._solution: Solution | None = None  # of the last tick; None when it did not solve
-        self._plan_rejection: str | None = None
-        self._cancelled = False
+        self._plan_event: tuple[float, Condition, str] | None = None  # (node time, condition, plan_status)
+        self._cancelled: str | None = None  # how the walk was cancelled, until a new plan
+        self._unchecked = False  # the plan came before any state: checked against the robot at the first one
         self._held_plan: tuple[FootstepPlan, float] | None = None  # (the plan a stop cut, resume before)
         self._stopped: str | None = None  # why the walk was stopped, until a new plan
+        self._adapted: FootstepPlan | None = None  # as last published on adapted_footstep_plan
+        self._adapted_published = False
+        self._markers_at = -math.inf  # node time of the last footstep_markers
+        self._markers_replace = False  # the next footstep_markers starts with a DELETEALL (a new plan)
+        self._marker_steps = 0  # soles drawn by the last footstep_markers
         self._jerk_msg, self._zmp_msg, self._com_msg = Vector3Stamped(), PointStamped(), Odometry()
         self._predicted_com_msg, self._predicted_zmp_msg = Path(), Path()
         self._polygon_msg = PolygonStamped()
-        self._jerk_pub = self.create_publisher(Vector3Stamped, "jerk_command", RELIABLE_QOS)
-        self._zmp_pub = self.create_publisher(PointStamped, "zmp_reference", RELIABLE_QOS)
-        self._com_pub = self.create_publisher(Odometry, "com_reference", RELIABLE_QOS)
-        self._predicted_com_pub = self.create_publisher(Path, "predicted_com", RELIABLE_QOS)
-        self._predicted_zmp_pub = self.create_publisher(Path, "predicted_zmp", RELIABLE_QOS)
-        self._polygon_pub = self.create_publisher(PolygonStamped, "support_polygon", RELIABLE_QOS)
-        self.guarded_subscription(Path, "footstep_plan", self.on_plan, PLAN_QOS, raw=True)
-        self.guarded_subscription(Odometry, "com_state", self.on_com_state, STREAM_QOS)
-        self.guarded_subscription(PointStamped, "zmp_measured", self.on_zmp, STREAM_QOS)
-        self.ticks = TriggeredTick(self, self.controller.settings.control_period, self.tick,
-                                   lambda: clock_seconds(self.get_clock()))
-        self.diagnostics = DiagnosticsReporter(self, self.STATUS_NAME, self.report)
-        s = self.controller.settings
-        self.get_logger().info(f"{s.method} controller, horizon {s.horizon_steps} × {s.sampling_period} s,"
-                               f" control period {s.control_period} s")
+        publisher = self._publisher
+        self._jerk_pub = publisher(Vector3Stamped, "jerk_command", RELIABLE_QOS)
+        self._zmp_pub = publisher(PointStamped, "zmp_reference", RELIABLE_QOS)
+        self._com_pub = publisher(Odometry, "com_reference", RELIABLE_QOS)
+        self._predicted_com_pub = publisher(Path, "predicted_com", RELIABLE_QOS)
+        self._predicted_zmp_pub = publisher(Path, "predicted_zmp", RELIABLE_QOS)
+        self._polygon_pub = publisher(PolygonStamped, "support_polygon", RELIABLE_QOS)
+        self._trajectory_pub = publisher(MultiDOFJointTrajectory, "walking_trajectory", RELIABLE_QOS)
+        self._adapted_pub = publisher(Path, "adapted_footstep_plan", PLAN_QOS)
+        self._markers_pub = publisher(MarkerArray, "footstep_markers", PLAN_QOS)
+        self._topics += [
+            self.guarded_subscription(Path, "footstep_plan", self.on_plan, PLAN_QOS, raw=True),
+            self.guarded_subscription(Odometry, "com_state", self.on_com_state, STREAM_QOS),
+            self.guarded_subscription(PointStamped, "zmp_measured", self.on_zmp, STREAM_QOS),
+        ]
+        self.ticks = TriggeredTick(self, settings.control_period, self.tick, lambda: clock_seconds(self.get_clock()))
+        self._publish_adapted()
+
+    def _publisher(self, msg_type: type, topic: str, qos):
+        publisher = self.create_publisher(msg_type, topic, qos)
+        self._topics.append(publisher)
+        return publisher
+
+    def _destroy_topics(self) -> None:
+        for entity in reversed(self._topics):
+            if entity in self.publishers:
+                self.destroy_publisher(entity)
+            else:
+                self.destroy_subscription(entity)
+        self._topics = []
+        if self.ticks is not None:
+            self.ticks.destroy(self)
+            self.ticks = None
+
+    def _unconfigure(self) -> None:
+        self._destroy_topics()
+        self.controller = self.estimator = self.feet = None
+        self._pending = None
 
     # ------------------------------------------------------------ inputs
     def on_com_state(self, msg: Odometry) -> None:
-        """Take a CoM state (rejected with ValueError if malformed or stale) and tick.
+        """Take a CoM state (ValueError if malformed or stale on arrival) and tick, or wait for its ZMP.
 
         Its time is its stamp (a zero stamp: its arrival; a stamp ahead of
-        the node clock by up to ``state_timeout``: its arrival too). While
-        ``zmp_measured`` comes, the state waits for the ZMP measured with it
-        (:meth:`on_zmp`) before it is taken and ticks.
+        the node clock by up to ``state_timeout``: its arrival too). A state
+        not newer than the newest one is dropped (counted).
         """
         now = clock_seconds(self.get_clock())
         if now is None:
@@ -188,97 +370,194 @@ class MpcNode(GuardedNode):
         t = min(measurement_time(msg.header.stamp, now, s.state_timeout), now)
         if now - t > s.state_timeout:
             raise ValueError(f"stamp is {now - t:.3f} s old, older than state_timeout = {s.state_timeout} s")
-        if self.predictor.measured_at is not None and t < self.predictor.measured_at:
-            raise ValueError(f"stamp {t:.6f} s is older than the latest state's ({self.predictor.measured_at:.6f} s)")
-        stamp = msg.header.stamp if msg.header.stamp.sec or msg.header.stamp.nanosec else seconds_to_stamp(t)
-        zmp = self._zmp
-        if zmp is not None and now - self._zmp_arrival <= ZMP_STREAM_MEMORY and not self._same_instant(zmp.time, t):
-            self._waiting = (now, t, position, velocity, stamp)  # for its ZMP (a newer state replaces it)
-            return
-        acceleration = None if zmp is None or not self._same_instant(zmp.time, t) else \
-            self.controller.model.acceleration_from_zmp(position, zmp.position)
-        self._measure(now, t, position, velocity, stamp, acceleration)
-        self.ticks.event(now)
+        self._restart_if_the_clock_went_back(now)
+        if not self.estimator.measure_state(t, position, velocity):
+            return  # out of order or a duplicate: it cannot make the estimate fresher
+        self._stamp = msg.header.stamp if msg.header.stamp.sec or msg.header.stamp.nanosec else seconds_to_stamp(t)
+        if self._unchecked and self.controller.plan is not None:
+            self._check_unchecked_plan(now)
+        self._waiting = self._awaits_zmp(now)
+        if not self._waiting:
+            self.ticks.event(now)
 
     def on_zmp(self, msg: PointStamped) -> None:
-        """Keep the newest measured ZMP (ValueError if malformed); the state measured with it is taken and ticks."""
+        """Take a measured ZMP (ValueError if malformed); the state waiting for it ticks.
+
+        A ZMP not newer than the newest one is dropped (counted).
+        """
         now = clock_seconds(self.get_clock())
         if now is None:
             return
         check_frame(msg.header, self.frames.value.world_frame, "zmp_measured")
         zmp = point_to_array(msg, "ZMP")
         t = min(measurement_time(msg.header.stamp, now, self.controller.settings.state_timeout), now)
-        self._zmp, self._zmp_arrival = Measurement(t, zmp), now
-        waiting = self._waiting
-        if waiting is not None and self._same_instant(t, waiting[1]):
-            self._waiting = None
-            _, t_state, position, velocity, stamp = waiting
-            self._measure(now, t_state, position, velocity, stamp, self.controller.model.acceleration_from_zmp(
-                position, zmp))
+        self._restart_if_the_clock_went_back(now)
+        if not self.estimator.measure_zmp(t, zmp):
+            return
+        self._zmp_arrival = now
+        offset = self.estimator.zmp_offset()
+        if offset is None:
+            return
+        if self.estimator.zmp_paired():
+            self._zmp_aligned = True
+        elif offset < 0.0:
+            self._zmp_aligned = False  # stamped early or delivered late: states do not wait for ZMPs
+        if self._waiting:
+            self._waiting = False
             self.ticks.event(now)
 
-    def _same_instant(self, t: float, other: float) -> bool:
-        """Whether two measurement times are the same instant (to a quarter control period)."""
-        return abs(t - other) <= 0.25 * self.controller.settings.control_period
+    def _awaits_zmp(self, now: float) -> bool:
+        """Whether the newest state waits for its ZMP: the stream is aligned and live, and its ZMP not here."""
+        if now - self._zmp_arrival > self.controller.settings.zmp_timeout:
+            self._zmp_aligned = False  # the stream stopped
+        offset = self.estimator.zmp_offset()
+        return self._zmp_aligned and offset is not None and offset < 0.0 and not self.estimator.zmp_paired()
 
-    def _take_overdue(self, now: float) -> None:
-        """A state that waited ``zmp_timeout`` for its ZMP in vain is taken with the predicted acceleration."""
-        waiting = self._waiting
-        if waiting is not None and now - waiting[0] > self.controller.settings.zmp_timeout:
-            self._waiting = None
-            self._measure(now, *waiting[1:], None)
-
-    def _measure(self, now: float, t: float, position: np.ndarray, velocity: np.ndarray, stamp: Time,
-                 acceleration: np.ndarray | None) -> None:
-        """Take the state measured at ``t`` (acceleration: measured, else predicted)."""
-        predictor = self.predictor
-        if predictor.latest > now:
-            predictor.reset()  # the clock went back (a restarted simulation)
-        if acceleration is None:
-            acceleration = predictor.predict(t)[2] if predictor.has_measurement else _ZERO
-        predictor.measure(t, position, velocity, acceleration)
-        self._stamp = stamp
+    def _restart_if_the_clock_went_back(self, now: float) -> None:
+        if self.estimator.latest > now:
+            self.estimator.reset()  # the clock went back (a restarted simulation): nothing to predict from
+            self._zmp_aligned = self._waiting = False
 
     def on_plan(self, data: bytes) -> None:
-        """Walk a new plan (a serialized Path), or stand for an empty one; a rejected plan keeps the previous one."""
+        """Walk a new plan (a serialized Path) once checked, or cancel for an empty one; a rejected plan keeps the
+        previous one."""
         f = self.frames.value
+        now = clock_seconds(self.get_clock())
         self._apply_pending_settings()  # check the plan under the settings it will be walked with
+        s = self.controller.settings
         try:
-            plan = serialized_path_to_plan(data, f.world_frame, f.left_foot_id, f.right_foot_id,
-                                           self.controller.settings.max_plan_steps)
-            self.controller.set_plan(plan)
+            plan = serialized_path_to_plan(data, f.world_frame, f.left_foot_id, f.right_foot_id, s.max_plan_steps)
+            if plan is None:
+                self._cancel(now)
+                return
+            walked = self.controller.adapted_plan  # where the feet go (footsteps the MPC moved, if it does)
+            self.controller.check_plan(plan)
+            unchecked = now is None or (walked is None and not self.estimator.has_state)
+            if unchecked:
+                self._walk(plan)
+                shift = 0.0
+            else:
+                shift = self._admit(plan, now, walked)
         except PlanError as error:
-            self._plan_rejection = str(error)
+            self._plan_event = (-math.inf if now is None else now, Condition(WARN, f"plan rejected: {error}"),
+                                f"rejected: {error}")
             raise  # counted and logged by the guard
-        self._plan_rejection = None
-        self._cancelled = plan is None
+        self._unchecked = unchecked
+        self._cancelled = None
         self._held_plan = self._stopped = None
+        if shift == 0.0:
+            self._plan_event = None
+        plan = self.controller.plan
+        self.get_logger().info(f"new plan: {len(plan)} footsteps, touchdowns {plan.steps[0].t:.3f} s"
+                               f" to {plan.last_touchdown:.3f} s"
+                               f"{' (checked against the robot at its first state)' if unchecked else ''}")
+
+    def _admit(self, plan: FootstepPlan, now: float, walked: FootstepPlan | None) -> float:
+        """Check ``plan`` against the robot now and walk it (shifted if late); the shift in s.
+
+        Raises:
+            PlanError: if it is rejected (the plan walked stays).
+        """
+        s = self.controller.settings
+        com = self.estimator.predict(now)[:2] if self.estimator.has_state else None
+        admission = admit_plan(plan, now, s, walked, com)
+        self._walk(admission.plan)
+        if admission.shift > 0.0:
+            note = f"plan came late: shifted by {admission.shift:.3f} s, first lift-off {s.min_lift_off_lead} s ahead"
+            self._plan_event = (now, Condition(WARN, note), "walking")
+            self.get_logger().warning(note)
+        return admission.shift
+
+    def _check_unchecked_plan(self, now: float) -> None:
+        """At the first state: the plan that came before it, checked against the robot (rejected: stand)."""
+        self._unchecked = False
+        plan = self.controller.plan
+        self.controller.set_plan(None)
+        try:
+            self._admit(plan, now, None)
+        except PlanError as error:
+            self._plan_event = (now, Condition(WARN, f"plan rejected: {error}"), f"rejected: {error}")
+            self.incidents.reject("footstep_plan", str(error))
+            self._publish_adapted(only_if_changed=True)
+
+    def _walk(self, plan: FootstepPlan | None) -> None:
+        """Walk ``plan`` from the next tick on (None: stand where the CoM is) and say so on
+        ``adapted_footstep_plan`` (and on ``footstep_markers``, replacing the previous plan's soles).
+
+        Raises:
+            PlanError: if the controller rejects it (the plan walked stays).
+        """
+        self.controller.set_plan(plan)
+        self._markers_replace = True
+        self._markers_at = -math.inf
+        self._publish_adapted(only_if_changed=True)
+
+    def walked_plan(self) -> FootstepPlan | None:
+        """The plan as it will now be walked: the controller's adapted plan (reactive stepping) once the solver
+        has taken the current plan up, else the plan (shifted, cut) as given to the controller."""
+        plan = self.controller.plan
+        adapted = self.controller.adapted_plan
+        if plan is None or adapted is None or adapted is plan:
+            return plan
+        same_timing = len(adapted) == len(plan) and all(
+            a.foot == b.foot and a.t == b.t for a, b in zip(adapted.steps, plan.steps))
+        return adapted if same_timing else plan  # not yet solved with the new plan: the plan itself
+
+    def _publish_adapted(self, only_if_changed: bool = False) -> None:
+        """``adapted_footstep_plan``: the plan being walked, as adapted (shifted, cut, footsteps moved); empty
+        without one. With ``only_if_changed``, only when it differs from the last one published by more than
+        :data:`ADAPTED_PLAN_TOLERANCE`."""
+        plan, f = self.walked_plan(), self.frames.value
+        if only_if_changed and self._adapted_published and same_walk(plan, self._adapted):
+            return
+        self._adapted, self._adapted_published = plan, True
+        msg = Path() if plan is None else plan_to_path(plan, f.world_frame, f.foot_ids)
+        msg.header.frame_id = f.world_frame
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._adapted_pub.publish(msg)
+
+    def _cancel(self, now: float | None) -> None:
+        """An empty plan: stop at the footstep in progress (stand where the CoM is without a plan)."""
+        plan = self.controller.plan
+        self._held_plan = self._stopped = None
+        self._plan_event = None
         if plan is None:
-            self.get_logger().warning("plan cancelled: standing where the CoM is")
+            self._walk(None)
+            self._cancelled = "standing where the CoM is"
         else:
-            self.get_logger().info(f"new plan: {len(plan)} footsteps, touchdowns {plan.steps[0].t:.3f} s"
-                                   f" to {plan.last_touchdown:.3f} s")
+            cut = None if now is None else stopping_plan(plan, now, self.controller.settings.double_support_duration)
+            if cut is not None:
+                plan = cut[0]
+                self._walk(plan)
+            self._cancelled = f"standing after footstep {len(plan) - 1} (touchdown {plan.last_touchdown:.3f} s)"
+        self.get_logger().warning(f"plan cancelled: {self._cancelled}")
 
     def _check_settings(self, settings: ControllerSettings) -> None:
-        """Reject settings under which the plan being walked does not fit (PlanError)."""
-        self.controller.check_settings(settings)
+        """Reject settings under which the plan being walked does not fit (PlanError); unconfigured: none."""
+        if self.controller is not None:
+            self.controller.check_settings(settings)
 
     def _queue_settings(self, settings: ControllerSettings) -> None:
         self._pending = settings
 
     # -------------------------------------------------------------- tick
     def tick(self, t: float) -> None:
-        """One control period at ``t`` (s): solve from the predicted state (zero jerk without one) and publish."""
-        if self.predictor.latest > t:
-            self.predictor.reset()  # the clock went back (a restarted simulation): nothing to predict from
+        """One control period at ``t`` (s): solve from the estimated state (zero jerk without one) and publish.
+
+        Inactive (lifecycle): nothing is solved nor published (the estimate still takes the measurements).
+        """
+        if self._lifecycle != "active":
+            return
+        self._restart_if_the_clock_went_back(t)
+        if self._waiting:  # its ZMP did not come in time: the next states tick on arrival until one pairs again
+            self._waiting = self._zmp_aligned = False
         try:
-            self._take_overdue(t)
             self._apply_pending_settings()
             solution = self._solve(t)
         except Exception as error:
             self.incidents.fail("controller", error)
             self.controller.forget_state()
-            self.predictor.reset()
+            self.estimator.reset()
             self._control, solution = "none", None
         self._solution = solution
         frame = self.frames.value.world_frame
@@ -286,9 +565,12 @@ class MpcNode(GuardedNode):
         stamp = seconds_to_stamp(t) if self._stamp is None or solution is None else self._stamp
         self._jerk_pub.publish(vector_msg(jerk, frame, stamp, out=self._jerk_msg))
         sent = clock_seconds(self.get_clock())  # the jerk applies from about now (after the solve), not from t
-        self.predictor.command(t if sent is None else max(t, sent), jerk)
+        self.estimator.command(t if sent is None else max(t, sent), jerk)
+        if self.controller.plan is not None:
+            self._publish_adapted(only_if_changed=True)
         if solution is not None:
             self._publish_references(t, seconds_to_stamp(t), solution, frame)
+            self._publish_markers(t, solution)
 
     def _apply_pending_settings(self) -> None:
         if self._pending is None:
@@ -296,22 +578,26 @@ class MpcNode(GuardedNode):
         new, self._pending = self._pending, None
         old = self.controller.settings
         self.controller.update_settings(new)
+        self.estimator.configure(new)
+        swing = ("swing_height", "swing_max_speed", "double_support_duration")
+        if any(getattr(new, name) != getattr(old, name) for name in swing):
+            self.feet = FeetTrajectory.from_settings(new)  # follows the plan walked from the next tick
         if new.control_period != old.control_period:
             self.ticks.set_period(new.control_period)
         changed = [f.name for f in describe(ControllerSettings) if getattr(new, f.name) != getattr(old, f.name)]
         self.get_logger().info(f"settings applied: {', '.join(changed)}")
 
     def _solve(self, t: float) -> Solution | None:
-        """The controller's solution at ``t`` from the predicted state, or None without a state.
+        """The controller's solution at ``t`` from the estimated state, or None without a state.
 
         Raises:
             FloatingPointError: if the solution is not finite.
         """
-        s, predictor = self.controller.settings, self.predictor
-        if not predictor.has_measurement:
+        s, estimator = self.controller.settings, self.estimator
+        if not estimator.has_state:
             self._control, self._state_age = "none", math.nan
             return None
-        age = self._state_age = predictor.age(t)
+        age = self._state_age = estimator.age(t)
         if age <= s.state_timeout:
             self._control = "closed loop"
             self._resume(t)
@@ -320,7 +606,7 @@ class MpcNode(GuardedNode):
         else:
             self._control = "stopping"
             self._stop(t, age)
-        solution = step_from_state(self.controller, t, predictor.predict(t))
+        solution = self.controller.solve(t, estimator.predict(t))
         if not (np.all(np.isfinite(solution.jerk)) and np.all(np.isfinite(solution.states))
                 and np.all(np.isfinite(solution.zmp))):
             raise FloatingPointError(f"non-finite solution ({solution.source}: {solution.message})")
@@ -335,7 +621,7 @@ class MpcNode(GuardedNode):
         if cut is None:
             return  # the last footstep is in progress or done: the plan ends standing anyway
         stopped, resume_before = cut
-        self.controller.set_plan(stopped)
+        self._walk(stopped)
         self._held_plan = (plan, resume_before)
         self._stopped = f"no state for {age:.2f} s"
         self.get_logger().warning(f"walk stopped: no state for {age:.2f} s; standing after footstep "
@@ -349,7 +635,7 @@ class MpcNode(GuardedNode):
         self._held_plan = None
         if t < resume_before:
             try:
-                self.controller.set_plan(plan)
+                self._walk(plan)
             except PlanError as error:  # settings changed meanwhile that the plan does not fit
                 self.get_logger().warning(f"state back, the stopped walk cannot resume: {error}")
                 return
@@ -360,44 +646,107 @@ class MpcNode(GuardedNode):
                                       " waiting for a new plan")
 
     def _publish_references(self, t: float, stamp: Time, solution: Solution, frame: str) -> None:
-        """Publish what the controller plans (references now, next-tick state, horizon, polygon).
+        """Publish what the controller plans (references now, next-tick state, horizon, polygon, trajectory).
 
         Each message is built only for a topic with subscribers: a horizon
         Path costs about 0.2 ms to fill and publish, which matters at 500 Hz.
+        The feet follow the plan walked at every tick all the same, so that
+        their references stay C2 whoever listens.
         """
         controller, s = self.controller, self.controller.settings
         timeline = controller.timeline
+        following_time = t + s.control_period
+        walked = self.walked_plan()
+        if walked is not None:
+            self._follow_feet(t, walked)
+        following: list[np.ndarray] = []
 
-        def com_reference() -> Odometry:
-            following = self.predictor.predict(t + s.control_period)  # the command is recorded already
-            return odometry_msg(following[0], following[1], s.com_height, frame, "com",
-                                seconds_to_stamp(t + s.control_period), out=self._com_msg)
+        def next_state() -> np.ndarray:  # the command is recorded already: the state it leads to
+            if not following:
+                following.append(self.estimator.predict(following_time))
+            return following[0]
 
         outputs = (
-            (self._zmp_pub, lambda: point_msg(timeline.zmp_reference(np.array([t]))[0], frame, stamp,
-                                              out=self._zmp_msg)),
-            (self._com_pub, com_reference),
-            (self._predicted_com_pub, lambda: path_msg(solution.times, solution.states[:, 0, :], frame,
-                                                       s.com_height, out=self._predicted_com_msg)),
-            (self._predicted_zmp_pub, lambda: path_msg(solution.times, solution.zmp, frame,
-                                                       out=self._predicted_zmp_msg)),
-            (self._polygon_pub, lambda: polygon_msg(timeline.support_polygon(t), frame, stamp,
-                                                    out=self._polygon_msg)),
+            (self._zmp_pub, lambda: zmp_reference_msg(timeline, t, frame, stamp, out=self._zmp_msg)),
+            (self._com_pub, lambda: com_reference_msg(next_state(), following_time, s.com_height, frame,
+                                                      out=self._com_msg)),
+            (self._predicted_com_pub, lambda: predicted_com_msg(solution, frame, s.com_height,
+                                                                out=self._predicted_com_msg)),
+            (self._predicted_zmp_pub, lambda: predicted_zmp_msg(solution, frame, out=self._predicted_zmp_msg)),
+            (self._polygon_pub, lambda: support_polygon_msg(timeline, t, frame, stamp, out=self._polygon_msg)),
         )
         for publisher, build in outputs:
             if publisher.get_subscription_count():
                 publisher.publish(build())
+        if self.feet.has_feet and self._trajectory_pub.get_subscription_count():
+            self._trajectory_pub.publish(self._walking_trajectory(t, next_state(), solution))
+
+    def _follow_feet(self, t: float, plan: FootstepPlan) -> None:
+        """Feed the plan walked to the feet's trajectories (a moved footstep replans the swing in progress)."""
+        for event in self.feet.update(t, plan):
+            if event.over_speed:
+                self.get_logger().warning(
+                    f"swing of the {event.foot} foot retargeted by {event.shift:.3f} m with {event.remaining:.3f} s"
+                    f" left: {event.peak_speed:.2f} m/s, over swing_max_speed = {self.feet.swing_max_speed} m/s")
+
+    def _walking_trajectory(self, t: float, following: np.ndarray, solution: Solution) -> bytes:
+        """``walking_trajectory`` (serialized): the CoM of the next tick and of the horizon, the feet there."""
+        s, f = self.controller.settings, self.frames.value
+        encoder = self._trajectory_encoder
+        if encoder.frame != f.world_frame or encoder.joint_names[1:] != (f.left_foot_id, f.right_foot_id):
+            encoder = self._trajectory_encoder = WalkingTrajectoryEncoder(f.world_frame,
+                                                                          (f.left_foot_id, f.right_foot_id))
+        times = np.concatenate([[t + s.control_period], solution.times])
+        com = np.concatenate([following[None], solution.states])
+        return encoder.encode(t, times, com, s.com_height, self.feet.sample(times))
+
+    def _publish_markers(self, t: float, solution: Solution) -> None:
+        """``footstep_markers``: at once after a new plan (DELETEALL first), then every ``sampling_period``
+        of node time while someone listens; always the whole picture (the topic is latched, depth 1)."""
+        controller = self.controller
+        if not self._markers_replace and (t - self._markers_at < controller.settings.sampling_period
+                                          or not self._markers_pub.get_subscription_count()):
+            return
+        plan = controller.plan
+        self._markers_pub.publish(footstep_markers(
+            self.frames.value.world_frame, seconds_to_stamp(t), controller.geometry(), plan=plan,
+            adapted=None if plan is None else self.walked_plan(),
+            polygon=controller.timeline.support_polygon(t), predicted_com=solution.states[:, 0, :],
+            predicted_zmp=solution.zmp, com_height=controller.settings.com_height,
+            replace=self._markers_replace, previous_steps=self._marker_steps))
+        self._markers_at, self._markers_replace = t, False
+        self._marker_steps = 0 if plan is None else len(plan)
 
     # ------------------------------------------------------- diagnostics
     def plan_status(self, now: float | None) -> str:
-        """``none``, ``walking``, ``finished``, ``stopped: <why>`` or ``rejected: <reason>``."""
-        if self._plan_rejection is not None:
-            return f"rejected: {self._plan_rejection}"
+        """``none``, ``walking``, ``finished``, ``stopped: <why>``, ``cancelled: <how>`` or, for a while after a
+        rejected plan, ``rejected: <reason>``."""
+        event = self._recent_plan_event(now)
+        if event is not None and event[2].startswith("rejected"):
+            return event[2]
         if self.controller.plan is None:
-            return "none"
+            return f"cancelled: {self._cancelled}" if self._cancelled else "none"
         if self._stopped is not None:
             return f"stopped: {self._stopped}"
+        if self._cancelled is not None:
+            return f"cancelled: {self._cancelled}"
         return "finished" if now is not None and now >= self.controller.timeline.end_time else "walking"
+
+    def _recent_plan_event(self, now: float | None) -> tuple[float, Condition, str] | None:
+        """The latest plan rejection or shift, while it is at most :data:`INCIDENT_HOLD` s old (node time)."""
+        event = self._plan_event
+        if event is None or now is None or not 0.0 <= now - event[0] <= INCIDENT_HOLD:
+            return None
+        return event
+
+    def zmp_condition(self, now: float | None) -> Condition | None:
+        """WARN when ``zmp_measured`` came and then stopped (silent longer than ``zmp_timeout``)."""
+        if now is None or not math.isfinite(self._zmp_arrival):
+            return None
+        silent = now - self._zmp_arrival
+        if silent <= self.controller.settings.zmp_timeout:
+            return None
+        return Condition(WARN, f"zmp_measured late: none for {silent:.2f} s, acceleration from the observer")
 
     def control_condition(self) -> Condition | None:
         """ERROR without a fresh state (what the node does then, and the state's age); None while closed loop."""
@@ -412,28 +761,58 @@ class MpcNode(GuardedNode):
         return Condition(ERROR, f"stale state: {age:.2f} s old, open loop past max_open_loop: "
                                 f"{'walk stopped, ' if self._stopped else ''}standing on the prediction")
 
+    def lifecycle_condition(self) -> Condition | None:
+        """WARN unless active (ERROR after a failed configure, with its reason)."""
+        state = self._lifecycle
+        if state == "active":
+            return None
+        if state == "unconfigured" and self._configure_error is not None:
+            return Condition(ERROR, f"unconfigured: configure failed: {self._configure_error}")
+        if state == "inactive":
+            return Condition(WARN, "inactive: no jerk_command until activated")
+        return Condition(WARN, f"{state}: no controller")
+
+    def swing_condition(self, now: float | None) -> Condition | None:
+        """WARN for a while after a swing was retargeted over ``swing_max_speed`` (applied anyway)."""
+        event = self.feet.last_retarget
+        if event is None or not event.over_speed or now is None or not 0.0 <= now - event.t <= INCIDENT_HOLD:
+            return None
+        return Condition(WARN, f"swing retarget over swing_max_speed: {event.peak_speed:.2f} m/s"
+                               f" ({event.foot} foot, moved {event.shift:.3f} m, {event.remaining:.3f} s left)")
+
     def report(self, now: float | None) -> Report:
-        """Conditions and values of the ``lipm_mpc: controller`` status."""
+        """Conditions and values of the ``lipm_mpc: controller`` status (every lifecycle state)."""
+        if self.controller is None:
+            return [self.lifecycle_condition()], {"lifecycle": self._lifecycle, **solution_values(None)}
         solution, s, plan = self._solution, self.controller.settings, self.controller.plan
+        event = self._recent_plan_event(now)
         conditions = [
-            self.control_condition(),
-            Condition(WARN, f"plan rejected: {self._plan_rejection}") if self._plan_rejection else None,
-            Condition(WARN, "plan cancelled: standing") if self._cancelled else None,
+            self.lifecycle_condition(),
+            self.control_condition() if self._lifecycle == "active" else None,
+            None if event is None else event[1],
+            Condition(WARN, f"plan cancelled: {self._cancelled}") if self._cancelled else None,
             Condition(WARN, f"walk stopped: {self._stopped}") if self._stopped else None,
             Condition(WARN, f"fallback: {solution.message}") if solution is not None and solution.fallback else None,
+            self.zmp_condition(now),
+            self.swing_condition(now),
         ]
+        estimator, feet = self.estimator, self.feet
         values = {
-            "solve_time_us": 0.0 if solution is None else solution.solve_time * 1e6,
-            "iterations": 0 if solution is None else solution.iterations,
-            "source": "none" if solution is None else solution.source,
-            "fallback": solution is not None and solution.fallback,
-            "max_violation_m": 0.0 if solution is None else solution.max_violation,
+            "lifecycle": self._lifecycle,
+            **solution_values(solution),
             "state_age_s": self._state_age,
             "control": self._control,
             "open_loop_s": max(0.0, self._state_age - s.state_timeout) if self._control in (
                 "open loop", "stopping") else 0.0,
+            "acceleration_source": estimator.acceleration_source,
+            "zmp_age_s": math.nan if now is None or not math.isfinite(self._zmp_arrival) else now - self._zmp_arrival,
+            "dropped_states": estimator.dropped_states,
+            "dropped_zmps": estimator.dropped_zmps,
             "plan_status": self.plan_status(now),
             "plan_steps": 0 if plan is None else len(plan),
+            "swing_retargets": feet.retargets,
+            "swing_over_speed": feet.over_speed,
+            "max_retarget_speed_mps": feet.max_retarget_speed,
             "method": s.method,
             "horizon_steps": s.horizon_steps,
         }

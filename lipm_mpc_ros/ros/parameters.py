@@ -22,7 +22,13 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Any, Generic, TypeVar
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -86,7 +92,16 @@ def declare_settings(node: Node, defaults: S) -> S:
     fields = describe(type(defaults))
     for f in fields:
         node.declare_parameter(f.name, getattr(defaults, f.name), parameter_descriptor(f))
-    return replace_settings(defaults, {f.name: node.get_parameter(f.name).value for f in fields})
+    return read_settings(node, defaults)
+
+
+def read_settings(node: Node, defaults: S) -> S:
+    """The settings of ``node``'s current values of the (declared) fields of ``defaults``.
+
+    Raises:
+        SettingsError: if the values break a rule.
+    """
+    return replace_settings(defaults, {f.name: node.get_parameter(f.name).value for f in describe(type(defaults))})
 
 
 class SettingsParameters(Generic[S]):
@@ -98,20 +113,46 @@ class SettingsParameters(Generic[S]):
         on_change: Called with the new settings after an accepted change.
         check: Extra validation of the settings of a set request (not of the
             start values); raises ValueError to reject the request.
+        read: Read and validate the start values now (SettingsError if they
+            break a rule); False: only declare them, :meth:`read` later (a
+            managed node reads its parameters when it is configured).
 
     Attributes:
-        value: The current, validated settings.
+        value: The current, validated settings (None until read).
     """
 
     def __init__(self, node: Node, defaults: S, on_change: Callable[[S], None] | None = None,
-                 check: Callable[[S], Any] | None = None) -> None:
+                 check: Callable[[S], Any] | None = None, read: bool = True) -> None:
         self._node = node
+        self._defaults = defaults
         self._names = frozenset(f.name for f in describe(type(defaults)))
         self._on_change = on_change
         self._check = check
-        self.value: S = declare_settings(node, defaults)
+        self.value: S | None = None
+        if read:
+            self.value = declare_settings(node, defaults)
+        else:
+            for f in describe(type(defaults)):
+                node.declare_parameter(f.name, getattr(defaults, f.name), parameter_descriptor(f))
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._commit)
+
+    def read(self) -> S:
+        """Read and validate the node's current values into :attr:`value` (SettingsError: unchanged)."""
+        self.value = read_settings(self._node, self._defaults)
+        return self.value
+
+    def _base(self) -> S | Mapping[str, Any]:
+        """What a set request changes: the validated settings, or (not read yet) the node's current values."""
+        if self.value is not None:
+            return self.value
+        return {name: self._node.get_parameter(name).value for name in self._names}
+
+    def _candidate(self, changes: Mapping[str, Any]) -> S:
+        base = self._base()
+        if isinstance(base, Mapping):
+            return replace_settings(self._defaults, {**base, **changes})
+        return replace_settings(base, changes)
 
     def _changes(self, parameters: list[Parameter]) -> dict[str, Any]:
         return {p.name: p.value for p in parameters if p.name in self._names}
@@ -122,7 +163,7 @@ class SettingsParameters(Generic[S]):
         if not changes:
             return SetParametersResult(successful=True)
         try:
-            candidate = replace_settings(self.value, changes)
+            candidate = self._candidate(changes)
             if self._check is not None:
                 self._check(candidate)
         except ValueError as error:  # SettingsError, PlanError
@@ -138,7 +179,7 @@ class SettingsParameters(Generic[S]):
         if not changes:
             return
         try:
-            self.value = replace_settings(self.value, changes)
+            self.value = self._candidate(changes)
             if self._on_change is not None:
                 self._on_change(self.value)
         except Exception as error:  # validated already; keep the service alive regardless

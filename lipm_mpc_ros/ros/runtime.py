@@ -129,6 +129,10 @@ class TriggeredTick:
         self.watchdog_ticks = 0
         self._timer: Timer = node.guarded_timer(self.period, self.on_timer, source)
 
+    def destroy(self, node: Node) -> None:
+        """Destroy the watchdog timer (``node``: its owner); no tick comes after."""
+        node.destroy_timer(self._timer)
+
     def set_period(self, period: float) -> None:
         """A new control period: the slots restart (the next event ticks; the watchdog in ``period``)."""
         self.period = float(period)
