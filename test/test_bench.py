@@ -4,7 +4,9 @@
   and positive, ``null`` only for a peer whose packages are not importable;
   the exact peers (daqp) agree with the MPC on the ticks they were timed on;
 * ``bench --json push --quick`` and ``bench push --json --quick``: issue 4's
-  push contract, both orders of the options;
+  push contract with issue 13's stepping fields (``limit_steps_mps``,
+  ``proxqp_stepping``, ``stepping_ratios``), both orders of the options, and
+  the text table of the same result;
 * ``bench realtime``: the block's contract through a fake
   :func:`lipm_mpc_ros.benchmarks.realtime.measure` (the real one runs the
   nodes for a minute per configuration: ``make bench``);
@@ -27,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lipm_mpc_ros.benchmarks import peers, walks
+from lipm_mpc_ros.benchmarks import peers, push, walks
 from lipm_mpc_ros.cli import bench
 
 REPO = Path(__file__).resolve().parents[1]
@@ -146,6 +148,23 @@ def test_push_contract_in_both_option_orders(outputs, key):
             assert isinstance(value, float) and 0.0 <= value <= 1.25 * block["limit_mps"] + 1e-9, (direction, method)
             assert block["ratios"][method] == pytest.approx(value / block["limit_mps"], abs=2e-3)
         _positive(block["limit_with_margin_mps"], f"push.{direction}.limit_with_margin_mps")
+        # Reactive stepping (issue 13): the limit of stepping and the MPC with step_adjustment on.
+        limit_steps = block["limit_steps_mps"]
+        _positive(limit_steps, f"push.{direction}.limit_steps_mps")
+        assert limit_steps >= block["limit_mps"] - 1e-4, (direction, block)  # free footsteps catch at least as much
+        assert 0.0 < block["limit_steps_ramp_mps"] <= limit_steps + 1e-4, (direction, block)  # best of 2 schedules
+        stepping = block["proxqp_stepping"]
+        assert isinstance(stepping, float) and 0.0 < stepping <= 1.25 * limit_steps + 1e-9, (direction, block)
+        ratios = block["stepping_ratios"]
+        assert ratios["to_limit_steps"] == pytest.approx(stepping / limit_steps, abs=2e-3)
+        assert ratios["to_fixed_proxqp"] == pytest.approx(stepping / block["proxqp"], abs=2e-3)
+        assert ratios["limit_steps_to_limit"] == pytest.approx(limit_steps / block["limit_mps"], abs=2e-3)
+        failed = block["failed_mps"]["proxqp_stepping"]
+        assert failed is None or stepping < failed <= 1.25 * limit_steps + 1e-9, (direction, block)
+        assert 0.0 <= block["max_step_adjustment_m"] <= 0.3 * 2 ** 0.5 + 1e-6  # inside step_adjustment_range's box
+    assert "lateral_inward" not in result["push"]  # --quick: one lateral sign unless --both-signs
+    text = push.table(result)  # the text table renders the same result, stepping columns included
+    assert "proxqp_stepping" in text and f"{result['push']['forward']['proxqp_stepping']:.3f}" in text
     for n in ("16", "32"):
         ratio = result["horizons"][n]["lateral_ratio"]
         assert isinstance(ratio, float) and 0.0 < ratio <= 1.25

@@ -1,6 +1,6 @@
 """``bench push``: the largest push each controller survives, against the capturability limit.
 
-Scenario (issue 4): the straight 10-step example plan (``config/plans/straight.yaml``
+Scenario (issues 4 and 13): the straight 10-step example plan (``config/plans/straight.yaml``
 == :func:`~lipm_mpc_ros.footsteps.walking_plan`), a CoM velocity change applied
 at mid single support of step 5 (t = 5.45 s: the right foot touched down at
 5.0 s, double support until 5.1 s, the left foot lands at 5.8 s). Two
@@ -8,8 +8,8 @@ directions:
 
 * ``lateral``: -y, outwards (away from the swing foot and from every later
   footstep). The LP says it is the harder of the two lateral signs (0.206 vs
-  0.209 m/s); ``--both-signs`` (or the full run's ``lateral_inward`` block)
-  measures +y too;
+  0.209 m/s) with the footsteps fixed; ``--both-signs`` (or the full run's
+  ``lateral_inward`` block) measures +y too, where stepping gains most;
 * ``forward``: +x, along the walk.
 
 For each direction:
@@ -21,12 +21,28 @@ For each direction:
   (:func:`~lipm_mpc_ros.simulation.simulate_walk`) survives, found by
   bisection. Survived = the walk completes (CoM within 2 cm of the final
   stance centre and slower than 1 cm/s, 3 s after the last touchdown) and the
-  true ZMP never leaves the true support polygon by more than 1 mm;
+  true ZMP never leaves the true support polygons by more than 1 mm (those of
+  the steps taken: with the footsteps fixed, the plan's);
 * ``ratios``: each of those over ``limit_mps``;
 * ``limit_with_margin_mps``: the same LP on the polygons shrunk by the
   controller's ``zmp_margin`` (what the MPC is asked to use; the 1 cm default
   leaves 83 % of the lateral limit);
-* ``failed_mps``: the smallest push run that was not survived.
+* ``failed_mps``: the smallest push run that was not survived;
+* reactive stepping (issue 13): ``limit_steps_mps``, the limit of stepping
+  (:func:`~lipm_mpc_ros.capturability.stepping_push_limit`: some ZMP path
+  *and some placement of the footsteps* touching down later than
+  ``step_adjustment_lock`` from the push, inside the reach of the settings'
+  ``step_*`` values, keeps the pendulum bounded; the larger of its two
+  double-support schedules, a lower bound of the N-step limit) and
+  ``limit_steps_ramp_mps`` (the same LP with the MPC's ``ramp`` schedule);
+  ``proxqp_stepping``, the MPC with ``step_adjustment`` on, bisected the same
+  way (between 0 and 1.25 × ``limit_steps_mps``) and judged against the
+  polygons of the **steps taken** (where the feet touched down) and their
+  final stance; ``stepping_ratios``: it over ``limit_steps_mps``
+  (``to_limit_steps``) and over the fixed MPC's ``proxqp``
+  (``to_fixed_proxqp``), and ``limit_steps_mps / limit_mps``;
+  ``max_step_adjustment_m``: how far a footstep taken was from the plan in
+  the run of ``proxqp_stepping``.
 
 ``horizons`` repeats the MPC (``proxqp``) with N = 16 and N = 32 samples of
 T = 0.1 s (N = 16 is the default: the same runs as ``push``).
@@ -34,7 +50,8 @@ T = 0.1 s (N = 16 is the default: the same runs as ``push``).
 Settings are the defaults (``ControllerSettings()``, i.e. config/lipm_mpc.yaml)
 except ``solver_time_budget``, lifted to 1 s so that the figures do not depend
 on the machine's load; the full run re-checks the MPC's survivable pushes with
-the default 5 ms budget (``default_budget_survives``).
+the default 5 ms budget (``default_budget_survives``,
+``stepping_default_budget_survives``).
 
 A run that has left the polygon by more than 1 mm is stopped there (it has
 failed already): the controller is handed the true ZMP (no noise, no delay), so
@@ -45,8 +62,9 @@ the largest push that was run and survived (a lower bound, within the
 tolerance).
 
 Replay any figure with ``simulate --plan config/plans/straight.yaml --push
-5.45:0:-V`` (lateral) or ``--push 5.45:V:0`` (forward) and ``--params`` for
-another horizon.
+5.45:0:-V`` (lateral), ``--push 5.45:0:V`` (inwards) or ``--push 5.45:V:0``
+(forward), ``--params`` for another horizon and ``--set
+step_adjustment=true --steps-taken FILE`` for stepping.
 """
 
 from __future__ import annotations
@@ -61,13 +79,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..capturability import push_limit
+from ..capturability import push_limit, stepping_push_limit
 from ..controller import WalkingController
 from ..footsteps import FootstepPlan, walking_plan
 from ..settings import METHODS, ControllerSettings
-from ..simulation import Push, RobotOptions, simulate_walk
+from ..simulation import Push, RobotOptions, WalkResult, simulate_walk
 from ..solution import Solution
-from ..timeline import Timeline
+from ..stepping_mpc import adjustments, step_reach
+from ..steps_taken import StepsTaken
+from ..timeline import FootGeometry, Timeline
 
 PROG = "bench push"
 #: Footstep (after the initial stance) in whose single support the push is applied.
@@ -87,6 +107,8 @@ UPPER_FACTOR: float = 1.25
 TIME_BUDGET: float = 1.0
 #: Horizons compared for the MPC (samples of the default T = 0.1 s).
 HORIZONS: tuple[int, ...] = (16, 32)
+#: Name of the MPC with reactive stepping (``method = proxqp``, ``step_adjustment = true``) in the blocks.
+STEPPING: str = "proxqp_stepping"
 
 
 class _Fell(Exception):
@@ -97,17 +119,23 @@ class _WatchedController(WalkingController):
     """A controller that stops the run when the ZMP it is handed leaves the true polygon.
 
     In these runs the robot passes its true ZMP (no noise, no delay), the
-    same point :func:`simulate_walk` checks against the same polygons.
+    same point :func:`simulate_walk` checks against the same polygons: those
+    of the steps taken (:class:`~lipm_mpc_ros.steps_taken.StepsTaken`, fed
+    with the adapted plan as the simulated robot feeds its own; with
+    ``step_adjustment`` off, the plan's).
     """
 
-    def __init__(self, settings: ControllerSettings, true_timeline: Timeline) -> None:
+    def __init__(self, settings: ControllerSettings, plan: FootstepPlan) -> None:
         super().__init__(settings)
-        self._true = true_timeline
+        geometry = FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration)
+        self._taken = StepsTaken(plan, geometry, self.model.omega)
         self.worst = 0.0
 
     def step(self, t: float, com: np.ndarray, velocity: np.ndarray, zmp: np.ndarray | None = None) -> Solution:
         if zmp is not None:
-            self.worst = max(self.worst, self._true.support_polygon(t).signed_distance(zmp))
+            # The robot put its feet down, up to now, where the plan adapted by the previous tick said.
+            true_timeline = self._taken.touch_down(t + 1e-9, self.adapted_plan)
+            self.worst = max(self.worst, true_timeline.support_polygon(t).signed_distance(zmp))
             if self.worst > VIOLATION_TOLERANCE:
                 raise _Fell
         return super().step(t, com, velocity, zmp)
@@ -140,15 +168,30 @@ def default_scenario(settings: ControllerSettings | None = None) -> Scenario:
     return Scenario(plan, push_time(plan, settings.double_support_duration), settings)
 
 
+def run(scenario: Scenario, settings: ControllerSettings, velocity: np.ndarray) -> WalkResult | None:
+    """The closed loop with ``settings`` pushed by ``velocity`` (2,) m/s at ``scenario.t_push``; None once fallen."""
+    push = Push(scenario.t_push, float(velocity[0]), float(velocity[1]))
+    controller = _WatchedController(settings, scenario.plan)
+    try:
+        return simulate_walk(scenario.plan, settings, RobotOptions(pushes=(push,)), controller=controller)
+    except _Fell:
+        return None
+
+
+def survived(result: WalkResult | None) -> bool:
+    """The walk completed (CoM at rest over the final stance taken) with the true ZMP within 1 mm of the polygons
+    of the steps taken."""
+    return result is not None and result.completed and result.max_zmp_violation <= VIOLATION_TOLERANCE
+
+
 def survives(scenario: Scenario, settings: ControllerSettings, velocity: np.ndarray) -> bool:
     """Whether the closed loop with ``settings`` survives a push of ``velocity`` (2,) m/s at ``scenario.t_push``."""
-    push = Push(scenario.t_push, float(velocity[0]), float(velocity[1]))
-    controller = _WatchedController(settings, scenario.timeline)
-    try:
-        result = simulate_walk(scenario.plan, settings, RobotOptions(pushes=(push,)), controller=controller)
-    except _Fell:
-        return False
-    return result.completed and result.max_zmp_violation <= VIOLATION_TOLERANCE
+    return survived(run(scenario, settings, velocity))
+
+
+def stepping_settings(settings: ControllerSettings) -> ControllerSettings:
+    """``settings`` for :data:`STEPPING`: the MPC (``proxqp``) with ``step_adjustment`` on."""
+    return dataclasses.replace(settings, method="proxqp", step_adjustment=True)
 
 
 @dataclass(frozen=True)
@@ -159,41 +202,73 @@ class Bisection:
         survived: Largest push run that was survived (0 if only the nominal walk).
         failed: Smallest push run that was not survived (None if none failed).
         runs: Closed-loop runs spent.
+        max_step_adjustment: Largest distance (m) of a step taken from its planned position in the run of
+            ``survived`` (0 without ``step_adjustment``).
     """
 
     survived: float
     failed: float | None
     runs: int
+    max_step_adjustment: float = 0.0
 
 
 def bisect(scenario: Scenario, settings: ControllerSettings, direction: np.ndarray, upper: float,
            tolerance: float) -> Bisection:
     """Largest survivable push along ``direction`` in ``[0, upper]`` m/s, to ``tolerance`` m/s."""
     direction = np.asarray(direction, dtype=float)
+
+    def attempt(speed: float) -> float | None:
+        """Run a push of ``speed``: the largest step adjustment (m) if survived, else None."""
+        result = run(scenario, settings, speed * direction)
+        if not survived(result):
+            return None
+        return float(adjustments(result.steps_taken, scenario.plan).max(initial=0.0))
+
     runs = 1
-    if not survives(scenario, settings, 0.0 * direction):
+    nominal = attempt(0.0)
+    if nominal is None:
         return Bisection(0.0, 0.0, runs)
     runs += 1
-    if survives(scenario, settings, upper * direction):
-        return Bisection(upper, None, runs)
-    low, high = 0.0, upper
+    top = attempt(upper)
+    if top is not None:
+        return Bisection(upper, None, runs, top)
+    low, high, moved = 0.0, upper, nominal
     while high - low > tolerance:
         middle = 0.5 * (low + high)
         runs += 1
-        if survives(scenario, settings, middle * direction):
-            low = middle
+        found = attempt(middle)
+        if found is not None:
+            low, moved = middle, found
         else:
             high = middle
-    return Bisection(low, high, runs)
+    return Bisection(low, high, runs, moved)
 
 
 def _rounded(value: float | None, digits: int = 4) -> float | None:
     return None if value is None else round(float(value), digits)
 
 
+def stepping_limit(scenario: Scenario, direction: np.ndarray, schedule: str = "best") -> float:
+    """The limit of stepping (:func:`~lipm_mpc_ros.capturability.stepping_push_limit`) along ``direction``, m/s.
+
+    The reach (:class:`~lipm_mpc_ros.footstep_reach.StepReach`) is the settings' ``step_*`` values, the lock
+    ``step_adjustment_lock``; ``schedule`` is the double-support weight schedule (``best``: the larger of both;
+    ``ramp``: the MPC's).
+    """
+    settings = scenario.settings
+    geometry = FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration)
+    omega = float(np.sqrt(settings.gravity / settings.com_height))
+    return stepping_push_limit(scenario.plan, geometry, omega, scenario.t_push, direction, step_reach(settings),
+                               lock=settings.step_adjustment_lock, schedule=schedule).limit
+
+
 def direction_block(scenario: Scenario, direction: Sequence[float], tolerance: float,
-                    methods: Sequence[str] = METHODS) -> tuple[dict, dict[str, Bisection]]:
-    """The JSON block of one direction (limit, survivable push per method, ratios) and the bisections."""
+                    methods: Sequence[str] = METHODS, stepping: bool = True) -> tuple[dict, dict[str, Bisection]]:
+    """The JSON block of one direction (limits, survivable push per method, ratios) and the bisections.
+
+    With ``stepping``, also the limit of stepping and the MPC with ``step_adjustment`` on (:data:`STEPPING`),
+    bisected the same way between 0 and :data:`UPPER_FACTOR` × that limit.
+    """
     direction = np.asarray(direction, dtype=float)
     limit = push_limit(scenario.timeline, scenario.t_push, direction).limit
     shrunk = push_limit(scenario.timeline, scenario.t_push, direction, tolerance=-scenario.settings.zmp_margin).limit
@@ -206,6 +281,22 @@ def direction_block(scenario: Scenario, direction: Sequence[float], tolerance: f
     block["ratios"] = {m: _rounded(b.survived / limit, 3) for m, b in results.items()}
     block["failed_mps"] = {m: _rounded(b.failed) for m, b in results.items()}
     block["limit_with_margin_mps"] = _rounded(shrunk)
+    if stepping:
+        limit_steps = stepping_limit(scenario, direction)
+        found = bisect(scenario, stepping_settings(scenario.settings), direction, UPPER_FACTOR * limit_steps,
+                       tolerance)
+        results[STEPPING] = found
+        block["limit_steps_mps"] = _rounded(limit_steps)
+        block["limit_steps_ramp_mps"] = _rounded(stepping_limit(scenario, direction, schedule="ramp"))
+        block[STEPPING] = _rounded(found.survived)
+        block["failed_mps"][STEPPING] = _rounded(found.failed)
+        fixed = results["proxqp"].survived if "proxqp" in results else None
+        block["stepping_ratios"] = {
+            "to_limit_steps": _rounded(found.survived / limit_steps, 3),
+            "to_fixed_proxqp": _rounded(found.survived / fixed, 3) if fixed else None,
+            "limit_steps_to_limit": _rounded(limit_steps / limit, 3),
+        }
+        block["max_step_adjustment_m"] = _rounded(found.max_step_adjustment)
     block["direction"] = direction.tolist()
     block["t_push_s"] = round(scenario.t_push, 6)
     block["tolerance_mps"] = tolerance
@@ -255,18 +346,27 @@ def measure(quick: bool = False, both_signs: bool | None = None, scenario: Scena
     if not quick:
         budget = dataclasses.replace(scenario.settings, method="proxqp",
                                      solver_time_budget=ControllerSettings().solver_time_budget)
-        for name, direction in DIRECTIONS.items():
-            value = push[name]["proxqp"]
-            push[name]["default_budget_survives"] = survives(scenario, budget, value * np.asarray(direction))
+        stepping = stepping_settings(budget)
+        for block in push.values():
+            direction = np.asarray(block["direction"])
+            block["default_budget_survives"] = survives(scenario, budget, block["proxqp"] * direction)
+            block["stepping_default_budget_survives"] = survives(scenario, stepping, block[STEPPING] * direction)
     return {"push": push, "horizons": horizons}
 
 
 def table(result: dict) -> str:
-    """The result as a text table (m/s, ratio to the limit in parentheses)."""
-    lines = ["direction        limit   proxqp          riccati         preview"]
+    """The result as a text table (m/s; ratio to the limit of its kind in parentheses, stepping / fixed MPC last)."""
+    lines = [" " * 17 + "footsteps fixed" + " " * 43 + "with reactive stepping",
+             "direction        limit   proxqp          riccati         preview         limit   proxqp_stepping  x proxqp"]
     for name, block in result["push"].items():
         cells = [f"{block[m]:.3f} ({block['ratios'][m]:.2f})" for m in METHODS]
-        lines.append(f"{name:<15} {block['limit_mps']:.3f}   " + "   ".join(f"{c:<13}" for c in cells))
+        line = f"{name:<15} {block['limit_mps']:.3f}   " + "   ".join(f"{c:<13}" for c in cells)
+        if STEPPING in block:
+            ratios = block["stepping_ratios"]
+            gain = ratios["to_fixed_proxqp"]
+            line += (f"   {block['limit_steps_mps']:.3f}   {block[STEPPING]:.3f} ({ratios['to_limit_steps']:.2f})"
+                     f"     {'-' if gain is None else f'{gain:.2f}'}")
+        lines.append(line)
     lines.append("")
     lines.append("proxqp horizon   lateral          forward")
     for n, entry in result["horizons"].items():

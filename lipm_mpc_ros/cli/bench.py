@@ -28,7 +28,9 @@ object on stdout; otherwise a table. Progress goes to stderr.
   processes, control rate, deadline misses, ``com_state`` → ``jerk_command``
   latency at 100 Hz and 500 Hz with S1 and at 100 Hz with S3.
 * ``push`` (:mod:`lipm_mpc_ros.benchmarks.push`): survivable pushes against
-  the capturability limit.
+  the capturability limit, with the footsteps fixed (``proxqp``, ``riccati``,
+  ``preview`` vs ``limit_mps``) and with reactive stepping
+  (``proxqp_stepping`` vs the limit of stepping ``limit_steps_mps``).
 * ``soak`` (:mod:`lipm_mpc_ros.benchmarks.soak`): the nodes for ``--duration``
   s (600 by default), RSS growth and solve-time drift.
 
@@ -383,7 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
                           help=f"seconds per configuration (default {REALTIME_DURATION:g})")
     realtime.add_argument("--domain-id", type=int, default=None, metavar="ID",
                           help="ROS domain (default $ROS_DOMAIN_ID, else 150 + pid mod 50)")
-    push = sub.add_parser("push", parents=[_common(True)], help="survivable pushes vs the capturability limit")
+    push = sub.add_parser("push", parents=[_common(True)],
+                          help="survivable pushes vs the capturability limit, footsteps fixed and with stepping")
     push.add_argument("--both-signs", action="store_true", default=None, help="also the inward lateral push")
     soak = sub.add_parser("soak", parents=[_common(True)], help="the nodes for a long time: RSS, solve-time drift")
     soak.add_argument("--duration", type=positive_float, default=None, metavar="S", help="walking time in s (default 600)")
