@@ -38,7 +38,10 @@ own vectors), so it is comparable with the MPC's ``controller.step``.
   state, references, polygon normals and offsets), compiled once and solved
   with Clarabel (:data:`CVXPY_SOLVER`) each tick.
 
-Each peer's plan is checked against the MPC's on the timed ticks: the worst
+Each peer's plan is checked against the MPC's on the timed ticks (but those
+where the MPC applied a fallback, its time budget spent under the machine's
+load, or relieved its margin: another problem; counted in
+``ticks_skipped_fallback``): the worst
 difference of the first jerk (m/s³) and the worst relative excess of its true
 cost (:class:`CostEvaluator`: the full cost with the least slack the plan
 needs) over the MPC's (relative to the MPC's cost plus a floor, see
@@ -504,7 +507,7 @@ def run_peer(name: str, walk: WalkTimes, limit: int | None = None, time_budget: 
             fit = max(MIN_COLD_TICKS, int(time_budget / max(estimate, 1e-6)))
             limit = fit if limit is None else min(limit, fit)
         indices = subsample(len(ticks), limit)
-    times, jerk_gap, cost_excess, compared = [], 0.0, 0.0, 0
+    times, jerk_gap, cost_excess, compared, fallbacks = [], 0.0, 0.0, 0, 0
     # Ours again on the same ticks, each timed just before the peer: the ratio is
     # then taken in the same seconds of the run, whatever the machine's load did
     # since the walk (a fresh controller; the measured ZMP gives it the state's
@@ -525,6 +528,9 @@ def run_peer(name: str, walk: WalkTimes, limit: int | None = None, time_budget: 
         times.append(time.perf_counter() - start)
         if abs(tick.margin - margin) > 1e-12:
             continue  # the MPC relieved its margin here: another problem than the peers'
+        if tick.source.startswith("fallback"):
+            fallbacks += 1
+            continue  # the MPC's budget ran out here (the machine's load): its plan is not the optimum
         compared += 1
         data = check.compute(tick.t, tick.state)
         if not np.all(np.isfinite(jerks)):
@@ -543,6 +549,7 @@ def run_peer(name: str, walk: WalkTimes, limit: int | None = None, time_budget: 
     entry.update({
         "ticks_of_walk": len(ticks),
         "ticks_compared": compared,
+        "ticks_skipped_fallback": fallbacks,
         "max_jerk_mismatch": jerk_gap if np.isfinite(jerk_gap) else None,
         "max_cost_excess_rel": cost_excess if np.isfinite(cost_excess) else None,
         "agrees": bool(jerk_gap <= JERK_TOLERANCE and cost_excess <= COST_TOLERANCE),
