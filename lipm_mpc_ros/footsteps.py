@@ -103,6 +103,28 @@ def keep_landed(plan: FootstepPlan, walked: FootstepPlan, t: float) -> FootstepP
     return FootstepPlan(tuple(steps)) if changed else plan
 
 
+#: A footstep moved (m) or turned (rad) by more than this is walked elsewhere than planned.
+ADAPTED_TOLERANCE: float = 1e-3
+
+
+def adapted_differs(planned: Footstep, adapted: Footstep, tolerance: float = ADAPTED_TOLERANCE) -> bool:
+    """Whether an adapted footstep is moved (position, m) or turned (yaw, rad) by more than ``tolerance``."""
+    turn = abs(math.remainder(adapted.yaw - planned.yaw, math.tau))
+    return bool(math.hypot(adapted.x - planned.x, adapted.y - planned.y) > tolerance or turn > tolerance)
+
+
+def same_walk(a: FootstepPlan | None, b: FootstepPlan | None, tolerance: float = ADAPTED_TOLERANCE) -> bool:
+    """Whether two plans walk the same: same feet and touchdowns, no footstep moved or turned by more than
+    ``tolerance`` (m, rad)."""
+    if a is None or b is None:
+        return a is b
+    if a is b:
+        return True
+    return len(a) == len(b) and all(
+        p.foot == q.foot and abs(p.t - q.t) <= 1e-9 and not adapted_differs(p, q, tolerance)
+        for p, q in zip(a.steps, b.steps))
+
+
 def check_plan(steps: Sequence[Footstep]) -> None:
     """Check the plan's structure: ≥ 2 steps, finite values, alternating feet, times.
 

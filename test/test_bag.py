@@ -47,8 +47,10 @@ SIMULATED_TOPICS = {
     "/support_polygon": "geometry_msgs/msg/PolygonStamped",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/footstep_markers": "visualization_msgs/msg/MarkerArray",
+    "/adapted_footstep_plan": "nav_msgs/msg/Path",
+    "/walking_trajectory": "trajectory_msgs/msg/MultiDOFJointTrajectory",
 }
-PER_TICK = [t for t in SIMULATED_TOPICS if t not in ("/footstep_plan", "/footstep_markers")]
+PER_TICK = [t for t in SIMULATED_TOPICS if t not in ("/footstep_plan", "/footstep_markers", "/adapted_footstep_plan")]
 
 
 def stamp_of(msg) -> float:
@@ -88,6 +90,7 @@ def test_simulate_bag_has_every_topic_with_its_type_and_one_message_per_tick(sim
         assert len(messages[topic]) == ticks, topic
         assert connections[topic].msgcount == ticks, topic
     assert len(messages["/footstep_plan"]) == 1
+    assert len(messages["/adapted_footstep_plan"]) == 1  # no push, no stepping: the plan as planned, once
     assert len(messages["/footstep_markers"]) == round(DURATION / 0.1) + 1
     for connection in connections.values():
         assert connection.ext.serialization_format == "cdr"
@@ -125,6 +128,18 @@ def test_simulate_bag_values_equal_the_trajectory_csv(simulated):
     (_, path), = messages["/footstep_plan"]
     assert [(p.header.frame_id, p.pose.position.x, p.pose.position.y) for p in path.poses] == \
         [(s.foot, s.x, s.y) for s in plan.steps]
+    # walking_trajectory: the CoM of the first point is com_reference's, the feet are the CSV's.
+    trajectory = [msg for _, msg in messages["/walking_trajectory"]]
+    assert all(list(m.joint_names) == ["com", "left", "right"] and len(m.points) == 17 for m in trajectory)
+    first = [m.points[0].transforms for m in trajectory]
+    np.testing.assert_allclose([[c.translation.x, c.translation.y] for c, _, _ in first],
+                               [[p.pose.pose.position.x, p.pose.pose.position.y]
+                                for _, p in messages["/com_reference"]], atol=1e-12)
+    now = [m.points[0].transforms for m in trajectory[:-1]]  # the next tick's feet = the CSV's row of that tick
+    for j, foot in ((1, "left"), (2, "right")):
+        np.testing.assert_allclose([[f[j].translation.x, f[j].translation.y, f[j].translation.z] for f in now],
+                                   np.column_stack([columns[f"{foot}_x"], columns[f"{foot}_y"],
+                                                    columns[f"{foot}_z"]])[1:], atol=1e-9)
     statuses = [msg.status[0] for _, msg in messages["/diagnostics"]]
     assert {s.name for s in statuses} == {"lipm_mpc: controller"}
     assert {kv.key for kv in statuses[0].values} >= {"solve_time_us", "source", "plan_status", "method"}

@@ -25,7 +25,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker
 
 from lipm_mpc_ros.exceptions import SettingsError
-from lipm_mpc_ros.footsteps import FootstepPlan, walking_plan
+from lipm_mpc_ros.footsteps import FootstepPlan, same_walk, walking_plan
 from lipm_mpc_ros.ros.markers import ADAPTED_NS, PLANNED_NS
 from lipm_mpc_ros.ros.messages import (
     diagnostic_values,
@@ -33,7 +33,7 @@ from lipm_mpc_ros.ros.messages import (
     path_to_plan,
     seconds_to_stamp,
 )
-from lipm_mpc_ros.ros.mpc_node import MpcNode, same_walk
+from lipm_mpc_ros.ros.mpc_node import MpcNode
 from lipm_mpc_ros.ros.trajectory_messages import read_walking_trajectory
 from lipm_mpc_ros.state_prediction import stopping_plan
 

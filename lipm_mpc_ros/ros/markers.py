@@ -19,7 +19,6 @@ polygon closed, the CoM path at the CoM height).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -28,7 +27,7 @@ from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..footsteps import Footstep, FootstepPlan
+from ..footsteps import Footstep, FootstepPlan, adapted_differs
 from ..support_polygon import SupportPolygon
 from ..timeline import FootGeometry
 from .messages import quaternion_from_yaw
@@ -41,7 +40,6 @@ PREDICTED_COM_NS = "predicted_com"
 PREDICTED_ZMP_NS = "predicted_zmp"
 
 #: An adapted footstep farther than this from the planned one (m, or rad of yaw) is drawn.
-ADAPTED_TOLERANCE: float = 1e-3
 #: Thickness of a sole marker, in m.
 SOLE_THICKNESS: float = 0.01
 #: Width of the polygon and path lines, in m.
@@ -87,12 +85,6 @@ def _line(ns: str, header: Header, points: np.ndarray, z: float, color: ColorRGB
         xy.append(xy[0])
     marker.points = [Point(x=x, y=y, z=float(z)) for x, y in xy]
     return marker
-
-
-def adapted_differs(planned: Footstep, adapted: Footstep, tolerance: float = ADAPTED_TOLERANCE) -> bool:
-    """Whether an adapted footstep is moved (position, m) or turned (yaw, rad) by more than ``tolerance``."""
-    turn = abs(math.remainder(adapted.yaw - planned.yaw, math.tau))
-    return bool(math.hypot(adapted.x - planned.x, adapted.y - planned.y) > tolerance or turn > tolerance)
 
 
 def footstep_markers(

@@ -115,7 +115,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..controller import WalkingController
 from ..exceptions import LipmMpcError, PlanError
-from ..footsteps import FootstepPlan
+from ..footsteps import FootstepPlan, same_walk
 from ..plan_checks import admit_plan
 from ..settings import ControllerSettings, describe, setting
 from ..solution import Solution
@@ -129,7 +129,7 @@ from .diagnostics import (
     GuardedNode,
     Report,
 )
-from .markers import adapted_differs, footstep_markers
+from .markers import footstep_markers
 from .messages import (
     ERROR,
     PLAN_QOS,
@@ -160,20 +160,6 @@ from .trajectory_messages import WalkingTrajectoryEncoder
 _ZERO = np.zeros(2)
 #: Errors of a configure that mean "bad parameters", not a bug: it fails with the reason.
 _CONFIGURE_ERRORS: tuple[type[Exception], ...] = (LipmMpcError, ParameterException, ValueError)
-#: A footstep of the plan walked moved by more than this (m, rad of yaw) changes ``adapted_footstep_plan``.
-ADAPTED_PLAN_TOLERANCE: float = 1e-3
-
-
-def same_walk(a: FootstepPlan | None, b: FootstepPlan | None, tolerance: float = ADAPTED_PLAN_TOLERANCE) -> bool:
-    """Whether two plans walk the same: same feet and touchdowns, no footstep moved or turned by more than
-    ``tolerance`` (m, rad)."""
-    if a is None or b is None:
-        return a is b
-    if a is b:
-        return True
-    return len(a) == len(b) and all(
-        p.foot == q.foot and abs(p.t - q.t) <= 1e-9 and not adapted_differs(p, q, tolerance)
-        for p, q in zip(a.steps, b.steps))
 
 
 @dataclass(frozen=True)
@@ -506,7 +492,7 @@ class MpcNode(GuardedNode, LifecycleNode):
     def _publish_adapted(self, only_if_changed: bool = False) -> None:
         """``adapted_footstep_plan``: the plan being walked, as adapted (shifted, cut, footsteps moved); empty
         without one. With ``only_if_changed``, only when it differs from the last one published by more than
-        :data:`ADAPTED_PLAN_TOLERANCE`."""
+        :data:`~lipm_mpc_ros.footsteps.ADAPTED_TOLERANCE`."""
         plan, f = self.walked_plan(), self.frames.value
         if only_if_changed and self._adapted_published and same_walk(plan, self._adapted):
             return

@@ -22,6 +22,8 @@ import functools
 import os
 import pathlib
 import threading
+
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
 from nav_msgs.msg import Odometry, Path
@@ -31,9 +33,10 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from ..controller import WalkingController
-from ..footsteps import FootstepPlan
+from ..footsteps import FootstepPlan, same_walk
 from ..simulation import Tick
 from ..solution import Solution
+from ..swing_foot import FeetTrajectory
 from .bag import BagWriter
 from .markers import footstep_markers
 from .messages import (
@@ -57,6 +60,7 @@ from .messages import (
     vector_msg,
     zmp_reference_msg,
 )
+from .trajectory_messages import WalkingTrajectoryEncoder
 
 #: Every topic of a walk: name → (message type, the QoS its publishers offer).
 #: ``footstep_plan`` is latched (transient local); ``adapted_footstep_plan``,
@@ -189,8 +193,12 @@ class SimulationRecorder:
         self.com_height = controller.settings.com_height if com_height is None else com_height
         self.ticks = 0
         self._next_markers: float | None = None
+        self._adapted: FootstepPlan | None = None  # as last written on /adapted_footstep_plan
+        self.feet = FeetTrajectory.from_settings(controller.settings)
+        self._encoder = WalkingTrajectoryEncoder(self.frames.world_frame,
+                                                 (self.frames.left_foot_id, self.frames.right_foot_id))
         for topic, (msg_type, qos) in WALK_TOPICS.items():
-            if topic not in ("/true_zmp", "/adapted_footstep_plan", "/walking_trajectory"):
+            if topic != "/true_zmp":  # the simulated robot's truth is in the CSV, not a node's topic
                 writer.add_topic(topic, msg_type, qos)
 
     @classmethod
@@ -233,6 +241,15 @@ class SimulationRecorder:
         writer.write_message("/predicted_com", predicted_com_msg(solution, frame, s.com_height), now)
         writer.write_message("/predicted_zmp", predicted_zmp_msg(solution, frame), now)
         writer.write_message("/diagnostics", diagnostic_array(stamp, [self._status(t, solution)]), now)
+        adapted = controller.adapted_plan or self.plan  # as the node: published when it changes
+        if not same_walk(adapted, self._adapted):
+            self._adapted = adapted
+            writer.write_message("/adapted_footstep_plan", plan_to_path(adapted, frame, self.frames.foot_ids), now)
+        self.feet.update(t, adapted)
+        times = np.concatenate([[t + s.control_period], solution.times])
+        com = np.concatenate([following[None], solution.states])
+        writer.write("/walking_trajectory", self._encoder.encode(t, times, com, s.com_height, self.feet.sample(times)),
+                     now)
         if self._next_markers is None or t >= self._next_markers - 1e-9:
             replace = self._next_markers is None
             self._next_markers = t + MARKER_PERIOD
