@@ -125,6 +125,14 @@ def same_walk(a: FootstepPlan | None, b: FootstepPlan | None, tolerance: float =
         for p, q in zip(a.steps, b.steps))
 
 
+def max_step_adjustment(planned: FootstepPlan | None, adapted: FootstepPlan | None) -> float:
+    """Largest distance (m) between a footstep of ``adapted`` and the same footstep of ``planned`` (0 if either is
+    None or they are not the same footsteps: a plan shifted or cut is another plan, not an adjustment)."""
+    if planned is None or adapted is None or len(planned) != len(adapted):
+        return 0.0
+    return max((math.hypot(a.x - p.x, a.y - p.y) for p, a in zip(planned.steps, adapted.steps)), default=0.0)
+
+
 def check_plan(steps: Sequence[Footstep]) -> None:
     """Check the plan's structure: ≥ 2 steps, finite values, alternating feet, times.
 

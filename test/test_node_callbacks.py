@@ -176,7 +176,7 @@ def test_without_state_the_command_is_zero_and_the_state_stale(mpc) -> None:
         "solve_time_us", "iterations", "source", "fallback", "max_violation_m", "state_age_s", "control",
         "open_loop_s", "plan_status", "plan_steps", "rejected_messages", "method", "horizon_steps",
         "acceleration_source", "zmp_age_s", "dropped_states", "dropped_zmps", "lifecycle", "swing_retargets",
-        "swing_over_speed", "max_retarget_speed_mps"}
+        "swing_over_speed", "max_retarget_speed_mps", "max_step_adjustment_m"}
     assert diagnostic_values(status)["control"] == "none"
     assert diagnostic_values(status)["lifecycle"] == "active"
 

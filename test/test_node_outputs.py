@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import math
+
 import numpy as np
 import pytest
 from lifecycle_msgs.msg import State
@@ -140,6 +142,10 @@ def test_adapted_footstep_plan_follows_reactive_stepping(loops) -> None:
     assert len(loop.walked) > published
     told = path_to_plan(loop.walked[-1], "odom", "left", "right", 1000)
     assert same_walk(told, adapted)
+    # The diagnostics say how far the largest adjustment is.
+    _, values = loop.node.report(loop.now())
+    moved = max(math.hypot(a.x - p.x, a.y - p.y) for p, a in zip(plan.steps, adapted.steps))
+    assert float(values["max_step_adjustment_m"]) == pytest.approx(moved) and moved > 1e-3
     # The feet landed on the adapted footsteps.
     last = read_walking_trajectory(deserialize_message(trajectories[-1], MultiDOFJointTrajectory))
     for step in adapted.steps[-2:]:

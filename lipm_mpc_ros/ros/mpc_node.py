@@ -115,7 +115,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..controller import WalkingController
 from ..exceptions import LipmMpcError, PlanError
-from ..footsteps import FootstepPlan, same_walk
+from ..footsteps import FootstepPlan, max_step_adjustment, same_walk
 from ..plan_checks import admit_plan
 from ..settings import ControllerSettings, describe, setting
 from ..solution import Solution
@@ -796,6 +796,7 @@ class MpcNode(GuardedNode, LifecycleNode):
             "dropped_zmps": estimator.dropped_zmps,
             "plan_status": self.plan_status(now),
             "plan_steps": 0 if plan is None else len(plan),
+            "max_step_adjustment_m": max_step_adjustment(self.controller.plan, self.controller.adapted_plan),
             "swing_retargets": feet.retargets,
             "swing_over_speed": feet.over_speed,
             "max_retarget_speed_mps": feet.max_retarget_speed,
