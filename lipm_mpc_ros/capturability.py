@@ -44,9 +44,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 from scipy.optimize import linprog
 
-from .support_polygon import SupportPolygon
+from .footstep_reach import reach_rows
+from .support_polygon import SupportPolygon, double_support, sole
 from .timeline import Timeline
 
 #: Default grid step of the ZMP trajectory, in s.
@@ -111,6 +113,15 @@ class PushLimit:
     def pushed_dcm(self) -> np.ndarray:
         """DCM right after the push at the limit, in m."""
         return self.nominal_dcm + self.limit * self.direction / self.omega
+
+
+def unit_direction(direction: np.ndarray) -> np.ndarray:
+    """``direction`` (2,) normalized (ValueError if it is zero or not finite)."""
+    direction = np.asarray(direction, dtype=float)
+    norm = float(np.linalg.norm(direction))
+    if not np.isfinite(norm) or norm == 0.0:
+        raise ValueError(f"push direction must be a non-zero finite vector, got {direction.tolist()}")
+    return direction / norm
 
 
 def phase_starts(timeline: Timeline, start: float, end: float, step: float = 1e-3) -> list[float]:
@@ -218,11 +229,7 @@ def push_limit(timeline: Timeline, time: float, direction: np.ndarray, nominal_d
     Raises:
         CapturabilityError: if the nominal DCM is not capturable itself or the LP fails.
     """
-    direction = np.asarray(direction, dtype=float)
-    norm = float(np.linalg.norm(direction))
-    if not np.isfinite(norm) or norm == 0.0:
-        raise ValueError(f"push direction must be a non-zero finite vector, got {direction.tolist()}")
-    direction = direction / norm
+    direction = unit_direction(direction)
     omega = timeline.omega
     if nominal_dcm is None:
         nominal_dcm = timeline.dcm_reference(np.array([time]))[0]
@@ -362,17 +369,7 @@ def stepping_push_limit(plan, geometry, omega: float, time: float, direction: np
     Raises:
         CapturabilityError: if the nominal DCM is not capturable or the LP fails.
     """
-    from scipy import sparse
-
-    from .footstep_reach import reach_rows
-    from .support_polygon import double_support, sole
-    from .timeline import Timeline
-
-    direction = np.asarray(direction, dtype=float)
-    norm = float(np.linalg.norm(direction))
-    if not np.isfinite(norm) or norm == 0.0:
-        raise ValueError(f"push direction must be a non-zero finite vector, got {direction.tolist()}")
-    direction = direction / norm
+    direction = unit_direction(direction)
     steps = plan.steps
     ds = geometry.double_support_duration
     if nominal_dcm is None:
@@ -403,7 +400,6 @@ def stepping_push_limit(plan, geometry, omega: float, time: float, direction: np
         n_p = 2 * len(adjustable)
         # Variable layout: [p (n_p) | per interval: 2 or 4 | Δv].
         rows, cols, vals, bounds = [], [], [], []
-        eq = np.zeros((2, 0)).tolist()
         eq_entries: list[tuple[int, int, float]] = []   # (axis, column, coefficient)
         n = n_p
         n_row = 0
@@ -462,7 +458,6 @@ def stepping_push_limit(plan, geometry, omega: float, time: float, direction: np
         cost[-1] = -1.0
         result = linprog(cost, A_ub=A_ub, b_ub=np.array(bounds), A_eq=A_eq, b_eq=nominal_dcm,
                          bounds=[(None, None)] * n + [(0.0, None)], method="highs")
-        del eq
         if result.status == 2:
             raise CapturabilityError(f"the DCM {nominal_dcm.round(4).tolist()} m at t = {time:.3f} s is not"
                                      " capturable even without a push")
