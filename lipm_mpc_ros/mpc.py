@@ -49,7 +49,7 @@ import numpy as np
 
 from .horizon import Horizon, References, sample_references, walking_horizon
 from .model import LipmModel, transition
-from .qp_solvers import INFINITY, DaqpSolver, SoftRows, WorkingSetProxQp, single_threaded_linear_algebra
+from .qp_solvers import INFINITY, DaqpSolver, JerkBox, SoftRows, WorkingSetProxQp, single_threaded_linear_algebra
 from .settings import ControllerSettings
 from .solution import Solution
 from .support_polygon import MAX_EDGES
@@ -62,6 +62,9 @@ FEASIBILITY_TOLERANCE: float = 1e-9
 RELIEF_THRESHOLD: float = 1e-4
 #: Excess of a hard bound (its own unit, relative to the bound) past which a plan does not meet it.
 BOUND_TOLERANCE: float = 1e-6
+#: Relative difference of true costs below which a candidate is no better than the solver's answer
+#: (the solver's is applied: the accuracy asked of it, the same objective as an exact QP within 1e-6).
+SAME_COST: float = 1e-6
 #: How much more the ZMP slacks of the first sample's points weigh than the later ones'.
 NEAR_SLACK_FACTOR: float = 100.0
 #: Slack unit in the QP, in m: small enough to keep the QP well scaled, large enough
@@ -521,11 +524,12 @@ class WalkingMpc:
             self._limit_rows = (extra, np.full(len(extra), -1))
         else:
             self._limit_rows = (None, None)
+        self._jerk_box = JerkBox(len(extra) - 4 * N, self._unwhiten, self.basis) if s.jerk_limit > 0 else None
 
     def _soft_rows(self, points: ConstraintPoints) -> SoftRows:
         """The constraint rows of this tick in the whitened variables (polygon rows first)."""
         return SoftRows(points.normals, points.basis, *self._limit_rows, self.slack_weights * SLACK_SCALE**2,
-                        points.slack)
+                        points.slack, self._jerk_box)
 
     def _row_bounds(self, state: np.ndarray, bounds: np.ndarray) -> np.ndarray:
         """Right-hand sides ``b`` of the rows of :meth:`_soft_rows` (``bounds``: the polygon's, (P, E))."""
@@ -625,7 +629,7 @@ class WalkingMpc:
         feasible = excess <= BOUND_TOLERANCE
         if feasible.any():
             best = int(np.argmin(np.where(feasible, merits, np.inf)))
-            if result.solved and feasible[0] and merits[0] <= merits[best] + 1e-9 * abs(merits[best]):
+            if result.solved and feasible[0] and merits[0] <= merits[best] + SAME_COST * abs(merits[best]):
                 best = 0
         else:
             best = int(np.argmin(excess))

@@ -5,7 +5,9 @@ s.t. ``C w - s <= b``, ``s >= 0``: :class:`WorkingSetProxQp` by constraint
 generation with ProxQP on the small dual of each working set, warm-started
 from the previous tick's active rows and multipliers; :class:`DaqpSolver` on
 the whole primal QP. ProxQP's answer on each working set is polished to the
-exact multipliers of the rows it found active (:meth:`WorkingSetProxQp._polish`).
+exact multipliers of the rows it found active (:meth:`WorkingSetProxQp._polish`);
+where the dual is ill-posed (many active jerk bounds) the working set is solved
+in the primal instead, with the jerk bounds as ProxQP box constraints.
 Neither is trusted: the MPC checks what they return.
 """
 
@@ -34,6 +36,11 @@ PROXIMAL_RHO: float = 1e-10
 #: bounds). It is a penalty ``1/(2 ε)`` on each hard row's violation, in the scaled units: at the
 #: dual's optimum a hard row is violated by ``ε λ``, far below the tolerances.
 HARD_ROW_REGULARIZATION: float = 1e-9
+#: Share of the iterations left that a dual solve gets when its working set holds hard rows (it may
+#: be ill-posed then); the primal fallback (:meth:`WorkingSetProxQp._primal`) gets the rest.
+DUAL_SHARE_WITH_HARD_ROWS: float = 0.25
+#: ProxQP's primal and dual infeasibility tolerances in the primal fallback (its default is 1e-4).
+PRIMAL_INFEASIBILITY_TOLERANCE: float = 1e-12
 #: A hard row left violated by more than this share of its bound (or of 1) at a converged
 #: reduced problem: the hard rows are infeasible.
 INFEASIBILITY_RATIO: float = 1e-6
@@ -62,6 +69,23 @@ class QpResult:
     iterations: int
 
 
+@dataclass(frozen=True)
+class JerkBox:
+    """Where the jerk bounds are among the hard rows of a :class:`SoftRows`: boxes on the jerks.
+
+    The MPC's whitened variables are ``w = M U`` per axis (``M = unwhiten``,
+    (n, n)), so its jerk bounds ``|U_k| <= limit`` are dense rows ``±M⁻¹`` in
+    ``w`` but plain boxes in ``U`` (``basis = M⁻¹``: ``U = basis w``). Rows ``first .. first + 4n`` are, in this
+    order, ``+U_x``, ``-U_x``, ``+U_y``, ``-U_y`` (n each); their bounds are the
+    limits. :meth:`WorkingSetProxQp.solve` falls back to the primal in ``U``
+    with these rows as ProxQP box constraints when the dual is ill-posed.
+    """
+
+    first: int
+    unwhiten: np.ndarray
+    basis: np.ndarray
+
+
 class SoftRows:
     """The constraints of the whitened MPC QP, one-sided: ``C w - s[slack] <= b``.
 
@@ -84,12 +108,13 @@ class SoftRows:
         extra_slack: (m_e,) their slack indices (-1: hard).
         slack_weight: ``W``, one per slack (S,), or one for all (then S = P).
         point_slack: (P,) the slack of each point's rows (default: point p, slack p).
+        jerk_box: Which extra rows are jerk bounds (boxes on the jerks), if any.
     """
 
     def __init__(self, normals: np.ndarray, point_basis: np.ndarray, extra: np.ndarray | None,
                  extra_slack: np.ndarray | None, slack_weight: np.ndarray | float,
-                 point_slack: np.ndarray | None = None) -> None:
-        self.normals, self.point_basis, self.extra = normals, point_basis, extra
+                 point_slack: np.ndarray | None = None, jerk_box: JerkBox | None = None) -> None:
+        self.normals, self.point_basis, self.extra, self.jerk_box = normals, point_basis, extra, jerk_box
         P, E, _ = normals.shape
         self.n_polygon_rows, self.edges = P * E, E
         weight = np.asarray(slack_weight, dtype=float)
@@ -162,6 +187,10 @@ class WorkingSetProxQp:
         self.tolerance, self.max_rounds = feasibility_tolerance, max_rounds
         #: Rows with a positive multiplier at the last call (solved or not), and those multipliers.
         self.active: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=int), np.zeros(0))
+        #: Whether the last call was solved in the primal (its dual was ill-posed): the next one starts there.
+        self.prefer_primal = False
+        self._seconds_per_iteration: dict[str, float] = {}  # of the last ProxQP run, per kind
+        self._last_w: np.ndarray | None = None  # the last call's answer (a guess for the next primal)
 
     def solve(self, rows: SoftRows, gradient: np.ndarray, bound: np.ndarray, initial_rows: np.ndarray,
               deadline: float | None = None,
@@ -176,12 +205,18 @@ class WorkingSetProxQp:
             warm_start: Rows and their multipliers to start from (e.g. the
                 previous tick's :attr:`active`, mapped onto this tick's rows).
 
-        Returns ``x = [w, s]``. Status ``PROXQP_HARD_ROWS_UNMET`` (not solved):
-        the reduced problem converged, the polish failed, and a hard row is
-        still violated by more than :data:`INFEASIBILITY_RATIO` of its bound:
-        the hard rows cannot all be met, or the reduced dual is too
-        ill-conditioned for ProxQP (seen with 40 active jerk rows, condition
-        number 1e17).
+        With hard rows in the working set the dual may be ill-posed (40
+        active jerk rows: condition number 1e17, ProxQP stalled and its answer
+        missed the rows): the dual then gets :data:`DUAL_SHARE_WITH_HARD_ROWS`
+        of the iterations, and if it does not converge or its answer misses a
+        hard row, this round and the next ones solve the reduced problem in the
+        primal (:meth:`_primal`, jerk bounds as boxes), as does the next call
+        while hard rows stay in its working set (:attr:`prefer_primal`).
+
+        Returns ``x = [w, s]``. Status ``PROXQP_SOLVED_PRIMAL``: solved in the
+        primal. ``PROXQP_HARD_ROWS_UNMET`` (not solved): converged on every
+        row, but a hard row is still violated by more than
+        :data:`INFEASIBILITY_RATIO` of its bound: the hard rows cannot all be met.
         """
         if deadline is None:
             deadline = time.perf_counter() + self.time_budget
@@ -198,6 +233,10 @@ class WorkingSetProxQp:
         w = -gradient
         slacks = np.zeros(rows.n_slacks)
         hard = rows.slack < 0
+        # Once the dual failed on hard rows the rounds go on in the primal; the next call starts
+        # there if the hard rows are in its working set again (they usually stay for many ticks).
+        primal = self.prefer_primal and bool(hard[active].any())
+        primal_guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         for _ in range(self.max_rounds):
             index = np.flatnonzero(active)
             budget = self.max_iterations - iterations
@@ -206,40 +245,60 @@ class WorkingSetProxQp:
             if time.perf_counter() >= deadline:
                 status, solved = "TIME_BUDGET", False
                 break
-            reduced = rows.take(index)
-            lam, rounds_iterations, status, solved = self._dual(
-                reduced, rows.slack[index], W, gradient, bound[index], multipliers[index], budget, deadline)
-            iterations += rounds_iterations
-            if not np.all(np.isfinite(lam)):
-                solved = False
-                break
-            lam = np.maximum(lam, 0.0)
-            polished = self._polish(reduced, rows.slack[index], W, gradient, bound[index], lam, deadline)
-            if polished is not lam:
-                lam, solved = polished, True
-                status = "PROXQP_SOLVED" if status == "PROXQP_SOLVED" else f"{status}_POLISHED"
-            multipliers[:] = 0.0
-            multipliers[index] = lam
-            w = -(gradient + reduced.T @ lam)
-            slacks = np.zeros(rows.n_slacks)
-            soft = rows.slack[index] >= 0
-            np.add.at(slacks, rows.slack[index][soft], lam[soft] / W[rows.slack[index][soft]])
-            excess = self._excess(rows, w, slacks, bound)
-            if solved and polished is lam and self._hard_rows_unmet(excess[index], bound[index], hard[index]):
-                # The dual was too ill-conditioned for its answer to meet the hard rows:
-                # the reduced problem as it is (primal), if there is time left.
-                w_p, slacks_p, lam_p, primal_iterations, status, solved = self._primal(
-                    reduced, rows.slack[index], W, gradient, bound[index], self.max_iterations - iterations, deadline)
+            with_hard = bool(hard[index].any())
+            if not primal:
+                reduced = rows.take(index)
+                # With hard rows the dual may be ill-posed: it gets a share of the iterations, the
+                # primal (its fallback) the rest.
+                lam, rounds_iterations, status, solved = self._dual(
+                    reduced, rows.slack[index], W, gradient, bound[index], multipliers[index],
+                    max(1, int(budget * DUAL_SHARE_WITH_HARD_ROWS)) if with_hard else budget, deadline)
+                iterations += rounds_iterations
+                finite_dual = bool(np.all(np.isfinite(lam)))
+                if finite_dual:
+                    lam = np.maximum(lam, 0.0)
+                    # An unconverged dual with hard rows goes to the primal without a polish (its
+                    # active-set steps on an ill-posed dual cost 1-3 ms and rarely end exact).
+                    skip = with_hard and not solved and status != "PROXQP_TIME_BUDGET"
+                    polished = lam if skip else self._polish(reduced, rows.slack[index], W, gradient,
+                                                             bound[index], lam, deadline)
+                    if polished is not lam:
+                        lam, solved = polished, True
+                        status = "PROXQP_SOLVED" if status == "PROXQP_SOLVED" else f"{status}_POLISHED"
+                    multipliers[:] = 0.0
+                    multipliers[index] = lam
+                    w = -(gradient + reduced.T @ lam)
+                    slacks = np.zeros(rows.n_slacks)
+                    soft = rows.slack[index] >= 0
+                    np.add.at(slacks, rows.slack[index][soft], lam[soft] / W[rows.slack[index][soft]])
+                    excess = self._excess(rows, w, slacks, bound)
+                    unmet = self._hard_rows_unmet(excess[index], bound[index], hard[index])
+                # The dual did not converge (but for the deadline), or too ill-conditioned for its
+                # answer to meet the hard rows: the reduced problem as it is (primal), if there is
+                # time left.
+                out_of_time = status == "PROXQP_TIME_BUDGET"
+                primal = with_hard and not out_of_time and (not finite_dual or not solved or unmet)
+                if not finite_dual and not primal:
+                    solved = False
+                    break
+            if primal:
+                if self.max_iterations <= iterations or time.perf_counter() >= deadline:
+                    status, solved = "MAX_ITER_REACHED" if self.max_iterations <= iterations else "TIME_BUDGET", False
+                    break
+                if primal_guess is None and self._last_w is not None and len(self._last_w) == len(gradient):
+                    primal_guess = (self._last_w, np.zeros(rows.n_slacks), multipliers.copy())
+                w_p, slacks_p, multipliers_p, primal_iterations, status, solved = self._primal(
+                    rows, index, gradient, bound, self.max_iterations - iterations, deadline, primal_guess)
                 iterations += primal_iterations
                 if solved:
-                    w, slacks = w_p, slacks_p
-                    multipliers[:] = 0.0
-                    multipliers[index] = lam_p
+                    w, slacks, multipliers = w_p, slacks_p, multipliers_p
+                    primal_guess = (w, slacks, multipliers)
+                    active |= multipliers > 0.0  # jerk boxes active outside the set join it
                     excess = self._excess(rows, w, slacks, bound)
                     status = "PROXQP_SOLVED_PRIMAL"
-            violated = (excess > self.tolerance) & finite & ~active
             if not solved:
                 break
+            violated = (excess > self.tolerance) & finite & ~active
             if not violated.any():
                 # Converged on every row it holds; a hard row still violated means the hard
                 # rows cannot all be met.
@@ -249,6 +308,8 @@ class WorkingSetProxQp:
             solved = False
             active |= violated
             status = "ROWS_ADDED"
+        self.prefer_primal = primal and solved
+        self._last_w = w if np.all(np.isfinite(w)) else None
         if np.all(np.isfinite(multipliers)):
             # Also after a budget ran out: the next tick resumes from this iterate
             # (a starved solver keeps converging across ticks).
@@ -257,8 +318,13 @@ class WorkingSetProxQp:
         return QpResult(np.concatenate([w, slacks]), solved, f"PROXQP_{status}" if not status.startswith("PROXQP")
                         else status, iterations)
 
-    def _run(self, qp, guess: np.ndarray | None, budget: int, deadline: float) -> tuple[np.ndarray, int, str, bool]:
+    def _run(self, qp, guess: tuple[np.ndarray, np.ndarray | None] | None, budget: int, deadline: float,
+             kind: str) -> tuple[np.ndarray, int, str, bool]:
         """Run an initialized ProxQP problem in calls sized to the deadline (see :meth:`_dual`).
+
+        ``kind`` (``dual``, ``primal``) names the problem: the time per
+        iteration of the last run of that kind sizes this run's first call too
+        (without one, the first call is :data:`FIRST_OUTER` outer iteration).
 
         Returns (x, iterations, status, solved).
         """
@@ -268,7 +334,8 @@ class WorkingSetProxQp:
         warm = guess is not None
         if warm:
             settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
-        per_iteration, spent = 0.0, 0.0  # s: the mean time of an iteration so far, and of the calls
+        # s: the mean time of an iteration so far (or of the last run of this kind), and of the calls
+        per_iteration, spent = self._seconds_per_iteration.get(kind, 0.0), 0.0
         chunk_time = CHUNK_SHARE * self.time_budget
         status, solved, x = "NO_CALL", False, np.zeros(qp.model.dim)
         while True:
@@ -277,7 +344,7 @@ class WorkingSetProxQp:
             if now >= deadline or left <= 0:
                 status = "PROXQP_TIME_BUDGET" if now >= deadline else "PROXQP_MAX_ITER_REACHED"
                 break
-            if first:
+            if first and per_iteration == 0.0:
                 outer, inner = FIRST_OUTER, INNER_CHUNK
             else:
                 fits = int(min(chunk_time, deadline - now) / per_iteration) if per_iteration > 0 else INNER_CHUNK
@@ -290,7 +357,7 @@ class WorkingSetProxQp:
             settings.max_iter_in = inner
             settings.max_iter = max(1, min(outer, left // inner))
             if first and warm:
-                qp.solve(guess, None, None)
+                qp.solve(guess[0], None, guess[1])
             else:
                 qp.solve()
             elapsed = time.perf_counter() - now
@@ -298,6 +365,7 @@ class WorkingSetProxQp:
             iterations += int(info.iter)
             spent += elapsed
             per_iteration = spent / max(iterations, 1)
+            self._seconds_per_iteration[kind] = per_iteration
             x = qp.results.x
             finite = bool(np.all(np.isfinite(x)))
             status = info.status.name
@@ -310,36 +378,90 @@ class WorkingSetProxQp:
                 first = False
         return x.copy(), iterations, status, solved
 
-    def _primal(self, C: np.ndarray, slack: np.ndarray, W: np.ndarray, gradient: np.ndarray, bound: np.ndarray,
-                budget: int, deadline: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, str, bool]:
-        """The reduced problem solved as it is (primal) by ProxQP: its Hessian is ``diag(I, W)``.
+    def _primal(self, rows: SoftRows, index: np.ndarray, gradient: np.ndarray, bound: np.ndarray, budget: int,
+                deadline: float, guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, str, bool]:
+        """The reduced problem on rows ``index`` solved as it is (primal) by ProxQP.
 
-        For the working sets whose dual is too ill-conditioned (many active
-        jerk rows: ``C_R C_Rᵀ`` is then a block of ``H⁻¹``). Returns (w, slacks
-        (S,), λ (rows), iterations, status, solved).
+        For the working sets whose dual is ill-posed (many active jerk rows:
+        ``C_R C_Rᵀ`` is then a block of ``H⁻¹``, condition numbers up to 1e17).
+        With a :class:`JerkBox` the variables are the jerks ``U`` (Hessian
+        ``Mᵀ M`` per axis) and every jerk bound is a ProxQP box constraint (the
+        reduced set's jerk rows and all the others: a box costs nothing);
+        without, the whitened ``w`` (Hessian the identity) with the rows as
+        they are. Slacks are variables with Hessian ``W`` and a box ``s >= 0``.
+        ``guess``: ``(w, slacks (S,), multipliers of every row)`` to warm-start
+        ProxQP from (the previous round's or call's answer).
+
+        Returns (w, slacks (S,), multipliers of every row (m,), iterations, status, solved).
         """
-        n, m = C.shape[1], len(bound)
+        W, slack_of = rows.slack_weight, rows.slack
+        n2 = len(gradient)
+        box = rows.jerk_box
+        multipliers = np.zeros(rows.n_rows)
+        if box is not None:
+            n = n2 // 2
+            first = rows.n_polygon_rows + box.first
+            jerk_rows = first + np.arange(4 * n)
+            general = index[(index < first) | (index >= first + 4 * n)]
+            C = rows.take(general)
+            M = box.unwhiten
+            C = np.hstack([C[:, :n] @ M, C[:, n:] @ M])
+            block = M.T @ M
+            hessian_u = np.zeros((n2, n2))
+            hessian_u[:n, :n] = hessian_u[n:, n:] = block
+            gradient_u = np.concatenate([M.T @ gradient[:n], M.T @ gradient[n:]])
+            limits = bound[jerk_rows].reshape(4, n)
+            upper_u, lower_u = np.concatenate([limits[0], limits[2]]), -np.concatenate([limits[1], limits[3]])
+        else:
+            general = index
+            C = rows.take(general)
+            hessian_u, gradient_u = np.eye(n2), gradient
+            upper_u, lower_u = np.full(n2, INFINITY), np.full(n2, -INFINITY)
+        slack = slack_of[general]
+        m = len(general)
         used = np.unique(slack[slack >= 0])
         column = np.full(len(W), -1)
-        column[used] = n + np.arange(len(used))
-        dim = n + len(used)
+        column[used] = n2 + np.arange(len(used))
+        dim = n2 + len(used)
         hessian = np.zeros((dim, dim))
-        hessian[np.arange(n), np.arange(n)] = 1.0
+        hessian[:n2, :n2] = hessian_u
         hessian[column[used], column[used]] = W[used]
-        rows = np.zeros((m, dim))
-        rows[:, :n] = C
+        matrix = np.zeros((m, dim))
+        matrix[:, :n2] = C
         soft = np.flatnonzero(slack >= 0)
-        rows[soft, column[slack[soft]]] = -1.0
-        lower_box = np.full(dim, -INFINITY)
-        lower_box[n:] = 0.0
+        matrix[soft, column[slack[soft]]] = -1.0
         qp = proxsuite.proxqp.dense.QP(dim, 0, m, True)
         qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.verbose = self.eps_abs, 0.0, False
-        qp.init(hessian, np.concatenate([gradient, np.zeros(len(used))]), None, None, rows, np.full(m, -INFINITY),
-                bound, lower_box, np.full(dim, INFINITY))
-        x, iterations, status, solved = self._run(qp, None, budget, deadline)
+        # The soft rows are always feasible: ProxQP's infeasibility test (1e-4 by default) stopped
+        # it with PRIMAL_INFEASIBLE on a feasible, badly scaled one (slack weights 1e8). Hard rows
+        # that cannot be met are seen by the row check instead.
+        qp.settings.eps_primal_inf = qp.settings.eps_dual_inf = PRIMAL_INFEASIBILITY_TOLERANCE
+        qp.init(hessian, np.concatenate([gradient_u, np.zeros(len(used))]), None, None, matrix,
+                np.full(m, -INFINITY), bound[general], np.concatenate([lower_u, np.zeros(len(used))]),
+                np.concatenate([upper_u, np.full(len(used), INFINITY)]))
+        start = None
+        if guess is not None:
+            w0, slacks0, multipliers0 = guess
+            x0 = np.concatenate([np.concatenate([box.basis @ w0[:n], box.basis @ w0[n:]]) if box is not None else w0,
+                                 slacks0[used]])
+            # x only: proxsuite 0.8.0 with box constraints went wrong when given the rows'
+            # multipliers (it takes no box multipliers; status PRIMAL_INFEASIBLE on a 3-variable QP).
+            start = (x0, None)
+        x, iterations, status, solved = self._run(qp, start, budget, deadline, "primal")
         slacks = np.zeros(len(W))
-        slacks[used] = np.maximum(x[n:], 0.0)
-        return x[:n], slacks, np.maximum(qp.results.z[:m], 0.0), iterations, status, solved
+        slacks[used] = np.maximum(x[n2:], 0.0)
+        z = qp.results.z
+        multipliers[general] = np.maximum(z[:m], 0.0)
+        if box is not None:
+            z_box = z[m:m + n2].reshape(2, n)  # > 0: the upper bound is active, < 0: the lower one
+            jerk = np.stack([np.maximum(z_box, 0.0), np.maximum(-z_box, 0.0)], axis=1)  # (axis, sign, n)
+            multipliers[jerk_rows] = jerk.reshape(-1)
+            u = x[:n2]
+            w = np.concatenate([M @ u[:n], M @ u[n:]])
+        else:
+            w = x[:n2]
+        return w, slacks, multipliers, iterations, status, solved
 
     def _polish(self, C: np.ndarray, slack: np.ndarray, W: np.ndarray, gradient: np.ndarray, bound: np.ndarray,
                 lam: np.ndarray, deadline: float, rounds: int = 12) -> np.ndarray:
@@ -438,8 +560,8 @@ class WorkingSetProxQp:
         # (eigenvalues 1e-6 to 20): 7 iterations instead of 150 on a measured one.
         qp.init(hessian, linear, None, None, None, None, None, np.zeros(m), np.full(m, INFINITY),
                 compute_preconditioner=False, rho=PROXIMAL_RHO)
-        x, iterations, status, solved = self._run(qp, guess / scale if np.any(guess > 0.0) else None, budget,
-                                                  deadline)
+        x, iterations, status, solved = self._run(qp, (guess / scale, None) if np.any(guess > 0.0) else None,
+                                                  budget, deadline, "dual")
         return scale * x, iterations, status, solved
 
 

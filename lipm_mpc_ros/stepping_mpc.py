@@ -81,7 +81,7 @@ import proxsuite
 from .footstep_reach import StepReach, reach_rows
 from .footsteps import Footstep, FootstepPlan
 from .model import LipmModel
-from .mpc import RELIEF_THRESHOLD, WalkingMpc
+from .mpc import RELIEF_THRESHOLD, SAME_COST, WalkingMpc
 from .settings import ControllerSettings
 from .solution import Solution
 from .support_polygon import sole
@@ -506,7 +506,7 @@ class SteppingMpc:
             candidates.append((f"fallback:{name0.split(':')[-1]}_reach_projected", w0, d_fix))
             merits = np.append(merits, merit(w0, d_fix))
             best = len(candidates) - 1
-        if candidates[0][0] == "proxqp_stepping" and merits[0] <= merits[best] + 1e-9 * abs(merits[best]):
+        if candidates[0][0] == "proxqp_stepping" and merits[0] <= merits[best] + SAME_COST * abs(merits[best]):
             best = 0
         name, w_best, d_best = candidates[best]
         jerks = np.column_stack([self.basis @ w_best[:, 0], self.basis @ w_best[:, 1]])

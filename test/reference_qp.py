@@ -1,4 +1,4 @@
-"""Exact reference solutions of the MPC's QP (test-only: quadprog's dual active set)."""
+"""Exact reference solutions of the MPC's QP (test-only: quadprog's dual active set, daqp's where it fails)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,28 @@ def solve_exact(qp: CondensedQp) -> np.ndarray:
     C = np.vstack(rows)
     b = np.concatenate(rhs)
     keep = np.abs(C).sum(axis=1) > 0  # padding rows constrain nothing
-    return quadprog.solve_qp(qp.hessian, -qp.gradient, C[keep].T, b[keep])[0]
+    try:
+        return quadprog.solve_qp(qp.hessian, -qp.gradient, C[keep].T, b[keep])[0]
+    except ValueError:
+        # quadprog calls the rows inconsistent on some ill-conditioned QPs (many active jerk bounds:
+        # dense rows in the whitened variables); daqp's dual active set, independent of ours, solves them.
+        return _daqp(qp)
+
+
+def _daqp(qp: CondensedQp) -> np.ndarray:
+    """daqp's exact minimizer of ``qp`` (box and rows as two-sided bounds)."""
+    from ctypes import c_int
+
+    import daqp
+
+    rows = (qp.upper < INFINITY / 2) | (qp.lower > -INFINITY / 2)
+    # Bounds beyond the rows' count are daqp's simple bounds on x: the box first.
+    upper = np.minimum(np.concatenate([qp.box_upper, qp.upper[rows]]), 1e30)
+    lower = np.maximum(np.concatenate([qp.box_lower, qp.lower[rows]]), -1e30)
+    x, _, flag, _ = daqp.solve(qp.hessian, qp.gradient, np.ascontiguousarray(qp.constraints[rows]), upper, lower,
+                               np.zeros(len(upper), dtype=c_int), primal_tol=1e-10)
+    assert flag == 1, f"daqp exit flag {flag}"
+    return np.asarray(x, dtype=float)
 
 
 def violation(qp: CondensedQp, x: np.ndarray) -> float:

@@ -214,12 +214,17 @@ def test_jerk_limit_5_is_reported_as_a_fall():
     assert daqp.fallbacks == 0
 
 
-@pytest.mark.xfail(strict=True, reason="known limit: with 40 jerk rows active the reduced dual's condition number "
-                   "reaches 1e17; ProxQP's answer then misses the hard rows, the reduced primal often runs out of "
-                   "iterations too, and about 60 of 910 QP ticks fall back (same ZMP figure as daqp, 34.7 mm)")
-def test_jerk_limit_5_is_solved_without_fallbacks():
-    result = simulate_walk(walking_plan(), ControllerSettings(jerk_limit=5.0, **DETERMINISTIC))
-    assert result.fallbacks == 0
+def test_jerk_limit_5_is_solved_exactly_without_fallbacks():
+    """With 40 jerk rows active the reduced dual is ill-posed (condition number 1e17): ProxQP fell back
+    on 60-120 of the walk's QP ticks. The primal with the jerks as box constraints solves them all: every
+    QP tick at the exact optimum (1e-6 relative), the bound met at every instant."""
+    s = ControllerSettings(**BOUND_CASES["jerk-5"], **DETERMINISTIC)
+    result, gaps = run_checked(s, walking_plan())
+    assert len(gaps) > 500, "the walk should need the QP"
+    assert any("SOLVED_PRIMAL" in m for _, _, m in gaps), "the primal with jerk boxes should have been needed"
+    assert result.fallbacks == 0, [m for src, _, m in gaps if src.startswith("fallback")][:3]
+    assert max(g for _, g, _ in gaps) <= 1e-6, max(gaps, key=lambda g: g[1])
+    assert bounds_met(result, s)["jerk"] <= 1e-9
 
 
 def test_a_bound_that_cannot_be_met_is_reported_infeasible():
