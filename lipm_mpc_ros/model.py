@@ -36,6 +36,36 @@ def integrate(state: np.ndarray, jerk: np.ndarray | float, dt: float) -> np.ndar
     return A @ state + np.multiply.outer(B, jerk)
 
 
+class ExactRobot:
+    """A LIPM robot that integrates the jerk it was last commanded, exactly (:func:`integrate`).
+
+    The robot of the tests and benchmarks that drive a controller on a clock
+    set by hand: no measurement noise, no latency, no clock-jump handling. Axes
+    x, y of the world frame the plan is given in.
+
+    Attributes:
+        state: (3, 2) CoM position (m), velocity (m/s), acceleration (m/s²) per axis x, y, at ``t``.
+        t: Time of ``state``, in s.
+        jerk: (2,) held jerk, in m/s³.
+    """
+
+    def __init__(self, com: np.ndarray, t: float) -> None:
+        """At rest at CoM position ``com`` (2,) m at time ``t`` s."""
+        self.state = np.zeros((3, 2))
+        self.state[0] = com
+        self.t, self.jerk = t, np.zeros(2)
+
+    def advance(self, t: float) -> None:
+        """Integrate the held jerk up to ``t`` (s)."""
+        self.state = integrate(self.state, self.jerk, t - self.t)
+        self.t = t
+
+    def command(self, t: float, jerk: np.ndarray) -> None:
+        """Hold ``jerk`` (2,) m/s³ from ``t`` (s) on."""
+        self.advance(t)
+        self.jerk = np.array(jerk, dtype=float)
+
+
 @dataclass(frozen=True)
 class LipmModel:
     """Cart-table model of a biped's CoM.

@@ -22,7 +22,8 @@ Facts this relies on (measured, /work/shared/ros-on-pypi.md): no fork after
 ``HOME``/``ROS_LOG_DIR``, matches can take 2-3 s. Measured here as well: a
 latched plan published as soon as the publisher sees its subscribers can
 still reach them 1.3-2.1 s later (see :func:`confirm_plan_link`), and rcl
-applies ``--params-file`` and ``-p`` in command-line order (see :func:`ros_args`).
+applies ``--params-file`` and ``-p`` in command-line order (see
+:func:`lipm_mpc_ros.ros.processes.ros_args`, which builds the command lines).
 """
 
 from __future__ import annotations
@@ -30,9 +31,7 @@ from __future__ import annotations
 import fcntl
 import math
 import os
-import signal
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -52,6 +51,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from lipm_mpc_ros.ros import processes as node_processes
 
 REPO = Path(__file__).resolve().parents[1]
 MPC_MODULE = "lipm_mpc_ros.ros.mpc_node"
@@ -114,45 +115,10 @@ def allocate_domain(key: str) -> DomainLease:
 
 
 # -------------------------------------------------------------------- processes
-def format_parameter(value: Any) -> str:
-    """A value as the text of ``-p name:=value`` (YAML as rcl parses it)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, str):
-        return value if value else "''"
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(format_parameter(v) for v in value) + "]"
-    raise TypeError(f"cannot pass {value!r} as a ROS parameter")
-
-
-def ros_args(name: str | None, params: Mapping[str, Any] | None, extra_args: Sequence[str] = ()) -> list[str]:
-    """``--ros-args [-r __node:=name] extra... -p k:=v ...``.
-
-    The ``-p`` come last: rcl applies parameter sources in command-line order, so
-    a ``--params-file`` in ``extra_args`` after a ``-p`` would override it (measured).
-    """
-    args = ["--ros-args"]
-    if name:
-        args += ["-r", f"__node:={name}"]
-    args += list(extra_args)
-    for key, value in (params or {}).items():
-        args += ["-p", f"{key}:={format_parameter(value)}"]
-    return args
-
-
 def child_env(domain_id: int, log_dir: Path) -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("HOME", str(Path.home()))
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_LOG_DIR"] = str(log_dir)
-    env["PYTHONUNBUFFERED"] = "1"
-    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
-    return env
+    """A node's environment: domain ``domain_id``, discovery on loopback whatever the environment says,
+    unbuffered output, ROS logs under ``log_dir``."""
+    return node_processes.child_env(domain_id, log_dir, force_localhost=True, unbuffered=True)
 
 
 class NodeProcess:
@@ -164,7 +130,7 @@ class NodeProcess:
         log_dir.mkdir(parents=True, exist_ok=True)
         self.stdout_path = log_dir / f"{name}.stdout.log"
         self.stderr_path = log_dir / f"{name}.stderr.log"
-        self.command = [sys.executable, "-m", module, *pre_args, *ros_args(name, params, extra_args)]
+        self.command = node_processes.node_command(module, params, extra_args, pre_args, name)
         self._out = open(self.stdout_path, "wb")
         self._err = open(self.stderr_path, "wb")
         self.process = subprocess.Popen(
@@ -186,14 +152,8 @@ class NodeProcess:
 
     def stop(self, timeout: float = 5.0) -> int:
         """SIGTERM, wait ``timeout`` s, then SIGKILL; the exit code (negative: killed by signal)."""
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(timeout=5.0)
-                self.killed = True
+        if node_processes.terminate(self.process, timeout):
+            self.killed = True
         for handle in (self._out, self._err):
             if not handle.closed:
                 handle.close()

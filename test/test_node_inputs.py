@@ -26,7 +26,7 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 
 from lipm_mpc_ros.footsteps import FootstepPlan, walking_plan
-from lipm_mpc_ros.model import LipmModel, integrate
+from lipm_mpc_ros.model import ExactRobot, LipmModel
 from lipm_mpc_ros.ros.footstep_plan_publisher import FootstepPlanPublisher
 from lipm_mpc_ros.ros.messages import (
     diagnostic_values,
@@ -68,23 +68,6 @@ def callback(node, topic: str):
         if sub.topic_name == f"/{topic}":
             return sub.callback
     raise KeyError(topic)
-
-
-class ExactRobot:
-    """A LIPM robot that integrates the jerk it was last commanded, exactly (the model's own integration)."""
-
-    def __init__(self, com: np.ndarray, t: float) -> None:
-        self.state = np.zeros((3, 2))
-        self.state[0] = com
-        self.t, self.jerk = t, np.zeros(2)
-
-    def advance(self, t: float) -> None:
-        self.state = integrate(self.state, self.jerk, t - self.t)
-        self.t = t
-
-    def command(self, t: float, jerk: np.ndarray) -> None:
-        self.advance(t)
-        self.jerk = np.array(jerk, dtype=float)
 
 
 #: What a period delivers: (loop, measurement time, state) → list of (topic, msg), in delivery order.

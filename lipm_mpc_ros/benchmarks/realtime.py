@@ -1,7 +1,7 @@
 """``bench realtime``: the control loop's rate, deadline misses and latency, measured at topic level.
 
 What runs: the fake robot and the mpc node as separate processes
-(:mod:`.processes`), the robot publishing ``com_state`` at the control rate
+(:mod:`lipm_mpc_ros.ros.processes`), the robot publishing ``com_state`` at the control rate
 (``state_period`` = ``control_period`` = 1 / ``rate_hz``), the mpc node with the
 scenario's horizon, and a small rclpy node in this process that publishes
 the footstep plan (the walk in circles of :func:`.soak.circle_segment`, one
@@ -73,8 +73,8 @@ from pathlib import Path
 import numpy as np
 
 from ..footsteps import FootstepPlan
-from .processes import check_alive, child_env, start_node, stop
-from .processes import spin_until as processes_spin_until
+from ..ros.processes import check_alive, child_env, start_node, stop
+from ..ros.processes import spin_until as processes_spin_until
 from .soak import MPC_STATUS, ROBOT_STATUS, circle_segment
 
 PROG = "bench realtime"

@@ -46,8 +46,8 @@ from pathlib import Path
 import numpy as np
 
 from ..footsteps import FootstepPlan, walking_plan
-from .processes import child_env, start_node, stop
-from .processes import spin_until as processes_spin_until
+from ..ros.processes import child_env, start_node, stop
+from ..ros.processes import spin_until as processes_spin_until
 
 PROG = "bench soak"
 #: Default duration of a soak, in s.

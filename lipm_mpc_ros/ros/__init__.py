@@ -10,7 +10,10 @@
   the nodes, written once;
 * :mod:`.bag` (ROS 2 bags in MCAP, as rosbag2 writes them), :mod:`.recorder`
   (a walk as a bag: live subscriptions, or the offline simulation's ticks),
-  :mod:`.markers` (the RViz ``footstep_markers``).
+  :mod:`.markers` (the RViz ``footstep_markers``);
+* :mod:`.processes`: nodes as child processes (environment, command line,
+  SIGTERM then SIGKILL), for the demo, the topic-level benchmarks and the
+  integration tests' harness; it imports no ROS package.
 
 Imports go one way: these modules import the core (``lipm_mpc_ros.*``), the
 core never imports them.

@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -33,6 +31,7 @@ from ..exceptions import PlanError
 from ..footsteps import FootstepPlan, load_plan, walking_plan
 from ..settings import ControllerSettings
 from ..timeline import FootGeometry
+from .processes import child_env, start_node, stop
 
 MPC_STATUS = "lipm_mpc: controller"
 ROBOT_STATUS = "fake_robot: balance"
@@ -77,32 +76,23 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 class NodeProcess:
-    """One node as ``python -m module --ros-args ...``, stdout+stderr in ``log``."""
+    """One node as ``python -m module --ros-args ...`` (:func:`.processes.start_node`), stdout+stderr in ``log``."""
 
     def __init__(self, module: str, params: dict, log: Path, env: dict[str, str]) -> None:
         self.name = module.rsplit(".", 1)[-1]
         self.log = log
-        args = ["--ros-args"]
-        for key, value in params.items():
-            text = ("true" if value else "false") if isinstance(value, bool) else (repr(value) if isinstance(value, float) else str(value))
-            args += ["-p", f"{key}:={text}"]
-        self._file = open(log, "wb")
-        self.process = subprocess.Popen([sys.executable, "-m", module, *args], stdout=self._file,
-                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+        self.process = start_node(module, env, log, params)
 
     def alive(self) -> bool:
         return self.process.poll() is None
 
-    def stop(self, timeout: float = 5.0) -> int:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(timeout=5.0)
-        self._file.close()
+    @property
+    def returncode(self) -> int | None:
         return self.process.returncode
+
+    def stop(self, timeout: float = 5.0) -> int | None:
+        """SIGTERM, then SIGKILL after ``timeout`` s; the exit code (negative: killed by that signal)."""
+        return stop(self.process, timeout)
 
     def tail(self, lines: int = 15) -> str:
         try:
@@ -184,16 +174,6 @@ def _resample(samples: list[tuple[float, float, float]], times: np.ndarray) -> n
     return np.column_stack([np.interp(times, data[:, 0], data[:, k]) for k in (1, 2)])
 
 
-def child_env(out: Path) -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("HOME", str(Path.home()))
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env["ROS_LOG_DIR"] = str((out / "ros_log").resolve())
-    env["PYTHONUNBUFFERED"] = "1"
-    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
-    return env
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -207,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = ControllerSettings()
     start_centre = (plan.steps[0].position + plan.steps[1].position) / 2.0
     args.out.mkdir(parents=True, exist_ok=True)
-    env = child_env(args.out)
+    env = child_env(None, (args.out / "ros_log").resolve(), unbuffered=True)
 
     processes: list[NodeProcess] = []
 
