@@ -47,6 +47,7 @@ setup(
     install_requires=[
         'setuptools',
         'numpy',
+        'numba',  # the feet sampled straight into walking_trajectory (swing_foot._evaluate)
         'threadpoolctl',
         'scipy',
         'pyyaml',

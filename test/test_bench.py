@@ -12,6 +12,9 @@
   nodes for a minute per configuration: ``make bench``);
 * the peers solve the MPC's own problem: on a tick where the constraints
   are active, every installed peer's plan matches the MPC's.
+* ``bench --json trajectory`` (issue 14) on 40 ticks: the tick with and
+  without a ``walking_trajectory`` subscriber (same process, other process),
+  the ratios and the parts, every field finite (never the timings' values).
 
 The three command-line runs are started together (they take 30-60 s each).
 """
@@ -285,3 +288,67 @@ def test_tick_data_is_the_condensed_qp_of_the_mpc():
     assert np.allclose(jerks, reference, atol=1e-6 * max(1.0, np.abs(reference).max())), np.abs(jerks - reference).max()
     gradient = peers.TickData(mpc, timeline).compute(t, state).gradient
     assert np.allclose(mpc.basis.T @ gradient[:, 0], qp.gradient[:n])
+
+
+def test_trajectory_cost_reports_every_field(request):
+    """``bench --json trajectory`` (issue 14) on a few ticks: both subscribers, the ratio and the parts, all finite.
+
+    A smoke test of the command: it asserts on the fields, never on the timings or the ratio.
+    """
+    from ros_harness import allocate_domain
+
+    lease = allocate_domain(request.node.nodeid)
+    try:
+        process = subprocess.run(
+            [sys.executable, "-m", "lipm_mpc_ros.cli.bench", "--json", "trajectory", "--runs", "1", "--ticks", "40",
+             "--domain-id", str(lease.domain_id)],
+            check=False, cwd=REPO, env=_env(), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300)
+    finally:
+        lease.release()
+    assert process.returncode == 0, process.stderr[-3000:]
+    lines = [line for line in process.stdout.splitlines() if line.strip()]
+    assert len(lines) == 1, process.stdout[-2000:]
+    result = json.loads(lines[0])
+    assert result["runs"] == 1 and result["domain_id"] == lease.domain_id
+    for kind in ("in_process", "other_process", "other_process_with_commands"):
+        block = result[kind]
+        for side in ("with", "without"):
+            for key in ("median_us", "p90_us"):
+                _positive(block[side][key], f"{kind}.{side}.{key}")
+            assert block[side]["ticks"] == 40 and len(block[side]["run_medians_us"]) == 1
+        _positive(block["ratio"], f"{kind}.ratio")
+        assert block["subscribers"] == [1], block["subscribers"]  # the with node had its one subscriber
+        assert math.isfinite(block["extra_us"])
+        for key in ("back_to_back_us", "paced_us", "paced_one_point_us"):
+            _positive(block["publish_us"][key], f"{kind}.publish_us.{key}")
+    assert result["ratio"] == result["in_process"]["ratio"]
+    parts = result["parts"]
+    assert parts["points"] == 17 and parts["bytes"] > 0
+    for key in ("feet_sampling_us", "encoding_us", "sampled_into_message_us", "next_state_us", "walking_trajectory_us", "publish_us",
+                "subscription_count_us"):
+        _positive(parts[key], f"parts.{key}")
+    load = result["machine"]["loadavg"]
+    assert len(load) == 3 and all(math.isfinite(value) and value >= 0.0 for value in load), load
+
+
+def test_bounds_reports_every_case():
+    """``bench --json --quick bounds`` (issue 11): every case with its counts, consistent with each other.
+
+    Counts and fields only: the over-budget and fallback figures depend on the machine (no timed assert).
+    """
+    from lipm_mpc_ros.benchmarks.bounds import CASES
+
+    process = subprocess.run([sys.executable, "-m", "lipm_mpc_ros.cli.bench", "--json", "--quick", "bounds"],
+                             check=False, cwd=REPO, env=_env(), stdin=subprocess.DEVNULL, capture_output=True,
+                             text=True, timeout=600)
+    assert process.returncode == 0, process.stderr[-3000:]
+    result = json.loads(process.stdout)
+    assert set(result["cases"]) == set(CASES)
+    for name, case in result["cases"].items():
+        assert 0 <= case["over_budget"] <= case["qp_ticks"], (name, case)
+        assert 0 <= case["fallbacks"] <= case["qp_ticks"], (name, case)
+        q = case["qp_time_ms"]
+        assert 0.0 <= q["median"] <= q["p99"] <= q["max"], (name, q)
+        assert case["budget_ms"] == 5.0 and isinstance(case["fell"], bool)
+    # The walks that need the QP in their first 2 s do (the defaults may not).
+    assert result["cases"]["jerk_limit 5"]["qp_ticks"] > 0

@@ -42,6 +42,7 @@ CHECKED_KEYS: dict[str, str] = {
     "visualization_msgs": "jazzy/distribution.yaml: repository common_interfaces (release packages), 5.3.8-1",
     "proxsuite": "jazzy/distribution.yaml: repository proxsuite, release 0.7.3-1",
     "python3-numpy": "rosdep/python.yaml: ubuntu: [python3-numpy]",
+    "python3-numba": "rosdep/python.yaml: ubuntu: [python3-numba]",
     "python3-scipy": "rosdep/python.yaml: ubuntu: [python3-scipy]",
     "python3-yaml": "rosdep/python.yaml: ubuntu: [python3-yaml]",
     "python3-matplotlib": "rosdep/python.yaml: ubuntu: [python3-matplotlib]",
@@ -54,7 +55,8 @@ NO_ROSDEP_KEY = frozenset({"python3-threadpoolctl", "threadpoolctl", "python3-mc
 
 EXEC_DEPENDS = {"rclpy", "ament_index_python", "builtin_interfaces", "rcl_interfaces", "rosgraph_msgs", "std_msgs",
                 "geometry_msgs", "nav_msgs", "diagnostic_msgs", "trajectory_msgs", "visualization_msgs",
-                "lifecycle_msgs", "python3-numpy", "python3-scipy", "python3-yaml", "python3-matplotlib", "proxsuite"}
+                "lifecycle_msgs", "python3-numpy", "python3-numba", "python3-scipy", "python3-yaml", "python3-matplotlib",
+                "proxsuite"}
 TEST_DEPENDS = {"python3-pytest", "python3-hypothesis"}
 
 #: Python import root → the package.xml key that provides it (ROS Python packages of the code).

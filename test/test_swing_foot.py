@@ -5,6 +5,13 @@ lipm_mpc_ros.timeline (lift-off of footstep i at t_{i-1} + ds, touchdown at
 t_i), not from the module: which footstep a foot stands on, when it swings,
 the jerk bound of a minimum-jerk swing (60 Δ / D³ horizontally, 384 H / D³
 for the height 64 H s³ (1 - s)³).
+
+The closed loop (issue 14's core matrix): on every example plan, unpushed
+and pushed (0.2 m/s sideways in the single support of footstep 4, which makes
+reactive stepping move footsteps by 3-5 cm), with ``step_adjustment`` off and
+on, the feet as :func:`~lipm_mpc_ros.simulation.simulate_walk` drives them
+(the plan actually walked at each tick) are C2 across ticks, peak at
+``swing_height``, touch down at rest on the footsteps taken and stand still.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lipm_mpc_ros.controller import WalkingController
 from lipm_mpc_ros.exceptions import SettingsError
 from lipm_mpc_ros.footsteps import FEET, Footstep, FootstepPlan, load_plan
 from lipm_mpc_ros.settings import ControllerSettings, with_values
@@ -376,3 +384,103 @@ def test_plot_draws_the_feet(tmp_path):
     assert with_feet.stat().st_size > without.stat().st_size  # more drawn: the feet paths and height panel
     with pytest.raises(ValueError, match="feet"):
         plot_walk(tmp_path / "bad.png", plan, geometry, result.time, result.com, result.zmp, feet=result.feet[:, 0])
+
+
+# ------------------------------------------- the closed loop: pushes and reactive stepping (issue 14, core)
+#: A lateral push (m/s) at mid single support of footstep 4 (t = 3.05 s on every example plan): large
+#: enough that reactive stepping moves footsteps (by 3-5 cm) on each of them.
+PUSH = Push(3.05, 0.0, -0.2)
+#: The lateral plan closes its feet to 0.10 m: stepping's no-crossing width must allow its own footsteps.
+STEPPING_OVERRIDES = {"step_adjustment": True, "min_step_width": 0.08}
+
+
+def retarget_jerk_bound(state: np.ndarray, target: np.ndarray, remaining: float) -> float:
+    """Largest jerk of a quintic from ``state`` (3, c) to rest at ``target`` (c,) after ``remaining`` s.
+
+    The quintic's jerk 6 c3 + 24 c4 τ + 60 c5 τ² is bounded on [0, D] by
+    (780 |h| + 408 |v0| D + 75 |a0| D²) / D³ (h = target - p0: its coefficients'
+    magnitudes summed).
+    """
+    p0, v0, a0 = state
+    d = remaining
+    return float(np.max((780 * np.abs(target - p0) + 408 * np.abs(v0) * d + 75 * np.abs(a0) * d**2) / d**3))
+
+
+def closed_loop_feet(plan: FootstepPlan, settings: ControllerSettings, push: Push | None):
+    """simulate_walk with the feet followed at each tick as it follows them (the plan actually walked).
+
+    Returns the result, the samples per tick (ticks, 2, 3, 4), the largest change of a tick's sample
+    across its update, the jerk the C2 check allows between ticks k and k + 1 per foot (ticks - 1, 2, 1):
+    the nominal swings' bound, or from a retarget to its touchdown the replanned quintic's, the
+    retargets and the tracker.
+    """
+    controller = WalkingController(settings)
+    tracker = FeetTrajectory.from_settings(settings)
+    values, gaps, events, retargets, seen = [], [], [], [], {}
+    t0 = plan.steps[0].t
+
+    def on_tick(tick) -> None:
+        walked = controller.adapted_plan
+        before = tracker.sample_values([tick.t])[:, 0] if tracker.has_feet else None
+        new = tracker.update(tick.t, walked)
+        now = tracker.sample_values([tick.t])[:, 0]
+        gaps.append(0.0 if before is None else float(np.max(np.abs(now - before))))
+        values.append(now)
+        if walked is not None and walked.steps not in seen:
+            seen[walked.steps] = jerk_bound(walked, settings.swing_height)
+        for event in new:
+            step, side = walked.steps[event.step], FEET.index(event.foot)
+            target = np.array([step.x, step.y, 0.0, now[side, 0, 3] + float(wrap(step.yaw - now[side, 0, 3]))])
+            retargets.append((len(values) - 1, round((step.t - t0) / DT), side,
+                              retarget_jerk_bound(now[side], target, event.remaining)))
+        events.extend(new)
+
+    result = simulate_walk(plan, settings, RobotOptions(pushes=(push,) if push else ()),
+                           duration=plan.last_touchdown - t0 + 0.5, controller=controller, on_tick=on_tick)
+    nominal = max(seen.values()) * 1.001
+    jerk = np.full((len(values) - 1, 2, 1), nominal)
+    for start, end, side, bound in retargets:  # in time order: from a retarget on, its quintic is followed
+        jerk[start:end, side] = max(nominal, bound * 1.001)
+    return result, np.array(values), np.array(gaps), jerk, events, tracker
+
+
+@pytest.mark.parametrize("stepping", [False, True], ids=["fixed", "stepping"])
+@pytest.mark.parametrize("push", [None, PUSH], ids=["unpushed", "pushed"])
+@pytest.mark.parametrize("path", PLANS, ids=[p.stem for p in PLANS])
+def test_closed_loop_feet_on_every_example_plan(path, push, stepping):
+    """The feet as simulate_walk drives them (the plan walked at each tick): C2 across ticks, apex at
+    swing_height, every touchdown on the footstep actually taken at rest, stance feet still."""
+    plan = load_plan(path)
+    settings = with_values(DEFAULTS, STEPPING_OVERRIDES) if stepping else DEFAULTS
+    result, values, gaps, jerk, events, tracker = closed_loop_feet(plan, settings, push)
+    times, taken = result.time, result.steps_taken
+    # These are the simulation's own feet references (its CSV / plot rows).
+    np.testing.assert_array_equal(result.feet, values[:, :, 0].reshape(len(times), 2, 4))
+    moves = [float(np.hypot(a.x - b.x, a.y - b.y)) for a, b in zip(taken.steps, plan.steps, strict=True)]
+    if stepping and push is not None:
+        assert max(moves) > 0.01, "the push did not make reactive stepping move a footstep"
+    else:
+        assert max(moves) == 0.0 and events == []
+    assert [(s.foot, s.t) for s in taken.steps] == [(s.foot, s.t) for s in plan.steps]  # positions move, not times
+    # C2: no change at an update (a retarget starts from the foot's state), bounded differences across ticks.
+    assert tracker.jumps == 0
+    assert gaps.max() < 1e-9, "the reference changed at an update: not C2"
+    assert_c2_across_ticks(values, jerk)
+    for side, foot in enumerate(FEET):
+        mine = foot_steps(taken, foot)
+        for k, t in enumerate(times):  # a stance foot stands exactly on the footstep taken, at rest
+            j = stance_step(taken, foot, t)
+            if j is not None:
+                s = taken.steps[j]
+                assert values[k, side, 0, :3].tolist() == [s.x, s.y, 0.0], (foot, t)
+                assert abs(float(wrap(values[k, side, 0, 3] - s.yaw))) < 1e-12, (foot, t)
+                assert np.all(values[k, side, 1:] == 0.0), (foot, t)
+        for i in mine[1:]:
+            lift, touchdown = taken.steps[i - 1].t + DS, taken.steps[i].t
+            inside = (times > lift) & (times < touchdown)
+            assert abs(values[inside, side, 0, 2].max() - H) <= 1e-3, (foot, i)  # the apex, at the ticks
+            (k,) = np.flatnonzero(np.abs(times - touchdown) < 1e-9)  # touchdown: on the footstep taken, at rest
+            s = taken.steps[i]
+            assert np.hypot(values[k, side, 0, 0] - s.x, values[k, side, 0, 1] - s.y) < 1e-3, (foot, i)
+            assert abs(values[k, side, 0, 2]) < 1e-3 and np.linalg.norm(values[k, side, 1, :3]) < 1e-3, (foot, i)
+        assert values[:, side, 0, 2].min() >= -1e-12

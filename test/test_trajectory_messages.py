@@ -34,14 +34,28 @@ SETTINGS = ControllerSettings()
 FRAMES = st.text(st.characters(min_codepoint=97, max_codepoint=122), min_size=1, max_size=9)
 
 
+def tracker_at(t: float, plan_t0: float = T0) -> FeetTrajectory:
+    """The feet of the turning straight walk starting at ``plan_t0``, followed at ``t``."""
+    feet = FeetTrajectory.from_settings(SETTINGS)
+    feet.update(t, walking_plan(turn_per_step=0.3).shifted(plan_t0))
+    return feet
+
+
 def tick_inputs(t: float, plan_t0: float = T0, points: int = 17, seed: int = 0):
     """Times (next tick, then horizon samples), random CoM states, feet samples of the straight walk."""
-    plan = walking_plan(turn_per_step=0.3).shifted(plan_t0)
-    feet = FeetTrajectory.from_settings(SETTINGS)
-    feet.update(t, plan)
     times = t + np.concatenate([[SETTINGS.control_period], SETTINGS.sampling_period * np.arange(1, points)])[:points]
     com = np.random.default_rng(seed).normal(size=(points, 3, 2))
-    return times, com, feet.sample(times)
+    return times, com, tracker_at(t, plan_t0).sample(times)
+
+
+def same_trajectory(a: MultiDOFJointTrajectory, b: MultiDOFJointTrajectory) -> None:
+    """The same message but for rounding in the feet's values (1e-12 relative): compiled vs numpy sampling."""
+    x, y = read_walking_trajectory(a), read_walking_trajectory(b)
+    assert (x.stamp, x.frame, x.joint_names) == (y.stamp, y.frame, y.joint_names)
+    np.testing.assert_array_equal(x.times, y.times)
+    for name in ("poses", "velocities", "accelerations"):
+        np.testing.assert_allclose(getattr(x, name), getattr(y, name), rtol=1e-12, atol=1e-12, err_msg=name)
+    np.testing.assert_array_equal(x.poses[0], y.poses[0])  # the CoM: exactly the arrays given
 
 
 def test_message_carries_the_arrays():
@@ -126,11 +140,37 @@ def test_encoded_bytes_are_the_message(since_start, stamp_base, points, frame, l
     data = encoder.encode(t, times, com, 0.8, feet)
     assert deserialize_message(data, MultiDOFJointTrajectory) == msg
     assert len(data) == len(serialize_message(msg))
+    # The node's path: the feet sampled straight into the message by the compiled kernel.
+    fast = encoder.encode(t, times, com, 0.8, tracker_at(t, plan_t0=stamp_base))
+    assert len(fast) == len(data)
+    same_trajectory(deserialize_message(fast, MultiDOFJointTrajectory), msg)
     # The layout is kept between ticks and rebuilt when the number of points changes.
     times2, com2, feet2 = tick_inputs(t, plan_t0=stamp_base, points=max(points - 1, 1), seed=seed + 1)
     again = encoder.encode(t, times2, com2, 0.8, feet2)
     assert deserialize_message(again, MultiDOFJointTrajectory) == walking_trajectory_msg(
         t, times2, com2, 0.8, feet2, frame, (left, right))
+
+
+def test_one_encoder_over_ticks_is_the_message_every_tick():
+    """As the node uses it: one encoder, tick after tick (same offsets, other offsets, another com_height,
+    a sample a rounding error before the stamp, the feet as the raw array): each time the message."""
+    encoder = WalkingTrajectoryEncoder("odom", ("left", "right"))
+    base = T0 + 2.0
+    cases = [(base, 0.0, 0.8), (base + 0.01, 0.0, 0.8), (base + 0.02, 0.0037, 0.8), (base + 0.03, 0.0037, 0.75),
+             (base + 0.04, 0.0, 0.75), (base + 0.05, -5e-10, 0.75)]
+    for k, (t, shift, height) in enumerate(cases):
+        times, com, feet = tick_inputs(t, seed=k)
+        times = times + shift
+        if shift < 0:
+            times[1:] -= shift  # only the next tick's sample is (within the tolerance) before the stamp
+        feet = FeetTrajectory.from_settings(SETTINGS)
+        feet.update(t, walking_plan(turn_per_step=0.3).shifted(T0))
+        samples = feet.sample(times)
+        expected = walking_trajectory_msg(t, times, com, height, samples, "odom", ("left", "right"))
+        data = encoder.encode(t, times, com, height, samples)
+        assert deserialize_message(data, MultiDOFJointTrajectory) == expected, k
+        assert len(data) == len(serialize_message(expected))  # (rclpy leaves its padding bytes uninitialized)
+        assert encoder.encode(t, times, com, height, feet.sample_values(times)) == data, k
 
 
 def test_com_is_exactly_the_mpc_prediction():
@@ -145,8 +185,7 @@ def test_com_is_exactly_the_mpc_prediction():
     next_state = np.stack([np.array([0.2, 0.05]) + 0.003, np.array([0.3, -0.1]), np.zeros(2)])
     times = np.concatenate([[t + SETTINGS.control_period], solution.times])
     com = np.concatenate([next_state[None], solution.states])
-    data = WalkingTrajectoryEncoder("odom", ("left", "right")).encode(t, times, com, SETTINGS.com_height,
-                                                                       feet.sample(times))
+    data = WalkingTrajectoryEncoder("odom", ("left", "right")).encode(t, times, com, SETTINGS.com_height, feet)
     back = read_walking_trajectory(deserialize_message(data, MultiDOFJointTrajectory))
     np.testing.assert_array_equal(back.poses[0, 1:, :2], solution.states[:, 0])
     np.testing.assert_array_equal(back.velocities[0, 1:, :2], solution.states[:, 1])
@@ -155,7 +194,7 @@ def test_com_is_exactly_the_mpc_prediction():
     np.testing.assert_allclose(back.times, times, atol=2e-9)
 
 
-@pytest.mark.parametrize("case", ["shape", "feet", "before", "nan"])
+@pytest.mark.parametrize("case", ["shape", "feet", "before", "nan", "nan_time"])
 def test_bad_inputs_are_rejected(case):
     t = T0 + 2.0
     times, com, feet = tick_inputs(t)
@@ -165,6 +204,9 @@ def test_bad_inputs_are_rejected(case):
         times, com = times[:-1], com[:-1]
     elif case == "before":
         times = times - 0.05
+    elif case == "nan_time":
+        times = times.copy()
+        times[5] = math.nan
     else:
         com = com.copy()
         com[3, 1, 0] = math.nan
@@ -172,3 +214,5 @@ def test_bad_inputs_are_rejected(case):
         walking_trajectory_msg(t, times, com, 0.8, feet, "odom", ("left", "right"))
     with pytest.raises(ValueError):
         WalkingTrajectoryEncoder("odom", ("left", "right")).encode(t, times, com, 0.8, feet)
+    with pytest.raises(ValueError):  # the feet as the raw (2, n, 3, 4) array of sample_values
+        WalkingTrajectoryEncoder("odom", ("left", "right")).encode(t, times, com, 0.8, feet.values)

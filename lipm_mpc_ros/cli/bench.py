@@ -8,6 +8,8 @@ Usage::
     bench [--json] [--quick] realtime [--duration S] [--domain-id ID]
     bench [--json] [--quick] push [--both-signs]
     bench [--json] soak [--duration S] [--domain-id ID]
+    bench [--json] [--quick] trajectory [--runs R] [--ticks K] [--domain-id ID]
+    bench [--json] [--quick] bounds
 
 ``--json`` and ``--quick`` may come before or after the mode (``bench --json
 push`` and ``bench push --json`` are the same). ``--json`` prints one JSON
@@ -33,6 +35,14 @@ object on stdout; otherwise a table. Progress goes to stderr.
   (``proxqp_stepping`` vs the limit of stepping ``limit_steps_mps``).
 * ``soak`` (:mod:`lipm_mpc_ros.benchmarks.soak`): the nodes for ``--duration``
   s (600 by default), RSS growth and solve-time drift.
+* ``trajectory`` (:mod:`lipm_mpc_ros.benchmarks.trajectory_cost`): the mpc
+  node's tick with and without a subscriber to ``walking_trajectory`` (two
+  nodes in lockstep, the subscriber in-process then in another process), the
+  ratio, and the parts (feet sampling, encoding, publishing) in µs.
+* ``bounds`` (:mod:`lipm_mpc_ros.benchmarks.bounds`): issue 11's bound cases
+  (``jerk_limit`` 5 and 10, the acceleration and velocity bounds, a tiny jerk
+  weight) at the default 5 ms ``solver_time_budget``: QP ticks over 1.2 × the
+  budget, fallbacks, QP time, true ZMP.
 
 ``targets`` (scenarios) compares the figures with issue 5's targets; nothing
 here asserts on them. Exit status: 0 when the benchmark ran, 1 when a part
@@ -392,6 +402,16 @@ def build_parser() -> argparse.ArgumentParser:
     soak.add_argument("--duration", type=positive_float, default=None, metavar="S", help="walking time in s (default 600)")
     soak.add_argument("--domain-id", type=int, default=None, metavar="ID",
                       help="ROS domain (default $ROS_DOMAIN_ID, else 150 + pid mod 50)")
+    trajectory = sub.add_parser("trajectory", parents=[_common(True)],
+                                help="the mpc node's tick with and without a walking_trajectory subscriber")
+    trajectory.add_argument("--runs", type=positive_int, default=None, metavar="R",
+                            help="walks per kind of subscriber (default 3, quick 1)")
+    trajectory.add_argument("--ticks", type=positive_int, default=None, metavar="K",
+                            help="periods timed per walk (default the whole walk, about 1000; quick 300)")
+    trajectory.add_argument("--domain-id", type=int, default=None, metavar="ID",
+                            help="ROS domain (default $ROS_DOMAIN_ID, else 150 + pid mod 50)")
+    sub.add_parser("bounds", parents=[_common(True)],
+                   help="the optional bounds' cases at the default time budget: over-budget ticks, fallbacks")
     return parser
 
 
@@ -416,6 +436,27 @@ def measure(options: argparse.Namespace) -> tuple[dict, str]:
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         result = soak.soak(duration, domain, progress=lambda line: _say(f"soak: {line}"))
         return result, soak._text(result)
+    if mode == "trajectory":
+        from ..benchmarks import trajectory_cost
+
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        runs = options.runs or (trajectory_cost.QUICK_RUNS if quick else trajectory_cost.RUNS)
+        ticks = options.ticks or (trajectory_cost.QUICK_TICKS if quick else None)
+        domain = options.domain_id if options.domain_id is not None else default_domain()
+        info = machine()
+        result = trajectory_cost.measure(runs=runs, ticks=ticks, domain=domain,
+                                         progress=lambda line: _say(f"trajectory: {line}"))
+        result["machine"] = {**info, "loadavg_end": list(os.getloadavg())}
+        result["domain_id"] = domain
+        return result, trajectory_cost.table(result)
+    if mode == "bounds":
+        from ..benchmarks import bounds
+
+        single_thread()
+        info = machine()
+        cases = bounds.measure(quick=bool(quick), progress=_say)
+        return {"machine": {**info, "loadavg_end": list(os.getloadavg())}, "quick": bool(quick),
+                "cases": cases}, bounds.table(cases)
     single_thread()
     result: dict = {"machine": machine(), "quick": bool(quick)}
     errors: list[str] = []

@@ -684,7 +684,7 @@ class MpcNode(GuardedNode, LifecycleNode):
                                                                           (f.left_foot_id, f.right_foot_id))
         times = np.concatenate([[t + s.control_period], solution.times])
         com = np.concatenate([following[None], solution.states])
-        return encoder.encode(t, times, com, s.com_height, self.feet.sample(times))
+        return encoder.encode(t, times, com, s.com_height, self.feet)
 
     def _publish_markers(self, t: float, solution: Solution) -> None:
         """``footstep_markers``: at once after a new plan (DELETEALL first), then every ``sampling_period``

@@ -248,7 +248,7 @@ class SimulationRecorder:
         self.feet.update(t, adapted)
         times = np.concatenate([[t + s.control_period], solution.times])
         com = np.concatenate([following[None], solution.states])
-        writer.write("/walking_trajectory", self._encoder.encode(t, times, com, s.com_height, self.feet.sample(times)),
+        writer.write("/walking_trajectory", self._encoder.encode(t, times, com, s.com_height, self.feet),
                      now)
         if self._next_markers is None or t >= self._next_markers - 1e-9:
             replace = self._next_markers is None

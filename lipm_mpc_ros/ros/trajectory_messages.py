@@ -20,13 +20,16 @@ exactly the arrays given (the MPC's prediction); the feet's come from
 
 from __future__ import annotations
 
+import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Transform, Twist
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from ..swing_foot import YAW, FeetSamples, X, Y, Z
+from ..swing_foot import YAW, FeetSamples, FeetTrajectory, X, Y, Z
 from .messages import set_stamp, stamp_to_seconds, yaw_from_quaternion
 
 #: Name of the CoM joint (first of ``joint_names``).
@@ -178,22 +181,45 @@ class _CdrLayout:
         return offset
 
 
+def _source_columns() -> dict[int, int]:
+    """Where each source column of :func:`point_values` lands among a point's doubles (absent: not sent)."""
+    return {int(source): column for column, source in enumerate(_POINT_SOURCE)}
+
+
+_COLUMN_OF = _source_columns()
+#: Source columns of the CoM (n, 3, 2), the feet (2, n, 3, 4) and a foot's sin, cos(yaw/2) (2, n).
+_COM_SOURCES = np.arange(6).reshape(3, 2)
+_FEET_SOURCES = (6 + np.arange(24).reshape(2, 3, 4))  # per foot 6 + 12 f + 4 d + channel
+_SIN_SOURCES, _COS_SOURCES = np.array([30, 31]), np.array([32, 33])
+_ONE, _HEIGHT = 35, 36
+
+
 class WalkingTrajectoryEncoder:
     """Serialized ``walking_trajectory`` messages, built with numpy (publish the bytes).
 
     The layout for a frame, joint names and number of points is computed
-    once; :meth:`encode` writes the tick's numbers into it. The bytes
-    deserialize to the message :func:`walking_trajectory_msg` builds from the
-    same arguments (``rclpy`` publishers accept ``bytes``).
+    once: a buffer holding the message's constant bytes (lengths, names, the
+    zeros and ones) and, per value, its slot. In CDR every double is 8-aligned
+    from the payload's start (byte 4 of the buffer) and every 32-bit integer
+    4-aligned, so one float64 view and one uint32 view from byte 4 address
+    them all; :meth:`encode` writes the tick's numbers into those views with
+    about 15 numpy operations (13 µs for 17 points in a loop, about 24 µs in a
+    tick, caches cold; the ``time_from_start`` are rewritten only when the
+    offsets' bits change, which the node's fixed sample offsets make rare) and
+    returns a copy of the bytes. They deserialize to the message
+    :func:`walking_trajectory_msg` builds from the same arguments (``rclpy``
+    publishers accept ``bytes``; its own serialization leaves the padding
+    bytes uninitialized, so compare messages, not bytes).
     """
 
     def __init__(self, frame: str, foot_ids: tuple[str, str]) -> None:
         self.frame, self.joint_names = frame, (COM_JOINT, foot_ids[0], foot_ids[1])
         self._points = -1
+        self._stamp = Time()
 
     def _layout(self, points: int) -> None:
         cdr = _CdrLayout()
-        stamp = cdr.uint32()
+        self._stamp_offset = cdr.uint32()
         cdr.uint32()
         cdr.string(self.frame)
         cdr.uint32(len(self.joint_names))
@@ -207,36 +233,108 @@ class WalkingTrajectoryEncoder:
                 blocks.append(cdr.doubles(size) + 8 * np.arange(size))
             durations.append(cdr.uint32())
             cdr.uint32()
-        self._template = np.frombuffer(bytes(cdr.data), dtype=np.uint8)
-        # Byte positions of every double, in the order of point_values' columns.
-        first_bytes = np.concatenate(blocks) if points else np.zeros(0, dtype=int)
-        self._double_bytes = (first_bytes[:, None] + np.arange(8)).reshape(-1)
-        # The header's stamp, then each point's duration: (sec, nanosec) pairs.
-        self._time_bytes = (np.array([stamp] + durations, dtype=int)[:, None] + np.arange(8)).reshape(-1)
+        self._size = len(cdr.data)
+        cdr.doubles(1)  # scratch: where the values the message has no slot for (a foot's yaw) are written
+        start = len(_CdrLayout.HEADER)
+        self._buffer = cdr.data
+        self._doubles = np.frombuffer(self._buffer, dtype="<f8", offset=start, count=(len(cdr.data) - start) // 8)
+        self._uint32 = np.frombuffer(self._buffer, dtype="<u4", offset=start, count=(len(cdr.data) - start) // 4)
+        scratch = len(self._doubles) - 1
+        # Slot (index in the float64 view) of each point's doubles, in the order of point_values' columns.
+        slots = ((np.concatenate(blocks) - start) // 8).reshape(points, POINT_DOUBLES) if points \
+            else np.zeros((0, POINT_DOUBLES), dtype=int)
+
+        def slots_of(sources: np.ndarray) -> np.ndarray:  # (points, *sources.shape)
+            columns = np.vectorize(lambda c: _COLUMN_OF.get(int(c), -1))(sources)
+            return np.where(columns >= 0, slots[:, np.maximum(columns, 0)], scratch)
+
+        # The values written each tick, in one array: the CoM (n, 3, 2), the feet (2, n, 3, 4) and the
+        # feet's sin, cos(yaw/2) (2, 2, n), and their slots.
+        self._com_slots = slots_of(_COM_SOURCES).reshape(-1)
+        self._feet_slots = np.ascontiguousarray(slots_of(_FEET_SOURCES).transpose(1, 0, 2, 3), dtype=np.int64)
+        self._rotation_slots = np.ascontiguousarray(np.stack([slots_of(c).T for c in (_SIN_SOURCES, _COS_SOURCES)]),
+                                                    dtype=np.int64)  # (sin, cos), foot, point
+        self._value_slots = np.concatenate([self._com_slots, self._feet_slots.reshape(-1),
+                                            self._rotation_slots.reshape(-1)])
+        self._values = np.empty(len(self._value_slots))
+        self._rotations = np.empty((2, 2, points))
+        self._doubles[slots[:, _POINT_SOURCE == _ONE].reshape(-1)] = 1.0
+        self._height_slots = slots[:, _POINT_SOURCE == _HEIGHT].reshape(-1)
+        self._height = math.nan
+        # Each point's time_from_start: (sec, nanosec) at these uint32 slots.
+        durations = (np.array(durations, dtype=int) - start) // 4
+        self._duration_slots = np.stack([durations, durations + 1])
+        self._durations = np.empty((2, points), dtype="<u4")
+        self._offsets_key: bytes | None = None  # of the durations written
         self._points = points
 
     def encode(self, stamp: float, times: np.ndarray, com_states: np.ndarray, com_height: float,
-               feet: FeetSamples) -> bytes:
-        """The serialized message of :func:`walking_trajectory_msg` (same arguments, same errors)."""
-        offsets, values = point_values(stamp, times, com_states, com_height, feet)
-        if len(offsets) != self._points:
-            self._layout(len(offsets))
-        data = self._template.copy()
-        data[self._time_bytes] = _time_bytes(np.concatenate([[stamp], offsets]))
-        data[self._double_bytes] = np.ascontiguousarray(values, dtype="<f8").view(np.uint8).reshape(-1)
-        return data.tobytes()
+               feet: FeetSamples | np.ndarray | FeetTrajectory) -> bytes:
+        """The serialized message of :func:`walking_trajectory_msg` (same arguments, same errors).
 
-
-def _time_bytes(seconds: np.ndarray) -> np.ndarray:
-    """``(sec int32, nanosec uint32)`` of each time as little-endian bytes (rounded as :func:`set_stamp`)."""
-    sec = np.floor(seconds)
-    nanosec = np.rint((seconds - sec) * 1e9)
-    carry = nanosec >= 1e9
-    sec, nanosec = sec + carry, np.where(carry, nanosec - 1e9, nanosec)
-    pairs = np.empty((len(seconds), 2), dtype="<u4")
-    pairs[:, 0] = sec.astype(np.int64).astype("<i4").view("<u4")
-    pairs[:, 1] = nanosec.astype(np.int64)
-    return pairs.view(np.uint8).reshape(-1)
+        ``feet`` may also be the (2, n, 3, 4) array of :meth:`FeetTrajectory.sample_values`, or the
+        :class:`~lipm_mpc_ros.swing_foot.FeetTrajectory` itself (fastest: sampled at ``times`` straight into
+        the message, :meth:`~lipm_mpc_ros.swing_foot.FeetTrajectory.sample_into`).
+        """
+        times = np.asarray(times, dtype=float).reshape(-1)
+        com_states = np.asarray(com_states, dtype=float)
+        n = len(times)
+        if com_states.shape != (n, 3, 2):
+            raise ValueError(f"com_states must have shape ({n}, 3, 2), got {com_states.shape}")
+        if isinstance(feet, FeetSamples):
+            if len(feet.times) != n:
+                raise ValueError(f"feet are sampled at {len(feet.times)} times, expected {n}")
+            feet = feet.values
+        elif not isinstance(feet, FeetTrajectory) and feet.shape != (2, n, 3, 4):
+            raise ValueError(f"feet values must have shape (2, {n}, 3, 4), got {feet.shape}")
+        if n != self._points:
+            self._layout(n)
+        # The node's samples are the tick plus fixed offsets: the same bits from one tick to the next, checked
+        # and written (time_from_start) only when they change.
+        offsets = times - stamp
+        key = offsets.tobytes()
+        new_offsets = key != self._offsets_key
+        if new_offsets:
+            earliest = offsets.min() if n else 0.0
+            if earliest < -1e-9:
+                raise ValueError(f"a sample is {-earliest:.3g} s before the stamp")
+            if not math.isfinite(float(offsets.sum())):
+                raise ValueError("walking trajectory is not finite")
+        doubles = self._doubles
+        if isinstance(feet, FeetTrajectory):
+            total = feet.sample_into(doubles, self._feet_slots, self._rotation_slots, times)
+            doubles[self._com_slots] = com_states.reshape(-1)
+            total += float(com_states.sum())
+        else:
+            rotations = self._rotations  # sin, cos of half the yaw: the quaternion's z and w
+            np.multiply(feet[:, :, 0, YAW], 0.5, out=rotations[1])
+            np.sin(rotations[1], out=rotations[0])
+            np.cos(rotations[1], out=rotations[1])
+            values = np.concatenate((com_states.reshape(-1), feet.reshape(-1), rotations.reshape(-1)),
+                                    out=self._values)
+            total = float(values.sum())
+            doubles[self._value_slots] = values
+        # One sum: inf or nan anywhere makes it non-finite (nothing is returned then; every slot is rewritten).
+        if not math.isfinite(total + com_height):
+            raise ValueError("walking trajectory is not finite")
+        if com_height != self._height:
+            doubles[self._height_slots] = self._height = float(com_height)
+        if new_offsets:  # time_from_start, rounded as set_stamp: whole seconds, then nanoseconds (1e9 carries over)
+            if earliest < 0.0:  # within the tolerance: from the stamp
+                offsets = np.maximum(offsets, 0.0)
+            fraction, sec = np.modf(offsets)  # offsets >= 0: sec = floor, fraction exact
+            nanosec = np.rint(fraction * 1e9)
+            if n and nanosec.max() >= 1e9:
+                carry = nanosec >= 1e9
+                sec[carry] += 1.0
+                nanosec[carry] = 0.0
+            durations = self._durations
+            durations[0], durations[1] = sec, nanosec
+            self._uint32[self._duration_slots] = durations
+            self._offsets_key = key
+        set_stamp(self._stamp, stamp)
+        struct.pack_into("<iI", self._buffer, self._stamp_offset, self._stamp.sec, self._stamp.nanosec)
+        return bytes(memoryview(self._buffer)[:self._size])
 
 
 @dataclass(frozen=True)
