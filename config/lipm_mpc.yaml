@@ -83,7 +83,7 @@ lipm_mpc:
     # [s] Age past which a measured ZMP is no longer used to estimate the CoM acceleration. Range [0, 10].
     zmp_timeout: 0.05
     # [s] Largest stamp difference at which a measured ZMP counts as measured with a CoM state (the same instant); farther apart it is brought to the state's time through the commanded jerks. Range [0, 1].
-    zmp_pairing_tolerance: 0.01
+    zmp_pairing_tolerance: 0.006
     # [s] Time constant of the CoM acceleration observer used without a measured ZMP: an acceleration error decays as exp(-t / acceleration_time_constant). Range [0.001, 10].
     acceleration_time_constant: 0.05
     # --- Plan checks.

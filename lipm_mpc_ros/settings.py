@@ -71,7 +71,7 @@ class ControllerSettings:
     # Inputs.
     state_timeout: float = setting(0.1, "Age past which the CoM state is stale: the node goes on open loop on its own prediction", "s", 0.001, 10.0)
     zmp_timeout: float = setting(0.05, "Age past which a measured ZMP is no longer used to estimate the CoM acceleration", "s", 0.0, 10.0)
-    zmp_pairing_tolerance: float = setting(0.01, "Largest stamp difference at which a measured ZMP counts as measured with a CoM state (the same instant); farther apart it is brought to the state's time through the commanded jerks", "s", 0.0, 1.0)
+    zmp_pairing_tolerance: float = setting(0.006, "Largest stamp difference at which a measured ZMP counts as measured with a CoM state (the same instant); farther apart it is brought to the state's time through the commanded jerks. Keep it below the state period: a ZMP one period from the state is the next sample's (whose state may be lost)", "s", 0.0, 1.0)
     acceleration_time_constant: float = setting(0.05, "Time constant of the CoM acceleration observer used without a measured ZMP: an acceleration error decays as exp(-t / acceleration_time_constant)", "s", 0.001, 10.0)
     # Plan checks.
     max_stance_offset: float = setting(0.05, "Largest distance accepted between a new plan's initial stance and the feet the robot stands on (standing without a plan: between the stance's midpoint and the CoM)", "m", 0.0, 100.0)

@@ -114,6 +114,22 @@ def test_the_zmp_pairs_with_the_nearest_state() -> None:
     assert estimator.zmp_paired()
 
 
+def test_the_next_samples_zmp_is_not_paired_with_this_state() -> None:
+    """The state of a sample lost, its ZMP (one period after the newest state) came: it is the next sample's,
+    not a second stamp of this one. With the tolerance at a full period (0.01 s, the earlier default) it was
+    paired: the acceleration came out 0.2 m/s² wrong and the true ZMP left the sole by 3 mm at the next lift-off
+    (test_node_inputs' interleaving property). Taken at its own time, the acceleration is exact."""
+    truth = Trajectory(seed=3)
+    estimator = CoMEstimator()
+    for m in range(40, 52):
+        estimator.command(truth.time(m), truth.jerks[m])
+    for k in (48, 49):
+        estimator.measure_state(truth.time(k), truth.states[k][0], truth.states[k][1])
+    assert estimator.measure_zmp(truth.time(50), MODEL.zmp(truth.states[50]))  # the state of 50 is lost
+    assert ControllerSettings().zmp_pairing_tolerance < DT and not estimator.zmp_paired()
+    np.testing.assert_allclose(estimator.predict(truth.time(49))[2], truth.states[49][2], atol=1e-9)
+
+
 def test_out_of_order_and_duplicate_measurements_are_dropped_and_counted() -> None:
     estimator = CoMEstimator()
     assert estimator.measure_state(1.0, np.array([0.1, 0.0]), np.zeros(2))
