@@ -30,9 +30,11 @@ applied all the same and reported (:class:`Retarget`).
 Each foot's reference is one piecewise polynomial (one segment per stance and
 per swing, coefficients in the time since the segment's origin), so
 :meth:`FeetTrajectory.sample_values` evaluates both feet at any number of times
-with 7 numpy operations (about 9 µs for a tick's 17 times in a loop, 17 µs in a
-tick; :meth:`FeetTrajectory.sample` adds the named views). Positions in m in
-the world frame, yaw in rad, times in s in the plan's clock.
+in one compiled call (numba; about 3.5 µs for a tick's 17 times in a loop;
+:meth:`FeetTrajectory.sample` adds the named views, and
+:meth:`FeetTrajectory.sample_into` writes the values where a message wants
+them). Positions in m in the world frame, yaw in rad, times in s in the plan's
+clock.
 """
 
 from __future__ import annotations

@@ -202,9 +202,10 @@ class WalkingTrajectoryEncoder:
     zeros and ones) and, per value, its slot. In CDR every double is 8-aligned
     from the payload's start (byte 4 of the buffer) and every 32-bit integer
     4-aligned, so one float64 view and one uint32 view from byte 4 address
-    them all; :meth:`encode` writes the tick's numbers into those views with
-    about 15 numpy operations (13 µs for 17 points in a loop, about 24 µs in a
-    tick, caches cold; the ``time_from_start`` are rewritten only when the
+    them all; :meth:`encode` writes the tick's numbers into those views (given
+    the :class:`~lipm_mpc_ros.swing_foot.FeetTrajectory`, the feet are sampled
+    straight into their slots by one compiled call: about 7 µs for 17 points in
+    a loop, 12 µs in a tick; the ``time_from_start`` are rewritten only when the
     offsets' bits change, which the node's fixed sample offsets make rare) and
     returns a copy of the bytes. They deserialize to the message
     :func:`walking_trajectory_msg` builds from the same arguments (``rclpy``
