@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, given, settings as hypothesis_settings, stra
 from reference_qp import solve_exact, violation
 
 from lipm_mpc_ros import qp_solvers
+from lipm_mpc_ros.benchmarks.bounds import CASES
 from lipm_mpc_ros.cli import simulate as simulate_cli
 from lipm_mpc_ros.controller import WalkingController
 from lipm_mpc_ros.footsteps import Footstep, FootstepPlan, plan_to_dict, walking_plan
@@ -120,14 +121,8 @@ def test_phase_lookup_is_not_fooled_by_rounding():
 
 
 # --------------------------------------------------------------------------- bounds
-BOUND_CASES = {
-    "jerk-5": dict(jerk_limit=5.0),
-    "jerk-10": dict(jerk_limit=10.0),
-    "acceleration-1.0": dict(com_acceleration_limit=1.0),
-    "acceleration-0.8": dict(com_acceleration_limit=0.8),
-    "velocity-0.3": dict(com_velocity_limit=0.3),
-    "weight-jerk-1e-12": dict(weight_jerk=1e-12),
-}
+#: Issue 11's bound cases (the benchmark's list: `bench bounds` runs them at the default budget).
+BOUND_CASES = {name: changes for name, changes in CASES.items() if changes}
 
 
 def bounds_met(result, s: ControllerSettings) -> dict:
@@ -171,7 +166,7 @@ def run_checked(settings: ControllerSettings, plan: FootstepPlan):
     return simulate_walk(plan, controller=controller), gaps
 
 
-@pytest.mark.parametrize("case", [c for c in BOUND_CASES if c != "jerk-5"])
+@pytest.mark.parametrize("case", [c for c in BOUND_CASES if c != "jerk_limit 5"])
 def test_bounds_are_met_and_solved_exactly(case):
     s = ControllerSettings(**BOUND_CASES[case], **DETERMINISTIC)
     result, gaps = run_checked(s, walking_plan())
@@ -190,7 +185,7 @@ def test_tiny_jerk_weight_keeps_the_margin():
     assert result.max_zmp_violation <= ZERO
 
 
-@pytest.mark.parametrize("case", ["jerk-10", "acceleration-1.0", "acceleration-0.8"])
+@pytest.mark.parametrize("case", ["jerk_limit 10", "com_acceleration_limit 1.0", "com_acceleration_limit 0.8"])
 def test_proxqp_matches_daqp_on_the_bound_cases(case):
     walks = {solver: simulate_walk(walking_plan(), ControllerSettings(solver=solver, **BOUND_CASES[case],
                                                                       **DETERMINISTIC))
@@ -218,7 +213,7 @@ def test_jerk_limit_5_is_solved_exactly_without_fallbacks():
     """With 40 jerk rows active the reduced dual is ill-posed (condition number 1e17): ProxQP fell back
     on 60-120 of the walk's QP ticks. The primal with the jerks as box constraints solves them all: every
     QP tick at the exact optimum (1e-6 relative), the bound met at every instant."""
-    s = ControllerSettings(**BOUND_CASES["jerk-5"], **DETERMINISTIC)
+    s = ControllerSettings(**BOUND_CASES["jerk_limit 5"], **DETERMINISTIC)
     result, gaps = run_checked(s, walking_plan())
     assert len(gaps) > 500, "the walk should need the QP"
     assert any("SOLVED_PRIMAL" in m for _, _, m in gaps), "the primal with jerk boxes should have been needed"
