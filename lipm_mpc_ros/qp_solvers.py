@@ -39,6 +39,8 @@ HARD_ROW_REGULARIZATION: float = 1e-9
 #: Share of the iterations left that a dual solve gets when its working set holds hard rows (it may
 #: be ill-posed then); the primal fallback (:meth:`WorkingSetProxQp._primal`) gets the rest.
 DUAL_SHARE_WITH_HARD_ROWS: float = 0.25
+#: Iterations of the primal fallback's first (warm) attempt before a cold restart.
+PRIMAL_ATTEMPT_ITERATIONS: int = 500
 #: ProxQP's primal and dual infeasibility tolerances in the primal fallback (its default is 1e-4).
 PRIMAL_INFEASIBILITY_TOLERANCE: float = 1e-12
 #: A hard row left violated by more than this share of its bound (or of 1) at a converged
@@ -431,15 +433,22 @@ class WorkingSetProxQp:
         matrix[:, :n2] = C
         soft = np.flatnonzero(slack >= 0)
         matrix[soft, column[slack[soft]]] = -1.0
-        qp = proxsuite.proxqp.dense.QP(dim, 0, m, True)
-        qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.verbose = self.eps_abs, 0.0, False
-        # The soft rows are always feasible: ProxQP's infeasibility test (1e-4 by default) stopped
-        # it with PRIMAL_INFEASIBLE on a feasible, badly scaled one (slack weights 1e8). Hard rows
-        # that cannot be met are seen by the row check instead.
-        qp.settings.eps_primal_inf = qp.settings.eps_dual_inf = PRIMAL_INFEASIBILITY_TOLERANCE
-        qp.init(hessian, np.concatenate([gradient_u, np.zeros(len(used))]), None, None, matrix,
-                np.full(m, -INFINITY), bound[general], np.concatenate([lower_u, np.zeros(len(used))]),
-                np.concatenate([upper_u, np.full(len(used), INFINITY)]))
+        linear = np.concatenate([gradient_u, np.zeros(len(used))])
+        lower_x = np.concatenate([lower_u, np.zeros(len(used))])
+        upper_x = np.concatenate([upper_u, np.full(len(used), INFINITY)])
+
+        def attempt(rho: float | None, start, iterations_allowed: int):
+            qp = proxsuite.proxqp.dense.QP(dim, 0, m, True)
+            qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.verbose = self.eps_abs, 0.0, False
+            # The soft rows are always feasible: ProxQP's infeasibility test (1e-4 by default) stopped
+            # it with PRIMAL_INFEASIBLE on a feasible, badly scaled one (slack weights 1e8). Hard rows
+            # that cannot be met are seen by the row check instead.
+            qp.settings.eps_primal_inf = qp.settings.eps_dual_inf = PRIMAL_INFEASIBILITY_TOLERANCE
+            options = {} if rho is None else {"rho": rho}
+            qp.init(hessian, linear, None, None, matrix, np.full(m, -INFINITY), bound[general], lower_x, upper_x,
+                    **options)
+            return qp, self._run(qp, start, iterations_allowed, deadline, "primal")
+
         start = None
         if guess is not None:
             w0, slacks0, multipliers0 = guess
@@ -448,7 +457,13 @@ class WorkingSetProxQp:
             # x only: proxsuite 0.8.0 with box constraints went wrong when given the rows'
             # multipliers (it takes no box multipliers; status PRIMAL_INFEASIBLE on a 3-variable QP).
             start = (x0, None)
-        x, iterations, status, solved = self._run(qp, start, budget, deadline, "primal")
+        # First warm, with ProxQP's default proximal step; a working set it stalls on (seen: 58 variables,
+        # 8 rows, 20,000 iterations unsolved, about once in 6 walks of `jerk_limit: 5`) gets a cold start
+        # with the dual's small rho, with what is left of the iterations.
+        qp, (x, iterations, status, solved) = attempt(None, start, min(budget, PRIMAL_ATTEMPT_ITERATIONS))
+        if not solved and status == "PROXQP_MAX_ITER_REACHED" and budget > iterations:
+            qp, (x, more, status, solved) = attempt(PROXIMAL_RHO, None, budget - iterations)
+            iterations += more
         slacks = np.zeros(len(W))
         slacks[used] = np.maximum(x[n2:], 0.0)
         z = qp.results.z
