@@ -457,6 +457,15 @@ class StateSource:
         with self._lock:
             self.active = True
 
+    def wait_matched(self, node_name: str, timeout: float = 10.0, processes=()) -> None:
+        """Until the publisher is matched with every subscription the graph shows on its topic, ``node_name``'s
+        included: messages published before the match are lost (a new publisher takes 1-3 s on a busy machine)."""
+        def matched() -> bool:
+            infos = self._node.node.get_subscriptions_info_by_topic(self.publisher.topic_name)
+            return any(info.node_name == node_name for info in infos) \
+                and self.publisher.get_subscription_count() >= len(infos)
+        wait_for(matched, timeout, f"{self.publisher.topic_name} matched with {node_name}", processes=processes)
+
     def inject(self, count: int, com, velocity) -> None:
         with self._lock:
             self._inject.extend([(tuple(com), tuple(velocity))] * count)

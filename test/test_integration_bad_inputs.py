@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from ros_harness import (
     ERROR,
+    MPC_NAME,
     MPC_STATUS,
     OK,
     ROBOT_STATUS,
@@ -295,6 +296,7 @@ def test_non_finite_state_rejected(ros, com, velocity):
     mpc, jerk, diagnostics, _ = start_standing(ros)  # the good states: the robot's, in lockstep (never stale)
     source = ros.node.state_source()
     source.pause()  # only the injected ones
+    source.wait_matched(MPC_NAME, processes=ros.processes)  # else the injected states may be lost
     ros.wait_for(lambda: (s := diagnostics.latest(MPC_STATUS)) and s.level != ERROR, 10.0, "no ERROR with a fresh state")
     before = int(diagnostics.latest(MPC_STATUS).value("rejected_messages"))
     t = time.monotonic()
