@@ -354,17 +354,12 @@ def test_demo_records_the_walk_as_a_bag(request, tmp_path):
     first_state = min(state_stamps)  # before it the node commands zero jerk stamped with the tick's time
     jerk_stamps = {round(stamp_of(m), 9) for _, m in messages["/jerk_command"]} - {0.0}
     answered = {stamp for stamp in jerk_stamps if stamp > first_state + 0.5}
-    # Each command carries the stamp of the state it answers: one the bag recorded, or one it lost (a stall of
-    # the recording process longer than the publishers' depth of 10 periods drops messages, README), which
-    # then sits in a gap of the recorded states, never between two recorded states a period apart.
-    recorded = np.array(sorted(state_stamps))
-    unmatched = np.array(sorted(answered - state_stamps))
-    assert len(answered) - len(unmatched) > 100
-    if len(unmatched):
-        after = np.searchsorted(recorded, unmatched)
-        inside = (after > 0) & (after < len(recorded))
-        spans = recorded[np.minimum(after, len(recorded) - 1)] - recorded[np.maximum(after - 1, 0)]
-        assert np.all(spans[inside] > 0.015), unmatched[inside & (spans <= 0.015)][:5]  # in a gap of the states
+    # Each command carries the stamp of the state it answers: most the bag recorded, the rest states it lost
+    # (the demo runs on the wall clock: a stall of the recording process past the publishers' depth of 10
+    # periods drops messages, README, and a timer catching up after a stall sends states in bursts; 152 of
+    # 1,314 were lost in one fresh-clone run). Commands stamped with anything else would miss them all.
+    matched = answered & state_stamps
+    assert len(matched) > 100 and len(matched) >= 0.8 * len(answered), (len(matched), len(answered))
     final = re.search(r"final CoM: \(([-0-9.]+), ([-0-9.]+)\) m", result.stdout)
     last = max((m for _, m in messages["/com_state"]), key=stamp_of).pose.pose.position
     assert (round(last.x, 4), round(last.y, 4)) == (float(final[1]), float(final[2]))
