@@ -238,7 +238,7 @@ class WorkingSetProxQp:
         # Once the dual failed on hard rows the rounds go on in the primal; the next call starts
         # there if the hard rows are in its working set again (they usually stay for many ticks).
         primal = self.prefer_primal and bool(hard[active].any())
-        primal_guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        primal_guess: tuple[np.ndarray, np.ndarray] | None = None  # (w, slacks)
         for _ in range(self.max_rounds):
             index = np.flatnonzero(active)
             budget = self.max_iterations - iterations
@@ -288,13 +288,13 @@ class WorkingSetProxQp:
                     status, solved = "MAX_ITER_REACHED" if self.max_iterations <= iterations else "TIME_BUDGET", False
                     break
                 if primal_guess is None and self._last_w is not None and len(self._last_w) == len(gradient):
-                    primal_guess = (self._last_w, np.zeros(rows.n_slacks), multipliers.copy())
+                    primal_guess = (self._last_w, np.zeros(rows.n_slacks))
                 w_p, slacks_p, multipliers_p, primal_iterations, status, solved = self._primal(
                     rows, index, gradient, bound, self.max_iterations - iterations, deadline, primal_guess)
                 iterations += primal_iterations
                 if solved:
                     w, slacks, multipliers = w_p, slacks_p, multipliers_p
-                    primal_guess = (w, slacks, multipliers)
+                    primal_guess = (w, slacks)
                     active |= multipliers > 0.0  # jerk boxes active outside the set join it
                     excess = self._excess(rows, w, slacks, bound)
                     status = "PROXQP_SOLVED_PRIMAL"
@@ -381,7 +381,7 @@ class WorkingSetProxQp:
         return x.copy(), iterations, status, solved
 
     def _primal(self, rows: SoftRows, index: np.ndarray, gradient: np.ndarray, bound: np.ndarray, budget: int,
-                deadline: float, guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                deadline: float, guess: tuple[np.ndarray, np.ndarray] | None = None,
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, str, bool]:
         """The reduced problem on rows ``index`` solved as it is (primal) by ProxQP.
 
@@ -392,7 +392,7 @@ class WorkingSetProxQp:
         reduced set's jerk rows and all the others: a box costs nothing);
         without, the whitened ``w`` (Hessian the identity) with the rows as
         they are. Slacks are variables with Hessian ``W`` and a box ``s >= 0``.
-        ``guess``: ``(w, slacks (S,), multipliers of every row)`` to warm-start
+        ``guess``: ``(w, slacks (S,))`` to warm-start
         ProxQP from (the previous round's or call's answer).
 
         Returns (w, slacks (S,), multipliers of every row (m,), iterations, status, solved).
@@ -451,7 +451,7 @@ class WorkingSetProxQp:
 
         start = None
         if guess is not None:
-            w0, slacks0, multipliers0 = guess
+            w0, slacks0 = guess
             x0 = np.concatenate([np.concatenate([box.basis @ w0[:n], box.basis @ w0[n:]]) if box is not None else w0,
                                  slacks0[used]])
             # x only: proxsuite 0.8.0 with box constraints went wrong when given the rows'
