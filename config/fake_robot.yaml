@@ -5,9 +5,12 @@ fake_robot:
   ros__parameters:
     # The robot (TRUE model: the controller may assume another).
     com_height: 0.8                # m
+    # Feet: physical, moved only along walking_trajectory, continuously; the support polygon is the
+    # soles on the ground (true size). A commanded move faster than max_foot_speed (a teleport), or one
+    # that moves a foot on the ground, is a fault (foot_jumps, ERROR) and the foot does not jump.
     foot_length: 0.2               # m
     foot_width: 0.1                # m
-    double_support_duration: 0.1   # s
+    max_foot_speed: 3.0            # m/s
     initial_com_x: 0.0             # m, at rest at start
     initial_com_y: 0.0             # m
     # Integration and measurements.
@@ -19,16 +22,15 @@ fake_robot:
     zmp_noise: 0.0                 # m
     seed: 0
     # Without commands: past command_timeout without a fresh jerk_command the robot balances on its
-    # own (DCM feedback, feet kept down); 0 holds the last jerk forever (an unprotected robot).
+    # own (DCM feedback), and without a fresh walking_trajectory its feet stay down once on the ground;
+    # 0 holds the last jerk and trajectory forever (an unprotected robot).
     command_timeout: 0.05          # s
     balance_dcm_gain: 2.0          # 1/s
     balance_zmp_gain: 50.0         # 1/s
     balance_margin: 0.01           # m
-    # Feet: follow adapted_footstep_plan (the plan the mpc node walks: shifted, cut, or with footsteps
-    # moved by reactive stepping) once one has come; footstep_plan only until then.
-    follow_adapted_plan: true
     # Lockstep: the robot owns simulated time (/clock) and steps it by lockstep_period once the
-    # jerk_command answering its latest com_state has arrived. Run both nodes with use_sim_time:=true.
+    # jerk_command answering its latest com_state (and that tick's walking_trajectory) has arrived.
+    # Run both nodes with use_sim_time:=true.
     lockstep: false
     lockstep_period: 0.01          # s, = the mpc node's control_period
     lockstep_timeout: 1.0          # s of wall clock before a step goes on without its command

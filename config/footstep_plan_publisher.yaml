@@ -1,7 +1,8 @@
 # ROS 2 parameters of the `footstep_plan_publisher` node (executable `footstep_plan_publisher`), at their defaults.
 # Use: ros2 run lipm_mpc_ros footstep_plan_publisher --ros-args --params-file <this file>
 # Units in brackets; names are the fields of PlanPublisherSettings (lipm_mpc_ros/ros/footstep_plan_publisher.py).
-footstep_plan_publisher:
+# Keyed `/**/footstep_plan_publisher`: applies in any namespace (e.g. `-r __ns:=/r1`).
+/**/footstep_plan_publisher:
   ros__parameters:
     # Frame of the plan, and the foot names of its poses.
     world_frame: odom

@@ -6,7 +6,9 @@
 # default value (test/test_cli_simulate.py checks that loading this file gives
 # ControllerSettings()); units in brackets. Floating-point parameters are
 # always written with a decimal point so that ROS types them as doubles.
-lipm_mpc:
+# Keyed `/**/lipm_mpc`: applies to a node named lipm_mpc in any namespace (e.g.
+# `-r __ns:=/r1` for a second robot); a key `lipm_mpc:` would apply to /lipm_mpc only.
+/**/lipm_mpc:
   ros__parameters:
     # Frames and feet.
     # Frame of the footstep plan, the CoM state and the commands.
@@ -80,6 +82,8 @@ lipm_mpc:
     state_timeout: 0.1
     # [s] How long the walk goes on open loop on the node's own prediction once the state is stale (older than state_timeout); past it the walk stops at the footstep in progress (0: at once). Range [0, 10].
     max_open_loop: 1.0
+    # [m] Largest distance between a com_state's position and the node's prediction for its time: a state farther (a simulator reset, a robot carried elsewhere) ends the plan and re-initializes the node (estimate, plan, solver warm start, feet); 0: never. A CoM moves millimetres between two states 10 ms apart, centimetres from the prediction through max_open_loop of dead reckoning. Range [0, 100].
+    max_prediction_error: 0.1
     # [s] Age past which a measured ZMP is no longer used to estimate the CoM acceleration. Range [0, 10].
     zmp_timeout: 0.05
     # [s] Largest stamp difference at which a measured ZMP counts as measured with a CoM state (the same instant); farther apart it is brought to the state's time through the commanded jerks. Range [0, 1].

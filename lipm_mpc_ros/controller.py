@@ -16,10 +16,12 @@ import dataclasses
 
 import numpy as np
 
+from .exceptions import SettingsError
 from .footstep_reach import check_reach
 from .footsteps import FootstepPlan
 from .model import LipmModel
 from .mpc import WalkingMpc
+from .plan_checks import Admission, admit_plan
 from .preview import PreviewController
 from .riccati import RiccatiMpc
 from .settings import ControllerSettings, validate
@@ -31,6 +33,14 @@ from .timeline import FootGeometry, Timeline
 _NON_STRUCTURAL = {"state_timeout", "zmp_timeout", "max_plan_steps", "max_step_length", "zmp_pairing_tolerance",
                    "acceleration_time_constant", "max_stance_offset", "late_plan", "min_lift_off_lead",
                    "swing_height", "swing_max_speed"}
+#: Settings that cannot change while a plan is walked, and why.
+_FIXED_WHILE_WALKING = {
+    "double_support_duration": "it would move the lift-off or the touchdown phase in progress",
+    "method": "the controller taking over would start from a state it did not plan (riccati and preview do not"
+              " look at the soles; a preview controller switched on mid-walk put the ZMP 59 mm outside the sole)",
+}
+#: Settings of the reach of an adjusted footstep (checked against the plan walked when they change).
+_REACH = {"step_adjustment", "step_reach_length", "min_step_width", "max_step_width", "step_adjustment_range"}
 
 
 def make_solver(settings: ControllerSettings):
@@ -57,55 +67,91 @@ class WalkingController:
         self.plan: FootstepPlan | None = None
         self.timeline: Timeline | None = None
         self.estimator = CoMEstimator(self._settings)  # the state of step()'s loop
+        #: Time of the latest tick (:meth:`solve`), in s; None before the first.
+        self.time: float | None = None
 
     @property
     def settings(self) -> ControllerSettings:
         return self._settings
 
-    def geometry(self) -> FootGeometry:
-        s = self._settings
+    def geometry(self, settings: ControllerSettings | None = None) -> FootGeometry:
+        s = settings or self._settings
         return FootGeometry(s.foot_length, s.foot_width, s.double_support_duration)
 
     def update_settings(self, settings: ControllerSettings) -> None:
-        """Apply new settings; the solver is rebuilt only when its structure changes.
+        """Apply new settings without forgetting the walk.
 
-        All or nothing: everything is built before anything is replaced.
+        The solver is rebuilt only when its structure changes; then the plan as adapted (the footsteps the
+        stepping MPC moved, :attr:`adapted_plan`) becomes the plan walked, so no footstep moves back to its
+        planned spot. The estimator, the plan's timing and the timeline (when its geometry is unchanged) are
+        kept. All or nothing: everything is built before anything is replaced.
 
         Raises:
-            SettingsError: if the settings are invalid.
-            PlanError: if the current plan does not fit the new timing or foot size.
+            SettingsError: if the settings are invalid, or cannot change while the plan is walked
+                (:meth:`check_settings`).
+            PlanError: if the plan walked does not fit the new limits or reach.
         """
-        timeline = self.check_settings(settings)
-        changed = {f.name for f in dataclasses.fields(settings)
-                   if getattr(self._settings, f.name) != getattr(settings, f.name)}
-        solver = make_solver(settings) if changed - _NON_STRUCTURAL else self.solver
+        plan, timeline, rebuild = self._prepare_settings(settings)
+        solver = make_solver(settings) if rebuild else self.solver
         self._settings, self.solver = settings, solver
-        self.model, self.timeline = LipmModel(settings.com_height, settings.gravity), timeline
+        self.model = LipmModel(settings.com_height, settings.gravity)
+        self.plan, self.timeline = plan, timeline
         self.estimator.configure(settings)
 
     def check_settings(self, settings: ControllerSettings) -> Timeline | None:
-        """The timeline the current plan (or standing point) would have under ``settings``.
+        """The timeline the plan walked (or standing point) would have under ``settings``.
+
+        Rules while a plan is walked (from the initial stance's touchdown ``t_1``, when the weight starts to
+        shift, to the end of its last double support; :attr:`time` is now): ``double_support_duration``
+        cannot change (it would move the lift-off, or the touchdown phase, in progress), nor ``method`` (the
+        controller taking over would start from a state it did not plan; riccati and preview do not look at
+        the soles); both can while standing, before ``t_1`` or after the walk. Every other setting can: the
+        walk goes on with it from the next tick (:meth:`update_settings`).
 
         Raises:
-            SettingsError: if the settings are invalid.
-            PlanError: if the current plan does not fit them (limits, timing).
+            SettingsError: if the settings are invalid, or cannot change now (with the reason).
+            PlanError: if the plan walked does not fit them (limits, reach, timing).
         """
-        validate(settings)
-        omega = LipmModel(settings.com_height, settings.gravity).omega
-        if self.plan is not None:
-            self.plan.check_limits(settings.max_plan_steps, settings.max_step_length)
-            if settings.step_adjustment:
-                from .stepping_mpc import step_reach
+        return self._prepare_settings(settings)[1]
 
-                check_reach(self.plan, step_reach(settings))
-            geometry = FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration)
-            return Timeline.from_plan(self.plan, geometry, omega)
-        if self.timeline is not None:
-            return Timeline.standing(self.timeline.final_zmp, omega)
-        return None
+    def _prepare_settings(self, settings: ControllerSettings) -> tuple[FootstepPlan | None, Timeline | None, bool]:
+        """(plan walked, its timeline, whether the solver is rebuilt) under ``settings``; raises as
+        :meth:`check_settings`."""
+        validate(settings)
+        old = self._settings
+        changed = {f.name for f in dataclasses.fields(settings) if getattr(old, f.name) != getattr(settings, f.name)}
+        rebuild = bool(changed - _NON_STRUCTURAL)
+        omega = LipmModel(settings.com_height, settings.gravity).omega
+        if self.plan is None:
+            timeline = None if self.timeline is None else Timeline.standing(self.timeline.final_zmp, omega)
+            return None, timeline, rebuild
+        frozen = sorted(changed & _FIXED_WHILE_WALKING.keys())
+        if frozen and self.time is not None and len(self.plan) > 2:
+            start = self.plan.steps[1].t
+            end = self.plan.last_touchdown + max(old.double_support_duration, settings.double_support_duration)
+            if start <= self.time < end:
+                raise SettingsError(frozen[0], f"cannot change while a plan is walked (from {start:.3f} s to"
+                                    f" {end:.3f} s): {_FIXED_WHILE_WALKING[frozen[0]]}; change it standing"
+                                    f" (before the plan's first weight shift or after its last double support)")
+        plan = self.adapted_plan if rebuild else self.plan
+        plan.check_limits(settings.max_plan_steps, settings.max_step_length)
+        if settings.step_adjustment and changed & _REACH:
+            from .stepping_mpc import step_reach
+
+            first = 2
+            if self.time is not None:  # footsteps landed or locked no longer move: their reach is history
+                first = int(np.searchsorted(plan.values[:, 3], self.time + settings.step_adjustment_lock, "right"))
+            check_reach(plan, step_reach(settings), first=first)
+        geometry = self.geometry(settings)
+        timeline = self.timeline
+        if (timeline is None or timeline.plan is not plan or timeline.geometry != geometry
+                or timeline.omega != omega):
+            timeline = Timeline.from_plan(plan, geometry, omega)
+        return plan, timeline, rebuild
 
     def check_plan(self, plan: FootstepPlan) -> Timeline:
-        """The timeline of ``plan`` under the current settings and limits.
+        """The timeline of ``plan`` under the current settings and limits (no check against the robot: see
+        :meth:`admit`).
 
         Raises:
             PlanError: if the plan breaks a limit or the timing model.
@@ -117,14 +163,35 @@ class WalkingController:
             check_reach(plan, step_reach(self._settings))
         return Timeline.from_plan(plan, self.geometry(), self.model.omega)
 
+    def admit(self, plan: FootstepPlan, t: float, com: np.ndarray | None = None, feet=None) -> Admission:
+        """:func:`~lipm_mpc_ros.plan_checks.admit_plan` of ``plan`` at ``t`` against the plan walked as adapted,
+        under the current settings; walk it with ``set_plan(admission.plan, admission.timeline)``.
+
+        Raises:
+            PlanError: if it is rejected (nothing changes).
+        """
+        return admit_plan(plan, t, self._settings, self.adapted_plan, com, feet)
+
     @property
     def adapted_plan(self) -> FootstepPlan | None:
-        """The plan as it will now be walked: with ``step_adjustment``, the footsteps the MPC moved; else :attr:`plan`."""
-        adapted = getattr(self.solver, "adapted_plan", None)
-        return adapted if adapted is not None and self.plan is not None else self.plan
+        """The plan as it will now be walked: with ``step_adjustment``, the footsteps the MPC moved; else :attr:`plan`.
 
-    def set_plan(self, plan: FootstepPlan | None) -> None:
+        Right after :meth:`set_plan`, before the next tick, the new plan itself.
+        """
+        if self.plan is None:
+            return None
+        adapted = getattr(self.solver, "adapted_plan", None)
+        if adapted is None or getattr(self.solver, "plan", None) is not self.plan:
+            return self.plan
+        return adapted
+
+    def set_plan(self, plan: FootstepPlan | None, timeline: Timeline | None = None) -> None:
         """Walk ``plan`` from the next tick on (None: stand where the CoM is).
+
+        Args:
+            plan: The plan (as admitted: :meth:`admit`).
+            timeline: Its timeline, if already built and checked under the current settings
+                (:attr:`~lipm_mpc_ros.plan_checks.Admission.timeline`): then the plan is not checked again.
 
         Raises:
             PlanError: if the plan is rejected; the previous plan stays.
@@ -132,7 +199,9 @@ class WalkingController:
         if plan is None:
             self.plan, self.timeline = None, None
             return
-        timeline = self.check_plan(plan)
+        if (timeline is None or timeline.plan is not plan or timeline.geometry != self.geometry()
+                or timeline.omega != self.model.omega):
+            timeline = self.check_plan(plan)
         self.plan, self.timeline = plan, timeline
 
     def solve(self, t: float, state: np.ndarray) -> Solution:
@@ -142,6 +211,7 @@ class WalkingController:
         call (until a plan comes).
         """
         state = np.asarray(state, dtype=float)
+        self.time = float(t)
         if self.timeline is None:
             self.timeline = Timeline.standing(state[0].copy(), self.model.omega)
         return self.solver.solve(t, state, self.timeline)

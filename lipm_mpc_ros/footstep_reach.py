@@ -115,19 +115,31 @@ def check_reach(plan: FootstepPlan, reach: StepReach, first: int = 2, tolerance:
     Raises:
         PlanError: naming the first footstep at fault and the limit it breaks.
     """
-    steps = plan.steps
-    for j in range(max(first, 2), len(steps)):
-        dx, dy = _rotation(steps[j - 1].yaw).T @ (steps[j].position - steps[j - 1].position)
-        lateral = side(steps[j].foot) * dy
-        if abs(dx) > reach.reach_length + tolerance:
-            raise PlanError(f"steps[{j}]", f"{abs(dx):.3f} m forward/backward of the previous footstep exceeds"
-                                           f" step_reach_length = {reach.reach_length} m")
-        if lateral < reach.min_width - tolerance:
-            raise PlanError(f"steps[{j}]", f"{lateral:.3f} m sideways from the previous footstep is less than"
-                                           f" min_step_width = {reach.min_width} m (feet would cross or collide)")
-        if lateral > reach.max_width + tolerance:
-            raise PlanError(f"steps[{j}]", f"{lateral:.3f} m sideways from the previous footstep exceeds"
-                                           f" max_step_width = {reach.max_width} m")
+    values, feet = plan.values, plan.steps
+    first = max(first, 2)
+    if first >= len(feet):
+        return
+    previous, current = values[first - 1:-1], values[first:]
+    c, s = np.cos(previous[:, 2]), np.sin(previous[:, 2])
+    delta = current[:, :2] - previous[:, :2]
+    dx = c * delta[:, 0] + s * delta[:, 1]                 # in the previous footstep's yaw frame
+    dy = -s * delta[:, 0] + c * delta[:, 1]
+    sides = np.array([side(step.foot) for step in feet[first:]])
+    lateral = sides * dy
+    faults = ((np.abs(dx) > reach.reach_length + tolerance) | (lateral < reach.min_width - tolerance)
+              | (lateral > reach.max_width + tolerance))
+    if not faults.any():
+        return
+    k = int(np.flatnonzero(faults)[0])
+    j, forward, lateral_j = first + k, abs(float(dx[k])), float(lateral[k])
+    if forward > reach.reach_length + tolerance:
+        raise PlanError(f"steps[{j}]", f"{forward:.3f} m forward/backward of the previous footstep exceeds"
+                                       f" step_reach_length = {reach.reach_length} m")
+    if lateral_j < reach.min_width - tolerance:
+        raise PlanError(f"steps[{j}]", f"{lateral_j:.3f} m sideways from the previous footstep is less than"
+                                       f" min_step_width = {reach.min_width} m (feet would cross or collide)")
+    raise PlanError(f"steps[{j}]", f"{lateral_j:.3f} m sideways from the previous footstep exceeds"
+                                   f" max_step_width = {reach.max_width} m")
 
 
 def violations(plan: FootstepPlan, planned: FootstepPlan, reach: StepReach, first: int = 2) -> np.ndarray:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
 
@@ -48,10 +49,19 @@ class FootstepPlan:
     steps: tuple[Footstep, ...]
 
     def __post_init__(self) -> None:
-        check_plan(self.steps)
+        values = check_plan(self.steps)
+        values.flags.writeable = False
+        self.__dict__["values"] = values  # the cached property, computed by the check
 
     def __len__(self) -> int:
         return len(self.steps)
+
+    @cached_property
+    def values(self) -> np.ndarray:
+        """(M, 4) read-only array of the footsteps' ``x``, ``y`` (m), ``yaw`` (rad) and ``t`` (s), in order."""
+        values = np.array([(s.x, s.y, s.yaw, s.t) for s in self.steps], dtype=float).reshape(-1, 4)
+        values.flags.writeable = False
+        return values
 
     @property
     def last_touchdown(self) -> float:
@@ -77,13 +87,14 @@ class FootstepPlan:
         """
         if len(self.steps) > max_steps:
             raise PlanError("steps", f"{len(self.steps)} steps exceed max_plan_steps = {max_steps}")
-        for i in range(1, len(self.steps)):
-            length = float(np.linalg.norm(self.steps[i].position - self.steps[i - 1].position))
-            if length > max_step_length:
-                raise PlanError(
-                    f"steps[{i}]",
-                    f"{length:.3f} m from the previous footstep exceeds max_step_length = {max_step_length} m",
-                )
+        lengths = np.hypot(*np.diff(self.values[:, :2], axis=0).T)
+        over = np.flatnonzero(lengths > max_step_length)
+        if len(over):
+            i = int(over[0]) + 1
+            raise PlanError(
+                f"steps[{i}]",
+                f"{lengths[i - 1]:.3f} m from the previous footstep exceeds max_step_length = {max_step_length} m",
+            )
 
 
 def keep_landed(plan: FootstepPlan, walked: FootstepPlan, t: float) -> FootstepPlan:
@@ -115,14 +126,17 @@ def adapted_differs(planned: Footstep, adapted: Footstep, tolerance: float = ADA
 
 def same_walk(a: FootstepPlan | None, b: FootstepPlan | None, tolerance: float = ADAPTED_TOLERANCE) -> bool:
     """Whether two plans walk the same: same feet and touchdowns, no footstep moved or turned by more than
-    ``tolerance`` (m, rad)."""
+    ``tolerance`` (m, rad). Vectorized (a resent 1000-footstep plan: well under 1 ms)."""
     if a is None or b is None:
         return a is b
     if a is b:
         return True
-    return len(a) == len(b) and all(
-        p.foot == q.foot and abs(p.t - q.t) <= 1e-9 and not adapted_differs(p, q, tolerance)
-        for p, q in zip(a.steps, b.steps))
+    if len(a) != len(b) or any(p.foot != q.foot for p, q in zip(a.steps, b.steps)):
+        return False
+    u, v = a.values, b.values
+    turn = np.abs(np.remainder(v[:, 2] - u[:, 2] + math.pi, math.tau) - math.pi)
+    return bool((np.abs(u[:, 3] - v[:, 3]) <= 1e-9).all() and (np.hypot(*(v[:, :2] - u[:, :2]).T) <= tolerance).all()
+                and (turn <= tolerance).all())
 
 
 def max_step_adjustment(planned: FootstepPlan | None, adapted: FootstepPlan | None) -> float:
@@ -133,16 +147,38 @@ def max_step_adjustment(planned: FootstepPlan | None, adapted: FootstepPlan | No
     return max((math.hypot(a.x - p.x, a.y - p.y) for p, a in zip(planned.steps, adapted.steps)), default=0.0)
 
 
-def check_plan(steps: Sequence[Footstep]) -> None:
+def check_plan(steps: Sequence[Footstep]) -> np.ndarray:
     """Check the plan's structure: ≥ 2 steps, finite values, alternating feet, times.
 
-    Times: ``t_0 <= t_1`` and strictly increasing from there on.
+    Times: ``t_0 <= t_1`` and strictly increasing from there on. Linear in the plan, vectorized (a plan of
+    1000 footsteps: about 1 ms).
+
+    Returns:
+        The (M, 4) array of the footsteps' ``x``, ``y``, ``yaw``, ``t``.
 
     Raises:
         PlanError: naming the field at fault.
     """
     if len(steps) < 2:
         raise PlanError("steps", f"a plan needs at least the two steps of the initial stance, got {len(steps)}")
+    try:
+        values = np.array([(s.x, s.y, s.yaw, s.t) for s in steps], dtype=float)
+        feet = np.array([s.foot for s in steps], dtype=object)
+    except (TypeError, ValueError, AttributeError):
+        values = feet = None
+    if values is not None:
+        times = values[:, 3]
+        valid = (bool(np.isin(feet, FEET).all()) and bool(np.isfinite(values).all())
+                 and bool((np.abs(values[:, :2]) <= MAX_COORDINATE).all()) and bool((feet[1:] != feet[:-1]).all())
+                 and times[1] >= times[0] and bool((times[2:] > times[1:-1]).all()))
+        if valid:
+            return values
+    _check_steps(steps)  # names the first field at fault
+    raise PlanError("steps", "malformed footsteps")  # pragma: no cover (the check above raised)
+
+
+def _check_steps(steps: Sequence[Footstep]) -> None:
+    """:func:`check_plan` footstep by footstep, for its message: raises naming the first field at fault."""
     for i, step in enumerate(steps):
         if step.foot not in FEET:
             raise PlanError(f"steps[{i}].foot", f"unknown foot {step.foot!r} (expected left or right)")

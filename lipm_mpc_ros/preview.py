@@ -18,7 +18,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from .model import LipmModel, transition
 from .settings import ControllerSettings
@@ -45,6 +44,8 @@ class PreviewGains:
 def kajita_gains(model: LipmModel, dt: float, n_preview: int, weight_error: float,
                  weight_input: float) -> PreviewGains:
     """Preview gains with integral action (Kajita 2003)."""
+    from scipy.linalg import solve_discrete_are  # here: importing scipy.linalg costs a node's start 0.6-1.9 s
+
     A, B = transition(dt)
     C = model.zmp_row
     A_aug = np.zeros((4, 4))
@@ -77,6 +78,8 @@ def lq_preview_gains(model: LipmModel, dt: float, n_preview: int, weight_error: 
     the same ZMP-only cost as its horizon grows. Returned with the same sign
     convention: ``u = -G_x X - Σ G_p(j) z*_{k+j}``.
     """
+    from scipy.linalg import solve_discrete_are  # here: see kajita_gains
+
     A, B = transition(dt)
     C = model.zmp_row
     P = solve_discrete_are(A, B[:, None], weight_error * np.outer(C, C), np.array([[weight_input]]))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -172,8 +173,25 @@ def with_values(settings: ControllerSettings, values: Mapping[str, Any]) -> Cont
     return new
 
 
+def applies_to(key: str, node: str) -> bool:
+    """Whether the node key ``key`` of a ROS parameter file applies to the node of full name ``node``.
+
+    As rcl matches them (measured with rclpy): a key without a leading slash
+    is absolute (``lipm_mpc`` is ``/lipm_mpc`` only, not ``/r1/lipm_mpc``);
+    the token ``**`` stands for any number of tokens (none included:
+    ``/**/lipm_mpc`` applies to ``/lipm_mpc`` and ``/r1/lipm_mpc``; ``/**`` to
+    every node), ``*`` for one (``/*/lipm_mpc`` applies to ``/r1/lipm_mpc``).
+    """
+    tokens = key.strip("/").split("/")
+    pattern = "".join("(?:/[^/]+)*" if token == "**" else "/" + re.escape(token).replace(r"\*", "[^/]+")
+                      for token in tokens)
+    return re.fullmatch(pattern, node if node.startswith("/") else "/" + node) is not None
+
+
 def parameters_from_file(path: str | Path, node_name: str) -> dict[str, Any]:
-    """The ``ros__parameters`` of ``node_name`` (or ``/**``) in a ROS parameter file.
+    """The ``ros__parameters`` that apply to node ``node_name`` (at the root: ``/lipm_mpc``, or a full name) in a
+    ROS parameter file: of every key that :func:`applies_to` it (``/**``, ``/**/lipm_mpc``, ``lipm_mpc``, ...),
+    later keys over earlier ones, as rclpy applies one file.
 
     A plain mapping of names to values is accepted too.
 
@@ -193,14 +211,12 @@ def parameters_from_file(path: str | Path, node_name: str) -> dict[str, Any]:
     if not isinstance(data, Mapping):
         raise SettingsError("params", "a parameter file must be a mapping")
     values: dict[str, Any] = {}
-    sections = [key for key in (f"/{node_name}", node_name, "/**") if key in data]
+    sections = [key for key in data if isinstance(key, str) and applies_to(key, node_name)]
     if not sections and any(isinstance(v, Mapping) and "ros__parameters" in v for v in data.values()):
         return {}
     if not sections:
         return dict(data)
-    for key in ["/**"] + [k for k in sections if k != "/**"]:
-        if key not in data:
-            continue
+    for key in sections:
         section = data[key]
         if not isinstance(section, Mapping) or not isinstance(section.get("ros__parameters", {}), Mapping):
             raise SettingsError(f"{key}.ros__parameters", "must be a mapping")

@@ -4,31 +4,39 @@ The robot integrates the commanded jerk exactly over each control period. It
 may differ from the controller's model: its true CoM height sets its true ZMP
 ``z = c - (h_true/g) c''``, its measurements (CoM position, velocity, ZMP) can
 be noisy and arrive one tick late, and pushes change its CoM velocity at
-given times. Its support polygon follows the same plan and timing model.
+given times. Its feet are physical (:class:`~lipm_mpc_ros.physical_feet.PhysicalFeet`,
+as the fake robot's): they follow the controller's own swing references
+(:class:`~lipm_mpc_ros.swing_foot.FeetTrajectory`, sampled at the next tick
+each tick) continuously, never faster than ``max_foot_speed`` (a commanded
+jump is counted, ``foot_jumps``); its support polygon is the soles on the
+ground.
 
 The true ZMP is checked at every instant, not only at ticks: between two
 ticks the jerk is constant, so the ZMP is a cubic in time, and its distance
-to each edge line is extreme at the interval's ends, at the phase changes
-inside it, or where its derivative (a quadratic) vanishes
-(:func:`interval_zmp_violation`).
+to each edge line is extreme at the interval's ends, at the instants a
+foot's contact changes inside it (found on the feet's height polynomials,
+:meth:`~lipm_mpc_ros.physical_feet.PhysicalFeet.advance`), or where its
+derivative (a quadratic) vanishes (:func:`interval_zmp_violation`).
 """
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from .controller import WalkingController
+from .exceptions import LipmMpcError
 from .footsteps import FootstepPlan
 from .model import integrate
-from .settings import ControllerSettings
+from .physical_feet import MAX_FOOT_SPEED, PhysicalFeet, SupportPiece
+from .settings import ControllerSettings, with_values
 from .solution import Solution
 from .steps_taken import StepsTaken
 from .swing_foot import FeetTrajectory
-from .timeline import FootGeometry, Timeline
+from .timeline import FootGeometry
 
 #: The robot fell: its true ZMP was outside the true support polygon by more than this, in m.
 FALL_DISTANCE: float = 1e-3
@@ -46,6 +54,79 @@ class Push:
 
 
 @dataclass(frozen=True)
+class Replan:
+    """A new plan arriving at time ``t`` (s), as on the ``footstep_plan`` topic (the mid-walk format of
+    :mod:`~lipm_mpc_ros.plan_checks`): admitted like the mpc node does, or rejected with the reason."""
+
+    t: float
+    plan: FootstepPlan
+
+
+@dataclass(frozen=True)
+class SettingChange:
+    """New values of controller settings (name → value) at time ``t`` (s), applied like a ROS parameter change
+    on the mpc node (:meth:`~lipm_mpc_ros.controller.WalkingController.update_settings`), or rejected."""
+
+    t: float
+    values: Mapping[str, Any]
+
+
+#: Settings the offline simulator cannot change during a run (its ticks are fixed at the start).
+FIXED_OFFLINE = frozenset({"control_period"})
+
+
+class _Events:
+    """The replans and setting changes of a run, each applied at its own time (after the tick before it, as
+    the mpc node takes a plan or a parameter between ticks), effective from the next tick.
+
+    Attributes:
+        log: One mapping per event applied: ``t``, ``kind`` (``replan``, ``set``), ``accepted``, ``reason``
+            (rejected), ``shift`` and ``admission`` (replans: ``new``, ``continued``, ``restarted``), ``values``
+            (changes).
+    """
+
+    def __init__(self, events: Sequence[Replan | SettingChange]) -> None:
+        self._queue = sorted(events, key=lambda e: e.t)  # stable: events at the same time in the order given
+        self._next = 0
+        self.log: list[dict] = []
+
+    def due(self, t: float) -> bool:
+        return self._next < len(self._queue) and self._queue[self._next].t <= t + 1e-12
+
+    def apply(self, t: float, previous: float, controller: WalkingController, feet: FeetTrajectory) -> bool:
+        """Apply the events due by the tick ``t`` (the previous one was at ``previous``, s); whether a new plan
+        was admitted (its footsteps are others: the steps taken follow it)."""
+        replanned = False
+        while self.due(t):
+            event = self._queue[self._next]
+            self._next += 1
+            at = min(max(event.t, previous), t)  # an event before the first tick: at the first tick
+            entry: dict = {"t": float(event.t)}
+            try:
+                if isinstance(event, Replan):
+                    entry["kind"] = "replan"
+                    estimator = controller.estimator
+                    com = estimator.predict(at)[:2] if estimator.has_state else None
+                    admission = controller.admit(event.plan, at, com, feet)
+                    controller.set_plan(admission.plan, admission.timeline)
+                    entry.update(shift=admission.shift, admission=admission.kind, footsteps=len(admission.plan))
+                    replanned = True
+                else:
+                    entry.update(kind="set", values=dict(event.values))
+                    fixed = sorted(set(event.values) & FIXED_OFFLINE)
+                    if fixed:
+                        raise LipmMpcError(f"{fixed[0]}: the offline simulator's ticks are fixed at the start")
+                    new = with_values(controller.settings, event.values)
+                    controller.update_settings(new)
+                    feet.reconfigure(at, new)
+                entry["accepted"] = True
+            except LipmMpcError as error:
+                entry.update(accepted=False, reason=str(error))
+            self.log.append(entry)
+        return replanned
+
+
+@dataclass(frozen=True)
 class RobotOptions:
     """How the simulated robot differs from the controller's model.
 
@@ -58,6 +139,7 @@ class RobotOptions:
         measure_zmp: Whether the controller gets the measured ZMP (force sensors).
         pushes: Velocity pushes.
         seed: Seed of the noise generator.
+        max_foot_speed: Largest speed of a physical foot, in m/s (a commanded move needing more is a jump).
     """
 
     com_height: float | None = None
@@ -68,6 +150,7 @@ class RobotOptions:
     measure_zmp: bool = True
     pushes: tuple[Push, ...] = ()
     seed: int = 0
+    max_foot_speed: float = MAX_FOOT_SPEED
 
 
 @dataclass
@@ -82,7 +165,7 @@ class WalkResult:
     com_velocity: np.ndarray
     zmp: np.ndarray
     jerk: np.ndarray
-    zmp_violation: np.ndarray  # worst distance of the true ZMP outside the true polygon over the tick (m), ≤ 0 inside
+    zmp_violation: np.ndarray  # worst distance of the true ZMP outside the soles on the ground per tick (m), ≤ 0: in
     solve_time: np.ndarray
     sources: list[str]
     final_stance_center: np.ndarray
@@ -94,7 +177,9 @@ class WalkResult:
     qp_time: np.ndarray | None = None           # (ticks,) wall time inside the QP solver, s
     qp_phases: np.ndarray | None = None         # (ticks,) QP solve phases of each tick (0, 1, or 2 with relief)
     margins: np.ndarray | None = None           # (ticks,) ZMP margin each tick's plan kept, m (nan: no margin)
-    feet: np.ndarray | None = None              # (ticks, 2, 4) left, right foot reference x, y, z (m), yaw (rad)
+    feet: np.ndarray | None = None              # (ticks, 2, 4) left, right physical foot x, y, z (m), yaw (rad)
+    foot_jumps: int = 0                         # commanded foot moves the physical feet could not make (jumps, slides)
+    max_foot_speed: float = 0.0                 # largest speed a physical foot moved at, m/s
 
     @property
     def max_zmp_violation(self) -> float:
@@ -161,6 +246,8 @@ class WalkResult:
                 "median": float(np.median(times)), "p99": float(np.percentile(times, 99)), "max": float(times.max()),
             },
             "fallbacks": self.fallbacks,
+            "foot_jumps": self.foot_jumps,
+            "max_foot_speed_mps": self.max_foot_speed,
             "qp_ticks_over_budget": self.qp_ticks_over_budget,
             "margin_relieved_ticks": self.margin_relieved_ticks,
             "ticks": int(len(self.time)),
@@ -176,7 +263,7 @@ class WalkResult:
         return np.column_stack([self.time, self.com, self.com_velocity, self.zmp, self.jerk, acceleration, feet])
 
 
-#: CSV columns of a walk: the true CoM state, true ZMP and jerk, then the feet's references (swing_foot).
+#: CSV columns of a walk: the true CoM state, true ZMP and jerk, then where the feet physically are.
 TRAJECTORY_HEADER = ("t,com_x,com_y,com_vx,com_vy,zmp_x,zmp_y,jerk_x,jerk_y,"
                      "com_ax,com_ay,left_x,left_y,left_z,left_yaw,right_x,right_y,right_z,right_yaw")
 
@@ -209,6 +296,7 @@ def simulate_walk(
     duration: float | None = None,
     controller: WalkingController | None = None,
     on_tick: Callable[[Tick], None] | None = None,
+    events: Sequence[Replan | SettingChange] = (),
 ) -> WalkResult:
     """Walk ``plan`` in closed loop, from rest with the CoM above the initial stance centre.
 
@@ -216,6 +304,9 @@ def simulate_walk(
         duration: Simulated time in s from the plan's first step; default
             until 3 s after the last touchdown.
         on_tick: Called at each tick, after the solve, with a :class:`Tick`.
+        events: New plans and setting changes, each applied at its time (between the ticks around it, as the
+            mpc node takes them; effective from the next tick); what became of each is in
+            ``result.extra["events"]``.
     """
     settings = settings or ControllerSettings()
     robot = robot or RobotOptions()
@@ -227,7 +318,7 @@ def simulate_walk(
     taken = StepsTaken(  # the true support polygons follow the feet where they touch down (reactive stepping)
         plan, FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration),
         controller.model.omega)
-    true_timeline = taken.timeline
+    physical = PhysicalFeet(settings.foot_length, settings.foot_width, robot.max_foot_speed)
     dt = settings.control_period
     t0 = plan.steps[0].t
     end = t0 + (duration if duration is not None else plan.last_touchdown - t0 + 3.0)
@@ -244,7 +335,12 @@ def simulate_walk(
     solve_time, qp_time, qp_phases, margins = (np.empty(n_ticks) for _ in range(4))
     sources: list[str] = []
     feet_reference, feet = FeetTrajectory.from_settings(settings), np.empty((n_ticks, 2, 4))
+    queue = _Events(events)
     for i, t in enumerate(times):
+        if queue.due(t) and queue.apply(t, times[max(i - 1, 0)], controller, feet_reference):  # a new plan: the true support follows it
+            taken = StepsTaken(controller.adapted_plan, FootGeometry(
+                settings.foot_length, settings.foot_width, controller.settings.double_support_duration),
+                controller.model.omega)
         while next_push < len(pushes) and pushes[next_push].t <= t + 1e-12:
             state[1] += [pushes[next_push].vx, pushes[next_push].vy]
             next_push += 1
@@ -264,13 +360,17 @@ def simulate_walk(
         jerk = np.asarray(solution.jerk, dtype=float)
         rows["com"][i], rows["vel"][i], rows["acc"][i] = state
         rows["zmp"][i], rows["jerk"][i] = true_zmp, jerk
-        true_timeline = taken.touch_down(t + dt, controller.adapted_plan)
-        violation[i] = interval_zmp_violation(true_timeline, t, state, jerk, dt, h_true / g)
+        taken.touch_down(t + dt, controller.adapted_plan)  # where the feet touch down (steps_taken)
         solve_time[i], qp_time[i], margins[i] = solution.solve_time, solution.qp_time, solution.margin
         qp_phases[i] = getattr(controller.solver, "qp_phases", 0)
         sources.append(solution.source)
         feet_reference.update(t, controller.adapted_plan)  # the plan being walked (a moved footstep replans the swing)
-        feet[i] = feet_reference.poses(np.array([t]))[0]
+        # The feet commanded as the mpc node's walking_trajectory does: at the next tick (its time exactly).
+        following = times[i + 1:i + 2] if i + 1 < n_ticks else np.array([t + dt])
+        command = feet_reference.sample_values(following)
+        physical.command(t, following, command[:, :, 0], command[:, :, 1], command[:, :, 2])
+        feet[i] = physical.poses
+        violation[i] = interval_zmp_violation(physical.advance(t + dt, pieces=True), t, state, jerk, h_true / g)
         state = integrate(state, jerk, dt)
     steps_taken = taken.steps_taken(controller.adapted_plan)
     return WalkResult(
@@ -278,32 +378,34 @@ def simulate_walk(
         zmp_violation=violation, solve_time=solve_time, sources=sources,
         final_stance_center=steps_taken.final_stance_center, settings=settings, plan=plan, steps_taken=steps_taken,
         com_acceleration=rows["acc"], qp_time=qp_time, qp_phases=qp_phases, margins=margins, feet=feet,
+        foot_jumps=physical.fault_count, max_foot_speed=float(physical.max_speeds.max()),
+        extra={"events": queue.log, "plan_walked": taken.planned} if events else {},
     )
 
 
-def interval_zmp_violation(timeline: Timeline, t: float, state: np.ndarray, jerk: np.ndarray, dt: float,
+def interval_zmp_violation(support: Sequence[SupportPiece], t: float, state: np.ndarray, jerk: np.ndarray,
                            height_over_gravity: float) -> float:
-    """Worst signed distance (m) of the ZMP to the support polygon over ``[t, t + dt]``.
+    """Worst signed distance (m) of the ZMP to the support over the pieces of ``support`` (from ``t`` on).
 
     ``state`` (3, 2) is ``[c, c', c'']`` at ``t``, ``jerk`` (2,) held over the
     interval; the ZMP ``z(s) = c + c' s + c'' s²/2 + u s³/6 - (h/g)(c'' + u s)``
-    is a cubic in ``s``. The interval is split at the phase changes inside it;
+    is a cubic in ``s``. ``support`` splits the interval where the soles on
+    the ground change (:meth:`~lipm_mpc_ros.physical_feet.PhysicalFeet.advance`);
     on each piece the distance to each edge line is extreme at the piece's ends
     or where its derivative (a quadratic in ``s``) vanishes, and the polygon's
     signed distance (:meth:`~lipm_mpc_ros.support_polygon.SupportPolygon.signed_distance`)
-    is evaluated at all those instants. At a phase change the ZMP is checked
-    against both polygons that meet there. Positive: outside.
+    is evaluated at all those instants. At a change the ZMP is checked
+    against both polygons that meet there. Positive: outside; +inf on a piece
+    with no sole on the ground (a fall).
     """
     c, v, a = state
     u = np.asarray(jerk, dtype=float)
     k = height_over_gravity
-    cuts = np.concatenate([[0.0], timeline.phase_changes(t, t + dt) - t, [dt]])
-    cuts = cuts[(cuts >= 0.0) & (cuts <= dt)]
     worst = -np.inf
-    for s0, s1 in itertools.pairwise(cuts):
-        polygon = timeline.polygons[int(timeline.phase_index(np.array([t + 0.5 * (s0 + s1)]))[0])]
+    for piece in support:
+        s0, s1, polygon = piece.start - t, piece.end - t, piece.polygon
         if polygon is None:
-            continue
+            return np.inf
         normals, offsets = polygon.normals, polygon.offsets
         # d/ds (n · z) = (n·u/2) s² + (n·a) s + n·(v - k u), per edge.
         qa, qb, qc = normals @ u / 2.0, normals @ a, normals @ (v - k * u)

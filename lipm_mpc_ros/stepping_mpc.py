@@ -244,6 +244,11 @@ class SteppingMpc:
         self._last_t = -np.inf
 
     @property
+    def plan(self) -> FootstepPlan | None:
+        """The plan whose footsteps :attr:`adapted_plan` adapts (the latest timeline's; None before one)."""
+        return self._plan
+
+    @property
     def adapted_plan(self) -> FootstepPlan | None:
         """The plan as it will now be walked (None before a plan)."""
         if self._plan is None:

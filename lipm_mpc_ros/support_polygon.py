@@ -3,36 +3,48 @@
 A polygon is kept both as its counter-clockwise vertices and as half-planes
 ``normals @ p <= offsets`` with unit outward normals, so that the signed
 distance of a point to each edge line is ``normals @ p - offsets``.
+
+The hull of a double support (two soles: 8 points) is computed here
+(Andrew's monotone chain, :func:`convex_hull`), not by ``scipy.spatial``:
+importing that took 1.6 s of a node's start, for a hull of 8 points.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 #: Most edges a support polygon can have: the hull of two rectangles.
 MAX_EDGES: int = 8
+#: A point closer than this to the line of a hull edge (in units of the points' extent, at least 1 m) is on the
+#: edge, not a vertex: collinear and repeated points are dropped (qhull, which this replaces, merges them too).
+COLLINEAR_TOLERANCE: float = 1e-12
 
 
 @dataclass(frozen=True)
 class SupportPolygon:
-    """A convex polygon with counter-clockwise vertices (m, 2), in m."""
+    """A convex polygon with counter-clockwise vertices (m, 2), in m.
+
+    Its half-planes and centroid are computed once (read-only arrays): a robot
+    checks its ZMP against the same polygon at every integration step.
+    """
 
     vertices: np.ndarray
 
-    @property
+    @cached_property
     def normals(self) -> np.ndarray:
         """Unit outward normals of the edges, shape (m, 2)."""
         edges = np.roll(self.vertices, -1, axis=0) - self.vertices
         normals = np.column_stack([edges[:, 1], -edges[:, 0]])
-        return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        return _read_only(normals / np.linalg.norm(normals, axis=1, keepdims=True))
 
-    @property
+    @cached_property
     def offsets(self) -> np.ndarray:
         """Offsets ``b`` of the half-planes ``normals @ p <= b``, shape (m,)."""
-        return np.einsum("ij,ij->i", self.normals, self.vertices)
+        return _read_only(np.einsum("ij,ij->i", self.normals, self.vertices))
 
     @property
     def area(self) -> float:
@@ -40,10 +52,10 @@ class SupportPolygon:
         x, y = self.vertices[:, 0], self.vertices[:, 1]
         return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
-    @property
+    @cached_property
     def centroid(self) -> np.ndarray:
         """Mean of the vertices, in m."""
-        return self.vertices.mean(axis=0)
+        return _read_only(self.vertices.mean(axis=0))
 
     def signed_distance(self, point: np.ndarray) -> float:
         """Euclidean distance of ``point`` outside the polygon (m).
@@ -81,6 +93,11 @@ class SupportPolygon:
         return normals, offsets
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
 def sole(x: float, y: float, yaw: float, length: float, width: float) -> SupportPolygon:
     """Rectangle ``length`` × ``width`` (m) centred on (x, y), rotated by ``yaw`` (rad)."""
     half = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=float) * [length / 2.0, width / 2.0]
@@ -90,10 +107,43 @@ def sole(x: float, y: float, yaw: float, length: float, width: float) -> Support
 
 
 def convex_hull(points: np.ndarray) -> SupportPolygon:
-    """Convex hull of 2D points (m), counter-clockwise, collinear points dropped."""
+    """Convex hull of 2D points (m), counter-clockwise, collinear and repeated points dropped.
+
+    The vertices are points of ``points`` (exactly), starting from the one with
+    the smallest x (then y). Andrew's monotone chain: O(n log n), meant for the
+    few points of soles.
+
+    Raises:
+        ValueError: if ``points`` is not (n, 2) and finite, or spans no area (fewer than 3 vertices).
+    """
     points = np.asarray(points, dtype=float)
-    hull = ConvexHull(points)
-    return SupportPolygon(points[hull.vertices])
+    if points.ndim != 2 or points.shape[1] != 2 or not np.all(np.isfinite(points)):
+        raise ValueError(f"convex_hull needs finite (n, 2) points, got shape {points.shape}")
+    xy = points.tolist()
+    order = sorted(range(len(xy)), key=xy.__getitem__)  # by x, then y
+    ys = [y for _, y in xy]
+    extent = max(xy[order[-1]][0] - xy[order[0]][0], max(ys) - min(ys)) if xy else 0.0
+    tolerance = COLLINEAR_TOLERANCE * max(1.0, extent)
+
+    def turns_left(o: int, a: int, b: int) -> bool:
+        """Whether the chain turns left at ``a`` (from ``o``, to ``b``): ``a`` farther than ``tolerance``
+        right of the line from ``o`` to ``b``."""
+        (ox, oy), (ax, ay), (bx, by) = xy[o], xy[a], xy[b]
+        cross = (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
+        return cross > tolerance * math.hypot(bx - ox, by - oy)
+
+    def chain(indices: list[int]) -> list[int]:
+        kept: list[int] = []
+        for i in indices:
+            while len(kept) >= 2 and not turns_left(kept[-2], kept[-1], i):
+                kept.pop()
+            kept.append(i)
+        return kept[:-1]
+
+    hull = chain(order) + chain(order[::-1])  # lower chain left to right, then upper chain right to left
+    if len(hull) < 3:
+        raise ValueError(f"the hull of these {len(points)} points spans no area")
+    return SupportPolygon(points[hull])
 
 
 def double_support(first: SupportPolygon, second: SupportPolygon) -> SupportPolygon:

@@ -16,21 +16,30 @@ Nominal swing of duration ``D`` with ``s = (t - t_lift) / D`` in [0, 1]:
 * height: ``z = 64 H s³ (1 - s)³`` (degree 6), zero vertical velocity and
   acceleration at both ends, apex exactly ``H = swing_height`` at mid-swing.
 
-Moving targets (reactive stepping): :meth:`FeetTrajectory.update` compares the
+Moving targets (reactive stepping, a plan replaced mid-swing): :meth:`FeetTrajectory.update` compares the
 swing in progress with the one the new plan asks for. When its footstep moved
 (or its touchdown time), the rest of the swing is a new quintic per
 horizontal channel and yaw, from the foot's current position, velocity and
 acceleration to rest on the new footstep at its touchdown time, so the
 reference stays C2 from one tick to the next. The height keeps its profile
-when the swing's timing is unchanged; otherwise it too is replanned as a
-quintic from its current state to rest on the ground (no apex guarantee
-then). A retarget whose peak horizontal speed exceeds ``swing_max_speed`` is
-applied all the same and reported (:class:`Retarget`).
+when the swing's timing is unchanged; otherwise it too is replanned from its
+current state to rest on the ground (:func:`height_to_rest`: never below the
+ground, fitted to the old height's rest stretched to the new touchdown, and at
+least a nominal arc over what is left when the target moved, so that the foot
+clears the ground while it moves; no apex guarantee). A retarget whose peak
+horizontal speed exceeds ``swing_max_speed`` is applied all the same and
+reported (:class:`Retarget`, with its peak speed in x, y, z and how far the
+sole would move while in contact with the ground); :meth:`FeetTrajectory.preview`
+tells it without applying it (a plan's admission,
+:func:`~lipm_mpc_ros.plan_checks.admit_plan`, rejects what a foot cannot do).
+New swing settings apply from ``t`` on without touching the swing in progress
+(:meth:`FeetTrajectory.reconfigure`).
 
 Each foot's reference is one piecewise polynomial (one segment per stance and
 per swing, coefficients in the time since the segment's origin), so
 :meth:`FeetTrajectory.sample_values` evaluates both feet at any number of times
-in one compiled call (numba; about 3.5 µs for a tick's 17 times in a loop;
+in one call (:func:`~lipm_mpc_ros.feet_kernel.evaluate`: numpy, or with
+``LIPM_MPC_NUMBA=1`` numba's compiled loop, the same results;
 :meth:`FeetTrajectory.sample` adds the named views, and
 :meth:`FeetTrajectory.sample_into` writes the values where a message wants
 them). Positions in m in the world frame, yaw in rad, times in s in the plan's
@@ -42,10 +51,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from .feet_kernel import evaluate as _evaluate
 from .footsteps import FEET, Foot, FootstepPlan
+from .physical_feet import CONTACT_HEIGHT
 from .settings import ControllerSettings
 
 #: Channels of a foot's polynomial, in this order: x, y, z (m) and yaw (rad).
@@ -57,8 +67,8 @@ DEGREE: int = 6
 MIN_SWING_DURATION: float = 1e-6
 #: Changes of a target (m, rad) or a time (s) below this are no change.
 SAME_TOLERANCE: float = 1e-9
-#: Points per retarget at which its peak speed is measured.
-_SPEED_SAMPLES: int = 33
+#: Points per retarget at which its peak speed and lowest height are measured.
+_SPEED_SAMPLES: int = 129
 
 _POWERS = np.arange(DEGREE + 1)
 # Derivative matrices: coefficients of d^k/dt^k of a polynomial, same layout (k = 0, 1, 2).
@@ -85,6 +95,10 @@ class Retarget:
         remaining: Time left until touchdown, in s.
         peak_speed: Largest horizontal speed of the replanned swing, in m/s.
         over_speed: Whether ``peak_speed`` exceeds ``swing_max_speed`` (applied anyway).
+        peak_foot_speed: Largest speed of the replanned swing in x, y, z together, in m/s.
+        lowest_height: Lowest height of the sole above the ground over the replanned swing, in m (>= 0).
+        ground_travel: How far the sole moves horizontally while in contact with the ground (at most
+            :data:`~lipm_mpc_ros.physical_feet.CONTACT_HEIGHT` high) over the replanned swing, in m: it slides.
     """
 
     t: float
@@ -94,6 +108,9 @@ class Retarget:
     remaining: float
     peak_speed: float
     over_speed: bool
+    peak_foot_speed: float = 0.0
+    lowest_height: float = 0.0
+    ground_travel: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -212,6 +229,30 @@ def to_rest(state: np.ndarray, end: np.ndarray, duration: float) -> np.ndarray:
     return coeffs
 
 
+def height_to_rest(state: np.ndarray, duration: float, profile: np.ndarray | None = None) -> np.ndarray:
+    """Coefficients (7,) of a height from ``state`` (3,) (z m, ż m/s, z̈ m/s²) to rest on the ground after
+    ``duration`` s, never below it.
+
+    The quintic :func:`to_rest` plus ``c · 64 s³ (1 - s)³`` (``s = τ / duration``: zero value, velocity and
+    acceleration at both ends, so the ends are kept): ``c`` fits the height to ``profile`` (heights at
+    :data:`_SPEED_SAMPLES` evenly spaced instants of the duration, least squares; e.g. the old swing's rest
+    stretched to the new touchdown, so that the foot clears the ground as long as it moves), and is at
+    least the lift that keeps ``z >= 0`` (a foot descending fast towards a later touchdown would otherwise
+    dip under the ground).
+    """
+    coeffs = to_rest(state[:, None], np.zeros(1), duration)[:, 0]
+    bump = swing_height_coeffs(1.0, np.array([duration]))[0]
+    tau = np.linspace(0.0, duration, _SPEED_SAMPLES) ** _POWERS[:, None]  # (7, n)
+    quintic, shape = coeffs @ tau, bump @ tau
+    inner = slice(1, -1)
+    lift = float((-quintic[inner] / shape[inner]).max(initial=0.0))
+    if profile is not None:
+        lift = max(lift, float((profile - quintic) @ shape / (shape @ shape)))
+    if lift > 0.0:
+        coeffs = coeffs + (lift * (1.0 + 1e-9) + 1e-12) * bump
+    return coeffs
+
+
 def swing_height_coeffs(height: float, duration: np.ndarray) -> np.ndarray:
     """Coefficients (m, 7) of ``z = 64 H s³ (1 - s)³``, ``s = τ / D``: apex ``H`` at mid-swing, rest at both ends."""
     d = duration
@@ -284,49 +325,23 @@ def nominal_trajectories(plan: FootstepPlan, double_support_duration: float,
     return feet
 
 
-_SLOTS = numba.types.Array(numba.int64, 4, "A")
-_ROTATION_SLOTS = numba.types.Array(numba.int64, 3, "A")
-_OUT = numba.types.Array(numba.float64, 1, "A", aligned=False)  # e.g. a view of a CDR buffer from byte 4
-_VECTOR, _MATRIX = numba.types.Array(numba.float64, 1, "A"), numba.types.Array(numba.float64, 2, "A")
-_TABLE = numba.types.Array(numba.float64, 4, "A")
-
-
-@numba.njit(numba.float64(_OUT, _SLOTS, _ROTATION_SLOTS, _VECTOR, _VECTOR, _MATRIX, _TABLE), cache=True, nogil=True)
-def _evaluate(out, slots, rotation_slots, times, starts, origins, derivatives):  # pragma: no cover (compiled)
-    """Both feet at ``times`` (n,) written to ``out[slots[f, i, d, c]]``; returns the sum of what was written.
-
-    ``slots`` (2, n, 3, 4): foot, time, derivative, channel (see
-    :meth:`FeetTrajectory.sample_values`); ``rotation_slots`` (2, 2, n) or
-    empty: where ``sin(yaw/2)``, ``cos(yaw/2)`` of each foot go (a quaternion
-    about z). Tables as :class:`_SegmentGrid`'s. The sum is finite exactly when
-    every value is.
-    """
-    total = 0.0
-    rotations = rotation_slots.shape[0] > 0
-    values = np.empty(12)
-    for i in range(times.shape[0]):
-        t = times[i]
-        g = np.searchsorted(starts, t, side="right")
-        for f in range(2):
-            tau = t - origins[f, g]
-            values[:] = 0.0
-            power = 1.0
-            for k in range(DEGREE + 1):
-                for c in range(12):
-                    values[c] += power * derivatives[f, g, k, c]
-                power *= tau
-            for d in range(3):
-                for c in range(4):
-                    out[slots[f, i, d, c]] = values[4 * d + c]
-                    total += values[4 * d + c]
-            if rotations:
-                out[rotation_slots[0, f, i]] = math.sin(0.5 * values[YAW])
-                out[rotation_slots[1, f, i]] = math.cos(0.5 * values[YAW])
-    return total
+def _keep_swing(old: _Piecewise, k: int, new: _Piecewise) -> _Piecewise:
+    """``new`` with the swing ``k`` of ``old`` kept until it touches down (``old.ends[k]``): the same polynomial,
+    then ``new``'s segments from that touchdown on."""
+    touchdown = old.ends[k]
+    after = int(np.searchsorted(new.starts, touchdown - SAME_TOLERANCE, "left"))
+    return _Piecewise(
+        starts=np.concatenate([[-np.inf], new.starts[after:]]),
+        origins=np.concatenate([old.origins[k:k + 1], new.origins[after:]]),
+        coeffs=np.concatenate([old.coeffs[k:k + 1], new.coeffs[after:]]),
+        ends=np.concatenate([old.ends[k:k + 1], new.ends[after:]]),
+        swing=np.concatenate([[True], new.swing[after:]]),
+        steps=np.concatenate([old.steps[k:k + 1], new.steps[after:]]),
+    )
 
 
 class _SegmentGrid:
-    """Both feet's piecewise polynomials indexed together, for sampling in one compiled call.
+    """Both feet's piecewise polynomials indexed together, for sampling in one call (:mod:`.feet_kernel`).
 
     The segment starts of both feet, merged, cut the time line into intervals
     on which each foot is on one segment: a ``searchsorted`` over them gives
@@ -423,19 +438,75 @@ class FeetTrajectory:
         if self.plan is not None and plan.steps == self.plan.steps:
             self.plan = plan  # the same footsteps: nothing to replan
             return ()
-        new = nominal_trajectories(plan, self.double_support_duration, self.swing_height)
-        events: list[Retarget] = []
-        if self._feet:
-            for foot in FEET:
-                event = self._follow(t, foot, self._feet[foot], new[foot])
-                if event is not None:
-                    events.append(event)
+        new, events, jumped = self._continued(t, plan)
+        for event in events:
+            self.retargets += 1
+            self.over_speed += event.over_speed
+            self.max_retarget_speed = max(self.max_retarget_speed, event.peak_speed)
+            self.last_retarget = event
+        self.jumps += len(jumped)
         self.plan, self._feet = plan, new
         self._grid = _SegmentGrid(new["left"], new["right"])
-        return tuple(events)
+        return events
 
-    def _follow(self, t: float, foot: Foot, old: _Piecewise, new: _Piecewise) -> Retarget | None:
-        """Make ``new`` continue ``old`` at ``t`` (in place); the retarget, if one was needed."""
+    def preview(self, t: float, plan: FootstepPlan) -> tuple[tuple[Retarget, ...], tuple[Foot, ...]]:
+        """What :meth:`update` ``(t, plan)`` would do, without doing it: the swings it would replan and the feet
+        whose reference would jump (a foot on the ground put elsewhere, a swing with no time left to land)."""
+        if not self._feet or plan is self.plan or (self.plan is not None and plan.steps == self.plan.steps):
+            return (), ()
+        _, events, jumped = self._continued(t, plan)
+        return events, jumped
+
+    def reconfigure(self, t: float, settings: ControllerSettings) -> None:
+        """Take new ``swing_height``, ``swing_max_speed`` and ``double_support_duration`` from ``t`` on.
+
+        The swing in progress at ``t`` is kept as it is (its polynomial, C2); later swings of the plan are
+        nominal swings of the new settings. A foot on the ground whose lift-off the new double support would
+        put before ``t`` lifts off at ``t`` (a nominal swing over what is left until its touchdown).
+
+        Raises:
+            ValueError: for a negative ``swing_height``.
+        """
+        if settings.swing_height < 0.0 or not math.isfinite(settings.swing_height):
+            raise ValueError(f"swing_height must be >= 0, got {settings.swing_height!r}")
+        same = (settings.swing_height == self.swing_height
+                and settings.double_support_duration == self.double_support_duration)
+        self.swing_max_speed = float(settings.swing_max_speed)
+        if same:
+            return
+        self.double_support_duration = float(settings.double_support_duration)
+        self.swing_height = float(settings.swing_height)
+        if not self._feet:
+            return
+        new = nominal_trajectories(self.plan, self.double_support_duration, self.swing_height)
+        for foot in FEET:
+            old, fresh = self._feet[foot], new[foot]
+            k_old = old.segment(t)
+            if old.swing[k_old]:
+                new[foot] = _keep_swing(old, k_old, fresh)
+            else:
+                self._continue(t, foot, old, fresh)
+        self._feet = new
+        self._grid = _SegmentGrid(new["left"], new["right"])
+
+    def _continued(self, t: float, plan: FootstepPlan):
+        """The nominal references of ``plan`` made to continue the current ones at ``t``: (feet, retargets, feet
+        that jump)."""
+        new = nominal_trajectories(plan, self.double_support_duration, self.swing_height)
+        events: list[Retarget] = []
+        jumped: list[Foot] = []
+        if self._feet:
+            for foot in FEET:
+                event, jump = self._continue(t, foot, self._feet[foot], new[foot])
+                if event is not None:
+                    events.append(event)
+                if jump:
+                    jumped.append(foot)
+        return new, tuple(events), tuple(jumped)
+
+    def _continue(self, t: float, foot: Foot, old: _Piecewise, new: _Piecewise) -> tuple[Retarget | None, bool]:
+        """Make ``new`` continue ``old`` at ``t`` (in place); the retarget if one was needed, and whether the
+        reference jumps."""
         k_old, k_new = old.segment(t), new.segment(t)
         state, planned = old.state(t), new.state(t)
         # Same orientation, same number: put the new yaw chain on the old one's turn.
@@ -444,39 +515,47 @@ class FeetTrajectory:
             new.shift_yaw(0, turns)
             planned[0, YAW] += 2.0 * np.pi * turns
         if not new.swing[k_new]:
-            if np.max(np.abs(planned - state)) > SAME_TOLERANCE:
-                self.jumps += 1
-            return None
+            return None, bool(np.max(np.abs(planned - state)) > SAME_TOLERANCE)
         target = new.target(k_new)
         same_target = bool(old.swing[k_old]) and np.max(np.abs(old.target(k_old) - target)) <= SAME_TOLERANCE
         same_timing = bool(old.swing[k_old]) and abs(old.ends[k_old] - new.ends[k_new]) <= SAME_TOLERANCE \
             and abs(old.starts[k_old] - new.starts[k_new]) <= SAME_TOLERANCE
         if same_target and same_timing:
             new.replace(k_new, new.starts[k_new], old.origins[k_old], old.coeffs[k_old])
-            return None
+            return None, False
         remaining = float(new.ends[k_new] - t)
         if remaining < MIN_SWING_DURATION:
-            self.jumps += 1  # touching down now: nothing left to replan
-            return None
+            return None, True  # touching down now: nothing left to replan
         coeffs = np.zeros((DEGREE + 1, 4))
         horizontal = [X, Y, YAW]
         coeffs[:, horizontal] = to_rest(state[:, horizontal], target[horizontal], remaining)
         if same_timing:
             coeffs[:, Z] = _shifted(old.coeffs[k_old, :, Z], t - old.origins[k_old])
-        else:
-            coeffs[:, Z] = to_rest(state[:, [Z]], np.zeros(1), remaining)[:, 0]
+        elif not old.swing[k_old]:  # on the ground until now: a nominal height from here (a late lift-off)
+            coeffs[:, Z] = swing_height_coeffs(self.swing_height, np.array([remaining]))[0]
+        else:  # retimed: the rest of the old height stretched to the new touchdown, as a guide
+            left = max(float(old.ends[k_old] - t), 0.0)
+            stretched = t + np.linspace(0.0, left, _SPEED_SAMPLES) - old.origins[k_old]
+            profile = (stretched[:, None] ** _POWERS) @ old.coeffs[k_old, :, Z]
+            if not same_target:  # it goes elsewhere: at least a nominal arc over what is left, to clear the ground
+                arc = swing_height_coeffs(self.swing_height, np.array([remaining]))[0]
+                profile = np.maximum(profile, (np.linspace(0.0, remaining, _SPEED_SAMPLES)[:, None] ** _POWERS) @ arc)
+            coeffs[:, Z] = height_to_rest(state[:, Z], remaining, profile)
         new.replace(k_new, new.starts[k_new], t, coeffs)
         tau = np.linspace(0.0, remaining, _SPEED_SAMPLES)
-        velocity = (tau[:, None] ** _POWERS) @ (_DERIVATIVE[1] @ coeffs[:, [X, Y]])
-        peak = float(np.sqrt((velocity**2).sum(axis=1)).max())
+        powers = tau[:, None] ** _POWERS
+        velocity = powers @ (_DERIVATIVE[1] @ coeffs[:, [X, Y, Z]])
+        peak = float(np.hypot(velocity[:, 0], velocity[:, 1]).max())
+        peak_3d = float(np.sqrt((velocity**2).sum(axis=1)).max())
+        path = powers @ coeffs[:, [X, Y, Z]]
+        lowest = float(path[:, 2].min())
+        grounded = (path[1:, 2] <= CONTACT_HEIGHT) & (path[:-1, 2] <= CONTACT_HEIGHT)
+        ground = float(np.hypot(*np.diff(path[:, :2], axis=0).T)[grounded].sum())
         shift = float(np.hypot(*(target[:2] - (old.target(k_old)[:2] if old.swing[k_old] else state[0, :2]))))
         event = Retarget(t=float(t), foot=foot, step=int(new.steps[k_new]), shift=shift, remaining=remaining,
-                         peak_speed=peak, over_speed=peak > self.swing_max_speed)
-        self.retargets += 1
-        self.over_speed += event.over_speed
-        self.max_retarget_speed = max(self.max_retarget_speed, peak)
-        self.last_retarget = event
-        return event
+                         peak_speed=peak, over_speed=peak > self.swing_max_speed, peak_foot_speed=peak_3d,
+                         lowest_height=lowest, ground_travel=ground)
+        return event, False
 
     def sample_values(self, times: np.ndarray) -> np.ndarray:
         """Both feet's references at ``times`` (n,) s as one (2, n, 3, 4) array (the fast path of :meth:`sample`).

@@ -27,6 +27,7 @@ All times are in s in the caller's clock, positions in m in the world frame.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,36 +56,91 @@ class FootGeometry:
     double_support_duration: float = 0.1
 
 
+#: Largest exponent (ω Δt) inside one block of :func:`_discounted_sums` (e^300 ≈ 1e130: far from overflow).
+_BLOCK_EXPONENT: float = 300.0
+
+
+def _discounted_sums(phase: np.ndarray, values: np.ndarray, backward: bool) -> np.ndarray:
+    """``x_k = Σ_{j >= k} e^{-(φ_j - φ_k)} v_j`` (``backward``) or ``Σ_{j <= k} e^{-(φ_k - φ_j)} v_j``.
+
+    The solution of ``x_k = v_k + e^{-(φ_{k+1} - φ_k)} x_{k+1}`` (resp. ``x_{k-1}``) for a non-decreasing
+    ``phase`` (n,) and ``values`` (n, c), vectorized: blocks over which ``φ`` spans at most
+    :data:`_BLOCK_EXPONENT` are summed with one cumulative sum each, the blocks chained by their end values.
+    """
+    if not backward:
+        return _discounted_sums(-phase[::-1], values[::-1], True)[::-1]
+    n = len(phase)
+    out = np.empty_like(values, dtype=float)
+    end = n  # the block [start, end); x_end (already computed) carries the rest
+    while end > 0:
+        start = int(np.searchsorted(phase, phase[end - 1] - _BLOCK_EXPONENT, "left"))
+        start = min(start, end - 1)
+        block = phase[start:end] - phase[start]  # in [0, _BLOCK_EXPONENT]
+        terms = np.exp(-block)[:, None] * values[start:end]
+        sums = np.cumsum(terms[::-1], axis=0)[::-1]  # Σ_{j=k}^{end-1}
+        if end < n:
+            sums = sums + np.exp(-(phase[end] - phase[start])) * out[end]
+        out[start:end] = np.exp(block)[:, None] * sums
+        end = start
+    return out
+
+
+class _LazyPolygons(Sequence):
+    """The support polygon of each phase, built on first access (a plan of 1000 footsteps has 2000 of them,
+    of which a tick looks at the few in its horizon)."""
+
+    def __init__(self, count: int, build: Callable[[int], SupportPolygon | None]) -> None:
+        self._items: list[SupportPolygon | None | bool] = [False] * count  # False: not built yet
+        self._build = build
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        item = self._items[k]
+        if item is False:
+            item = self._items[k] = self._build(k if k >= 0 else k + len(self))
+        return item
+
+
 class Timeline:
     """Support polygons and references of one footstep plan, at any time.
 
     Build with :meth:`from_plan` (walking) or :meth:`standing` (no plan: keep
     the ZMP at a fixed point, no known feet).
+
+    Attributes:
+        plan: The plan (None when standing).
+        geometry: The sole size and double support it was built with (None when standing or built directly).
+        omega: ``√(g/h)``, in 1/s.
+        polygons: Support polygon of each phase, in phase order (built on first access).
     """
 
     def __init__(
         self,
         phase_starts: np.ndarray,
-        polygons: list[SupportPolygon | None],
+        polygons: Sequence[SupportPolygon | None],
         knot_times: np.ndarray,
         knot_zmp: np.ndarray,
         omega: float,
         plan: FootstepPlan | None = None,
+        geometry: FootGeometry | None = None,
     ) -> None:
         self.plan = plan
+        self.geometry = geometry
         self.omega = float(omega)
         self._phase_starts = np.asarray(phase_starts, dtype=float)
         self.polygons = polygons
-        normals = np.zeros((len(polygons), MAX_EDGES, 2))
-        offsets = np.full((len(polygons), MAX_EDGES), np.inf)
-        for k, polygon in enumerate(polygons):
-            if polygon is not None:
-                normals[k], offsets[k] = polygon.padded_halfplanes()
+        k = len(polygons)
         # Half-planes per phase after a leading unused row: indexed by
-        # searchsorted(phase_starts, t, "right") (phase index + 1) directly.
-        self._padded_normals = np.concatenate([normals[:1], normals])
-        self._padded_offsets = np.concatenate([offsets[:1], offsets])
-        self._areas = np.array([np.inf if p is None else p.area for p in polygons])
+        # searchsorted(phase_starts, t, "right") (phase index + 1) directly; filled as phases are first used.
+        self._padded_normals = np.zeros((k + 1, MAX_EDGES, 2))
+        self._padded_offsets = np.full((k + 1, MAX_EDGES), np.inf)
+        self._built = np.zeros(k + 1, dtype=bool)
+        self._built[0] = True
+        self._areas = np.full(k, np.nan)
         self._knot_times = np.asarray(knot_times, dtype=float)
         self._knot_zmp = np.asarray(knot_zmp, dtype=float)
         self._prepare_references()
@@ -94,51 +150,73 @@ class Timeline:
     def from_plan(cls, plan: FootstepPlan, geometry: FootGeometry, omega: float) -> Timeline:
         """Timeline of ``plan`` with the given sole size and double support.
 
+        Linear in the plan and cheap (about 5 ms for 1000 footsteps): the support polygons are built when first
+        used.
+
         Raises:
             PlanError: if a single support would be shorter than zero
                 (``t_{i+1} < t_i + ds``).
         """
         ds = geometry.double_support_duration
         steps = plan.steps
-        for i in range(2, len(steps)):
-            if steps[i].t < steps[i - 1].t + ds - 1e-9:
-                raise PlanError(
-                    f"steps[{i}].t",
-                    f"touches down {steps[i].t - steps[i - 1].t:.3f} s after the previous step,"
-                    f" less than double_support_duration = {ds} s",
-                )
-        soles = [sole(s.x, s.y, s.yaw, geometry.foot_length, geometry.foot_width) for s in steps]
-        centres = [s.position for s in steps]
-        phase_starts = [-np.inf]
-        polygons: list[SupportPolygon | None] = [double_support(soles[0], soles[1])]
-        start_mid = (centres[0] + centres[1]) / 2.0
-        knot_times = [steps[1].t, steps[1].t + ds]
-        knot_zmp = [start_mid, centres[1]]
-        if len(steps) == 2:
-            knot_zmp[-1] = start_mid
-        for i in range(2, len(steps)):
-            t_i = steps[i].t
-            phase_starts += [steps[i - 1].t + ds, t_i]
-            polygons += [soles[i - 1], double_support(soles[i - 1], soles[i])]
-            target = centres[i] if i < len(steps) - 1 else (centres[i - 1] + centres[i]) / 2.0
-            knot_times += [t_i, t_i + ds]
-            knot_zmp += [centres[i - 1], target]
-        # The initial stance's double support may be followed directly by the end.
-        order = np.argsort(phase_starts, kind="stable")
-        return cls(
-            np.asarray(phase_starts)[order],
-            [polygons[k] for k in order],
-            np.asarray(knot_times),
-            np.asarray(knot_zmp),
-            omega,
-            plan,
-        )
+        values = plan.values  # (M, 4): x, y, yaw, t
+        t, centres = values[:, 3], values[:, :2]
+        short = np.flatnonzero(t[2:] < t[1:-1] + ds - 1e-9)
+        if len(short):
+            i = int(short[0]) + 2
+            raise PlanError(
+                f"steps[{i}].t",
+                f"touches down {t[i] - t[i - 1]:.3f} s after the previous step,"
+                f" less than double_support_duration = {ds} s",
+            )
+        m = len(steps)
+        # Phases: the initial stance's double support, then per footstep i >= 2 the single support on sole i-1
+        # (from t_{i-1} + ds, never after t_i: rounding) and the double support on soles i-1, i (from t_i).
+        phase_starts = np.empty(2 * m - 3)
+        phase_starts[0] = -np.inf
+        phase_starts[1::2] = np.minimum(t[1:-1] + ds, t[2:])
+        phase_starts[2::2] = t[2:]
+        # ZMP knots: (t_1, midpoint), (t_1 + ds, centre 1), then per footstep i >= 2 (t_i, centre i-1) and
+        # (t_i + ds, centre i), the last one to the final stance's midpoint.
+        knot_times = np.empty(2 * m - 2)
+        knot_times[0::2] = t[1:]
+        knot_times[1::2] = t[1:] + ds
+        knot_zmp = np.empty((2 * m - 2, 2))
+        knot_zmp[0] = (centres[0] + centres[1]) / 2.0
+        knot_zmp[2::2] = centres[1:-1]
+        knot_zmp[1::2] = centres[1:]
+        knot_zmp[-1] = (centres[-2] + centres[-1]) / 2.0
+
+        def build(k: int) -> SupportPolygon:
+            """Phase ``k``: 0 the initial stance, odd ``2i-3`` the sole of footstep i-1, even ``2i-2`` the hull of
+            footsteps i-1 and i."""
+            i = (k + 3) // 2
+            first, second = (0, 1) if k == 0 else (i - 1, i)
+            soles = [sole(*values[j, :3], geometry.foot_length, geometry.foot_width) for j in (first, second)]
+            return soles[0] if k % 2 else double_support(*soles)
+
+        return cls(phase_starts, _LazyPolygons(len(phase_starts), build), knot_times, knot_zmp, omega, plan,
+                   geometry)
 
     @classmethod
     def standing(cls, point: np.ndarray, omega: float) -> Timeline:
         """Standing still with the ZMP reference at ``point`` (m); no support polygon."""
         point = np.asarray(point, dtype=float)
         return cls(np.array([-np.inf]), [None], np.array([0.0]), point[None, :], omega)
+
+    def _prepare_halfplanes(self, rows: np.ndarray) -> None:
+        """Fill the padded half-planes of the phases ``rows - 1`` not built yet."""
+        for row in np.unique(rows[~self._built[rows]]):
+            polygon = self.polygons[row - 1]
+            if polygon is not None:
+                self._padded_normals[row], self._padded_offsets[row] = polygon.padded_halfplanes()
+            self._built[row] = True
+
+    def _area(self, k: int) -> float:
+        if np.isnan(self._areas[k]):
+            polygon = self.polygons[k]
+            self._areas[k] = np.inf if polygon is None else polygon.area
+        return float(self._areas[k])
 
     # ------------------------------------------------------------- references
     def _prepare_references(self) -> None:
@@ -154,16 +232,17 @@ class Timeline:
         with np.errstate(divide="ignore", invalid="ignore"):
             slopes = np.where(dt[:, None] > 0, np.diff(z, axis=0) / np.where(dt > 0, dt, 1.0)[:, None], 0.0)
         self._slopes = slopes  # (n-1, 2): slope on [t_k, t_{k+1}]
-        xi = np.empty((n, 2))
-        zeta = np.empty((n, 2))
-        xi[-1] = z[-1]
-        for k in range(n - 2, -1, -1):
-            m = slopes[k]
-            xi[k] = z[k] + m / w + np.exp(-w * dt[k]) * (xi[k + 1] - z[k + 1] - m / w)
-        zeta[0] = z[0]
-        for k in range(1, n):
-            m = slopes[k - 1]
-            zeta[k] = z[k] - m / w + np.exp(-w * dt[k - 1]) * (zeta[k - 1] - z[k - 1] + m / w)
+        # The two recurrences, solved in closed form (vectorized: a numpy call per knot cost 90 ms for 1000
+        # footsteps): with e_k = e^{-ω dt_k},
+        #   ξ_k = a_k + e_k ξ_{k+1},  a_k = z_k + m_k/ω - e_k (z_{k+1} + m_k/ω)   (backward, ξ_{n-1} = z_{n-1}),
+        #   ζ_k = d_k + e_{k-1} ζ_{k-1},  d_k = z_k - m/ω - e (z_{k-1} - m/ω), m = m_{k-1}, e = e_{k-1}
+        #                                                                       (forward, ζ_0 = z_0).
+        decay = np.exp(-w * dt)[:, None]
+        mw = slopes / w
+        a = np.concatenate([z[:-1] + mw - decay * (z[1:] + mw), z[-1:]])
+        d = np.concatenate([z[:1], z[1:] - mw - decay * (z[:-1] - mw)])
+        xi = _discounted_sums(w * t, a, backward=True)
+        zeta = _discounted_sums(w * t, d, backward=False)
         self._xi, self._zeta = xi, zeta
         # Segment j = searchsorted(t, τ, "right"): 0 before t_0, n after t_{n-1}.
         # On each:  z = z_a + m (τ - t_a),
@@ -227,7 +306,7 @@ class Timeline:
         index = after.copy()
         for k in np.flatnonzero(after != before):  # at a phase change (rare)
             phases = np.arange(before[k], after[k] + 1)
-            index[k] = phases[np.argmin(self._areas[phases])]
+            index[k] = phases[np.argmin([self._area(int(j)) for j in phases])]
         return index
 
     def support_polygon(self, time: float) -> SupportPolygon | None:
@@ -243,12 +322,19 @@ class Timeline:
             ``normals[k] @ z <= offsets[k]``; padding rows have offset ``inf``.
         """
         k = self.support_index(times) + 1  # rows 1.. of the padded arrays
+        if not self._built[k].all():
+            self._prepare_halfplanes(k)
         return self._padded_normals[k], self._padded_offsets[k]
 
     def phase_changes(self, start: float, end: float) -> np.ndarray:
         """Times of the phase changes in ``(start, end]``, in s, ascending."""
         starts = self._phase_starts
-        return starts[(starts > start) & (starts <= end)]
+        return starts[np.searchsorted(starts, start, "right"):np.searchsorted(starts, end, "right")]
+
+    @property
+    def phase_starts(self) -> np.ndarray:
+        """(K,) start of each phase (of :attr:`polygons`), in s, ascending; the first is -inf."""
+        return self._phase_starts
 
     @property
     def end_time(self) -> float:

@@ -16,6 +16,7 @@ Waits for what happens in a walk are on that clock (:func:`wait_until_ros_time`)
 with wall-clock timeouts generous enough to be a safety net only
 (:data:`SIM_TIMEOUT_FACTOR`); a test that needs something done at one
 instant pauses the simulation there (:func:`pause_at`, :func:`resume`).
+:class:`Lifecycle` drives a managed node through its lifecycle services.
 
 Facts this relies on (measured, /work/shared/ros-on-pypi.md): no fork after
 ``rclpy.init`` (processes are started with ``subprocess``), children need
@@ -60,8 +61,9 @@ FAKE_ROBOT_MODULE = "lipm_mpc_ros.ros.fake_robot_node"
 PLAN_PUBLISHER_MODULE = "lipm_mpc_ros.ros.footstep_plan_publisher"
 MPC_NAME = "lipm_mpc"
 FAKE_ROBOT_NAME = "fake_robot"
-MPC_STATUS = "lipm_mpc: controller"
-ROBOT_STATUS = "fake_robot: balance"
+#: The nodes' diagnostics statuses: named by the node's full name (lipm_mpc_ros.ros.diagnostics.status_name).
+MPC_STATUS = "/lipm_mpc: controller"
+ROBOT_STATUS = "/fake_robot: balance"
 WORLD = "odom"
 
 OK, WARN, ERROR = 0, 1, 2
@@ -676,6 +678,46 @@ class RosSession:
         self.node.close()
 
 
+# ---------------------------------------------------------------- lifecycle
+class Lifecycle:
+    """Blocking clients of a managed node's standard services (the test node's executor completes them):
+    ``<node>/change_state``, ``get_state``, ``get_available_transitions`` (what ``ros2 lifecycle`` calls)."""
+
+    def __init__(self, ros: RosSession, node_name: str = MPC_NAME, timeout: float = 30.0) -> None:
+        from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+
+        node = ros.node.node
+        self.change = node.create_client(ChangeState, f"/{node_name}/change_state")
+        self.get = node.create_client(GetState, f"/{node_name}/get_state")
+        self.transitions = node.create_client(GetAvailableTransitions, f"/{node_name}/get_available_transitions")
+        for client in (self.change, self.get, self.transitions):
+            assert client.wait_for_service(timeout_sec=timeout), f"{client.srv_name} not available"
+
+    @staticmethod
+    def _call(client, request, timeout: float = 10.0):
+        future = client.call_async(request)
+        wait_for(future.done, timeout, f"{client.srv_name} response")
+        return future.result()
+
+    def set(self, transition: int) -> bool:
+        """Trigger ``transition`` (a ``lifecycle_msgs/Transition`` id); whether it succeeded."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        return self._call(self.change, ChangeState.Request(transition=Transition(id=transition))).success
+
+    def state(self) -> str:
+        from lifecycle_msgs.srv import GetState
+
+        return self._call(self.get, GetState.Request()).current_state.label
+
+    def available(self) -> list[str]:
+        from lifecycle_msgs.srv import GetAvailableTransitions
+
+        return [t.transition.label for t in self._call(self.transitions,
+                                                       GetAvailableTransitions.Request()).available_transitions]
+
+
 # ------------------------------------------------------------- common checks
 def check_jerks_finite(jerk: Recorder) -> int:
     """All jerk commands finite with z = 0; returns how many."""
@@ -740,7 +782,8 @@ def start_walk_nodes(ros: RosSession, mpc_params: Mapping[str, Any] | None = Non
                      timeout: float = 30.0, record_true_zmp: bool = False, lockstep: bool = True,
                      robot_args: Sequence[str] = ()) -> WalkSetup:
     """Start the fake robot and the MPC node (in lockstep unless told otherwise, the test node on the
-    simulated clock); return once both publish and both see the plan topic."""
+    simulated clock); return once both publish and the mpc node sees the plan topic (the fake robot reads no
+    plan: its feet follow the mpc node's ``walking_trajectory``)."""
     node = ros.node
     setup = WalkSetup(
         mpc=None, robot=None,  # type: ignore[arg-type]
@@ -758,7 +801,7 @@ def start_walk_nodes(ros: RosSession, mpc_params: Mapping[str, Any] | None = Non
     return setup
 
 
-def wait_nodes_ready(ros: RosSession, setup: WalkSetup, timeout: float = 30.0, plan_subscribers: int = 2) -> None:
+def wait_nodes_ready(ros: RosSession, setup: WalkSetup, timeout: float = 30.0, plan_subscribers: int = 1) -> None:
     ros.wait_for(lambda: len(setup.jerk) > 0, timeout, "first jerk_command from the mpc node")
     ros.wait_for(lambda: len(setup.com) > 0, timeout, "first com_state from the fake robot")
     if ros.node.sim_time:
@@ -785,8 +828,9 @@ def confirm_plan_link(ros: RosSession, diagnostics: DiagnosticsRecorder, plan, r
     reliable repair of a late reader match; measured 1.3-1.5 s here). So the
     test first publishes the initial stance of ``plan`` alone (harmless: the
     robot stands there already) and waits until the mpc node reports a
-    2-step plan and the fake robot knows its support polygon; a plan published
-    next arrives at once.
+    2-step plan and the fake robot knows its support polygon (its feet are
+    where the node's ``walking_trajectory`` of that stance put them); a plan
+    published next arrives at once.
     """
     t = time.monotonic()
     ros.node.publish_plan(plan_message(stance_plan(plan, ros.node.now() - 1.0), 0.0))
@@ -795,7 +839,7 @@ def confirm_plan_link(ros: RosSession, diagnostics: DiagnosticsRecorder, plan, r
     if robot:
         ros.wait_for(lambda: any(math.isfinite(float(s.value("zmp_margin_m", "nan")))
                                  for s in diagnostics.of(ROBOT_STATUS, t)), timeout,
-                     "fake robot got the stance plan")
+                     "fake robot's feet on the stance")
     return time.monotonic() - t
 
 
@@ -916,6 +960,9 @@ def walk_figures(setup: WalkSetup, plan, t_from: float, t_to: float, period: flo
         "final_com_error_m": float(np.linalg.norm(com - plan.final_stance_center)),
         "final_speed_mps": float(np.linalg.norm(velocity)),
         "max_zmp_violation_m": robot[-1].number("max_zmp_violation_m"),
+        "foot_jumps": int(robot[-1].number("foot_jumps")) if "foot_jumps" in robot[-1].values else -1,
+        "max_foot_speed_mps": robot[-1].number("max_foot_speed_mps") if "max_foot_speed_mps" in robot[-1].values
+        else float("nan"),
         "worst_zmp_margin_m": max(margins) if margins else float("nan"),
         "robot_errors": sum(1 for s in robot if s.level == ERROR),
         "lockstep_timeouts": robot[-1].value("lockstep_timeouts", "-"),  # since the robot started (its start too)

@@ -47,10 +47,12 @@ SIMULATED_TOPICS = {
     "/support_polygon": "geometry_msgs/msg/PolygonStamped",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/footstep_markers": "visualization_msgs/msg/MarkerArray",
+    "/horizon_markers": "visualization_msgs/msg/MarkerArray",
     "/adapted_footstep_plan": "nav_msgs/msg/Path",
     "/walking_trajectory": "trajectory_msgs/msg/MultiDOFJointTrajectory",
 }
-PER_TICK = [t for t in SIMULATED_TOPICS if t not in ("/footstep_plan", "/footstep_markers", "/adapted_footstep_plan")]
+PER_TICK = [t for t in SIMULATED_TOPICS
+            if t not in ("/footstep_plan", "/footstep_markers", "/horizon_markers", "/adapted_footstep_plan")]
 
 
 def stamp_of(msg) -> float:
@@ -91,7 +93,8 @@ def test_simulate_bag_has_every_topic_with_its_type_and_one_message_per_tick(sim
         assert connections[topic].msgcount == ticks, topic
     assert len(messages["/footstep_plan"]) == 1
     assert len(messages["/adapted_footstep_plan"]) == 1  # no push, no stepping: the plan as planned, once
-    assert len(messages["/footstep_markers"]) == round(DURATION / 0.1) + 1
+    assert len(messages["/footstep_markers"]) == 1  # the soles, drawn once: nothing moved them
+    assert len(messages["/horizon_markers"]) == round(DURATION / 0.1) + 1
     for connection in connections.values():
         assert connection.ext.serialization_format == "cdr"
     plan_qos, = connections["/footstep_plan"].ext.offered_qos_profiles
@@ -141,7 +144,7 @@ def test_simulate_bag_values_equal_the_trajectory_csv(simulated):
                                    np.column_stack([columns[f"{foot}_x"], columns[f"{foot}_y"],
                                                     columns[f"{foot}_z"]])[1:], atol=1e-9)
     statuses = [msg.status[0] for _, msg in messages["/diagnostics"]]
-    assert {s.name for s in statuses} == {"lipm_mpc: controller"}
+    assert {(s.name, s.hardware_id) for s in statuses} == {("/lipm_mpc: controller", "/lipm_mpc")}
     assert {kv.key for kv in statuses[0].values} >= {"solve_time_us", "source", "plan_status", "method"}
 
 
@@ -213,16 +216,19 @@ def test_simulate_bag_decodes_with_foxgloves_ros2_decoder(simulated):
 
 
 def test_simulate_bag_markers_replace_the_soles(simulated):
-    """The first footstep_markers clears the display (DELETEALL), then one sole per footstep; later ones keep the ids."""
+    """footstep_markers clears the display (DELETEALL), then one sole per footstep; horizon_markers draws the
+    polygon and the predicted paths, never a DELETEALL (it would erase the soles)."""
     bag, _, _ = simulated
     _, messages = read_bag(bag)
     arrays = [msg.markers for _, msg in messages["/footstep_markers"]]
     steps = len(load_plan(PLAN))
-    assert arrays[0][0].action == 3 and arrays[0][0].ns == ""  # DELETEALL
     for markers in arrays:
+        assert markers[0].action == 3 and markers[0].ns == ""  # DELETEALL
         assert sorted(m.id for m in markers if m.ns == "planned_soles" and m.action == 0) == list(range(steps))
         assert {m.header.frame_id for m in markers} == {"odom"}
-    assert not any(m.action == 3 for markers in arrays[1:] for m in markers)
+    horizon = [msg.markers for _, msg in messages["/horizon_markers"]]
+    assert all(m.action != 3 and m.header.frame_id == "odom" for markers in horizon for m in markers)
+    assert all({m.ns for m in markers} >= {"support_polygon"} for markers in horizon)
 
 
 def test_message_definition_is_rosbag2s_ros2msg_text():
@@ -280,8 +286,10 @@ def test_recorder_bag_of_a_live_walk(ros, tmp_path):
     jerks = {m.stamp: m for m in setup.jerk.snapshot()[0]}
 
     connections, messages = read_bag(path)
-    expected = {topic: kind for topic, kind in SIMULATED_TOPICS.items() if topic != "/footstep_markers"}
+    expected = {topic: kind for topic, kind in SIMULATED_TOPICS.items() if topic not in ("/footstep_markers", "/horizon_markers")}
     expected["/true_zmp"] = "geometry_msgs/msg/PointStamped"
+    expected["/true_support_polygon"] = "geometry_msgs/msg/PolygonStamped"
+    expected["/true_feet"] = "geometry_msgs/msg/PoseArray"
     assert {topic: connections[topic].msgtype for topic in expected if topic in connections} == expected
     for topic, connection in connections.items():
         assert len(messages[topic]) == connection.msgcount > 0, topic
@@ -340,8 +348,10 @@ def test_demo_records_the_walk_as_a_bag(request, tmp_path):
     assert result.returncode in (0, 1), result.stdout + result.stderr  # 1: walked, not completed
     assert f"bag: {tmp_path / 'demo_walk.mcap'}" in result.stdout
     connections, messages = read_bag(tmp_path / "demo_walk.mcap")
-    expected = {topic: kind for topic, kind in SIMULATED_TOPICS.items() if topic != "/footstep_markers"}
+    expected = {topic: kind for topic, kind in SIMULATED_TOPICS.items() if topic not in ("/footstep_markers", "/horizon_markers")}
     expected["/true_zmp"] = "geometry_msgs/msg/PointStamped"
+    expected["/true_support_polygon"] = "geometry_msgs/msg/PolygonStamped"
+    expected["/true_feet"] = "geometry_msgs/msg/PoseArray"
     assert {topic: connections[topic].msgtype for topic in expected if topic in connections} == expected
     # The references of each tick, all on the same ticks (the last 0.2 s aside: the nodes were being stopped).
     references = ("/zmp_reference", "/support_polygon")  # stamped with the tick's time

@@ -15,6 +15,8 @@
 * ``bench --json trajectory`` (issue 14) on 40 ticks: the tick with and
   without a ``walking_trajectory`` subscriber (same process, other process),
   the ratios and the parts, every field finite (never the timings' values).
+* ``bench --json --quick long_plan`` (issue 19) with a 300-pose plan: both
+  walks' ``jerk_command`` gaps, the plan's fate, the markers, the ratios.
 
 The three command-line runs are started together (they take 30-60 s each).
 """
@@ -329,6 +331,40 @@ def test_trajectory_cost_reports_every_field(request):
         _positive(parts[key], f"parts.{key}")
     load = result["machine"]["loadavg"]
     assert len(load) == 3 and all(math.isfinite(value) and value >= 0.0 for value in load), load
+
+
+def test_long_plan_reports_both_walks(request):
+    """``bench --json --quick long_plan`` (issue 19, item 5) with a 300-pose plan: both walks' gap figures, the plan's
+    fate, the markers received, the ratios. Fields and their consistency only: never the timings' values."""
+    from lipm_mpc_ros.benchmarks.long_plan import KINDS, SHORT_STEPS
+    from ros_harness import allocate_domain
+
+    lease = allocate_domain(request.node.nodeid)
+    try:
+        process = subprocess.run(
+            [sys.executable, "-m", "lipm_mpc_ros.cli.bench", "--json", "--quick", "long_plan", "--steps", "300",
+             "--domain-id", str(lease.domain_id)],
+            check=False, cwd=REPO, env=_env(), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=600)
+    finally:
+        lease.release()
+    assert process.returncode == 0, process.stderr[-3000:]
+    result = json.loads(process.stdout)
+    assert result["plan_steps"] == 300 and result["window_s"] == 2.0 and result["quick"] is True
+    for kind in KINDS:
+        entry = result[kind]
+        for window in ("before", "after"):
+            gaps = entry[window]
+            assert 0.0 <= gaps["median_ms"] <= gaps["p99_ms"] <= gaps["max_ms"], (kind, gaps)
+            assert gaps["max_at_s"] >= 0.0 and gaps["commands"] >= 0 and gaps["missed"] >= 0, (kind, gaps)
+        assert entry["after"]["max_ms"] <= 2000.0 + 1e-6 and entry["after"]["max_at_s"] < 2.0, entry["after"]
+        assert isinstance(entry["plan_status"], str) and entry["plan_status"], entry
+        assert entry["load_before"] >= 0.0 and entry["load_after"] >= 0.0
+    assert result["short"]["mid_walk_plan_poses"] == SHORT_STEPS - 3 and result["long"]["mid_walk_plan_poses"] == 300
+    assert result["short"]["markers_messages"] == 0  # no subscriber in the short walk
+    assert result["long"]["markers_messages"] >= 1 and result["long"]["markers_kbytes"] > 0.0
+    assert set(result["ratios"]) == {"p99_gap", "max_gap", "missed"}
+    for value in result["ratios"].values():
+        assert value is None or value > 0.0
 
 
 def test_bounds_reports_every_case():

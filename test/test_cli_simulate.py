@@ -18,7 +18,7 @@ import pytest
 import yaml
 
 from lipm_mpc_ros.cli.simulate import main
-from lipm_mpc_ros.footsteps import load_plan
+from lipm_mpc_ros.footsteps import Footstep, FootstepPlan, load_plan, plan_to_dict
 from lipm_mpc_ros.settings import ControllerSettings, describe, load_settings
 from lipm_mpc_ros.simulation import TRAJECTORY_HEADER
 from lipm_mpc_ros.timeline import FootGeometry
@@ -85,9 +85,10 @@ def test_parameter_file_lists_every_setting_at_its_default():
     path = CONFIG / "lipm_mpc.yaml"
     assert load_settings(path, "lipm_mpc") == ControllerSettings()
     assert load_settings(str(path)) == ControllerSettings()
-    values = yaml.safe_load(path.read_text())["lipm_mpc"]["ros__parameters"]
+    values = yaml.safe_load(path.read_text())["/**/lipm_mpc"]["ros__parameters"]
     names = [f.name for f in describe()]
-    assert set(values) == set(names) | {"world_frame", "left_foot_id", "right_foot_id", "max_open_loop"}
+    assert set(values) == set(names) | {"world_frame", "left_foot_id", "right_foot_id", "max_open_loop",
+                                        "max_prediction_error"}
     assert values["world_frame"] == "odom"
     assert values["left_foot_id"] == "left" and values["right_foot_id"] == "right"
     for f in describe():
@@ -355,3 +356,108 @@ def test_defaults_equal_the_parameter_file(capsys):
     assert data["params_files"] == [str(CONFIG / "lipm_mpc.yaml")]
     assert data["control_period_s"] == ControllerSettings().control_period
     assert data["method"] == ControllerSettings().method
+
+
+# ----------------------------------------------------------------- operations during the walk (issue 19)
+def write_steps(tmp_path, name: str, steps) -> str:
+    """A plan file of ``steps`` (Footsteps), touchdown times as given (the clock of --plan's)."""
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(plan_to_dict(FootstepPlan(tuple(steps))), sort_keys=False))
+    return str(path)
+
+
+def test_replan_mid_swing_offline(capsys, tmp_path):
+    """Issue 19 case 1 through simulate: at plan time 2.2 (the left foot in the air, landing at 2.6 s) the rest
+    of the walk from [stance, landing], once as it was, once turning; the physical feet never jump and the
+    walks complete."""
+    straight = load_plan(STRAIGHT)
+    rest = write_steps(tmp_path, "rest.yaml", straight.steps[2:])
+    data = run_json(capsys, "--plan", STRAIGHT, "--replan", f"2.2:{rest}")
+    assert data["completed"] and not data["fell"] and data["foot_jumps"] == 0
+    assert data["replans"] == [{"t": 2.2, "plan": rest, "accepted": True, "admission": "continued", "shift_s": 0.0}]
+    assert data["rejections"] == 0 and data["parameter_changes"] == []
+    plain = run_json(capsys, "--plan", STRAIGHT)
+    assert data["final_com_error_m"] < 0.02 and data["ticks"] == plain["ticks"]
+    turning = write_steps(tmp_path, "turn.yaml", turned(straight.steps[2:], 1, 0.25))
+    data = run_json(capsys, "--plan", STRAIGHT, "--replan", f"2.2:{turning}", "--steps-taken", tmp_path / "taken.yaml")
+    assert data["completed"] and not data["fell"] and data["foot_jumps"] == 0 and data["replans"][0]["accepted"]
+    taken = load_plan(tmp_path / "taken.yaml")
+    assert taken.steps[2].yaw == pytest.approx(0.25)  # the left foot landed turned, at 2.6 s
+    assert taken.steps[2].t == pytest.approx(2.6)
+
+
+def turned(steps, first: int, yaw: float):
+    """``steps`` with those from ``first`` on turned by ``yaw`` about the footstep before them."""
+    pivot = steps[first - 1]
+    c, s = math.cos(yaw), math.sin(yaw)
+    out = list(steps[:first])
+    for step in steps[first:]:
+        dx, dy = step.x - pivot.x, step.y - pivot.y
+        out.append(Footstep(step.foot, pivot.x + c * dx - s * dy, pivot.y + s * dx + c * dy, step.yaw + yaw, step.t))
+    return out
+
+
+@pytest.mark.parametrize("change", ["zmp_margin=0.011", "step_adjustment=false"])
+def test_parameter_change_after_a_push_offline(capsys, change):
+    """Issue 19 case 2 through simulate: stepping catches the push (a footstep moved ~0.23 m), then a parameter
+    changes at 6.1 s: the moved footstep stays, nothing jumps, the walk completes."""
+    args = ("--plan", STRAIGHT, "--set", "step_adjustment=true", "--push", "5.45:0:0.35")
+    plain = run_json(capsys, *args)
+    assert plain["completed"] and plain["max_step_adjustment_m"] > 0.2
+    data = run_json(capsys, *args, "--set-at", f"6.1:{change}")
+    assert data["completed"] and not data["fell"] and data["foot_jumps"] == 0
+    name, value = change.split("=")
+    assert data["parameter_changes"] == [{"t": 6.1, "name": name, "value": yaml.safe_load(value), "accepted": True}]
+    assert data["max_step_adjustment_m"] == pytest.approx(plain["max_step_adjustment_m"], abs=1e-3)
+
+
+def test_rejected_operations_are_counted_with_their_reason(capsys, tmp_path):
+    straight = load_plan(STRAIGHT)
+    landing = straight.steps[3]
+    late = write_steps(tmp_path, "late.yaml", [straight.steps[2], Footstep("left", landing.x + 0.05, landing.y,
+                                                                          landing.yaw, landing.t)]
+                       + list(straight.steps[4:]))
+    data = run_json(capsys, "--plan", STRAIGHT, "--replan", f"2.599:{late}",
+                    "--set-at", "3.0:double_support_duration=0.2", "--set-at", "3.0:zmp_margin=0.012")
+    assert data["completed"] and not data["fell"] and data["rejections"] == 2
+    (replan,) = data["replans"]
+    assert not replan["accepted"] and "the left foot would jump" in replan["reason"]
+    ds, margin = data["parameter_changes"]
+    assert not ds["accepted"] and "cannot change while a plan is walked" in ds["reason"]
+    assert margin["accepted"]
+    status, out, _ = run(capsys, "--plan", STRAIGHT, "--replan", f"2.599:{late}")
+    assert status == 0 and "at 2.599 s: replan" in out and "REJECTED" in out
+
+
+def test_replans_apply_in_time_order_and_after_the_walk(capsys, tmp_path):
+    """Two replans given out of order (the later first); a plan after the walk ended is a new start."""
+    straight = load_plan(STRAIGHT)
+    first = write_steps(tmp_path, "a.yaml", straight.steps[2:])
+    final = straight.steps[-2:]
+    again = write_steps(tmp_path, "b.yaml", list(final) + [Footstep("right", 2.0, -0.1, 0.0, 9.8),
+                                                           Footstep("left", 2.0, 0.1, 0.0, 10.6)])
+    data = run_json(capsys, "--plan", STRAIGHT, "--replan", f"10.0:{again}", "--replan", f"2.2:{first}",
+                    "--duration", "14")
+    assert [(r["t"], r["plan"], r["admission"]) for r in data["replans"]] == [(2.2, first, "continued"),
+                                                                            (10.0, again, "restarted")]
+    assert data["replans"][1]["shift_s"] > 0.0 and data["completed"] and data["foot_jumps"] == 0
+
+
+@pytest.mark.parametrize("args, names", [
+    (["--replan", "2.2"], ["--replan", "T:PLAN.yaml"]),
+    (["--replan", "soon:plan.yaml"], ["--replan"]),
+    (["--replan", "2.2:/nonexistent/plan.yaml"], ["--replan", "cannot read"]),
+    (["--set-at", "2.0:zmp_margin"], ["--set-at", "NAME=VALUE"]),
+    (["--set-at", "inf:zmp_margin=0.01"], ["--set-at"]),
+    (["--set-at", "2.0:no_such=1"], ["no_such", "unknown parameter"]),
+    (["--set-at", "2.0:zmp_margin=wide"], ["zmp_margin"]),
+    (["--set-at", "2.0:zmp_margin=0.3"], ["zmp_margin"]),
+    (["--set-at", "2.0:control_period=0.005"], ["control_period", "ticks are fixed"]),
+])
+def test_bad_operations_are_one_line_errors(capsys, args, names):
+    assert_one_line_error(*run(capsys, "--plan", STRAIGHT, *args), *names)
+
+
+def test_bad_replan_file_is_one_line_error(capsys, tmp_path):
+    plan = write_plan(tmp_path, BAD_PLANS["missing_x"][0])
+    assert_one_line_error(*run(capsys, "--plan", STRAIGHT, "--replan", f"2.0:{plan}"), "--replan", "steps[1].x")

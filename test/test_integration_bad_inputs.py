@@ -222,15 +222,15 @@ def test_empty_plan_cancels_and_stands(ros):
     ros.node.publish_plan(raw_path([]))
     status = wait_plan_status(ros, diagnostics, lambda s: s.level == WARN and cancelled(s), t, timeout=10.0,
                               message="WARN and plan_status cancelled after an empty plan")
-    ros.wait_for(lambda: any(s.value("plan_steps") == "4" for s in diagnostics.of(ROBOT_STATUS, t)), 10.0,
-                 "the fake robot keeps the stance up to the step in progress (4 footsteps)")
     resume(ros)
     print(f"empty plan at plan time {t_cancel - absolute.steps[0].t:.2f} s: {status.message=!r} values={status.values}")
     wait_until_ros_time(ros, absolute.steps[3].t + 3.0)
     assert_alive_and_finite(ros, mpc, jerk)
     robot = [s for s in diagnostics.of(ROBOT_STATUS) if s.stamp >= t_cancel]
     assert robot and not [s for s in robot if s.level == ERROR], sorted({s.message for s in robot if s.level == ERROR})
-    assert not [s for s in robot if s.message == "no plan"], "the robot lost its feet on the cancel"
+    # Its feet moved only as commanded: the step in progress landed, both feet stayed on the ground.
+    last = diagnostics.latest(ROBOT_STATUS)
+    assert (last.value("feet_in_contact"), last.value("foot_jumps")) == ("left,right", "0"), last.values
     assert cancelled(diagnostics.latest(MPC_STATUS))
     # Standing on the last two soles: between the stance foot and the one that was swinging.
     com = position_xy(setup.com.last())
@@ -377,6 +377,7 @@ def test_bad_plans_then_good_plan_walks(ros):
     check_jerks_finite(setup.jerk)
     assert figures["robot_errors"] == 0, figures["robot_error_messages"]
     assert figures["max_zmp_violation_m"] <= 0.001
+    assert figures["foot_jumps"] == 0, figures  # no foot teleported (the robot's physical feet)
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
     assert setup.diagnostics.latest(MPC_STATUS).value("plan_status") == "finished"
     assert setup.mpc.alive() and setup.robot.alive()

@@ -340,8 +340,6 @@ def test_fake_robot_restarted_while_standing_then_walks(ros):
     ros.node.publish_plan(plan_message(plan, t0))
     absolute = plan.shifted(t0)
     wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_steps") == str(len(plan)), wall, timeout=30.0)
-    ros.wait_for(lambda: any(s.value("plan_steps") == str(len(plan)) for s in setup.diagnostics.of(ROBOT_STATUS, wall)),
-                 30.0, "the old fake robot got the plan")
     com = position_xy(setup.com.last())
     old_robot = setup.robot
     t_restart = time.monotonic()
@@ -349,9 +347,9 @@ def test_fake_robot_restarted_while_standing_then_walks(ros):
         "lockstep": True, "use_sim_time": True, "lockstep_period": PERIOD, "lockstep_start": stopped + PERIOD,
         "initial_com_x": float(com[0]), "initial_com_y": float(com[1])})
     assert old_robot.returncode == 0, old_robot.tail()
-    ros.wait_for(lambda: any(s.hardware_id == "fake_robot" and s.value("plan_steps") == str(len(plan))
+    ros.wait_for(lambda: any(s.hardware_id == "/fake_robot" and s.value("feet_in_contact") == "left,right"
                              for s in setup.diagnostics.of(ROBOT_STATUS, t_restart)), 30.0,
-                 "the new fake robot got the latched plan")
+                 "the new fake robot's feet put down by the mpc node's walking_trajectory")
     resume(ros)
     ros.wait_for(lambda: ros.node.now() > stopped + 0.5, 60.0, "the new robot's simulation running")
     back = [s for s in setup.diagnostics.of(MPC_STATUS, t_restart) if s.stamp > stopped + 0.2]
@@ -378,7 +376,7 @@ def test_mpc_killed_and_restarted_mid_walk_resumes_on_the_latched_plan(ros):
     setup.mpc = restart_process(ros, setup.mpc, {"use_sim_time": True}, kill=True)
     # The new node: the latched plan, and the robot's clock (sent again while paused).
     status = wait_plan_status(ros, setup.diagnostics,
-                              lambda s: s.hardware_id == MPC_NAME and s.value("plan_steps") == str(len(plan))
+                              lambda s: s.hardware_id == f"/{MPC_NAME}" and s.value("plan_steps") == str(len(plan))
                               and s.value("plan_status") == "walking", t_kill, timeout=30.0,
                               message="the new mpc node reports the latched plan, walking")
     # The killed node's endpoints linger in the graph (its lease has not expired): wait for the new ones.
@@ -390,7 +388,7 @@ def test_mpc_killed_and_restarted_mid_walk_resumes_on_the_latched_plan(ros):
     wall_resume = time.monotonic()
     resume(ros)
     ros.wait_for(lambda: len(setup.jerk) > jerks_before + 10, 30.0, "jerk_command from the new node")
-    resumed = wait_plan_status(ros, setup.diagnostics, lambda s: s.hardware_id == MPC_NAME and s.level != ERROR,
+    resumed = wait_plan_status(ros, setup.diagnostics, lambda s: s.hardware_id == f"/{MPC_NAME}" and s.level != ERROR,
                                wall_resume, timeout=30.0, message="the new node tracking")
     print(f"after the resume: {resumed.level} {resumed.message!r} source={resumed.value('source')}")
     figures = finish(ros, setup, absolute, "mpc node killed and restarted mid-step")
@@ -410,8 +408,6 @@ def test_plan_replaced_mid_step_by_a_turning_one(ros):
     ros.node.publish_plan(plan_message(turning, 0.0))
     status = wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_steps") == str(len(turning)), wall,
                               timeout=30.0, message="the turning plan taken by the mpc node")
-    ros.wait_for(lambda: any(s.value("plan_steps") == str(len(turning)) for s in setup.diagnostics.of(ROBOT_STATUS, wall)),
-                 30.0, "the turning plan taken by the fake robot")
     resume(ros)
     print(f"plan replaced at plan time {t_replace - absolute.steps[0].t:.3f} s (simulation paused):"
           f" {status.level} {status.message!r}")

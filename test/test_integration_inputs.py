@@ -56,6 +56,7 @@ def check(setup, figures: dict) -> None:
     check_jerks_finite(setup.jerk)
     assert figures["robot_errors"] == 0, f"fake robot reported ERROR: {figures['robot_error_messages']}"
     assert figures["max_zmp_violation_m"] <= 0.001, figures
+    assert figures["foot_jumps"] == 0, figures  # no foot teleported (the robot's physical feet)
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
 
 
@@ -111,4 +112,5 @@ def test_a_plan_at_the_wrong_place_after_a_walk_is_rejected(ros):
     print(format_figures("plan at the wrong place after a walk", figures))
     check(setup, figures)
     assert setup.diagnostics.latest(MPC_STATUS).value("plan_status") == "finished"  # the present again
-    assert setup.diagnostics.latest(ROBOT_STATUS).value("plan_steps") == str(len(absolute))
+    robot = setup.diagnostics.latest(ROBOT_STATUS)  # the feet stayed where the walk put them
+    assert (robot.value("feet_in_contact"), robot.value("foot_jumps")) == ("left,right", "0"), robot.values

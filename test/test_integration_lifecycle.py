@@ -14,18 +14,16 @@ import time
 
 import pytest
 from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
 from ros_harness import (
     ERROR,
-    MPC_NAME,
     MPC_STATUS,
     ROBOT_STATUS,
+    Lifecycle,
     WalkSetup,
     check_jerks_finite,
     format_figures,
     lockstep_params,
     publish_walk,
-    wait_for,
     wait_until_ros_time,
     walk_figures,
 )
@@ -39,34 +37,6 @@ SETTINGS = ControllerSettings()
 #: Wall-clock time the test watches a topic stay silent, in s (the lockstep robot steps once per
 #: lockstep_timeout, 1 s, while no command answers it).
 QUIET = 2.5
-
-
-class Lifecycle:
-    """Blocking clients of a managed node's standard services (the test node's executor completes them)."""
-
-    def __init__(self, ros, node_name: str = MPC_NAME, timeout: float = 30.0) -> None:
-        node = ros.node.node
-        self.change = node.create_client(ChangeState, f"/{node_name}/change_state")
-        self.get = node.create_client(GetState, f"/{node_name}/get_state")
-        self.transitions = node.create_client(GetAvailableTransitions, f"/{node_name}/get_available_transitions")
-        for client in (self.change, self.get, self.transitions):
-            assert client.wait_for_service(timeout_sec=timeout), f"{client.srv_name} not available"
-
-    @staticmethod
-    def _call(client, request, timeout: float = 10.0):
-        future = client.call_async(request)
-        wait_for(future.done, timeout, f"{client.srv_name} response")
-        return future.result()
-
-    def set(self, transition: int) -> bool:
-        return self._call(self.change, ChangeState.Request(transition=Transition(id=transition))).success
-
-    def state(self) -> str:
-        return self._call(self.get, GetState.Request()).current_state.label
-
-    def available(self) -> list[str]:
-        return [t.transition.label for t in self._call(self.transitions,
-                                                       GetAvailableTransitions.Request()).available_transitions]
 
 
 def mpc_statuses_since(setup: WalkSetup, wall: float):
@@ -113,7 +83,7 @@ def test_the_lifecycle_services_gate_the_commands_and_the_walk_completes(ros):
     assert lifecycle.set(Transition.TRANSITION_ACTIVATE)
     assert lifecycle.state() == "active"
     ros.wait_for(lambda: len(setup.jerk) >= 50, 30.0, "jerk_command after activate")
-    ros.node.wait_for_subscribers(ros.node.plan_publisher, 2, 30.0, processes=ros.processes)
+    ros.node.wait_for_subscribers(ros.node.plan_publisher, 1, 30.0, processes=ros.processes)  # the mpc node's
 
     assert lifecycle.set(Transition.TRANSITION_DEACTIVATE)
     assert lifecycle.state() == "inactive"
@@ -139,6 +109,7 @@ def test_the_lifecycle_services_gate_the_commands_and_the_walk_completes(ros):
     robot_errors = [s for s in setup.diagnostics.of(ROBOT_STATUS) if s.level == ERROR and s.stamp >= absolute.steps[0].t]
     assert not robot_errors, robot_errors[0].message
     assert figures["max_zmp_violation_m"] <= 0.001, figures
+    assert figures["foot_jumps"] == 0, figures  # no foot teleported (the robot's physical feet)
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
     assert figures["ratio"] >= 0.99, figures
     last = setup.diagnostics.latest(MPC_STATUS)

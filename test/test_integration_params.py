@@ -29,12 +29,13 @@ from ros_harness import (
 )
 
 from lipm_mpc_ros.footsteps import walking_plan
-from lipm_mpc_ros.settings import ControllerSettings, describe
+from lipm_mpc_ros.settings import ControllerSettings, describe, parameters_from_file
 
 pytestmark = pytest.mark.ros
 
 DEFAULTS = ControllerSettings()
-NODE_ONLY = {"world_frame": "odom", "left_foot_id": "left", "right_foot_id": "right", "max_open_loop": 1.0}
+NODE_ONLY = {"world_frame": "odom", "left_foot_id": "left", "right_foot_id": "right", "max_open_loop": 1.0,
+             "max_prediction_error": 0.1}
 
 #: Values the node must refuse: (name, value, why).
 INVALID = [
@@ -101,6 +102,7 @@ def test_set_parameters_during_walk(ros):
     assert setup.mpc.alive() and setup.robot.alive()
     assert figures["robot_errors"] == 0, figures["robot_error_messages"]
     assert figures["max_zmp_violation_m"] <= 0.001
+    assert figures["foot_jumps"] == 0, figures  # no foot teleported (the robot's physical feet)
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
     # A parameter change never drops a tick: a command answering every state, one a control period of
     # simulated time (lockstep: what the machine's scheduler does cannot change it).
@@ -153,7 +155,7 @@ def test_describe_parameters(ros):
 def test_params_file_and_overrides(ros, tmp_path):
     """The shipped file, a second file on top of it, then -p on top of both (command-line order)."""
     config = REPO / "config" / "lipm_mpc.yaml"
-    shipped = (yaml.safe_load(config.read_text()) or {}).get("lipm_mpc", {}).get("ros__parameters") or {}
+    shipped = parameters_from_file(config, "lipm_mpc")  # what applies to /lipm_mpc (the file is keyed /**/lipm_mpc)
     assert shipped, f"{config} sets no parameter of lipm_mpc"
     # The shipped file's values are taken as they are (it lists the defaults).
     unknown = sorted(set(shipped) - {f.name for f in dataclasses.fields(ControllerSettings)} - set(NODE_ONLY))

@@ -12,9 +12,10 @@ here) and below the limit of stepping (the MPC with stepping survives up to
 
 * With ``step_adjustment:=true`` on the mpc node: the node publishes an
   ``adapted_footstep_plan`` with a footstep moved by more than
-  :data:`MOVED` m; the fake robot (``follow_adapted_plan``, its default) puts
-  its feet down there; the walk completes: the CoM ends at rest within 2 cm
-  of the final stance of the adapted plan; the true ZMP stays inside the
+  :data:`MOVED` m; the fake robot's physical feet, which follow the swing
+  the node commands on ``walking_trajectory``, land there; the walk
+  completes: the CoM ends at rest within 2 cm of the final stance of the
+  adapted plan; the true ZMP stays inside the
   robot's true support polygon within 1 mm (its ``fake_robot: balance``
   status never ERROR, its ``max_zmp_violation_m``; and every ``true_zmp``
   sample against the polygons of the adapted plan, the steps taken), while
@@ -165,6 +166,7 @@ def test_stepping_on_the_nodes_catch_the_push_on_the_adapted_plan(ros):
     # The fake robot's own verdict on its true polygon (the steps taken): never outside.
     assert figures["robot_errors"] == 0, figures["robot_error_messages"]
     assert figures["max_zmp_violation_m"] <= VIOLATION_TOLERANCE, figures
+    assert figures["foot_jumps"] == 0, figures  # no foot teleported (the robot's physical feet)
     # The same from its true_zmp stream, against the adapted plan's polygons; the planned ones would not hold it.
     assert figures["true_zmp_outside_adapted_m"] <= VIOLATION_TOLERANCE, figures
     assert figures["true_zmp_outside_planned_m"] > 0.01, figures

@@ -1,4 +1,5 @@
-"""``walking_trajectory`` and ``footstep_markers`` at topic level (nodes as processes, lockstep clock).
+"""``walking_trajectory``, ``footstep_markers`` and ``horizon_markers`` at topic level (nodes as processes, lockstep
+clock).
 
 While the turning plan (config/plans/turning.yaml) is walked, the test records
 every ``walking_trajectory`` (raw, deserialized afterwards), ``com_reference``
@@ -8,7 +9,10 @@ across ticks (bounded finite differences of the positions, velocities and
 accelerations of the next-tick points), every swing peaking at
 ``swing_height`` within 1 mm, every touchdown on its footstep within 1 mm at
 rest, a stance foot exactly still on its footstep; and that the CoM in it is
-the one of ``com_reference`` with the same stamp (exactly).
+the one of ``com_reference`` with the same stamp (exactly). The soles
+(``footstep_markers``) are drawn when the plan changes, not every tick, the
+polygon and the predicted paths (``horizon_markers``) every sampling period,
+and an RViz subscribing after the walk gets both (latched).
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from lipm_mpc_ros.footsteps import load_plan
-from lipm_mpc_ros.ros.markers import PLANNED_NS
+from lipm_mpc_ros.ros.markers import PLANNED_NS, POLYGON_NS, PREDICTED_COM_NS, PREDICTED_ZMP_NS
 from lipm_mpc_ros.ros.trajectory_messages import read_walking_trajectory
 from lipm_mpc_ros.settings import ControllerSettings
 
@@ -75,8 +79,9 @@ def test_walking_trajectory_while_walking_the_turning_plan(ros):
     qos = QoSProfile(depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
     trajectories = record_raw(ros, "walking_trajectory", MultiDOFJointTrajectory, qos)
     references = record_raw(ros, "com_reference", Odometry, qos)
-    markers = record_raw(ros, "footstep_markers", MarkerArray, QoSProfile(
-        depth=200, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    latched = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    markers = record_raw(ros, "footstep_markers", MarkerArray, latched)
+    horizons = record_raw(ros, "horizon_markers", MarkerArray, latched)
     setup = start_walk_nodes(ros)
     plan = load_plan(REPO / "config" / "plans" / "turning.yaml")
     absolute = publish_walk(ros, plan, delay=0.5, diagnostics=setup.diagnostics)
@@ -89,6 +94,7 @@ def test_walking_trajectory_while_walking_the_turning_plan(ros):
     assert setup.mpc.alive() and setup.robot.alive()
     check_jerks_finite(setup.jerk)
     assert figures["max_zmp_violation_m"] <= 0.001, figures
+    assert figures["foot_jumps"] == 0, figures  # no foot teleported (the robot's physical feet)
     assert setup.diagnostics.latest(MPC_STATUS).value("plan_status") == "finished"
 
     # The messages of the walk (from the touchdown of the initial stance on), in stamp order.
@@ -161,3 +167,20 @@ def test_walking_trajectory_while_walking_the_turning_plan(ros):
     assert all(m.action == Marker.ADD and m.type == Marker.CUBE and m.header.frame_id == "odom" for m in soles)
     assert np.allclose([(m.pose.position.x, m.pose.position.y) for m in soles],
                        [(s.x, s.y) for s in absolute.steps], atol=1e-9)
+    assert all(a.markers[0].action == Marker.DELETEALL for a in arrays)  # each one the whole picture
+    print(f"footstep_markers: {len(arrays)} messages in the walk, {len(arrays[-1].markers)} markers in the last")
+    assert len(arrays) <= 4, f"{len(arrays)} footstep_markers for one plan: the soles are redrawn without a change"
+    # horizon_markers: the polygon and the predicted paths, every sampling period of the walk.
+    paths = [a for a in horizons.messages(MarkerArray) if a.markers
+             and absolute.steps[0].t <= a.markers[0].header.stamp.sec + a.markers[0].header.stamp.nanosec * 1e-9]
+    assert len(paths) >= 0.9 * (t_end - absolute.steps[0].t) / S.sampling_period, len(paths)
+    assert all([m.ns for m in a.markers] == [POLYGON_NS, PREDICTED_COM_NS, PREDICTED_ZMP_NS] for a in paths)
+    assert all(len(a.markers[1].points) == S.horizon_steps for a in paths)
+    # An RViz started now still sees everything: the last soles and the last horizon (latched).
+    late_soles = record_raw(ros, "footstep_markers", MarkerArray, latched)
+    late_horizon = record_raw(ros, "horizon_markers", MarkerArray, latched)
+    ros.wait_for(lambda: late_soles.data and late_horizon.data, 10.0, "the latched markers for a late subscriber")
+    last_soles = late_soles.messages(MarkerArray)[0].markers
+    assert sum(m.ns == PLANNED_NS for m in last_soles) == len(absolute)
+    assert [m.ns for m in late_horizon.messages(MarkerArray)[0].markers] == [
+        POLYGON_NS, PREDICTED_COM_NS, PREDICTED_ZMP_NS]

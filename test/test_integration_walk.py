@@ -53,6 +53,7 @@ def walk_and_check(ros, plan, title: str) -> dict:
     check_jerks_finite(setup.jerk)
     assert figures["robot_errors"] == 0, f"fake robot reported ERROR: {figures['robot_error_messages']}"
     assert figures["max_zmp_violation_m"] <= 0.001
+    assert figures["foot_jumps"] == 0, figures  # no foot teleported (the robot's physical feet)
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
     assert figures["plan_status_end"] == "finished"
     # A jerk command answering every state, one a control period of simulated time.

@@ -1,18 +1,38 @@
-"""RViz markers of a walk (issue 15): stable ids, one sole per footstep, DELETEALL on a new plan."""
+"""RViz markers of a walk (issue 15): stable ids, one sole per footstep, DELETEALL on a new plan; issue 19 item 5:
+``footstep_markers`` (the soles, written into the serialized message with numpy) apart from ``horizon_markers``
+(polygon and predicted paths, every tick), the soles' bytes the very message the Marker objects make."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
 from builtin_interfaces.msg import Time
-from visualization_msgs.msg import Marker
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import Header
+from visualization_msgs.msg import Marker, MarkerArray
 
 from lipm_mpc_ros.controller import WalkingController
-from lipm_mpc_ros.footsteps import Footstep, FootstepPlan, walking_plan
-from lipm_mpc_ros.ros.markers import ADAPTED_NS, PLANNED_NS, POLYGON_NS, PREDICTED_COM_NS, PREDICTED_ZMP_NS, \
-    footstep_markers
+from lipm_mpc_ros.footsteps import Footstep, FootstepPlan, adapted_differs, walking_plan
+from lipm_mpc_ros.ros.markers import (
+    ADAPTED_NS,
+    COLORS,
+    PLANNED_NS,
+    POLYGON_NS,
+    PREDICTED_COM_NS,
+    PREDICTED_ZMP_NS,
+    SOLE_THICKNESS,
+    SoleMarkers,
+    footstep_markers,
+    horizon_markers,
+    sole_markers,
+)
+from lipm_mpc_ros.ros.messages import quaternion_from_yaw
 from lipm_mpc_ros.settings import ControllerSettings
+from lipm_mpc_ros.timeline import FootGeometry
 
 FRAME = "odom"
 
@@ -124,7 +144,8 @@ def test_rviz_config_has_a_display_for_every_topic_the_node_publishes():
     assert manager["Global Options"]["Fixed Frame"] == FrameSettings().world_frame
     displays = {d["Topic"]["Value"]: d for d in manager["Displays"] if "Topic" in d}
     expected = {
-        "/footstep_markers": "MarkerArray", "/predicted_com": "Path", "/predicted_zmp": "Path",
+        "/footstep_markers": "MarkerArray", "/horizon_markers": "MarkerArray", "/predicted_com": "Path",
+        "/predicted_zmp": "Path",
         "/support_polygon": "Polygon", "/zmp_reference": "PointStamped", "/com_reference": "Odometry",
         "/com_state": "Odometry", "/footstep_plan": "Path", "/adapted_footstep_plan": "Path",
     }
@@ -132,7 +153,109 @@ def test_rviz_config_has_a_display_for_every_topic_the_node_publishes():
         topic: f"rviz_default_plugins/{kind}" for topic, kind in expected.items()}
     for topic, display in displays.items():
         assert display["Topic"]["Reliability Policy"] == "Reliable", topic  # the nodes publish reliable
-    assert displays["/footstep_markers"]["Topic"]["Durability Policy"] == "Transient Local"  # latched
-    assert set(displays["/footstep_markers"]["Namespaces"]) == {
-        PLANNED_NS, ADAPTED_NS, POLYGON_NS, PREDICTED_COM_NS, PREDICTED_ZMP_NS}
+    for topic in ("/footstep_markers", "/horizon_markers"):
+        assert displays[topic]["Topic"]["Durability Policy"] == "Transient Local", topic  # latched
+    assert set(displays["/footstep_markers"]["Namespaces"]) == {PLANNED_NS, ADAPTED_NS}
+    assert set(displays["/horizon_markers"]["Namespaces"]) == {POLYGON_NS, PREDICTED_COM_NS, PREDICTED_ZMP_NS}
     assert "glob('config/*.rviz')" in (repo / "setup.py").read_text()  # installed to share/lipm_mpc_ros/config
+
+
+# ------------------------------------------------------------ footstep_markers: the soles' bytes
+def objects(frame: str, stamp: Time, geometry: FootGeometry, plan: FootstepPlan | None,
+            adapted: FootstepPlan | None) -> MarkerArray:
+    """The soles as Marker objects, field by field (what the node published before issue 19), through rclpy."""
+    header = Header(frame_id=frame, stamp=stamp)
+
+    def marker(ns: str, i: int, kind: int, action: int = Marker.ADD) -> Marker:
+        m = Marker(header=header, ns=ns, id=i, type=kind, action=action)
+        m.pose.orientation.w = 1.0
+        return m
+
+    def sole(ns: str, i: int, step: Footstep, color, lift: float = 0.0) -> Marker:
+        m = marker(ns, i, Marker.CUBE)
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = step.x, step.y, SOLE_THICKNESS / 2.0 + lift
+        m.pose.orientation = quaternion_from_yaw(step.yaw)
+        m.scale.x, m.scale.y, m.scale.z = geometry.foot_length, geometry.foot_width, SOLE_THICKNESS
+        m.color = color
+        return m
+
+    markers = [marker("", 0, Marker.LINE_STRIP, Marker.DELETEALL)]
+    if plan is not None:
+        markers += [sole(PLANNED_NS, i, step, COLORS[step.foot]) for i, step in enumerate(plan.steps)]
+        if adapted is not None:
+            markers += [sole(ADAPTED_NS, i, moved, COLORS["adapted"], SOLE_THICKNESS)
+                        for i, (step, moved) in enumerate(zip(plan.steps, adapted.steps))
+                        if adapted_differs(step, moved)]
+    return deserialize_message(serialize_message(MarkerArray(markers=markers)), MarkerArray)  # colours as float32
+
+
+def moved(plan: FootstepPlan, which: list[int], by: float = 0.05, turn: float = 0.0) -> FootstepPlan:
+    steps = list(plan.steps)
+    for i in which:
+        s = steps[i]
+        steps[i] = Footstep(s.foot, s.x + by, s.y - by / 2, s.yaw + turn, s.t)
+    return FootstepPlan(tuple(steps))
+
+
+FRAMES = st.text(st.characters(min_codepoint=97, max_codepoint=122), min_size=1, max_size=12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(frame=FRAMES, steps=st.integers(0, 40), moved_every=st.integers(0, 4), sec=st.integers(0, 2**31 - 1),
+       nanosec=st.integers(0, 999_999_999), length=st.floats(0.05, 0.4), turn=st.floats(-0.5, 0.5))
+def test_sole_bytes_are_the_marker_objects(frame, steps, moved_every, sec, nanosec, length, turn):
+    """Any frame id length (CDR alignment: a marker starts at 0 or 4 mod 8), any number of soles and of adapted
+    ones, any stamp: the encoder's bytes deserialize to the Marker objects, as long as rclpy's serialization."""
+    plan = walking_plan(steps=steps, turn_per_step=turn) if steps else None
+    adapted = None
+    if plan is not None and moved_every:
+        adapted = moved(plan, list(range(2, len(plan), moved_every)), turn=0.01 * moved_every)
+    geometry = FootGeometry(foot_length=length, foot_width=length / 2)
+    stamp = Time(sec=sec, nanosec=nanosec)
+    expected = objects(frame, stamp, geometry, plan, adapted)
+    encoder = SoleMarkers(frame)
+    for _ in range(2):  # a second message of the same encoder (its templates and pose caches reused)
+        data = encoder.encode(stamp, geometry, plan, adapted)
+        assert deserialize_message(data, MarkerArray) == expected
+        assert len(data) == len(serialize_message(expected))
+    assert encoder.drawn == (plan, adapted, geometry)
+
+
+def test_every_soles_message_is_the_whole_picture():
+    """DELETEALL first (a replaced plan leaves nothing behind, a late RViz gets all from the last message),
+    then the planned soles (ids = index) and the adapted ones where they differ (orange, above)."""
+    plan = walking_plan(steps=6)
+    adapted = moved(plan, [3], by=0.05)
+    array = sole_markers(FRAME, Time(sec=3), FootGeometry(), plan, adapted)
+    assert [(m.ns, m.action) for m in array.markers[:1]] == [("", Marker.DELETEALL)]
+    assert keys(array) == [(PLANNED_NS, i) for i in range(len(plan))] + [(ADAPTED_NS, 3)]
+    orange = array.markers[-1]
+    assert (orange.pose.position.x, orange.pose.position.z) == (plan.steps[3].x + 0.05, 1.5 * SOLE_THICKNESS)
+    assert keys(sole_markers(FRAME, Time(), FootGeometry(), None)) == []  # no plan: the DELETEALL alone
+    assert keys(sole_markers(FRAME, Time(), FootGeometry(), plan, plan)) == [(PLANNED_NS, i) for i in range(len(plan))]
+
+
+@pytest.mark.parametrize("turn", [1e-4, 0.002, 2 * math.pi + 0.0005, -2 * math.pi + 0.003])
+def test_adapted_soles_differ_as_adapted_differs(turn):
+    plan = walking_plan(steps=4)
+    adapted = moved(plan, [2, 4], by=0.0, turn=turn)
+    drawn = {i for ns, i in keys(sole_markers(FRAME, Time(), FootGeometry(), plan, adapted)) if ns == ADAPTED_NS}
+    assert drawn == {i for i, (a, b) in enumerate(zip(plan.steps, adapted.steps)) if adapted_differs(a, b)}
+
+
+# ------------------------------------------------------------ horizon_markers
+def test_horizon_markers_are_the_polygon_and_the_predicted_paths():
+    plan = walking_plan(steps=4)
+    controller = WalkingController(ControllerSettings())
+    controller.set_plan(plan)
+    com = (plan.steps[0].position + plan.steps[1].position) / 2.0
+    solution = controller.step(0.5, com, np.zeros(2), com)
+    array = horizon_markers(FRAME, Time(sec=1), controller.timeline.support_polygon(0.5),
+                            solution.states[:, 0, :], solution.zmp, 0.8)
+    assert keys(array) == [(POLYGON_NS, 0), (PREDICTED_COM_NS, 0), (PREDICTED_ZMP_NS, 0)]
+    assert not any(m.ns in (PLANNED_NS, ADAPTED_NS) or m.action == Marker.DELETEALL for m in array.markers)
+    polygon, path, zmp = array.markers
+    assert (polygon.points[0].x, polygon.points[0].y) == (polygon.points[-1].x, polygon.points[-1].y)  # closed
+    assert [(p.x, p.y, p.z) for p in path.points] == [(x, y, 0.8) for x, y in solution.states[:, 0, :].tolist()]
+    assert [(p.x, p.y, p.z) for p in zmp.points] == [(x, y, 0.0) for x, y in solution.zmp.tolist()]
+    assert keys(horizon_markers(FRAME, Time(), None), Marker.DELETE) == [(POLYGON_NS, 0)]

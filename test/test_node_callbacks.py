@@ -171,12 +171,13 @@ def test_without_state_the_command_is_zero_and_the_state_stale(mpc) -> None:
     node.diagnostics.publish()
     status = published.last_status()
     assert (status.name, status.hardware_id, status.level, status.message) == (
-        "lipm_mpc: controller", "lipm_mpc", ERROR, "stale state")
+        "/lipm_mpc: controller", "/lipm_mpc", ERROR, "stale state")
     assert set(diagnostic_values(status)) == {
         "solve_time_us", "iterations", "source", "fallback", "max_violation_m", "state_age_s", "control",
         "open_loop_s", "plan_status", "plan_steps", "rejected_messages", "method", "horizon_steps",
         "acceleration_source", "zmp_age_s", "dropped_states", "dropped_zmps", "lifecycle", "swing_retargets",
-        "swing_over_speed", "max_retarget_speed_mps", "max_step_adjustment_m"}
+        "swing_over_speed", "max_retarget_speed_mps", "max_step_adjustment_m", "plans_accepted", "plans_resent",
+        "footstep_plan_qos"}
     assert diagnostic_values(status)["control"] == "none"
     assert diagnostic_values(status)["lifecycle"] == "active"
 
@@ -218,6 +219,7 @@ def test_plan_over_max_plan_steps_is_rejected_with_a_reason_and_the_previous_pla
     node, published = mpc
     assert node.set_parameters([Parameter("max_plan_steps", value=10)])[0].successful
     callback(node, "on_timer")()
+    callback(node, "com_state")(state())  # a plan is admitted against the robot's state (held until the first)
     send_plan(node, walk(node, steps=6))  # 8 poses
     previous = node.controller.plan
     send_plan(node, walk(node, steps=9))  # 11 poses
@@ -235,6 +237,7 @@ def test_plan_over_max_plan_steps_is_rejected_with_a_reason_and_the_previous_pla
 def test_empty_plan_cancels_with_a_warning(mpc) -> None:
     """A cancel stops at the footstep in progress: before the first lift-off, the robot stands in the initial stance."""
     node, published = mpc
+    callback(node, "com_state")(state())  # a plan is admitted against the robot's state (held until the first)
     send_plan(node, walk(node))
     full = node.controller.plan
     send_plan(node, Path())
@@ -266,9 +269,11 @@ def test_rejected_parameter_leaves_the_node_unchanged(mpc) -> None:
     assert node.controller.settings == ControllerSettings()
 
 
-@pytest.mark.parametrize("nodes", ["mpc", "robot"])
+@pytest.mark.parametrize("nodes", ["mpc"])  # the fake robot reads no plan: its feet follow walking_trajectory
 def test_settings_the_current_plan_cannot_be_walked_with_are_rejected(nodes: str, request) -> None:
     node, _ = request.getfixturevalue(nodes)
+    if nodes == "mpc":
+        callback(node, "com_state")(state())  # a plan is admitted against the robot's state (held until the first)
     send_plan(node, walk(node))
     result = node.set_parameters([Parameter("double_support_duration", value=1.0)])[0]
     assert not result.successful and "less than double_support_duration = 1.0 s" in result.reason
@@ -500,8 +505,9 @@ class ClosedLoop:
             k = self._k
             self.robot.advance(t)
             state = self.robot.state.copy()
-            if self.node.controller.plan is not self.timeline.plan:  # the feet do what the node's plan says
-                self.timeline = Timeline.from_plan(self.node.controller.plan, FootGeometry(), self.model.omega)
+            plan = self.node.controller.plan  # None until the first state admits the plan
+            if plan is not None and plan is not self.timeline.plan:  # the feet do what the node's plan says
+                self.timeline = Timeline.from_plan(plan, FootGeometry(), self.model.omega)
             self.balance.check(self.timeline.support_polygon(t), self.model.zmp(state))
             sent = len(self.jerks)
             self.set_time(t + 0.0003)
@@ -613,13 +619,46 @@ def test_balance_monitor_measures_outside_exactly() -> None:
     assert monitor.max_violation == pytest.approx(0.05)
 
 
+def standing_trajectory(node: Node) -> bytes:
+    """A serialized ``walking_trajectory``: both feet standing 0.2 m apart at the origin from now on."""
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+    from geometry_msgs.msg import Transform, Twist
+
+    msg = MultiDOFJointTrajectory(header=Header(frame_id="odom", stamp=node.get_clock().now().to_msg()))
+    msg.joint_names = ["com", "left", "right"]
+    point = MultiDOFJointTrajectoryPoint(velocities=[Twist()] * 3, accelerations=[Twist()] * 3)
+    point.transforms = [Transform() for _ in range(3)]
+    point.transforms[1].translation.y, point.transforms[2].translation.y = 0.1, -0.1
+    point.time_from_start.sec = 1
+    msg.points = [point]
+    return serialize_message(msg)
+
+
+def random_trajectory(draw_poses) -> bytes:
+    """A serialized ``walking_trajectory`` of random points (one per pose; the poses' values for every joint)."""
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+    from geometry_msgs.msg import Transform, Twist
+
+    msg = MultiDOFJointTrajectory(header=Header(frame_id="odom"), joint_names=["com", "left", "right"])
+    for x, y, qz, qw, t, foot in draw_poses:
+        transform = Transform()
+        transform.translation.x, transform.translation.y, transform.rotation.z, transform.rotation.w = x, y, qz, qw
+        joints = 3 if foot != "x" else 2  # "x": a point with a joint missing
+        point = MultiDOFJointTrajectoryPoint(transforms=[transform] * joints, velocities=[Twist()] * joints,
+                                             accelerations=[Twist()] * joints)
+        point.time_from_start.sec, point.time_from_start.nanosec = t.sec, t.nanosec
+        msg.points.append(point)
+    return serialize_message(msg)
+
+
 def test_robot_reports_no_plan_then_its_balance(robot) -> None:
     node, published = robot
     callback(node, "on_state_tick")()
     node.diagnostics.publish()
-    assert (published.last_status().name, published.last_status().message) == ("fake_robot: balance", "no plan")
+    assert (published.last_status().name, published.last_status().message) == (
+        "/fake_robot: balance", "feet unknown: no walking_trajectory yet")
     assert published.messages["/com_state"][-1].child_frame_id == "com"
-    send_plan(node, walk(node))
+    callback(node, "walking_trajectory")(standing_trajectory(node))  # the feet put down where it says
     callback(node, "on_integration_tick")()
     node.diagnostics.publish()
     values = diagnostic_values(published.last_status())
@@ -635,14 +674,14 @@ def test_robot_reports_no_plan_then_its_balance(robot) -> None:
 
 @st.composite
 def robot_events(draw):
-    kind = draw(st.sampled_from(["jerk_command", "push", "footstep_plan", "on_integration_tick", "on_state_tick",
+    kind = draw(st.sampled_from(["jerk_command", "push", "walking_trajectory", "on_integration_tick", "on_state_tick",
                                  "publish"]))
     if kind in ("jerk_command", "push"):
         msg = Vector3Stamped(header=Header(frame_id=draw(frames)))
         msg.vector.x, msg.vector.y = draw(values), draw(values)
         return kind, msg
-    if kind == "footstep_plan":
-        return kind, draw(st.sampled_from(["walk", "empty", "random"]))
+    if kind == "walking_trajectory":
+        return kind, draw(st.sampled_from(["standing", "random", "truncated"]))
     return kind, None
 
 
@@ -653,8 +692,9 @@ def test_fuzz_robot_callbacks(robot, events, poses, latency: float) -> None:
     node, published = robot
     assert node.set_parameters([Parameter("latency", value=latency), Parameter("zmp_noise", value=0.01)])
     for kind, msg in events:
-        if kind == "footstep_plan":
-            msg = {"walk": lambda: walk(node), "empty": Path, "random": lambda: random_plan(poses)}[msg]()
+        if kind == "walking_trajectory":
+            msg = {"standing": lambda: standing_trajectory(node), "random": lambda: random_trajectory(poses),
+                   "truncated": lambda: standing_trajectory(node)[:-9]}[msg]()
         if kind == "publish":
             node.diagnostics.publish()
             assert published.last_status().level in (OK, WARN, ERROR)

@@ -24,11 +24,11 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from test_node_inputs import T0, Loop, rclpy_on_a_private_domain, walk  # noqa: F401 (the fixture)
 from trajectory_msgs.msg import MultiDOFJointTrajectory
-from visualization_msgs.msg import Marker
+from visualization_msgs.msg import Marker, MarkerArray
 
 from lipm_mpc_ros.exceptions import SettingsError
-from lipm_mpc_ros.footsteps import FootstepPlan, same_walk, walking_plan
-from lipm_mpc_ros.ros.markers import ADAPTED_NS, PLANNED_NS
+from lipm_mpc_ros.footsteps import ADAPTED_TOLERANCE, FootstepPlan, adapted_differs, same_walk, walking_plan
+from lipm_mpc_ros.ros.markers import ADAPTED_NS, PLANNED_NS, POLYGON_NS, PREDICTED_COM_NS, PREDICTED_ZMP_NS
 from lipm_mpc_ros.ros.messages import (
     diagnostic_values,
     odometry_msg,
@@ -107,12 +107,36 @@ def _serialize(msg) -> bytes:
     return serialize_message(msg)
 
 
+@pytest.mark.parametrize("overrides", [
+    {"sampling_period": 0.01, "horizon_steps": 100},  # = control_period: the next tick is the first sample
+    {"method": "preview"},  # its prediction is the next tick only
+], ids=["sampling_period=control_period", "preview"])
+def test_walking_trajectory_times_strictly_increase(loops, overrides) -> None:
+    """Issue 19, item 6: with the next tick equal to the horizon's first sample, every message's point times
+    strictly increase (the next tick's point is sent once, first)."""
+    plan = walk()
+    loop = Loop(plan, overrides=[Parameter(name, value=value) for name, value in overrides.items()])
+    loops.append(loop)
+    trajectories: list[bytes] = []
+    listen(loop.node._trajectory_pub, trajectories)
+    loop.run(plan.steps[2].t + 0.2)
+    s = loop.node.controller.settings
+    assert len(trajectories) > 100
+    for data in trajectories:
+        msg = deserialize_message(data, MultiDOFJointTrajectory)
+        offsets = [p.time_from_start.sec * 10**9 + p.time_from_start.nanosec for p in msg.points]
+        assert all(b > a for a, b in zip(offsets, offsets[1:])), offsets[:3]
+        assert offsets[0] == round(s.control_period * 1e9)
+        assert len(offsets) == (1 if s.method == "preview" else s.horizon_steps)
+
+
 # ------------------------------------------------------------ adapted_footstep_plan
 def test_adapted_footstep_plan_is_published_when_the_plan_walked_changes(loops) -> None:
     """Once per new plan (not every tick), again when a cancel cuts it."""
     plan = walk()
     loop = Loop(plan)
     loops.append(loop)
+    loop.run(T0 + 0.05)  # the first state admits the plan (held until then)
     first = len(loop.walked)
     loop.run(plan.steps[3].t + 0.3)
     assert len(loop.walked) == first, "republished without a change"
@@ -153,34 +177,63 @@ def test_adapted_footstep_plan_follows_reactive_stepping(loops) -> None:
         assert np.allclose(last.poses[j, 0, :3], [step.x, step.y, 0.0], atol=1e-3)
 
 
-# ------------------------------------------------------------ footstep_markers
-def test_footstep_markers_replace_on_a_new_plan_with_stable_ids(loops) -> None:
+# ------------------------------------------------------------ footstep_markers, horizon_markers
+def soles_of(data: bytes) -> list[tuple[str, int]]:
+    array = deserialize_message(data, MarkerArray)
+    assert array.markers[0].action == Marker.DELETEALL  # every soles message is the whole picture
+    return [(m.ns, m.id) for m in array.markers[1:]]
+
+
+def test_footstep_markers_are_drawn_when_the_plan_changes_and_the_horizon_every_sampling_period(loops) -> None:
+    """Issue 19, item 5: the soles are not rebuilt every 0.1 s; the polygon and the predicted paths are."""
     plan = walk()
     loop = Loop(plan)
     loops.append(loop)
-    arrays: list = []
-    listen(loop.node._markers_pub, arrays)
+    soles: list[bytes] = []
+    horizons: list = []
+    listen(loop.node._markers_pub, soles)
+    listen(loop.node._horizon_markers_pub, horizons)
     loop.send_plan(plan)  # the plan again: a new plan for the node
     loop.run(plan.steps[2].t)
-    assert arrays[0].markers[0].action == Marker.DELETEALL
-    assert all(m.action != Marker.DELETEALL for a in arrays[1:] for m in a.markers)
-    soles = [[m for m in a.markers if m.ns == PLANNED_NS and m.action == Marker.ADD] for a in arrays]
-    assert all([m.id for m in sole] == list(range(len(plan))) for sole in soles)
-    ids = [sorted((m.ns, m.id) for m in a.markers) for a in arrays[1:]]
-    assert len(ids) >= 5 and all(i == ids[0] for i in ids), "ids not stable across ticks"
-    assert not any(m.ns == ADAPTED_NS and m.action == Marker.ADD for a in arrays for m in a.markers)
-    sent = len(arrays)
+    assert [soles_of(data) for data in soles] == [[(PLANNED_NS, i) for i in range(len(plan))]]
     t = loop.now()
-    loop.run(t + 1.0)  # one array per sampling period
-    assert 9 <= len(arrays) - sent <= 11
+    loop.run(t + 1.0)
+    assert len(soles) == 1, "soles redrawn without a change"
+    recent = horizons[-10:]
+    assert len(horizons) >= 10 and all([(m.ns, m.id) for m in a.markers] == [
+        (POLYGON_NS, 0), (PREDICTED_COM_NS, 0), (PREDICTED_ZMP_NS, 0)] for a in recent)
+    stamps = [a.markers[0].header.stamp.sec + a.markers[0].header.stamp.nanosec * 1e-9 for a in recent]
+    assert np.allclose(np.diff(stamps), loop.node.controller.settings.sampling_period, atol=0.011)
     t = loop.now()
     loop.send_plan(None)  # a cancel replaces the plan by its cut
     cut = loop.node.controller.plan
     assert len(cut) < len(plan)
     loop.run(t + 0.05)
-    replaced = [a for a in arrays[sent:] if a.markers[0].action == Marker.DELETEALL]
-    assert len(replaced) == 1
-    assert [m.id for m in replaced[0].markers if m.ns == PLANNED_NS] == list(range(len(cut)))
+    assert len(soles) == 2 and soles_of(soles[-1]) == [(PLANNED_NS, i) for i in range(len(cut))]
+    loop.run(cut.last_touchdown + 1.0)
+    assert len(soles) == 2
+
+
+def test_footstep_markers_show_the_footsteps_reactive_stepping_moved(loops) -> None:
+    plan = walk(steps=8)
+    loop = Loop(plan, overrides=[Parameter("step_adjustment", value=True)])
+    loops.append(loop)
+    soles: list[bytes] = []
+    listen(loop.node._markers_pub, soles)
+    loop.run(plan.steps[3].t + 0.2)
+    assert len(soles) == 1 and all(ns == PLANNED_NS for ns, _ in soles_of(soles[0]))
+    loop.robot.state[1] += np.array([0.0, 0.15])  # the push of test_adapted_footstep_plan_follows_reactive_stepping
+    loop.run(plan.last_touchdown + 2.0)
+    adapted = loop.node.controller.adapted_plan
+    moved = [i for i, (p, a) in enumerate(zip(plan.steps, adapted.steps)) if adapted_differs(p, a)]
+    assert moved, "the push moved no footstep"
+    last = deserialize_message(soles[-1], MarkerArray).markers
+    drawn = {m.id: m for m in last if m.ns == ADAPTED_NS}
+    assert sorted(drawn) == moved
+    for i in moved:  # redrawn once a footstep moved by more than ADAPTED_TOLERANCE from where it is drawn
+        assert math.hypot(drawn[i].pose.position.x - adapted.steps[i].x,
+                          drawn[i].pose.position.y - adapted.steps[i].y) <= ADAPTED_TOLERANCE
+    assert len(soles) <= 1 + (plan.last_touchdown + 2.0 - plan.steps[3].t) / 0.1, "more than one per sampling period"
 
 
 # ------------------------------------------------------------ lifecycle
@@ -216,20 +269,21 @@ def test_lifecycle_transitions_gate_the_commands(loops) -> None:
             period(k)
         assert jerks == [] and node.diagnostics.publish().status[0].message.startswith("inactive")
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert len(jerks) == 1  # at once, on the newest state
         for k in range(6, 11):
             period(k)
-        assert len(jerks) == 5
+        assert len(jerks) == 6
         assert node.set_parameters([Parameter("zmp_margin", value=0.02)])[0].successful
         assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
         for k in range(11, 16):
             period(k)
-        assert len(jerks) == 5
+        assert len(jerks) == 6
         status = node.diagnostics.publish().status[0]
         assert diagnostic_values(status)["lifecycle"] == "inactive" and "inactive" in status.message
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
         for k in range(16, 21):
             period(k)
-        assert len(jerks) == 10 and node.controller.settings.zmp_margin == 0.02
+        assert len(jerks) == 12 and node.controller.settings.zmp_margin == 0.02
         assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
         assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
         assert node.controller is None and own_topics(node) == ["/diagnostics"] and node.ticks is None

@@ -8,6 +8,9 @@ empty and huge paths, zero and unnormalized quaternions and any stamp at them.
 from __future__ import annotations
 
 import math
+import struct
+import time
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -16,7 +19,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped, Quaternion
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Odometry, Path
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
 
 from lipm_mpc_ros.ros import messages as ros_messages
@@ -231,6 +234,183 @@ def test_fuzz_path_to_plan_returns_a_valid_plan_or_raises_plan_error(path: Path,
         assert max(abs(step.x), abs(step.y)) <= ros_messages.MAX_MAGNITUDE
 
 
+# ------------------------------------ serialized plans read from their bytes (issue 19, item 5)
+def outcome(read, *args) -> tuple:
+    """What a conversion gives: the plan's footsteps exactly (repr: -0.0 is not 0.0), None, or the error."""
+    try:
+        plan = read(*args)
+    except PlanError as error:
+        return "PlanError", error.field, str(error)
+    except AssertionError:
+        raise  # the test's own (from_bytes_only)
+    except Exception as error:  # noqa: BLE001 (rclpy's own errors on bytes it cannot read)
+        return type(error).__name__, str(error)
+    return "plan", None if plan is None else repr(plan.steps)
+
+
+def deserialized(data: bytes, *args) -> FootstepPlan | None:
+    """The reference: rclpy's deserialization, then path_to_plan."""
+    return path_to_plan(deserialize_message(data, Path), *args)
+
+
+def from_bytes_only(data: bytes, *args) -> FootstepPlan | None:
+    """serialized_path_to_plan without rclpy's deserialization: the footsteps must be read from the bytes."""
+    with mock.patch.object(ros_messages, "deserialize_message", side_effect=AssertionError("deserialized")):
+        return serialized_path_to_plan(data, *args)
+
+
+def through_rclpy(data: bytes, *args) -> FootstepPlan | None:
+    """serialized_path_to_plan as before item 5: the length check, then rclpy's deserialization (the fallback)."""
+    with mock.patch.object(ros_messages, "_read_serialized_path", return_value=None):
+        return serialized_path_to_plan(data, *args)
+
+
+#: Frame ids of 0 to 9 UTF-8 bytes and more: every padding before the doubles (8-aligned) and the next header.
+frame_ids = st.text(st.characters(exclude_categories=("Cs",), exclude_characters="\x00"), max_size=9)
+tilted = st.builds(lambda r, p, y: quaternion_from_rpy(r, p, y), st.floats(-3.2, 3.2), st.floats(-3.2, 3.2),
+                   st.floats(-3.2, 3.2))  # non-planar orientations: roll and pitch
+quaternions = st.one_of(tilted, st.builds(Quaternion, x=nasty_floats, y=nasty_floats, z=nasty_floats, w=nasty_floats))
+
+
+@st.composite
+def named_walks(draw) -> tuple[Path, str, str, str]:
+    """(path, world frame, left id, right id): a walk with frame ids of any length, then some poses spoiled
+    (a position, an orientation, a foot id, a stamp), or none."""
+    world, left = draw(frame_ids), draw(frame_ids)
+    right = draw(frame_ids.filter(lambda name: name != left))
+    header_frame = draw(st.sampled_from([world, world, "", "map", world + "x"]))
+    plan = walking_plan(steps=draw(st.integers(0, 6)), turn_per_step=draw(st.floats(-0.5, 0.5)))
+    path = plan_to_path(plan, header_frame, (left, right), draw(st.floats(0.0, 2.0e9)))
+    for _ in range(draw(st.integers(0, 3))):
+        target = draw(st.sampled_from(path.poses))
+        field = draw(st.sampled_from(["x", "y", "orientation", "foot", "stamp", "copy_stamp"]))
+        if field in ("x", "y"):
+            setattr(target.pose.position, field, draw(nasty_floats))
+        elif field == "orientation":
+            target.pose.orientation = draw(quaternions)
+        elif field == "foot":
+            target.header.frame_id = draw(st.one_of(st.sampled_from([left, right]), frame_ids))
+        elif field == "stamp":
+            target.header.stamp = draw(stamps)
+        else:
+            target.header.stamp = path.poses[0].header.stamp
+    return path, world, left, right
+
+
+@settings(deadline=None, max_examples=300)
+@given(case=named_walks(), max_steps=st.integers(2, 10))
+def test_serialized_path_gives_what_path_to_plan_gives(case: tuple[Path, str, str, str], max_steps: int) -> None:
+    """Read from the bytes (rclpy's deserialization unavailable): exactly the plan, or the same PlanError, as
+    path_to_plan of the deserialized message, for every alignment of the frame ids, bad ids, NaNs, tilted
+    orientations, equal stamps, empty paths."""
+    path, *ids = case
+    data = serialize_message(path)
+    assert outcome(from_bytes_only, data, *ids, max_steps) == outcome(deserialized, data, *ids, max_steps)
+
+
+@settings(deadline=None, max_examples=200)
+@given(path=paths, max_steps=st.integers(2, 10))
+def test_serialized_random_path_gives_what_path_to_plan_gives(path: Path, max_steps: int) -> None:
+    """The same on the paths of the path_to_plan fuzz test (random poses of nasty values, mutated walks)."""
+    data = serialize_message(path)
+    args = ("odom", "left", "right", max_steps)
+    assert outcome(from_bytes_only, data, *args) == outcome(deserialized, data, *args)
+
+
+@settings(deadline=None, max_examples=300)
+@given(case=named_walks(), edit=st.sampled_from(["truncate", "byte", "bytes", "big_endian_flag"]),
+       data_=st.data())
+def test_spoiled_bytes_are_read_as_rclpy_reads_them(case: tuple[Path, str, str, str], edit: str, data_) -> None:
+    """Truncated or overwritten bytes, another encapsulation: the same plan or error as the deserialization
+    (read from the bytes where they are plain CDR as rclpy would read it, deserialized by rclpy otherwise)."""
+    path, *ids = case
+    data = bytearray(serialize_message(path))
+    if edit == "truncate":
+        data = data[:data_.draw(st.integers(0, len(data) - 1))]
+    elif edit == "big_endian_flag":
+        data[1] = 0
+    else:
+        for _ in range(1 if edit == "byte" else 4):
+            data[data_.draw(st.integers(0, len(data) - 1))] = data_.draw(st.integers(0, 255))
+    data = bytes(data)
+    assert outcome(serialized_path_to_plan, data, *ids, 10) == outcome(through_rclpy, data, *ids, 10)
+
+
+def big_endian(path: Path) -> bytes:
+    """The CDR_BE bytes of a Path (what Fast DDS sends from a big-endian host)."""
+    out = bytearray(b"\x00\x00\x00\x00")
+
+    def align(size: int) -> None:
+        out.extend(bytes(-(len(out) - 4) % size))
+
+    def header(h: Header) -> None:
+        align(4)
+        raw = h.frame_id.encode() + b"\x00"
+        out.extend(struct.pack(">iII", h.stamp.sec, h.stamp.nanosec, len(raw)) + raw)
+
+    header(path.header)
+    align(4)
+    out.extend(struct.pack(">I", len(path.poses)))
+    for stamped in path.poses:
+        header(stamped.header)
+        align(8)
+        p, q = stamped.pose.position, stamped.pose.orientation
+        out.extend(struct.pack(">7d", p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+    return bytes(out)
+
+
+def test_bytes_other_than_little_endian_cdr_are_deserialized_by_rclpy() -> None:
+    """Big endian, truncated, a foot id that is not UTF-8: rclpy deserializes them (it decides what they say);
+    plain little-endian CDR is never deserialized."""
+    path = plan_to_path(walking_plan(steps=3, turn_per_step=0.2), "odom", ("l", "right_foot"), T0)
+    args = ("odom", "l", "right_foot", 10)
+    expected = path_to_plan(path, *args)
+    real, calls = deserialize_message, []
+
+    def spy(data: bytes, kind: type) -> Path:
+        calls.append(data)
+        return real(data, kind)
+
+    little = serialize_message(path)
+    with mock.patch.object(ros_messages, "deserialize_message", side_effect=spy):
+        assert serialized_path_to_plan(little, *args) == expected
+        assert calls == []
+        assert deserialize_message(big_endian(path), Path) == path  # the test's own writer is right
+        calls.clear()
+        assert serialized_path_to_plan(big_endian(path), *args) == expected
+        assert len(calls) == 1
+        with pytest.raises(Exception, match="failed to deserialize"):  # rclpy's RMWError
+            serialized_path_to_plan(little[:-3], *args)
+        assert len(calls) == 2
+        not_utf8 = little.replace(b"right_foot\x00", b"right_foo\xff\x00")
+        with pytest.raises(PlanError, match=r"poses\[0\].header.frame_id: 'right_foo\ufffd' is not a foot id"):
+            serialized_path_to_plan(not_utf8, *args)  # rclpy replaces what is not UTF-8
+        assert len(calls) == 3
+
+
+def test_long_serialized_plan_is_read_from_its_bytes_fast() -> None:
+    """Issue 19 item 5: a 1000-pose plan, read from its bytes vs deserialized by rclpy then converted; the
+    wall-clock figures are printed (not asserted), the plans are asserted equal."""
+    plan = walking_plan(steps=998, turn_per_step=0.01)
+    data = serialize_message(plan_to_path(plan, "odom", ("left", "right"), T0))
+    args = ("odom", "left", "right", 1000)
+
+    def best_of(function, *inputs) -> float:
+        times = []
+        for _ in range(5):
+            start = time.perf_counter()
+            function(*inputs)
+            times.append(time.perf_counter() - start)
+        return min(times)
+
+    assert repr(from_bytes_only(data, *args).steps) == repr(deserialized(data, *args).steps)
+    fast, slow = best_of(serialized_path_to_plan, data, *args), best_of(deserialized, data, *args)
+    construction = best_of(FootstepPlan, plan.steps)
+    print(f"1000 poses: from the bytes {fast * 1e3:.2f} ms, deserialize_message + path_to_plan "
+          f"{slow * 1e3:.2f} ms: {slow / fast:.1f} times faster; "
+          f"FootstepPlan of 1000 steps {construction * 1e3:.2f} ms")
+
+
 # ------------------------------------------------------------- CoM state
 def odometry(values: list[float], stamp: Time | None = None) -> Odometry:
     msg = Odometry()
@@ -244,6 +424,52 @@ def odometry(values: list[float], stamp: Time | None = None) -> Odometry:
 def test_odometry_to_state_reads_position_and_linear_velocity() -> None:
     com, velocity = odometry_to_state(odometry([0.1, -0.2, 0.8, 0.3, 0.4, 0.0]))
     assert com.tolist() == [0.1, -0.2] and velocity.tolist() == [0.3, 0.4]
+
+
+def in_child_frame(child: str, orientation: Quaternion, velocity: list[float], frame: str = "odom") -> Odometry:
+    """A state at (0.1, -0.2, 0.8) whose twist is ``velocity`` in ``child``, oriented ``orientation`` in ``frame``."""
+    msg = odometry([0.1, -0.2, 0.8, *velocity])
+    msg.header.frame_id, msg.child_frame_id = frame, child
+    msg.pose.pose.orientation = orientation
+    return msg
+
+
+def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> Quaternion:
+    cr, sr, cp, sp, cy, sy = (f(a / 2.0) for a in (roll, pitch, yaw) for f in (math.cos, math.sin))
+    return Quaternion(x=sr * cp * cy - cr * sp * sy, y=cr * sp * cy + sr * cp * sy,
+                      z=cr * cp * sy - sr * sp * cy, w=cr * cp * cy + sr * sp * sy)
+
+
+def test_a_twist_in_a_body_frame_is_rotated_into_the_world_frame() -> None:
+    """nav_msgs/Odometry: the twist is in child_frame_id. base_link heading +90°, moving forward at 0.3 m/s
+    (its x): in the world, +y at 0.3 m/s (issue 19, item 8: it was read as +x)."""
+    com, velocity = odometry_to_state(in_child_frame("base_link", quaternion_from_yaw(math.pi / 2), [0.3, 0.0, 0.0]))
+    assert com.tolist() == [0.1, -0.2]
+    np.testing.assert_allclose(velocity, [0.0, 0.3], atol=1e-15)
+    # Any rotation (roll, pitch too), unnormalized: the world-frame x, y of R v.
+    roll, pitch, yaw, v = 0.2, -0.3, 2.5, np.array([0.3, -0.1, 0.05])
+    q = quaternion_from_rpy(roll, pitch, yaw)
+    scaled = Quaternion(x=3.0 * q.x, y=3.0 * q.y, z=3.0 * q.z, w=3.0 * q.w)
+    rotation = (np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
+                @ np.array([[math.cos(pitch), 0, math.sin(pitch)], [0, 1, 0], [-math.sin(pitch), 0, math.cos(pitch)]])
+                @ np.array([[1, 0, 0], [0, math.cos(roll), -math.sin(roll)], [0, math.sin(roll), math.cos(roll)]]))
+    _, velocity = odometry_to_state(in_child_frame("base_link", scaled, v.tolist()))
+    np.testing.assert_allclose(velocity, (rotation @ v)[:2], atol=1e-15)
+
+
+@pytest.mark.parametrize("child, frame", [("", "odom"), ("odom", "odom"), ("map", "map"), ("com", "odom")])
+def test_a_twist_in_the_world_frame_or_the_com_frame_is_read_as_it_is(child: str, frame: str) -> None:
+    """child_frame_id empty or the header's frame: the twist is in the world frame (the orientation, e.g. the
+    robot's heading, does not turn it); the fake robot's ``com`` has the identity orientation: the same."""
+    orientation = Quaternion() if child == "com" else quaternion_from_yaw(1.0)
+    _, velocity = odometry_to_state(in_child_frame(child, orientation, [0.3, 0.4, 0.0], frame))
+    assert velocity.tolist() == [0.3, 0.4]
+
+
+@pytest.mark.parametrize("orientation", [Quaternion(x=0.0, y=0.0, z=0.0, w=0.0), Quaternion(x=math.nan)])
+def test_a_body_frame_twist_without_an_orientation_is_rejected(orientation: Quaternion) -> None:
+    with pytest.raises(ValueError, match="child_frame_id 'base_link'"):
+        odometry_to_state(in_child_frame("base_link", orientation, [0.3, 0.0, 0.0]))
 
 
 @settings(deadline=None, max_examples=300)

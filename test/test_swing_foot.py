@@ -454,8 +454,10 @@ def test_closed_loop_feet_on_every_example_plan(path, push, stepping):
     settings = with_values(DEFAULTS, STEPPING_OVERRIDES) if stepping else DEFAULTS
     result, values, gaps, jerk, events, tracker = closed_loop_feet(plan, settings, push)
     times, taken = result.time, result.steps_taken
-    # These are the simulation's own feet references (its CSV / plot rows).
-    np.testing.assert_array_equal(result.feet, values[:, :, 0].reshape(len(times), 2, 4))
+    # The simulation's feet (its CSV / plot rows) are where its physical feet are: on these references at every
+    # tick (to rounding where a retarget replans a swing from the foot's state at that tick).
+    np.testing.assert_allclose(result.feet, values[:, :, 0].reshape(len(times), 2, 4), rtol=0, atol=1e-12)
+    assert result.foot_jumps == 0
     moves = [float(np.hypot(a.x - b.x, a.y - b.y)) for a, b in zip(taken.steps, plan.steps, strict=True)]
     if stepping and push is not None:
         assert max(moves) > 0.01, "the push did not make reactive stepping move a footstep"

@@ -216,3 +216,39 @@ def test_bad_inputs_are_rejected(case):
         WalkingTrajectoryEncoder("odom", ("left", "right")).encode(t, times, com, 0.8, feet)
     with pytest.raises(ValueError):  # the feet as the raw (2, n, 3, 4) array of sample_values
         WalkingTrajectoryEncoder("odom", ("left", "right")).encode(t, times, com, 0.8, feet.values)
+
+
+@pytest.mark.parametrize("stamp_base", [0.0, T0, 2.0**31 - 100.0])
+def test_point_times_strictly_increase_when_the_next_tick_is_the_first_sample(stamp_base):
+    """control_period == sampling_period (or the preview's one-sample horizon): the next tick and the horizon's
+    first sample are the same time (to float rounding); that point is sent once, the next tick's, so that the
+    times strictly increase (issue 19, item 6) — both builders, every tick of one encoder."""
+    period = 0.02
+    encoder = WalkingTrajectoryEncoder("odom", ("left", "right"))
+    for k in range(3):
+        t = stamp_base + 2.0 + k * period
+        times = np.concatenate([[t + period], t + period * np.arange(1, 9)])  # as the node concatenates them
+        com = np.random.default_rng(k).normal(size=(len(times), 3, 2))
+        feet = tracker_at(t, plan_t0=stamp_base)
+        samples = feet.sample(times)
+        msg = walking_trajectory_msg(t, times, com, 0.8, samples, "odom", ("left", "right"))
+        for data in (encoder.encode(t, times, com, 0.8, samples), encoder.encode(t, times, com, 0.8, feet)):
+            back = read_walking_trajectory(deserialize_message(data, MultiDOFJointTrajectory))
+            assert len(back.times) == len(times) - 1
+            assert np.all(np.diff(back.times) > 0.0), np.diff(back.times)
+            np.testing.assert_array_equal(back.poses[0, 0, :2], com[0, 0])  # the next tick's point is kept
+            np.testing.assert_array_equal(back.poses[0, 1:, :2], com[2:, 0])
+            same_trajectory(deserialize_message(data, MultiDOFJointTrajectory), msg)
+        durations = [p.time_from_start.sec * 10**9 + p.time_from_start.nanosec for p in msg.points]
+        assert all(b > a for a, b in zip(durations, durations[1:])), durations
+
+
+def test_times_that_go_back_are_rejected():
+    t = T0 + 2.0
+    times, com, feet = tick_inputs(t)
+    times = times.copy()
+    times[3] = times[2] - 0.01
+    with pytest.raises(ValueError, match="increase"):
+        walking_trajectory_msg(t, times, com, 0.8, feet, "odom", ("left", "right"))
+    with pytest.raises(ValueError, match="increase"):
+        WalkingTrajectoryEncoder("odom", ("left", "right")).encode(t, times, com, 0.8, feet)

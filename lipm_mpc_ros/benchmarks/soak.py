@@ -60,8 +60,9 @@ TURN_PER_STEP: float = 2.0 * math.pi / 40.0
 WINDOW: float = 60.0
 #: Period of the RSS samples, in s.
 RSS_PERIOD: float = 1.0
-MPC_STATUS = "lipm_mpc: controller"
-ROBOT_STATUS = "fake_robot: balance"
+#: The nodes' statuses (named by the node's full name: lipm_mpc_ros.ros.diagnostics.status_name).
+MPC_STATUS = "/lipm_mpc: controller"
+ROBOT_STATUS = "/fake_robot: balance"
 
 
 def rss_megabytes(pid: int) -> float:

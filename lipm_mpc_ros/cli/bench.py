@@ -10,6 +10,7 @@ Usage::
     bench [--json] soak [--duration S] [--domain-id ID]
     bench [--json] [--quick] trajectory [--runs R] [--ticks K] [--domain-id ID]
     bench [--json] [--quick] bounds
+    bench [--json] [--quick] long_plan [--steps N] [--window S] [--domain-id ID]
 
 ``--json`` and ``--quick`` may come before or after the mode (``bench --json
 push`` and ``bench push --json`` are the same). ``--json`` prints one JSON
@@ -43,6 +44,11 @@ object on stdout; otherwise a table. Progress goes to stderr.
   (``jerk_limit`` 5 and 10, the acceleration and velocity bounds, a tiny jerk
   weight) at the default 5 ms ``solver_time_budget``: QP ticks over 1.2 × the
   budget, fallbacks, QP time, true ZMP.
+* ``long_plan`` (:mod:`lipm_mpc_ros.benchmarks.long_plan`): issue 19's item 5,
+  both nodes on the wall clock: the gaps between consecutive ``jerk_command``
+  after a 1000-pose plan sent mid-walk with a ``footstep_markers`` subscriber, beside
+  the same walk with a short plan and none (percentiles and ratios;
+  ``--quick``: a shorter window).
 
 ``targets`` (scenarios) compares the figures with issue 5's targets; nothing
 here asserts on them. Exit status: 0 when the benchmark ran, 1 when a part
@@ -412,6 +418,14 @@ def build_parser() -> argparse.ArgumentParser:
                             help="ROS domain (default $ROS_DOMAIN_ID, else 150 + pid mod 50)")
     sub.add_parser("bounds", parents=[_common(True)],
                    help="the optional bounds' cases at the default time budget: over-budget ticks, fallbacks")
+    long_plan = sub.add_parser("long_plan", parents=[_common(True)],
+                               help="jerk_command gaps with a 1000-pose mid-walk plan and a markers subscriber")
+    long_plan.add_argument("--steps", type=positive_int, default=None, metavar="N",
+                           help="poses of the long mid-walk plan (default 1000)")
+    long_plan.add_argument("--window", type=positive_float, default=None, metavar="S",
+                           help="seconds measured after the plan (default 4, quick 2)")
+    long_plan.add_argument("--domain-id", type=int, default=None, metavar="ID",
+                           help="ROS domain (default $ROS_DOMAIN_ID, else 150 + pid mod 50)")
     return parser
 
 
@@ -449,6 +463,18 @@ def measure(options: argparse.Namespace) -> tuple[dict, str]:
         result["machine"] = {**info, "loadavg_end": list(os.getloadavg())}
         result["domain_id"] = domain
         return result, trajectory_cost.table(result)
+    if mode == "long_plan":
+        from ..benchmarks import long_plan
+
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        window = options.window or (long_plan.QUICK_WINDOW if quick else long_plan.WINDOW)
+        domain = options.domain_id if options.domain_id is not None else default_domain()
+        info = machine()
+        result = long_plan.measure(domain, options.steps or long_plan.PLAN_STEPS, window,
+                                   progress=lambda line: _say(f"long_plan: {line}"))
+        result["machine"] = {**info, "loadavg_end": list(os.getloadavg())}
+        result["quick"] = bool(quick)
+        return result, long_plan.table(result)
     if mode == "bounds":
         from ..benchmarks import bounds
 

@@ -6,6 +6,7 @@ Usage::
              [--params PARAMS.yaml] [--method proxqp|riccati|preview]
              [--duration S] [--json] [--trajectory OUT.csv] [--plot OUT.png]
              [--bag OUT.mcap] [--seed N] [--set NAME=VALUE ...] [--steps-taken OUT.yaml]
+             [--replan T:PLAN.yaml ...] [--set-at T:NAME=VALUE ...]
 
 (or ``python -m lipm_mpc_ros.cli.simulate ...``). The simulated robot starts
 at rest with its CoM above the middle of the initial stance and is driven by
@@ -16,6 +17,20 @@ Settings start from the package's ``config/lipm_mpc.yaml`` (its values are the
 :class:`~lipm_mpc_ros.settings.ControllerSettings` defaults), then ``--params``
 (a ROS 2 parameter file, section ``lipm_mpc``), then ``--method``, then each
 ``--set NAME=VALUE`` (VALUE read as a YAML scalar: ``true``, ``0.2``, ``proxqp``).
+
+Operations during the walk, each at plan time ``T`` (s, the clock of ``--plan``'s touchdown times), through
+the same core calls as the mpc node (between the ticks around ``T``, effective from the next one):
+
+* ``--replan T:PLAN.yaml``: a new plan arrives (plan-file format, touchdown times on the same clock as
+  ``--plan``'s; its first entries as a mid-walk plan on the ``footstep_plan`` topic has them: the current
+  stance, see :mod:`~lipm_mpc_ros.plan_checks`). It is admitted and spliced onto the walk, or rejected with
+  the reason (:meth:`~lipm_mpc_ros.controller.WalkingController.admit`).
+* ``--set-at T:NAME=VALUE``: a parameter change (VALUE as for ``--set``), applied without forgetting the walk
+  or rejected with the reason (:meth:`~lipm_mpc_ros.controller.WalkingController.update_settings`;
+  ``control_period`` cannot change here: the simulator's ticks are fixed).
+
+Both are repeatable; ``--json`` lists each with ``accepted`` and, if rejected, ``reason``, and counts the
+``rejections``.
 
 Exit status: 0 when the simulation ran (whether or not the walk completed:
 see ``completed``, which means walked to the end without falling, and
@@ -41,7 +56,16 @@ from ..controller import WalkingController
 from ..exceptions import LipmMpcError, PlanError, SettingsError
 from ..footsteps import FootstepPlan, load_plan, plan_to_dict
 from ..settings import METHODS, ControllerSettings, describe, load_settings, parameters_from_file, with_values
-from ..simulation import TRAJECTORY_HEADER, RobotOptions, WalkResult, parse_push, simulate_walk
+from ..simulation import (
+    FIXED_OFFLINE,
+    TRAJECTORY_HEADER,
+    Replan,
+    RobotOptions,
+    SettingChange,
+    WalkResult,
+    parse_push,
+    simulate_walk,
+)
 from ..stepping_mpc import ADJUSTED_DISTANCE, adjustments
 from .arguments import positive_float
 
@@ -51,7 +75,8 @@ PARAMS_FILE_NAME = "lipm_mpc.yaml"
 
 
 #: Parameters of the lipm_mpc node that are not controller settings (not used offline).
-NODE_PARAMETERS = frozenset({"world_frame", "left_foot_id", "right_foot_id", "use_sim_time", "max_open_loop"})
+NODE_PARAMETERS = frozenset({"world_frame", "left_foot_id", "right_foot_id", "use_sim_time", "max_open_loop",
+                             "max_prediction_error"})
 
 
 class InputError(Exception):
@@ -102,6 +127,12 @@ def build_parser() -> argparse.ArgumentParser:
                              " (repeatable)")
     parser.add_argument("--steps-taken", metavar="OUT.yaml",
                         help="write the footsteps where the feet touched down, in the plan file format")
+    parser.add_argument("--replan", action="append", default=[], metavar="T:PLAN.yaml",
+                        help="a new plan arriving at plan time T s, touchdown times on --plan's clock, starting"
+                             " from the current stance as a mid-walk plan on footstep_plan does (repeatable)")
+    parser.add_argument("--set-at", action="append", default=[], metavar="T:NAME=VALUE", dest="set_at",
+                        help="change one controller setting at plan time T s, as a parameter change on the node"
+                             " (repeatable)")
     return parser
 
 
@@ -139,22 +170,66 @@ def load_configuration(args: argparse.Namespace) -> tuple[ControllerSettings, li
     return settings, files
 
 
+def _name_value(text: str, option: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` → (name, VALUE read as a YAML scalar)."""
+    name, sep, raw = text.partition("=")
+    name = name.strip()
+    if not sep or not name:
+        raise InputError(f"{option} {text!r}: must be NAME=VALUE")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        value = raw
+    return name, value
+
+
 def apply_set_values(settings: ControllerSettings, texts: Sequence[str]) -> ControllerSettings:
     """``settings`` with each ``NAME=VALUE`` of ``--set`` applied (VALUE a YAML scalar), validated."""
     for text in texts:
-        name, sep, raw = text.partition("=")
-        name = name.strip()
-        if not sep or not name:
-            raise InputError(f"--set {text!r}: must be NAME=VALUE")
-        try:
-            value = yaml.safe_load(raw) if raw.strip() else None
-        except yaml.YAMLError:
-            value = raw
+        name, value = _name_value(text, "--set")
         try:
             settings = with_values(settings, {name: value})
         except SettingsError as error:
             raise InputError(f"--set {text}: {error}") from None
     return settings
+
+
+def _timed(text: str, option: str, what: str) -> tuple[float, str]:
+    """``T:REST`` → (T, REST), T a finite number of s."""
+    head, sep, rest = text.partition(":")
+    try:
+        t = float(head)
+    except ValueError:
+        t = math.nan
+    if not sep or not rest or not math.isfinite(t):
+        raise InputError(f"{option} {text!r}: must be T:{what} with T a time in s")
+    return t, rest
+
+
+def load_events(args: argparse.Namespace, settings: ControllerSettings) -> list[Replan | SettingChange]:
+    """The ``--replan`` plans (read, structure checked) and ``--set-at`` changes (each value checked against
+    the starting settings), in the order given."""
+    events: list[Replan | SettingChange] = []
+    for text in args.replan:
+        t, path = _timed(text, "--replan", "PLAN.yaml")
+        try:
+            events.append(Replan(t, load_plan(path)))
+        except PlanError as error:
+            raise InputError(f"--replan {text}: {error.reason if error.field == 'plan' else error}") from None
+        except OverflowError as error:
+            raise InputError(f"--replan {text}: number too large ({error})") from None
+    for text in args.set_at:
+        t, change = _timed(text, "--set-at", "NAME=VALUE")
+        name, value = _name_value(change, "--set-at")
+        if name in FIXED_OFFLINE:
+            raise InputError(f"--set-at {text}: {name} cannot change in simulate (its ticks are fixed); the mpc"
+                             f" node takes it")
+        try:
+            with_values(settings, {name: value})
+        except SettingsError as error:
+            raise InputError(f"--set-at {text}: {error}") from None
+        events.append(SettingChange(t, {name: value}))
+    return events
 
 
 def load_pushes(texts: Sequence[str]):
@@ -220,10 +295,39 @@ def report(result: WalkResult, args: argparse.Namespace, files: list[str], robot
         "seed": robot.seed,
     })
     taken = result.steps_taken if result.steps_taken is not None else result.plan
-    moved = adjustments(taken, result.plan)
+    planned = result.extra.get("plan_walked", result.plan)
+    moved = adjustments(taken, planned) if len(taken) == len(planned) else np.zeros(0)
     data["steps_adjusted"] = int(np.sum(moved > ADJUSTED_DISTANCE))
     data["max_step_adjustment_m"] = float(moved.max(initial=0.0))
+    if args.replan or args.set_at:
+        log = result.extra.get("events", [])
+        data["replans"] = [_event_entry(e, path) for e, path in zip(
+            [e for e in log if e["kind"] == "replan"], _replan_paths(args))]
+        data["parameter_changes"] = [_event_entry(e) for e in log if e["kind"] == "set"]
+        data["rejections"] = sum(1 for e in log if not e["accepted"])
     return _finite_or_none(data)
+
+
+def _replan_paths(args: argparse.Namespace) -> list[str]:
+    """The ``--replan`` plan paths in the order the events are applied (by time, stable)."""
+    timed = [_timed(text, "--replan", "PLAN.yaml") for text in args.replan]
+    return [path for _, path in sorted(timed, key=lambda item: item[0])]
+
+
+def _event_entry(entry: dict, path: str | None = None) -> dict:
+    """One ``--replan`` / ``--set-at`` event as reported in ``--json``."""
+    out: dict = {"t": entry["t"]}
+    if path is not None:
+        out.update(plan=path)
+    else:
+        (name, value), = entry["values"].items()
+        out.update(name=name, value=value)
+    out["accepted"] = entry["accepted"]
+    if entry["accepted"] and path is not None:
+        out.update(admission=entry["admission"], shift_s=entry["shift"])
+    if not entry["accepted"]:
+        out["reason"] = _one_line(entry["reason"])
+    return out
 
 
 def _length(value: float | None) -> str:
@@ -250,6 +354,10 @@ def human_summary(data: dict, plan: FootstepPlan) -> str:
     ]
     if data["pushes"]:
         lines.append("pushes: " + ", ".join(f"{p['vx']:+g},{p['vy']:+g} m/s at {p['t']:g} s" for p in data["pushes"]))
+    for entry in data.get("replans", []) + data.get("parameter_changes", []):
+        what = f"replan {entry['plan']}" if "plan" in entry else f"{entry['name']} = {entry['value']}"
+        verdict = "accepted" if entry["accepted"] else f"REJECTED: {entry['reason']}"
+        lines.append(f"at {entry['t']:g} s: {what}: {verdict}")
     return "\n".join(lines)
 
 
@@ -299,17 +407,20 @@ def run(args: argparse.Namespace) -> int:
     settings, files = load_configuration(args)
     plan, controller = load_walk(args, settings)
     check_outputs(args)
+    events = load_events(args, settings)
     robot = RobotOptions(com_height=args.com_height_true, pushes=pushes, seed=args.seed)
     t0 = plan.steps[0].t
     end = t0 + (args.duration if args.duration is not None else plan.last_touchdown - t0 + 3.0)
-    for push in pushes:
-        if push.t > end + 1e-12:
-            _warn(f"push at t = {push.t:g} s is after the end of the run ({end:g} s): not applied")
-        elif push.t < t0 - 1e-12:
-            _warn(f"push at t = {push.t:g} s is before the plan starts ({t0:g} s): applied at the first tick")
+    for what, at in [("push", p.t) for p in pushes] + [("--replan" if isinstance(e, Replan) else "--set-at", e.t)
+                                                       for e in events]:
+        if at > end + 1e-12:
+            _warn(f"{what} at t = {at:g} s is after the end of the run ({end:g} s): not applied")
+        elif at < t0 - 1e-12:
+            _warn(f"{what} at t = {at:g} s is before the plan starts ({t0:g} s): applied at the first tick")
     bag = open_bag(args.bag, controller, plan, robot) if args.bag is not None else None
     try:
-        result = simulate_walk(plan, settings, robot, duration=args.duration, controller=controller, on_tick=bag)
+        result = simulate_walk(plan, settings, robot, duration=args.duration, controller=controller, on_tick=bag,
+                               events=events)
     except LipmMpcError as error:
         raise InputError(_located(args.plan, error)) from None
     finally:

@@ -33,8 +33,9 @@ from ..settings import ControllerSettings
 from ..timeline import FootGeometry
 from .processes import child_env, start_node, stop
 
-MPC_STATUS = "lipm_mpc: controller"
-ROBOT_STATUS = "fake_robot: balance"
+#: The nodes' statuses (named by the node's full name: diagnostics.status_name).
+MPC_STATUS = "/lipm_mpc: controller"
+ROBOT_STATUS = "/fake_robot: balance"
 #: A walk completed: final CoM at most this far from the final stance centre (m).
 FINAL_TOLERANCE = 0.02
 #: Recording goes on this long after the last touchdown by default (s).

@@ -7,7 +7,10 @@
   :class:`GuardedNode` creates its subscriptions and timers that way.
 * :class:`DiagnosticsReporter` publishes the node's ``DiagnosticStatus`` on
   ``/diagnostics`` every 0.1 s of steady time, so that it keeps reporting
-  (``no clock``) while a simulated clock has not started.
+  (``no clock``) while a simulated clock has not started. The status is named
+  by the node's full name (:func:`status_name`: ``/r1/lipm_mpc: controller``
+  for the mpc node in namespace ``/r1``), its hardware_id is that full name:
+  two robots' nodes on one ``/diagnostics`` are told apart.
 """
 
 from __future__ import annotations
@@ -150,14 +153,23 @@ class GuardedNode(Node):
 Report = tuple[Iterable[Condition | None], Mapping[str, Any]]
 
 
+def status_name(node: str, what: str) -> str:
+    """Name of the status ``what`` (e.g. ``controller``) of the node of full name ``node`` (e.g. ``/r1/lipm_mpc``):
+    ``/r1/lipm_mpc: controller``."""
+    return f"{node}: {what}"
+
+
 class DiagnosticsReporter:
     """Publishes one status of ``node`` on ``/diagnostics`` every :data:`DIAGNOSTICS_PERIOD` s.
 
     Args:
-        node: The node; its name is the status' hardware_id, its incident
-            log's condition and ``rejected_messages`` count are added to
-            every status.
-        name: Status name, e.g. ``lipm_mpc: controller``.
+        node: The node; its full name (``node.get_fully_qualified_name()``,
+            namespace included) is the status' hardware_id and names it, its
+            incident log's condition and ``rejected_messages`` count are added
+            to every status.
+        what: What the status is about, e.g. ``controller``: the status is
+            named ``f"{full name}: {what}"`` (:func:`status_name`), e.g.
+            ``/lipm_mpc: controller``, ``/r1/lipm_mpc: controller``.
         build: Called with the node's time in s (None while the clock reads 0,
             i.e. a simulated clock before the first ``/clock``); returns the
             node's conditions and its values.
@@ -166,8 +178,10 @@ class DiagnosticsReporter:
     first, then the incident log's, then the node's in their order.
     """
 
-    def __init__(self, node: GuardedNode, name: str, build: Callable[[float | None], Report]) -> None:
-        self._node, self._name, self._build = node, name, build
+    def __init__(self, node: GuardedNode, what: str, build: Callable[[float | None], Report]) -> None:
+        self._node, self._build = node, build
+        self.hardware_id = node.get_fully_qualified_name()
+        self.name = status_name(self.hardware_id, what)
         self._publisher = node.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         node.guarded_timer(DIAGNOSTICS_PERIOD, self.publish, "diagnostics",
                            clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -181,6 +195,6 @@ class DiagnosticsReporter:
         status = worst([clock, incidents.condition(), *conditions])
         values = {**values, "rejected_messages": incidents.rejected}
         array = diagnostic_array(now.to_msg(), [
-            diagnostic_status(self._name, self._node.get_name(), status.level, status.message, values)])
+            diagnostic_status(self.name, self.hardware_id, status.level, status.message, values)])
         self._publisher.publish(array)
         return array

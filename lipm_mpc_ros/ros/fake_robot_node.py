@@ -1,31 +1,47 @@
-"""The fake robot node ``fake_robot``: a LIPM robot that integrates the commanded jerk.
+"""The fake robot node ``fake_robot``: a LIPM robot that integrates the commanded jerk, on physical feet.
 
 The robot is the cart-table model with its own, TRUE parameters (CoM
 height, feet): it starts at rest with its CoM at ``(initial_com_x,
 initial_com_y)``, holds the latest ``jerk_command`` (zero-order hold) and is
 integrated exactly with :func:`lipm_mpc_ros.model.integrate`, in steps of at
 most ``integration_period`` (:class:`RobotSimulation`). Its true ZMP is
-``z = c - (h_true/g) c''``; its support polygon comes from the footstep plan
-through the core's :class:`~lipm_mpc_ros.timeline.Timeline` (same timing model
-as the controller, with the robot's feet).
+``z = c - (h_true/g) c''``.
+
+Feet. Its two feet are physical (:class:`~lipm_mpc_ros.physical_feet.PhysicalFeet`,
+soles ``foot_length`` × ``foot_width``): they move only along the swing the
+mpc node commands on ``walking_trajectory`` (the feet's samples of each
+message, from its arrival on), continuously (quintic Hermite from where each
+foot is), never faster than ``max_foot_speed``; a commanded move that would
+need more (a teleport), or that moves a foot carrying weight, is a fault
+(``foot_jumps``), and the foot does not jump. The feet are unknown (no
+balance check) until the first ``walking_trajectory``, which puts them where
+its first sample says (the robot stood there). A foot is on the ground while
+its sole is at most :data:`~lipm_mpc_ros.physical_feet.CONTACT_HEIGHT` above
+it; the support polygon is the convex hull of the soles on the ground (none
+when no foot touches: the robot falls). The plans themselves
+(``footstep_plan``, ``adapted_footstep_plan``) are not read.
 
 It publishes ``com_state`` and ``zmp_measured`` (the state measured
 ``latency`` seconds earlier, stamped with that measurement time, plus
-Gaussian noise from a generator seeded by ``seed``) and the noiseless
-``true_zmp``. Its diagnostics status ``fake_robot: balance`` is ERROR while
-the true ZMP leaves the true support polygon.
+Gaussian noise from a generator seeded by ``seed``), the noiseless
+``true_zmp``, and with each of them ``true_support_polygon``
+(``PolygonStamped``: the soles on the ground, empty when none or unknown) and,
+once the feet are known, ``true_feet`` (``PoseArray`` [left, right], z =
+height of the sole above the ground). Its diagnostics status ``<node>: balance`` is ERROR while the true
+ZMP is outside the soles on the ground, and for :data:`INCIDENT_HOLD` s
+after a foot fault; its values say ``max_zmp_violation_m``,
+``foot_jumps``, ``max_foot_speed_mps`` and ``feet_in_contact``.
 
 No command. Past ``command_timeout`` s without a fresh ``jerk_command`` (once
-commands have come: before the first one it stands as it started) the robot stops integrating the last jerk and balances on its own, as a
-robot's low-level balance would (:func:`balance_jerk`: a DCM feedback that
-keeps its ZMP inside the support polygon and brings the CoM to rest over it;
-WARN ``no command``). It keeps the feet that are down on the ground: the
-footstep in progress lands where it was going to, at its time, then the
-robot stands (:func:`~lipm_mpc_ros.state_prediction.stopping_plan`); the
-plan's timeline applies again once commands come back. ``command_timeout``
-0 keeps the unprotected robot, which holds the last jerk forever. An empty
-plan (cancelled) is cut the same way: the robot stands on the footstep in
-progress once it has landed, it does not lose its feet.
+commands have come: before the first one it stands as it started) the robot
+stops integrating the last jerk and balances on its own, as a robot's
+low-level balance would (:func:`balance_jerk`: a DCM feedback that keeps its
+ZMP inside the support polygon of its soles on the ground and brings the CoM
+to rest over it; WARN ``no command``). Past ``command_timeout`` without a
+fresh ``walking_trajectory`` the feet keep what is down on the ground: a foot
+in the air follows the last trajectory until it touches down, then stays;
+the next trajectory moves them again. ``command_timeout`` 0 keeps the
+unprotected robot, which holds the last jerk and trajectory forever.
 
 Clock. By default the robot runs on the node clock: integration every
 ``integration_period``, measurements every ``state_period`` (timers), a
@@ -34,20 +50,26 @@ robot owns simulated time: it publishes ``/clock`` (start at
 ``lockstep_start``) and advances its simulation, and the clock, by
 ``lockstep_period`` (the mpc node's ``control_period``) only once the
 ``jerk_command`` answering its latest ``com_state`` (same stamp: the mpc
-node's interface) has arrived, publishing the measurements of each new
-instant; run both nodes with ``use_sim_time:=true``. A slow or stalled
-process then pauses simulated time instead of changing what happens in
-it. After ``lockstep_timeout`` s of wall-clock time without the answer the
+node's interface) has arrived, and, while the mpc node sends one every tick,
+the ``walking_trajectory`` of that tick (stamped with the step's time): both
+take effect at the instant of the step they answer. A slow or stalled
+process then pauses simulated time instead of changing what happens in it.
+After ``lockstep_timeout`` s of wall-clock time without the answer the
 robot steps anyway (counted in ``lockstep_timeouts``, WARN), then steps on
 any command until an answer comes again (the mpc node's watchdog ticks of a
-state that never reached it). While it waits, it sends the clock and the
-latest measurements again every :data:`LOCKSTEP_RESEND` s (a node started
-meanwhile gets a clock and a state). ``lockstep_pause_at`` > 0 holds the
-simulation once its time reaches that value, until the parameter is set
-further (or 0): what is done meanwhile (a plan, a parameter, a push) takes
-effect at that very instant. In lockstep a command, a plan and a push take
-effect at the simulated instant at which they arrive (between two steps); a
-push stamped later than that waits for its stamp.
+state that never reached it), each with that tick's ``walking_trajectory``
+as any step (taken one step late, a trajectory's first sample, the next
+tick, would be past, and the feet would go by the horizon's samples alone);
+a trajectory that does not come in that time is not waited for again until
+one comes. While it waits, it sends the clock
+and the latest measurements again every :data:`LOCKSTEP_RESEND` s (a node
+started meanwhile gets a clock and a state). ``lockstep_pause_at`` > 0
+holds the simulation once its time reaches that value, until the parameter
+is set further (or 0): what is done meanwhile (a command, a parameter, a
+push) takes effect at that very instant. In lockstep a command, a
+trajectory and a push take effect at the simulated instant at which they
+arrive (between two steps); a push stamped later than that waits for its
+stamp.
 
 Run: ``python -m lipm_mpc_ros.ros.fake_robot_node --ros-args --params-file config/fake_robot.yaml``.
 """
@@ -56,31 +78,30 @@ from __future__ import annotations
 
 import heapq
 import math
+import struct
 import sys
 import time
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from geometry_msgs.msg import PointStamped, Vector3Stamped
-from nav_msgs.msg import Odometry, Path
+from builtin_interfaces.msg import Time as StampMsg
+from geometry_msgs.msg import Point32, PointStamped, Pose, PoseArray, PolygonStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType, ROSClock
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..exceptions import SettingsError
-from ..footsteps import FootstepPlan
 from ..model import LipmModel, integrate
+from ..physical_feet import MAX_FOOT_SPEED, PhysicalFeet
 from ..settings import setting
-from ..footsteps import keep_landed
-from ..state_prediction import stopping_plan
 from ..support_polygon import SupportPolygon
-from ..timeline import FootGeometry, Timeline
-from .diagnostics import Condition, DiagnosticsReporter, GuardedNode, Report
+from .diagnostics import INCIDENT_HOLD, Condition, DiagnosticsReporter, GuardedNode, Report
 from .messages import (
     ERROR,
     OK,
-    PLAN_QOS,
     RELIABLE_QOS,
     STREAM_QOS,
     WARN,
@@ -89,8 +110,8 @@ from .messages import (
     clock_seconds,
     odometry_msg,
     point_msg,
+    quaternion_from_yaw,
     seconds_to_stamp,
-    serialized_path_to_plan,
     stamp_to_seconds,
     vector_to_array,
 )
@@ -121,27 +142,24 @@ class FakeRobotSettings:
     initial_com_y: float = setting(0.0, "CoM y at start (the robot starts at rest)", "m")
     foot_length: float = setting(0.2, "TRUE sole length (along the foot's yaw)", "m", 0.01, 1.0)
     foot_width: float = setting(0.1, "TRUE sole width", "m", 0.01, 1.0)
-    double_support_duration: float = setting(0.1, "TRUE duration of each double support after a touchdown",
-                                             "s", 0.0, 5.0)
+    max_foot_speed: float = setting(
+        MAX_FOOT_SPEED, "Largest speed of a foot: a commanded move that would need more is a fault (foot_jumps) "
+        "and the foot moves at this speed instead of jumping", "m/s", 0.01, 100.0)
     position_noise: float = setting(0.0, "Standard deviation of the com_state position noise", "m", 0.0, 1.0)
     velocity_noise: float = setting(0.0, "Standard deviation of the com_state velocity noise", "m/s", 0.0, 10.0)
     zmp_noise: float = setting(0.0, "Standard deviation of the zmp_measured noise", "m", 0.0, 1.0)
     latency: float = setting(0.0, "Age of the measurement each com_state/zmp_measured carries", "s", 0.0, 10.0)
     seed: int = setting(0, "Seed of the measurement noise generator (reseeded when changed)", "", 0, 2**31 - 1)
-    max_plan_steps: int = setting(1000, "Longest footstep plan accepted (a longer one is refused unread)", "",
-                                  2, 100000)
     command_timeout: float = setting(
         0.05, "Time without a fresh jerk_command after which the robot stops holding the last jerk and balances "
-        "on its own (DCM feedback, feet kept down); 0: hold the last jerk forever", "s", 0.0, 10.0)
+        "on its own (DCM feedback), and without a fresh walking_trajectory after which its feet stay down once "
+        "on the ground; 0: hold the last jerk and trajectory forever", "s", 0.0, 10.0)
     balance_dcm_gain: float = setting(2.0, "Gain of the DCM feedback of the robot's own balance (no command)",
                                       "1/s", 0.1, 100.0)
     balance_zmp_gain: float = setting(50.0, "Rate at which the robot's own balance moves its ZMP to where the DCM "
                                       "feedback wants it", "1/s", 1.0, 1000.0)
     balance_margin: float = setting(0.01, "Distance the robot's own balance keeps its ZMP inside the support polygon",
                                     "m", 0.0, 0.1)
-    follow_adapted_plan: bool = setting(
-        True, "Feet follow adapted_footstep_plan (the mpc node's plan as it walks it: shifted, cut, footsteps "
-        "moved by reactive stepping) once one has come; footstep_plan only until then")
     lockstep: bool = setting(False, "Own simulated time: publish /clock and step it by lockstep_period once the "
                              "command answering the latest com_state has arrived (run the nodes with use_sim_time)")
     lockstep_period: float = setting(0.01, "Simulated time of one lockstep step (the mpc node's control_period)",
@@ -157,10 +175,9 @@ class FakeRobotSettings:
         """The robot's true pendulum."""
         return LipmModel(self.com_height, self.gravity)
 
-    @property
-    def geometry(self) -> FootGeometry:
-        """The robot's true feet and double-support duration."""
-        return FootGeometry(self.foot_length, self.foot_width, self.double_support_duration)
+    def feet(self) -> PhysicalFeet:
+        """The robot's physical feet (unknown until the first command)."""
+        return PhysicalFeet(self.foot_length, self.foot_width, self.max_foot_speed)
 
 
 class LipmRobot:
@@ -235,7 +252,7 @@ class BalanceMonitor:
 
     Attributes:
         margin: Signed distance of the last ZMP checked to its polygon, in m
-            (> 0 outside, NaN before any check).
+            (> 0 outside, +inf without a polygon: no foot on the ground; NaN before any check).
         max_violation: Worst distance outside since start, in m (0 if never outside).
     """
 
@@ -246,8 +263,11 @@ class BalanceMonitor:
         self._polygon: SupportPolygon | None = None
         self._edges: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 2)), np.zeros(0))
 
-    def check(self, polygon: SupportPolygon, zmp: np.ndarray) -> None:
-        """Measure ``zmp`` (2,) m against ``polygon``."""
+    def check(self, polygon: SupportPolygon | None, zmp: np.ndarray) -> None:
+        """Measure ``zmp`` (2,) m against ``polygon`` (None: no support at all, a fall)."""
+        if polygon is None:
+            self.margin = self.max_violation = self._worst = math.inf
+            return
         if polygon is not self._polygon:  # half-planes computed once per support phase
             self._polygon, self._edges = polygon, (polygon.normals, polygon.offsets)
         normals, offsets = self._edges
@@ -257,7 +277,7 @@ class BalanceMonitor:
         self._worst = max(self._worst, self.margin)
 
     def forget(self) -> None:
-        """No polygon known (no plan)."""
+        """No polygon known (the feet are unknown)."""
         self.margin, self._polygon = math.nan, None
 
     def worst_since_last_call(self) -> float:
@@ -303,29 +323,29 @@ def balance_jerk(state: np.ndarray, model: LipmModel, polygon: SupportPolygon | 
 
 
 class RobotSimulation:
-    """The fake robot without ROS: state, feet, commands, pushes, its own balance and its measurements' history.
+    """The fake robot without ROS: state, physical feet, commands, pushes, its own balance, its measurements' history.
 
     Times are in s on the robot's clock (the node clock, or the simulated
     time in lockstep). See the module docstring for what it does.
 
     Attributes:
         robot: The integrated CoM state.
-        balance: Where the true ZMP is with respect to the true support polygon.
+        feet: Where the feet are (:class:`~lipm_mpc_ros.physical_feet.PhysicalFeet`).
+        balance: Where the true ZMP is with respect to the soles on the ground.
         history: The states, for measurements published ``latency`` later.
-        last_command: Time of the latest command (None: none yet).
-        plan: The footsteps the robot walks (a cancelled plan cut to stand), or None.
+        last_command: Time of the latest jerk command (None: none yet).
+        last_feet_command: Time of the latest feet command (None: none yet).
     """
 
     def __init__(self, settings: FakeRobotSettings) -> None:
         self.settings = settings
         self.model = settings.model
         self.robot = LipmRobot(np.array([settings.initial_com_x, settings.initial_com_y]))
+        self.feet = settings.feet()
         self.balance = BalanceMonitor()
         self.history = DelayLine()
         self.last_command: float | None = None
-        self.plan: FootstepPlan | None = None
-        self._timeline: Timeline | None = None
-        self._standing: Timeline | None = None  # while balancing: the feet kept down (None: the plan's)
+        self.last_feet_command: float | None = None
         self._balancing = False
         self._hold = self.robot.state[0].copy()  # where the CoM is kept without feet known
         self._pushes: list[tuple[float, int, np.ndarray]] = []  # heap of (time, order, velocity change)
@@ -333,42 +353,30 @@ class RobotSimulation:
 
     # -------------------------------------------------------------- inputs
     def configure(self, settings: FakeRobotSettings) -> None:
-        """New settings, at once (the feet of the plan rebuilt; the initial CoM only matters at start)."""
+        """New settings, at once (the initial CoM only matters at start)."""
         self.settings, self.model = settings, settings.model
-        self._timeline = self.timeline_of(self.plan, settings)
-        self._standing = None
-        if self._balancing and self.robot.time is not None:
-            self._standing = self._stand(self.robot.time)
-
-    @staticmethod
-    def timeline_of(plan: FootstepPlan | None, settings: FakeRobotSettings) -> Timeline | None:
-        """The true support timeline of ``plan`` (PlanError if the robot's feet or timing cannot walk it)."""
-        return None if plan is None else Timeline.from_plan(plan, settings.geometry, settings.model.omega)
-
-    def set_plan(self, t: float | None, plan: FootstepPlan | None) -> FootstepPlan | None:
-        """Walk ``plan`` from ``t``; None (cancelled) cuts the current one after the footstep in progress at ``t``.
-
-        ``t`` None: no clock yet (nothing is in progress).
-
-        Returns:
-            The plan now walked.
-        """
-        if t is not None:
-            self.advance(t)
-        if plan is None and self.plan is not None and t is not None:
-            cut = stopping_plan(self.plan, t, self.settings.double_support_duration)
-            plan = self.plan if cut is None else cut[0]
-        self._timeline = self.timeline_of(plan, self.settings)
-        self.plan = plan
-        self._standing = self._stand(t) if self._balancing and t is not None else None
-        return plan
+        self.feet.configure(settings.foot_length, settings.foot_width, settings.max_foot_speed)
 
     def command(self, t: float, jerk: np.ndarray) -> None:
         """Hold ``jerk`` (2,) m/s³ from ``t`` on (the robot's own balance stops)."""
         self.advance(t)
         self.robot.jerk = np.asarray(jerk, dtype=float)
         self.last_command = t
-        self._balancing, self._standing = False, None
+        self._balancing = False
+
+    def command_feet(self, t: float, times: np.ndarray, poses: np.ndarray, velocities: np.ndarray,
+                     accelerations: np.ndarray | None = None, issued: float | None = None) -> None:
+        """Move the feet along samples from ``t`` on (:meth:`~lipm_mpc_ros.physical_feet.PhysicalFeet.command`).
+
+        Raises:
+            ValueError: on a malformed or non-finite command.
+        """
+        self.advance(t)
+        known = self.feet.known
+        self.feet.command(t, times, poses, velocities, accelerations, issued)
+        self.last_feet_command = t
+        if not known:
+            self._check()  # the feet just put down: the balance from now on
 
     def push(self, t: float, velocity_change: np.ndarray) -> float:
         """Add ``velocity_change`` (2,) m/s to the CoM velocity at ``t`` (now if ``t`` has passed); when, in s."""
@@ -381,33 +389,23 @@ class RobotSimulation:
         return when
 
     # --------------------------------------------------------------- state
+    def _fresh(self, t: float, last: float | None) -> bool:
+        timeout = self.settings.command_timeout
+        return timeout <= 0.0 or last is None or t - last < timeout
+
     def commanded(self, t: float) -> bool:
         """Whether the robot follows the commands at ``t``: one is fresh, none came yet (it holds zero jerk,
         standing as it started), or ``command_timeout`` is 0."""
-        timeout = self.settings.command_timeout
-        return timeout <= 0.0 or self.last_command is None or t - self.last_command < timeout
+        return self._fresh(t, self.last_command)
 
     @property
     def balancing(self) -> bool:
         """Whether the robot balances on its own (no fresh command)."""
         return self._balancing
 
-    @property
-    def timeline(self) -> Timeline | None:
-        """The true support timeline in effect: the plan's, or the stance kept while balancing."""
-        return self._standing if self._standing is not None else self._timeline
-
-    def polygon(self, t: float) -> SupportPolygon | None:
-        """The true support polygon at ``t`` (None: feet unknown)."""
-        timeline = self.timeline
-        return None if timeline is None else timeline.support_polygon(t)
-
-    def _stand(self, t: float) -> Timeline | None:
-        """The feet kept down from ``t``: the plan cut after the footstep in progress (None: the plan's own)."""
-        if self.plan is None:
-            return None
-        cut = stopping_plan(self.plan, t, self.settings.double_support_duration)
-        return None if cut is None else self.timeline_of(cut[0], self.settings)
+    def polygon(self) -> SupportPolygon | None:
+        """The soles on the ground now (None: none, or feet unknown)."""
+        return self.feet.support()
 
     # ----------------------------------------------------------- integrate
     def advance(self, t: float) -> bool:
@@ -416,7 +414,8 @@ class RobotSimulation:
         Returns:
             False if the clock jumped (backwards, or more than
             :data:`MAX_INTEGRATION_STEP` ahead): the time base restarts at
-            ``t``, the state is kept and the history forgotten.
+            ``t``, the state is kept, the feet stay where they are (their
+            command dropped) and the history is forgotten.
         """
         robot = self.robot
         if robot.time is None:
@@ -426,10 +425,12 @@ class RobotSimulation:
         if t < robot.time or t - robot.time > MAX_INTEGRATION_STEP:
             robot.time = t
             self.history.clear()
+            self.feet.restart(t)
             self._apply_pushes(t)
             self._sample(t)
             return False
         step = self.settings.integration_period
+        feet = self.feet
         while robot.time < t:
             now = robot.time
             end = min(t, now + step)
@@ -441,22 +442,24 @@ class RobotSimulation:
                     end = min(end, self.last_command + timeout)  # the held jerk stops there
             else:
                 self._balance(now)
+            if feet.known and not feet.holding and not self._fresh(now, self.last_feet_command):
+                feet.hold()  # no fresh trajectory: what is on the ground stays there
             if end > now:
                 robot.advance(end)
             else:
                 robot.time = end
+            feet.advance(end)
             self._apply_pushes(end)
             self._sample(end)
         return True
 
     def _balance(self, t: float) -> None:
-        """Set the jerk of the robot's own balance at ``t`` (entering it: keep the feet that are down)."""
+        """Set the jerk of the robot's own balance at ``t``, over the soles on the ground."""
         if not self._balancing:
             self._balancing = True
-            self._standing = self._stand(t)
             self._hold = self.robot.state[0].copy()
         s = self.settings
-        self.robot.jerk = balance_jerk(self.robot.state, self.model, self.polygon(t), self._hold,
+        self.robot.jerk = balance_jerk(self.robot.state, self.model, self.polygon(), self._hold,
                                        s.balance_dcm_gain, s.balance_zmp_gain, s.balance_margin)
 
     def _apply_pushes(self, t: float) -> None:
@@ -465,13 +468,15 @@ class RobotSimulation:
             self.robot.state[1] += change
 
     def _sample(self, t: float) -> None:
-        """Record the state at ``t`` and check the true ZMP against the true support polygon."""
+        """Record the state at ``t`` and check the true ZMP against the soles on the ground."""
         self.history.record(t, self.robot.state.copy())
-        polygon = self.polygon(t)
-        if polygon is None:
-            self.balance.forget()
+        self._check()
+
+    def _check(self) -> None:
+        if self.feet.known:
+            self.balance.check(self.feet.support(), self.model.zmp(self.robot.state))
         else:
-            self.balance.check(polygon, self.model.zmp(self.robot.state))
+            self.balance.forget()
 
     def true_zmp(self) -> np.ndarray:
         """The true ZMP now (2,), in m."""
@@ -487,7 +492,13 @@ class Lockstep:
         answered: Whether the command of the current step has arrived.
         degraded: After a timeout: any command answers, until one carries the awaited stamp again.
         timeouts: Steps taken without their command (after ``lockstep_timeout``).
+        feet_expected: The mpc node sends a ``walking_trajectory`` every tick: a step waits for its own (after a
+            timeout too: the node's watchdog ticks send theirs, stamped with the step's time).
+        feet_stamp_ns: Stamp of the latest ``walking_trajectory``, in integer ns.
     """
+
+    #: A trajectory stamped this close to the step's time (ns) is the step's (the stamp is rounded from float s).
+    SAME_STAMP_NS = 1000
 
     def __init__(self, start: float) -> None:
         self.time_ns = round(start * 1e9)
@@ -495,6 +506,8 @@ class Lockstep:
         self.answered = True
         self.degraded = False
         self.timeouts = 0
+        self.feet_expected = False
+        self.feet_stamp_ns = -1
         self.waiting_since = time.monotonic()
         self.sent = time.monotonic()
 
@@ -502,12 +515,165 @@ class Lockstep:
     def time(self) -> float:
         return self.time_ns * 1e-9
 
+    def feet_missing(self) -> bool:
+        """Whether the step still waits for its ``walking_trajectory``."""
+        return self.feet_expected and self.feet_stamp_ns < self.time_ns - self.SAME_STAMP_NS
+
+
+@dataclass(frozen=True)
+class FeetCommand:
+    """The feet's part of a ``walking_trajectory`` message.
+
+    Attributes:
+        stamp: ``header.stamp`` in s (when the mpc node computed it); ``stamp_ns`` the same in integer ns.
+        frame: ``header.frame_id``.
+        times: (n,) absolute sample times in s.
+        poses: (2, n, 4) left, right foot x, y, z (m, z = sole height above the ground), yaw (rad).
+        velocities: (2, n, 4) their linear velocity (m/s) and yaw rate (rad/s).
+        accelerations: (2, n, 4) their linear acceleration (m/s²) and yaw acceleration (rad/s²).
+    """
+
+    stamp: float
+    stamp_ns: int
+    frame: str
+    times: np.ndarray
+    poses: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+
+
+class WalkingTrajectoryReader:
+    """The feet of serialized ``walking_trajectory`` messages, read with numpy.
+
+    rclpy's deserialization of one 17-point ``MultiDOFJointTrajectory`` takes
+    milliseconds (it builds every Transform and Twist as a Python object): the
+    robot reads the CDR bytes (little endian, as rclpy publishes them)
+    itself. The layout of a message (its frame, joint names and number of
+    points, from which every offset follows) is parsed once and kept while
+    the messages keep it; each message then costs a few array gathers. The
+    result is what :func:`~lipm_mpc_ros.ros.trajectory_messages.read_walking_trajectory`
+    gives for the two feet.
+    """
+
+    _HEADER = b"\x00\x01"  # encapsulation CDR_LE
+
+    def __init__(self) -> None:
+        self._key: tuple | None = None
+
+    def read(self, data: bytes, left_id: str, right_id: str) -> FeetCommand:
+        """The feet of ``data`` (a serialized message). Raises ValueError if it is malformed or has no such foot."""
+        try:
+            return self._read(bytes(data), left_id, right_id)
+        except (struct.error, IndexError, OverflowError) as error:  # offsets past the end: a truncated message
+            self._key = None
+            raise ValueError(f"walking_trajectory: malformed message ({error})") from error
+
+    def _read(self, data: bytes, left_id: str, right_id: str) -> FeetCommand:
+        if len(data) < 16 or data[:2] != self._HEADER:
+            raise ValueError("walking_trajectory: not a little-endian CDR message")
+        frame, names, points_end = _cdr_header(data)
+        key = (len(data), data[12:points_end], left_id, right_id)
+        if key != self._key:
+            self._layout(data, frame, names, points_end, left_id, right_id)
+            self._key = key
+        u32 = np.frombuffer(data, dtype="<u4", offset=4, count=(len(data) - 4) // 4)
+        if np.any(u32[self._counts] != self._joints):
+            self._key = None
+            raise ValueError("walking_trajectory: each point must have one transform, velocity and acceleration "
+                             "per joint")
+        doubles = np.frombuffer(data, dtype="<f8", offset=4, count=(len(data) - 4) // 8)
+        sec, nanosec = struct.unpack_from("<iI", data, 4)
+        stamp_ns = sec * 1_000_000_000 + nanosec
+        stamp = sec + nanosec * 1e-9
+        durations = np.frombuffer(data, dtype="<i4", offset=4, count=(len(data) - 4) // 4)[self._durations]
+        times = stamp + durations[0] + u32[self._durations[1]] * 1e-9
+        poses = np.empty(self._shape)
+        poses[..., :3] = doubles[self._positions]
+        x, y, z, w = (doubles[self._rotations[..., i]] for i in range(4))
+        squared = x * x + y * y + z * z + w * w
+        if not (np.all(np.isfinite(squared)) and np.all(squared > 0.0)):
+            raise ValueError("walking_trajectory: a foot rotation is not a valid quaternion")
+        poses[..., 3] = np.arctan2(2.0 * (w * z + x * y), squared - 2.0 * (y * y + z * z))
+        return FeetCommand(stamp, stamp_ns, frame, times, poses, doubles[self._velocities],
+                           doubles[self._accelerations])
+
+    def _layout(self, data: bytes, frame: str, names: list[str], points_end: int, left_id: str,
+                right_id: str) -> None:
+        feet = []
+        for name in (left_id, right_id):
+            if name not in names:
+                raise ValueError(f"walking_trajectory: no joint {name!r} (joint_names {names})")
+            feet.append(names.index(name))
+        joints = len(names)
+        (n,) = struct.unpack_from("<I", data, points_end - 4)
+        counts, transforms, velocities, accelerations, durations = [], [], [], [], []
+        pos = points_end
+        for _ in range(n):
+            for size, starts in ((7, transforms), (6, velocities), (6, accelerations)):
+                pos = _cdr_align(pos, 4)
+                counts.append(pos)
+                pos = _cdr_align(pos + 4, 8)
+                starts.append(pos)
+                pos += 8 * size * joints
+            pos = _cdr_align(pos, 4)
+            durations.append(pos)
+            pos += 8
+        if pos > len(data):
+            raise ValueError("walking_trajectory: truncated message")
+        words = lambda offsets: (np.array(offsets, dtype=np.int64) - 4) // 4  # noqa: E731 (index in a view)
+        self._counts, self._joints = words(counts), joints
+        self._durations = np.stack([words(durations), words(durations) + 1])
+        feet_index = np.array(feet)[:, None, None]
+        first_transform = ((np.array(transforms, dtype=np.int64) - 4) // 8)[None, :, None] + 7 * feet_index
+        self._positions = first_transform + np.arange(3)
+        self._rotations = first_transform + 3 + np.arange(4)
+        linear_and_yaw = np.array([0, 1, 2, 5])  # of a Twist: linear x, y, z; angular z
+        first_velocity = ((np.array(velocities, dtype=np.int64) - 4) // 8)[None, :, None] + 6 * feet_index
+        self._velocities = first_velocity + linear_and_yaw
+        first_acceleration = ((np.array(accelerations, dtype=np.int64) - 4) // 8)[None, :, None] + 6 * feet_index
+        self._accelerations = first_acceleration + linear_and_yaw
+        self._shape = (2, n, 4)
+
+
+def _cdr_align(pos: int, size: int) -> int:
+    """``pos`` (byte offset in the message) aligned to ``size`` from the payload's start (byte 4)."""
+    return pos + (-(pos - 4)) % size
+
+
+def _cdr_header(data: bytes) -> tuple[str, list[str], int]:
+    """The frame id and joint names of a serialized trajectory, and the offset just after its point count."""
+    pos = 12  # after the encapsulation and header.stamp
+
+    def string() -> str:
+        nonlocal pos
+        pos = _cdr_align(pos, 4)
+        (length,) = struct.unpack_from("<I", data, pos)
+        start, pos = pos + 4, pos + 4 + length
+        if length == 0 or pos > len(data):
+            raise ValueError("walking_trajectory: malformed string")
+        return data[start:pos - 1].decode()
+
+    try:
+        frame = string()
+        pos = _cdr_align(pos, 4)
+        (count,) = struct.unpack_from("<I", data, pos)
+        pos += 4
+        if count > 64:
+            raise ValueError(f"walking_trajectory: {count} joints")
+        names = [string() for _ in range(count)]
+        pos = _cdr_align(pos, 4) + 4
+        if pos > len(data):
+            raise ValueError("walking_trajectory: truncated message")
+    except (struct.error, UnicodeDecodeError) as error:
+        raise ValueError(f"walking_trajectory: malformed message ({error})") from error
+    return frame, names, pos
+
 
 class FakeRobotNode(GuardedNode):
     """ROS adapter of the fake robot (see the module docstring)."""
 
     NAME = "fake_robot"
-    STATUS_NAME = "fake_robot: balance"
+    STATUS_NAME = "balance"  # the status: "<full name>: balance", e.g. "/fake_robot: balance"
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NAME, **kwargs)
@@ -522,13 +688,21 @@ class FakeRobotNode(GuardedNode):
         self._state_pub = self.create_publisher(Odometry, "com_state", RELIABLE_QOS)
         self._zmp_pub = self.create_publisher(PointStamped, "zmp_measured", RELIABLE_QOS)
         self._true_zmp_pub = self.create_publisher(PointStamped, "true_zmp", RELIABLE_QOS)
+        self._support_msg, self._feet_msg = PolygonStamped(), PoseArray()
+        self._feet_msg.poses = [Pose(), Pose()]
+        self._support_pub = self.create_publisher(PolygonStamped, "true_support_polygon", RELIABLE_QOS)
+        self._feet_pub = self.create_publisher(PoseArray, "true_feet", RELIABLE_QOS)
+        self._support_drawn: SupportPolygon | None | bool = False  # the polygon in _support_msg (False: none yet)
         self.guarded_subscription(Vector3Stamped, "jerk_command", self.on_jerk, STREAM_QOS)
-        self.guarded_subscription(Path, "footstep_plan", self.on_plan, PLAN_QOS, raw=True)
-        self.guarded_subscription(Path, "adapted_footstep_plan", self.on_adapted_plan, PLAN_QOS, raw=True)
-        self._following_adapted = False
+        # Reliable as the mpc node publishes it: every tick's feet arrive (raw: decoded with numpy, not rclpy).
+        self._trajectory_reader = WalkingTrajectoryReader()
+        self.guarded_subscription(MultiDOFJointTrajectory, "walking_trajectory", self.on_trajectory, RELIABLE_QOS,
+                                  raw=True)
         self.guarded_subscription(Vector3Stamped, "push", self.on_push, RELIABLE_QOS)
         self.lockstep: Lockstep | None = None
         self._timeouts_reported = 0
+        self._faults_reported = 0
+        self._fault_seen = -math.inf  # monotonic time of the latest foot fault reported
         if s.lockstep:
             self.lockstep = Lockstep(s.lockstep_start)
             self._clock_pub = self.create_publisher(ClockMsg, "/clock", RELIABLE_QOS)
@@ -549,10 +723,9 @@ class FakeRobotNode(GuardedNode):
 
     # ---------------------------------------------------------- settings
     def _check_settings(self, s: FakeRobotSettings) -> None:
-        """Reject feet or timing under which the current plan has no timeline (PlanError), or a lockstep switch."""
+        """Reject a lockstep switch (SettingsError)."""
         if s.lockstep != (self.lockstep is not None):
             raise SettingsError("lockstep is chosen at start; it cannot change while the node runs")
-        RobotSimulation.timeline_of(self.sim.plan, s)
 
     def _apply_settings(self, s: FakeRobotSettings) -> None:
         """Take new settings at once."""
@@ -603,39 +776,32 @@ class FakeRobotNode(GuardedNode):
         when = self.sim.push(stamp_to_seconds(stamp) if stamp.sec or stamp.nanosec else now, change)
         self.get_logger().info(f"pushed: CoM velocity changed by {change.tolist()} m/s at {when:.3f} s")
 
-    def on_plan(self, data: bytes) -> None:
-        """Feet of a new plan, a serialized Path (an empty plan: stand once the footstep in progress has landed).
+    def on_trajectory(self, data: bytes) -> None:
+        """Move the feet along a serialized ``walking_trajectory`` from now on (in lockstep: the step's).
 
-        Ignored once an ``adapted_footstep_plan`` has come (``follow_adapted_plan``): the mpc node then says
-        which plan it walks, and where its footsteps went (it may reject, shift, cut or adjust this one).
+        The first one puts the feet down where its first sample says.
         """
-        if self._following_adapted:
-            self.get_logger().info("footstep_plan received: the feet follow adapted_footstep_plan")
-            return
-        self._take_plan(data, "new plan")
-
-    def on_adapted_plan(self, data: bytes) -> None:
-        """Feet of the plan the mpc node walks now: footsteps that have landed stay where they landed."""
-        if not self.parameters.value.follow_adapted_plan:
-            return
-        self._following_adapted = True
-        self._take_plan(data, "adapted plan")
-
-    def _take_plan(self, data: bytes, what: str) -> None:
         now = self._now()
+        if now is None:
+            return
         f = self.frames.value
-        plan = serialized_path_to_plan(data, f.world_frame, f.left_foot_id, f.right_foot_id,
-                                       self.parameters.value.max_plan_steps)
-        if plan is not None and now is not None and self.sim.plan is not None:
-            plan = keep_landed(plan, self.sim.plan, now)
-        walked = self.sim.set_plan(now, plan)
-        if plan is not None:
-            self.get_logger().info(f"{what}: {len(plan)} footsteps, last touchdown at {plan.last_touchdown:.3f} s")
-        elif walked is None:
-            self.get_logger().info("plan cancelled: feet unknown")
-        else:
-            self.get_logger().info(f"plan cancelled: standing after footstep {len(walked) - 1}"
-                                   f" (touchdown {walked.last_touchdown:.3f} s)")
+        command = self._trajectory_reader.read(data, f.left_foot_id, f.right_foot_id)
+        if command.frame not in ("", f.world_frame):
+            raise ValueError(f"walking_trajectory: frame_id {command.frame!r} is not the world frame "
+                             f"{f.world_frame!r}")
+        known = self.sim.feet.known
+        self._advance(now)
+        self.sim.command_feet(now, command.times, command.poses, command.velocities, command.accelerations,
+                              issued=command.stamp)
+        if not known:
+            left, right = self.sim.feet.poses[:, :2].round(3).tolist()
+            self.get_logger().info(f"feet put down where the first walking_trajectory says: left {left},"
+                                   f" right {right}")
+        step = self.lockstep
+        if step is not None:
+            step.feet_stamp_ns, step.feet_expected = command.stamp_ns, True  # one comes every tick
+            if step.answered:
+                self._run_lockstep()
 
     # ---------------------------------------------------------- wall clock
     def on_integration_tick(self) -> None:
@@ -658,10 +824,13 @@ class FakeRobotNode(GuardedNode):
         pause_at = self.parameters.value.lockstep_pause_at
         return pause_at > 0.0 and self.lockstep.time >= pause_at - 1e-9
 
-    def _run_lockstep(self) -> None:
-        """Step while the current step's command is there and the simulation is not paused."""
+    def _run_lockstep(self, timed_out: bool = False) -> None:
+        """Step while the current step's command (and trajectory, when due) is there and the simulation is not
+        paused; ``timed_out``: the current step goes on without its command, so without its trajectory (the
+        tick that would send them never came), the next ones wait for theirs again."""
         step = self.lockstep
-        while step.answered and not self._paused():
+        while step.answered and (timed_out or not step.feet_missing()) and not self._paused():
+            timed_out = False
             step.time_ns += round(self.parameters.value.lockstep_period * 1e9)
             t = step.time
             self._advance(t)
@@ -671,14 +840,20 @@ class FakeRobotNode(GuardedNode):
     def on_lockstep_poll(self) -> None:
         """Wall clock: step on after ``lockstep_timeout`` without the command; send the clock (and state) again."""
         step, wall = self.lockstep, time.monotonic()
+        late = not self._paused() and wall - step.waiting_since > self.parameters.value.lockstep_timeout
+        if step.answered and step.feet_missing() and late:  # not waited for again until one comes
+            step.timeouts += 1
+            step.feet_expected = False
+            self.get_logger().warning(f"lockstep: no walking_trajectory for the step of {step.time:.3f} s after"
+                                      f" {wall - step.waiting_since:.2f} s: stepping on (timeouts: {step.timeouts})")
         if step.answered:
             self._run_lockstep()
-        elif not self._paused() and wall - step.waiting_since > self.parameters.value.lockstep_timeout:
+        elif late:
             step.timeouts += 1
             step.answered = step.degraded = True
             self.get_logger().warning(f"lockstep: no command for the state of {step.time:.3f} s after"
                                       f" {wall - step.waiting_since:.2f} s: stepping on (timeouts: {step.timeouts})")
-            self._run_lockstep()
+            self._run_lockstep(timed_out=True)
         if wall - step.sent >= LOCKSTEP_RESEND:
             step.sent = wall
             self._clock_pub.publish(self._clock_msg)
@@ -702,6 +877,7 @@ class FakeRobotNode(GuardedNode):
             if isinstance(clock, ROSClock) and clock.ros_time_is_active:  # use_sim_time: its own clock at once
                 clock.set_ros_time_override(Time(nanoseconds=self.lockstep.time_ns, clock_type=clock.clock_type))
         self._true_zmp_pub.publish(point_msg(self.sim.true_zmp(), frame, stamp_now, out=self._true_zmp_msg))
+        self._publish_feet(frame, stamp_now)
         measured = self.sim.history.read(now - s.latency)
         if measured is None:
             return False
@@ -716,17 +892,52 @@ class FakeRobotNode(GuardedNode):
             self.lockstep.awaited = (stamp.sec, stamp.nanosec)
         return True
 
+    def _publish_feet(self, frame: str, stamp: StampMsg) -> None:
+        """``true_support_polygon`` (the soles on the ground; empty: none, or feet unknown) and ``true_feet``."""
+        feet = self.sim.feet
+        support = self._support_msg
+        support.header.frame_id = frame
+        support.header.stamp = stamp
+        polygon = feet.support()
+        if polygon is not self._support_drawn:  # new points only when the support changed
+            support.polygon.points = [] if polygon is None else [
+                Point32(x=float(x), y=float(y), z=0.0) for x, y in polygon.vertices]
+            self._support_drawn = polygon
+        self._support_pub.publish(support)
+        if not feet.known:
+            return
+        msg = self._feet_msg
+        msg.header.frame_id, msg.header.stamp = frame, stamp
+        for pose, (x, y, z, yaw) in zip(msg.poses, feet.poses.tolist()):
+            pose.position.x, pose.position.y, pose.position.z = x, y, z
+            pose.orientation = quaternion_from_yaw(yaw)
+        self._feet_pub.publish(msg)
+
     # ------------------------------------------------------- diagnostics
+    def _feet_condition(self) -> Condition | None:
+        """ERROR for a foot fault since the previous report, or in the last :data:`INCIDENT_HOLD` s."""
+        feet = self.sim.feet
+        new = feet.fault_count - self._faults_reported
+        if new > 0:
+            self._faults_reported, self._fault_seen = feet.fault_count, time.monotonic()
+            self.get_logger().error(f"foot fault{'s' if new > 1 else ''} ({new}): {feet.last_fault.describe()}"
+                                    f" (max_foot_speed {self.parameters.value.max_foot_speed} m/s)")
+        if time.monotonic() - self._fault_seen > INCIDENT_HOLD or feet.last_fault is None:
+            return None
+        return Condition(ERROR, f"foot jump: {feet.last_fault.describe()} (foot_jumps: {feet.fault_count})")
+
     def report(self, now: float | None) -> Report:
-        """Conditions and values of the ``fake_robot: balance`` status (since the previous report)."""
+        """Conditions and values of the ``<node>: balance`` status (since the previous report)."""
         sim, step = self.sim, self.lockstep
         worst = sim.balance.worst_since_last_call()
-        if sim.timeline is None:
-            condition = Condition(OK, "no plan")
+        if not sim.feet.known:
+            condition = Condition(OK, "feet unknown: no walking_trajectory yet")
+        elif worst == math.inf:
+            condition = Condition(ERROR, "fell: no foot on the ground")
         elif worst > 0.0:
-            condition = Condition(ERROR, f"fell: ZMP outside support polygon by {worst * 1e3:.1f} mm")
+            condition = Condition(ERROR, f"fell: ZMP outside the soles on the ground by {worst * 1e3:.1f} mm")
         else:
-            condition = Condition(OK, f"ZMP {-sim.balance.margin * 1e3:.1f} mm inside the support polygon")
+            condition = Condition(OK, f"ZMP {-sim.balance.margin * 1e3:.1f} mm inside the soles on the ground")
         t = sim.robot.time
         no_command = None
         if sim.balancing and t is not None:
@@ -737,13 +948,16 @@ class FakeRobotNode(GuardedNode):
                                        " their command (lockstep_timeout)")
             self._timeouts_reported = step.timeouts
         com = sim.robot.state[0]
+        feet = sim.feet
         values = {"zmp_margin_m": sim.balance.margin, "max_zmp_violation_m": sim.balance.max_violation,
+                  "foot_jumps": feet.fault_count, "max_foot_speed_mps": float(feet.max_speeds.max()),
+                  "feet_in_contact": feet.contact_names,
                   "com_x": com[0], "com_y": com[1], "command": "own balance" if sim.balancing else "jerk_command",
-                  "clock": "node" if step is None else ("lockstep paused" if self._paused() else "lockstep"),
-                  "plan_steps": 0 if sim.plan is None else len(sim.plan)}
+                  "clock": "node" if step is None else ("lockstep paused" if self._paused() else "lockstep")}
         if step is not None:
             values.update({"sim_time_s": f"{step.time:.6f}", "lockstep_timeouts": step.timeouts})
-        return [condition if condition.level == ERROR else None, no_command, timeouts, condition], values
+        fall = condition if condition.level == ERROR else None
+        return [fall, self._feet_condition(), no_command, timeouts, condition], values
 
 
 def main(args: list[str] | None = None) -> int:

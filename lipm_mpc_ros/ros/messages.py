@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -105,7 +105,12 @@ def check_frame(header: Header, world_frame: str, what: str) -> None:
 # ----------------------------------------------------------------- time
 def stamp_to_seconds(stamp: Time) -> float:
     """A ``builtin_interfaces/Time`` as float seconds (``sec + nanosec·1e-9``)."""
-    return stamp.sec + stamp.nanosec * 1e-9
+    return _seconds(stamp.sec, stamp.nanosec)
+
+
+def _seconds(sec: int, nanosec: int) -> float:
+    """The fields of a stamp as float seconds (see :func:`stamp_to_seconds`)."""
+    return sec + nanosec * 1e-9
 
 
 def time_to_seconds(time: rclpy.time.Time) -> float:
@@ -175,8 +180,12 @@ def yaw_from_quaternion(q: Quaternion) -> float:
     Raises:
         ValueError: if ``q`` is not finite or has a zero norm.
     """
-    x, y, z, w = q.x, q.y, q.z, q.w
-    if not all(math.isfinite(v) for v in (x, y, z, w)):
+    return _yaw(q.x, q.y, q.z, q.w)
+
+
+def _yaw(x: float, y: float, z: float, w: float) -> float:
+    """:func:`yaw_from_quaternion` of the quaternion's components."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(w)):
         raise ValueError("quaternion must be finite")
     norm = math.hypot(x, y, z, w)  # no overflow for huge components
     if norm == 0.0:
@@ -240,7 +249,14 @@ def serialized_path_to_plan(data: bytes, world_frame: str, left_id: str, right_i
 
     A path longer than ``max_steps`` is rejected from its length alone: rclpy
     would spend about 40 ms per 1000 poses just building the Python message
-    (4 s for 100 000), all of it inside the executor.
+    (4 s for 100 000), all of it inside the executor. The footsteps are read
+    straight from the CDR bytes (:func:`_read_serialized_path`: about 1 ms for
+    1000 poses, 4-7 ms with the checks and the plan, where ``deserialize_message``
+    and :func:`path_to_plan` took 70-360 ms), then go through the checks of :func:`path_to_plan`: the same
+    plan, or the same :class:`PlanError`, as :func:`path_to_plan` of the
+    deserialized message. Bytes that are not plain little-endian CDR as Fast DDS
+    writes it (big endian, truncated, a frame id that is not a NUL-terminated
+    UTF-8 string) are deserialized by rclpy instead.
 
     Raises:
         PlanError: as :func:`path_to_plan`.
@@ -248,7 +264,11 @@ def serialized_path_to_plan(data: bytes, world_frame: str, left_id: str, right_i
     length = serialized_path_length(data)
     if length is not None:
         _check_length(length, max_steps)
-    return path_to_plan(deserialize_message(data, Path), world_frame, left_id, right_id, max_steps)
+    read = _read_serialized_path(bytes(data))
+    if read is None:
+        return path_to_plan(deserialize_message(data, Path), world_frame, left_id, right_id, max_steps)
+    frame_id, poses = read
+    return _plan(frame_id, poses, world_frame, left_id, right_id, max_steps, _checked_footstep)
 
 
 def _check_length(length: int, max_steps: int) -> None:
@@ -270,44 +290,146 @@ def path_to_plan(msg: Path, world_frame: str, left_id: str, right_id: str,
         PlanError: naming the field at fault (frame, length, foot id,
             orientation, position, or the plan's structure).
     """
-    poses = msg.poses
+    return _plan(msg.header.frame_id, msg.poses, world_frame, left_id, right_id, max_steps, _footstep)
+
+
+#: What a plan reads of one pose: its ``header.frame_id`` (the foot id), ``pose.position`` x, y (m),
+#: ``pose.orientation`` x, y, z, w and ``header.stamp`` sec, nanosec.
+PoseValues = tuple[str, float, float, float, float, float, float, int, int]
+
+
+def _plan(frame_id: str, poses: Sequence[Any], world_frame: str, left_id: str, right_id: str, max_steps: int,
+          footstep: Callable[[int, Any, Mapping[str, Foot]], Footstep]) -> FootstepPlan | None:
+    """The checks of :func:`path_to_plan`, in its order, on a path's ``header.frame_id`` and ``poses`` (messages
+    or :data:`PoseValues`, read by ``footstep``)."""
     if not poses:
         return None
     _check_length(len(poses), max_steps)
-    if msg.header.frame_id != world_frame:
-        raise PlanError("header.frame_id", f"{msg.header.frame_id!r} is not the world frame {world_frame!r}")
+    if frame_id != world_frame:
+        raise PlanError("header.frame_id", f"{frame_id!r} is not the world frame {world_frame!r}")
     feet: dict[str, Foot] = {left_id: "left", right_id: "right"}
-    return FootstepPlan(tuple(_footstep(i, pose, feet) for i, pose in enumerate(poses)))
+    return FootstepPlan(tuple(footstep(i, pose, feet) for i, pose in enumerate(poses)))
 
 
 def _footstep(index: int, pose: PoseStamped, feet: Mapping[str, Foot]) -> Footstep:
     """Footstep ``index`` of a plan path (see :func:`path_to_plan`)."""
-    field = f"poses[{index}]"
-    foot = feet.get(pose.header.frame_id)
+    p, q, stamp = pose.pose.position, pose.pose.orientation, pose.header.stamp
+    return _checked_footstep(index, (pose.header.frame_id, p.x, p.y, q.x, q.y, q.z, q.w, stamp.sec, stamp.nanosec),
+                             feet)
+
+
+def _checked_footstep(index: int, values: PoseValues, feet: Mapping[str, Foot]) -> Footstep:
+    """Footstep ``index`` of a plan path from its pose's values: the foot id, then the sole centre, then the
+    orientation checked (the first at fault raises :class:`PlanError` naming it)."""
+    foot_id, x, y, qx, qy, qz, qw, sec, nanosec = values
+    foot = feet.get(foot_id)
     if foot is None:
-        raise PlanError(f"{field}.header.frame_id",
-                        f"{pose.header.frame_id!r} is not a foot id (expected {' or '.join(map(repr, feet))})")
+        raise PlanError(f"poses[{index}].header.frame_id",
+                        f"{foot_id!r} is not a foot id (expected {' or '.join(map(repr, feet))})")
     try:
-        x, y = finite_vector((pose.pose.position.x, pose.pose.position.y), "sole centre")
-        yaw = yaw_from_quaternion(pose.pose.orientation)
+        if not (abs(x) <= MAX_MAGNITUDE and abs(y) <= MAX_MAGNITUDE):  # false for NaN too
+            finite_vector((x, y), "sole centre")  # raises, with its message
+        yaw = _yaw(qx, qy, qz, qw)
     except ValueError as error:
-        raise PlanError(f"{field}.pose", str(error)) from None
-    return Footstep(foot, float(x), float(y), yaw, stamp_to_seconds(pose.header.stamp))
+        raise PlanError(f"poses[{index}].pose", str(error)) from None
+    return Footstep(foot, float(x), float(y), yaw, _seconds(sec, nanosec))
+
+
+_CDR_LE = b"\x00\x01"  # encapsulation of plain little-endian CDR (options bytes ignored)
+_UINT32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: sec, nanosec
+_POSE = struct.Struct("<7d")  # geometry_msgs/Pose: position x, y, z, orientation x, y, z, w
+
+
+def _read_serialized_path(data: bytes) -> tuple[str, list[PoseValues]] | None:
+    """``header.frame_id`` and the :data:`PoseValues` of every pose of a serialized ``nav_msgs/Path``, read
+    straight from its bytes, or None unless they are plain little-endian CDR (see :class:`CdrLayout`).
+
+    The layout: 4-byte encapsulation, then from the payload's start (byte 4) every field aligned to its size:
+    ``header`` (stamp: int32 sec, uint32 nanosec; frame_id: uint32 length with the NUL, the characters), the
+    uint32 number of poses, and per ``PoseStamped`` its header likewise and its pose (7 float64). A string
+    must end in its only NUL and be UTF-8 (rclpy reads others its own way).
+    """
+    if data[:2] != _CDR_LE:
+        return None
+    texts: dict[bytes, str] = {}  # a frame id's bytes → its text: a plan has two foot ids, decoded once each
+    try:
+        frame_id, offset = _cdr_string(data, 12, texts)
+        offset += -offset % 4
+        (count,) = _UINT32.unpack_from(data, offset)
+        offset += 4
+        poses: list[PoseValues] = []
+        for _ in range(count):
+            sec, nanosec = _STAMP.unpack_from(data, offset)  # 4-aligned: after the count or a pose's doubles
+            foot_id, offset = _cdr_string(data, offset + 8, texts)
+            offset += (4 - offset) % 8  # 8-aligned from the payload's start, byte 4
+            x, y, _, qx, qy, qz, qw = _POSE.unpack_from(data, offset)
+            offset += _POSE.size
+            poses.append((foot_id, x, y, qx, qy, qz, qw, sec, nanosec))
+    except (struct.error, ValueError):  # truncated, or not a string rclpy would read as it is (UnicodeDecodeError)
+        return None
+    return frame_id, poses
+
+
+def _cdr_string(data: bytes, offset: int, texts: dict[bytes, str]) -> tuple[str, int]:
+    """The CDR string whose uint32 length (4-aligned) is at ``offset``, and the offset past its NUL.
+
+    Raises:
+        struct.error, ValueError: for truncated data, or characters that are not a NUL-terminated UTF-8 string.
+    """
+    (length,) = _UINT32.unpack_from(data, offset)
+    start = offset + 4
+    raw = data[start:start + length]
+    if len(raw) != length:
+        raise ValueError("truncated string")
+    text = texts.get(raw)
+    if text is None:
+        if raw.find(0) != length - 1:  # also for length 0
+            raise ValueError("not a NUL-terminated string")
+        text = texts[raw] = raw[:-1].decode()
+    return text, start + length
 
 
 # ------------------------------------------------- CoM, points, vectors
 def odometry_to_state(msg: Odometry) -> tuple[np.ndarray, np.ndarray]:
-    """CoM position (2,) in m and velocity (2,) in m/s of a ``com_state`` message.
+    """CoM position (2,) in m and velocity (2,) in m/s, both in the world frame, of a ``com_state`` message.
 
-    Reads ``pose.pose.position`` and ``twist.twist.linear`` (world frame).
+    As ``nav_msgs/Odometry`` defines them: ``pose.pose.position`` is in
+    ``header.frame_id`` (the world frame), ``twist.twist.linear`` in
+    ``child_frame_id``. A twist whose ``child_frame_id`` is empty or the
+    header's frame is in the world frame already; in any other child frame (a
+    body frame such as ``base_link``; the fake robot's :data:`COM_FRAME`,
+    whose orientation is the identity, is one too) it is rotated into the world
+    frame by ``pose.pose.orientation`` (the child frame's orientation in the
+    world frame, normalized first; roll and pitch included).
 
     Raises:
-        ValueError: if a component (x, y or z) is not finite or implausibly large.
+        ValueError: if a component (x, y or z) is not finite or implausibly large, or a twist in a child frame
+            comes with an orientation that is not a rotation (non-finite, zero norm).
     """
     p, v = msg.pose.pose.position, msg.twist.twist.linear
     position = finite_vector((p.x, p.y, p.z), "CoM position")
     velocity = finite_vector((v.x, v.y, v.z), "CoM velocity")
+    child = msg.child_frame_id
+    if child not in ("", msg.header.frame_id):
+        velocity = _rotate(msg.pose.pose.orientation, velocity,
+                           f"child_frame_id {child!r}: its twist cannot be brought into {msg.header.frame_id!r}")
     return position[:2], velocity[:2]
+
+
+def _rotate(q: Quaternion, vector: np.ndarray, what: str) -> np.ndarray:
+    """``vector`` (3,) rotated by the unit quaternion of ``q`` (normalized first). Raises ValueError naming ``what``."""
+    x, y, z, w = q.x, q.y, q.z, q.w
+    if not all(math.isfinite(c) for c in (x, y, z, w)):
+        raise ValueError(f"{what}: pose.pose.orientation must be finite")
+    norm = math.hypot(x, y, z, w)
+    if norm == 0.0:
+        raise ValueError(f"{what}: pose.pose.orientation has a zero norm")
+    if x == y == z == 0.0:
+        return vector  # the identity (the fake robot's com frame): no arithmetic
+    axis, w = np.array([x, y, z]) / norm, w / norm
+    twice = 2.0 * np.cross(axis, vector)
+    return vector + w * twice + np.cross(axis, twice)
 
 
 def point_to_array(msg: PointStamped, what: str) -> np.ndarray:
@@ -412,7 +534,7 @@ def support_polygon_msg(timeline: Timeline, t: float, frame: str, stamp: Time,
 
 
 def solution_values(solution: Solution | None) -> dict[str, Any]:
-    """The values of the ``lipm_mpc: controller`` status that come from one tick's solve (zeros for none)."""
+    """The values of the ``/lipm_mpc: controller`` status that come from one tick's solve (zeros for none)."""
     return {
         "solve_time_us": 0.0 if solution is None else solution.solve_time * 1e6,
         "iterations": 0 if solution is None else solution.iterations,
@@ -420,6 +542,55 @@ def solution_values(solution: Solution | None) -> dict[str, Any]:
         "fallback": solution is not None and solution.fallback,
         "max_violation_m": 0.0 if solution is None else solution.max_violation,
     }
+
+
+# ------------------------------------------------------- serialized (CDR)
+class CdrLayout:
+    """A message being laid out in CDR (little endian, what Fast DDS sends), for builders that write numbers
+    straight into a message's bytes (:mod:`.trajectory_messages`, :mod:`.markers`): the bytes so far, every
+    field aligned to its size from the payload's start (byte 4, after the encapsulation header)."""
+
+    HEADER = b"\x00\x01\x00\x00"  # encapsulation: CDR_LE
+
+    def __init__(self) -> None:
+        self.data = bytearray(self.HEADER)
+
+    @property
+    def offset(self) -> int:
+        """Offset of the next byte from the payload's start."""
+        return len(self.data) - len(self.HEADER)
+
+    def align(self, size: int) -> None:
+        self.data += bytes(-self.offset % size)
+
+    def uint32(self, value: int = 0) -> int:
+        """Append a 32-bit integer (an int32 too, for a value >= 0); returns its byte offset."""
+        self.align(4)
+        offset = len(self.data)
+        self.data += int(value).to_bytes(4, "little")
+        return offset
+
+    def string(self, text: str) -> None:
+        encoded = text.encode()
+        self.uint32(len(encoded) + 1)
+        self.data += encoded + b"\x00"
+
+    def doubles(self, count: int) -> int:
+        """Append ``count`` zero doubles; returns the offset of the first."""
+        self.align(8)
+        offset = len(self.data)
+        self.data += bytes(8 * count)
+        return offset
+
+    def floats(self, count: int) -> int:
+        """Append ``count`` zero float32; returns the offset of the first."""
+        self.align(4)
+        offset = len(self.data)
+        self.data += bytes(4 * count)
+        return offset
+
+    def boolean(self, value: bool = False) -> None:
+        self.data += b"\x01" if value else b"\x00"
 
 
 # ---------------------------------------------------------- diagnostics

@@ -26,21 +26,45 @@ six only while they have subscribers.
 walked whenever it changes — as adapted: shifted when it came late, cut by a
 cancel or a stop, footsteps moved by reactive stepping (by more than 1 mm) —
 so that a robot's feet (or a planner) can follow it; empty without a plan.
-``footstep_markers`` (latched, :mod:`markers`) draws the plan's soles, the
-adapted ones, the support polygon and the predicted paths for RViz: on a new
-plan (starting with a DELETEALL) and every ``sampling_period`` while it has
+For RViz (:mod:`markers`, both latched): ``footstep_markers`` draws the
+plan's soles and the adapted ones (a DELETEALL, then the whole picture) when
+they change — a new plan at once, a footstep moved by reactive stepping within
+a ``sampling_period`` — and only then; ``horizon_markers`` draws the support
+polygon and the predicted CoM and ZMP every ``sampling_period`` while it has
 subscribers.
 
 Lifecycle. The node is a managed node (``rclpy.lifecycle``): its parameters
 are declared at start (and can be set in every state), but read and
 validated, the controller (its QP) built and the topics created only by
 ``configure`` (a failed configure logs why, reports it on the diagnostics
-and stays unconfigured); ``activate`` starts the commands from the next tick;
-``deactivate`` stops them (states and plans are still taken; the diagnostics
-say ``inactive``); ``cleanup`` and ``shutdown`` destroy the topics and the
-controller. ``/diagnostics`` is published in every state. With ``autostart``
-(default) the node configures and activates itself at start — an invalid
-configuration then ends the process (exit code 2), as before.
+and stays unconfigured); ``activate`` starts the commands (at once, a tick on
+the newest state); ``deactivate`` stops them (states and plans are still
+taken; the diagnostics say ``inactive``); ``cleanup`` and ``shutdown``
+destroy the topics and the controller. ``/diagnostics`` is published in every
+state. With ``autostart`` (default) the node configures and activates itself
+at start — an invalid configuration then ends the process (exit code 2), as
+before.
+
+Inactive mid-walk. While inactive the node sends nothing: the robot is on
+its own (a robot's low-level balance, as the fake robot's: the foot in the
+air lands where its last trajectory took it, then the robot stands on its
+feet and keeps its CoM over them). So ``deactivate`` cuts the walk after the
+footstep in progress (:func:`~lipm_mpc_ros.state_prediction.stopping_plan`,
+told on ``adapted_footstep_plan``), as does a plan admitted while inactive.
+``activate`` re-checks the cut walk against where and when the robot now is,
+as a plan arriving now would be checked against a standing robot
+(:func:`~lipm_mpc_ros.plan_checks.admit_plan` against the CoM): if no
+footstep the cut dropped would have lifted off yet and the robot's DCM is
+within ``max_stance_offset`` of the plan's (it still walks it: a short
+deactivation) the walk is **continued** (or **shifted**, when the robot still
+stands in the initial stance and the first lift-off is late); otherwise the
+walk is **stopped**: the robot stands on the feet that are down (the foot in
+the air lands first), and once both are down the rest of the walk is taken up
+from that stance, **shifted** so that its first lift-off is
+``min_lift_off_lead`` ahead (or rejected, with ``late_plan`` = ``reject``:
+then it stands, waiting for a new plan). Each outcome is reported (WARN, for
+:data:`~lipm_mpc_ros.ros.diagnostics.INCIDENT_HOLD` s; ``walk stopped``
+until the rest is taken up).
 
 State estimate. Every ``com_state`` and ``zmp_measured`` goes into the
 node's :class:`~lipm_mpc_ros.state_estimation.CoMEstimator` the moment it
@@ -78,21 +102,54 @@ module's docstring). The walk resumes if the state returns before the first
 dropped footstep would have lifted off; otherwise it stays stopped (WARN
 ``walk stopped``) until a new plan.
 
-Plans. A new plan is checked against where the robot stands and against
-now (:func:`~lipm_mpc_ros.plan_checks.admit_plan`): an initial stance
-farther than ``max_stance_offset`` from the robot's is rejected with the
-reason; a plan whose first lift-off is less than ``min_lift_off_lead``
-ahead is shifted in time (``late_plan`` = ``shift``) or rejected. A
-rejection or a shift is reported (WARN, ``plan_status``) for
+Plans. A new plan is admitted once, against where the robot stands and
+against now (:meth:`~lipm_mpc_ros.controller.WalkingController.admit`, i.e.
+:func:`~lipm_mpc_ros.plan_checks.admit_plan` with the plan walked as adapted
+and the feet's trajectories; the mid-walk format is in that module's
+docstring): standing, an initial stance farther than ``max_stance_offset``
+from the robot's is rejected with the reason, and a plan whose first
+lift-off is less than ``min_lift_off_lead`` ahead is shifted in time
+(``late_plan`` = ``shift``) or rejected; mid-walk, the plan is spliced onto
+the walk (the footsteps on the ground stay, a foot in the air keeps its
+swing and lands where and when the new plan says). A rejection or a shift is
+reported (WARN, ``plan_status``) for
 :data:`~lipm_mpc_ros.ros.diagnostics.INCIDENT_HOLD` s of node time; then the
-status tells the plan walked again. An empty plan cancels: the walk stops at
-the footstep in progress (the same cut as a lost state: the swing foot lands
-where it was going to, the robot stands on its last two footsteps); without
-a plan, the robot stands where the CoM is. A plan that comes before any
-state is walked as it is, and checked at the first state.
+status tells the plan walked again. A plan is never walked unchecked: one
+that comes before any state (or before the clock) is held (``plan_status``
+``pending``) and admitted at the first state. A plan equal to the last one
+received (as received, before any splice or shift: the message again but
+its header stamp, or :func:`~lipm_mpc_ros.footsteps.same_walk`) is a resend,
+a no-op (counted in ``plans_resent``): a republisher at 20 Hz costs a byte
+compare. An empty plan cancels: the walk stops at the footstep in progress
+(the same cut as a lost state: the swing foot lands where it was going to,
+the robot stands on its last two footsteps); without a plan, the robot
+stands where the CoM is. ``footstep_plan`` is reliable + transient local
+(latched): a publisher whose QoS cannot match (volatile, best effort) never
+delivers; rclpy's incompatible-QoS event makes the status say so (WARN,
+``footstep_plan_qos``, naming the publisher and the policy) while that
+publisher is in the graph.
 
-Parameter changes are applied at the next tick (the core rebuilds what they
-affect; a new ``control_period`` restarts the tick's slots).
+Resets. A clock that jumps back or changes (a simulator reset, a restarted
+fake robot whose clock starts again at 100 s; ``use_sim_time`` switched:
+rclpy's time-jump callback on the node clock; or a measurement older than
+the newest input), or a ``com_state`` farther than ``max_prediction_error``
+from the node's prediction (the robot was moved or its simulation reset),
+ends the walk and re-initializes the node: the estimate, the plan (and one
+held or cut), the solver's warm start, the feet's trajectories, the plan last
+received. The robot then stands where its CoM is, until a new plan; the
+status says why (WARN, for
+:data:`~lipm_mpc_ros.ros.diagnostics.INCIDENT_HOLD` s).
+
+Parameter changes are applied at the next tick without forgetting the walk:
+the controller keeps the plan as adapted (the footsteps stepping moved), its
+timing and the estimate
+(:meth:`~lipm_mpc_ros.controller.WalkingController.update_settings`), the
+feet keep the swing in progress
+(:meth:`~lipm_mpc_ros.swing_foot.FeetTrajectory.reconfigure`); a new
+``control_period`` restarts the tick's slots. A setting that cannot change
+while a plan is walked (e.g. ``double_support_duration``) is refused by the
+parameter service with the reason
+(:meth:`~lipm_mpc_ros.controller.WalkingController.check_settings`).
 
 Run: ``python -m lipm_mpc_ros.ros.mpc_node --ros-args --params-file config/lipm_mpc.yaml``.
 """
@@ -108,28 +165,34 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import ClockChange, JumpThreshold, TimeJump
+from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, QoSPolicyKind, ReliabilityPolicy
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from ..controller import WalkingController
 from ..exceptions import LipmMpcError, PlanError
 from ..footsteps import FootstepPlan, max_step_adjustment, same_walk
-from ..plan_checks import admit_plan
+from ..plan_checks import TIME_TOLERANCE, admit_plan
 from ..settings import ControllerSettings, describe, setting
 from ..solution import Solution
 from ..state_estimation import CoMEstimator
 from ..state_prediction import stopping_plan
 from ..swing_foot import FeetTrajectory
+from ..timeline import Timeline
 from .diagnostics import (
     INCIDENT_HOLD,
     Condition,
     DiagnosticsReporter,
     GuardedNode,
     Report,
+    guarded,
 )
-from .markers import footstep_markers
+from .markers import SoleMarkers, horizon_markers
 from .messages import (
     ERROR,
     PLAN_QOS,
@@ -162,14 +225,42 @@ _ZERO = np.zeros(2)
 _CONFIGURE_ERRORS: tuple[type[Exception], ...] = (LipmMpcError, ParameterException, ValueError)
 
 
+#: Sentinel of :attr:`MpcNode._received` before any plan message (None is a cancel).
+_NOTHING = object()
+
+
 @dataclass(frozen=True)
 class DeadReckoningSettings:
-    """Parameters of the mpc node alone (not of the controller): what to do without a fresh state."""
+    """Parameters of the mpc node alone (not of the controller): what to do without a fresh state, or with one
+    that its estimate cannot explain."""
 
     max_open_loop: float = setting(
         1.0, "How long the walk goes on open loop on the node's own prediction once the state is stale "
         "(older than state_timeout); past it the walk stops at the footstep in progress (0: at once)",
         "s", 0.0, 10.0)
+    max_prediction_error: float = setting(
+        0.1, "Largest distance between a com_state's position and the node's prediction for its time: a state "
+        "farther (a simulator reset, a robot carried elsewhere) ends the plan and re-initializes the node "
+        "(estimate, plan, solver warm start, feet); 0: never. A CoM moves millimetres between two states 10 ms "
+        "apart, centimetres from the prediction through max_open_loop of dead reckoning",
+        "m", 0.0, 100.0)
+
+
+@dataclass(frozen=True)
+class _Suspension:
+    """A walk cut by a deactivate (see the module docstring, *Lifecycle*).
+
+    Attributes:
+        plan: The plan walked (as adapted) when the node was deactivated.
+        stopped: It cut after the footstep in progress (what the robot's own balance walks meanwhile).
+        resume_before: Lift-off of the first footstep the cut dropped, in s: past it, ``plan`` cannot go on.
+        since: When the node was deactivated, in s.
+    """
+
+    plan: FootstepPlan
+    stopped: FootstepPlan
+    resume_before: float
+    since: float
 
 
 class MpcNode(GuardedNode, LifecycleNode):
@@ -180,7 +271,7 @@ class MpcNode(GuardedNode, LifecycleNode):
     """
 
     NAME = "lipm_mpc"
-    STATUS_NAME = "lipm_mpc: controller"
+    STATUS_NAME = "controller"  # the status: "<full name>: controller", e.g. "/r1/lipm_mpc: controller"
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NAME, **kwargs)
@@ -200,6 +291,10 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._configure_error: Exception | None = None
         self._autostarting = bool(autostart)
         self._topics: list = []  # publishers and subscriptions made by configure
+        # A clock that jumps back (a simulator reset) or changes (use_sim_time switched) ends the walk.
+        self._time_jumps = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=True),
+            post_callback=guarded(self._on_time_jump, self.incidents, "clock jump", rejects=()))
         self.diagnostics = DiagnosticsReporter(self, self.STATUS_NAME, self.report)
         if autostart:
             self.trigger_configure()
@@ -234,17 +329,29 @@ class MpcNode(GuardedNode, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Command from the next tick on."""
+        """Re-check a walk the deactivation cut against the robot now (continue, shift or stand), then command at
+        once (a tick on the newest state) and from every tick on."""
         self._lifecycle = "active"
-        self.get_logger().info("active: commanding from the next tick")
+        now = clock_seconds(self.get_clock())
+        self.get_logger().info("active: commanding from now")
+        if now is not None and self.controller is not None:
+            try:
+                self._reactivate(now)
+            except Exception as error:  # never fail the transition: the robot stands on the cut walk then
+                self.incidents.fail("activate", error)
+            if self.estimator.has_state:
+                guarded(self.tick, self.incidents, "control tick", rejects=())(now)  # the robot waits for it
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """No more commands; the estimate goes on from the measurements, assuming no jerk from now."""
+        """No more commands; a walk in progress is cut after the footstep in progress (what the robot's own balance
+        does meanwhile); the estimate goes on from the measurements, assuming no jerk from now."""
         self._lifecycle = "inactive"
         now = clock_seconds(self.get_clock())
         if now is not None and self.estimator is not None and self.estimator.has_state:
             self.estimator.command(now, _ZERO)  # the robot is no longer driven by this node's jerks
+        if now is not None and self.controller is not None:
+            self._suspend(now)
         self.get_logger().info("inactive: no more jerk_command")
         return TransitionCallbackReturn.SUCCESS
 
@@ -289,14 +396,21 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._solution: Solution | None = None  # of the last tick; None when it did not solve
         self._plan_event: tuple[float, Condition, str] | None = None  # (node time, condition, plan_status)
         self._cancelled: str | None = None  # how the walk was cancelled, until a new plan
-        self._unchecked = False  # the plan came before any state: checked against the robot at the first one
+        self._first_plan: FootstepPlan | None = None  # came before any state: admitted at the first one
+        self._received: object = _NOTHING  # the last plan received, as received (None: a cancel)
+        self._received_data: bytes | None = None  # its message, serialized
+        self._plans_accepted = self._plans_resent = 0
+        self._suspension: _Suspension | None = None  # the walk a deactivate cut
+        self._take_up: tuple[FootstepPlan, float] | None = None  # (rest of that walk, when both feet are down)
+        self._plan_qos: tuple[int, str] | None = None  # (count, policy) of the last incompatible plan publisher
+        self._rejection: tuple[Condition, str] | None = None  # why the last plan received was rejected
         self._held_plan: tuple[FootstepPlan, float] | None = None  # (the plan a stop cut, resume before)
         self._stopped: str | None = None  # why the walk was stopped, until a new plan
         self._adapted: FootstepPlan | None = None  # as last published on adapted_footstep_plan
         self._adapted_published = False
-        self._markers_at = -math.inf  # node time of the last footstep_markers
-        self._markers_replace = False  # the next footstep_markers starts with a DELETEALL (a new plan)
-        self._marker_steps = 0  # soles drawn by the last footstep_markers
+        self._markers_at = -math.inf  # node time of the last horizon_markers
+        self._markers_replace = False  # a new plan: footstep_markers redrawn at the next tick
+        self._soles = SoleMarkers(frames.world_frame)  # footstep_markers, and what it last drew
         self._jerk_msg, self._zmp_msg, self._com_msg = Vector3Stamped(), PointStamped(), Odometry()
         self._predicted_com_msg, self._predicted_zmp_msg = Path(), Path()
         self._polygon_msg = PolygonStamped()
@@ -310,8 +424,12 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._trajectory_pub = publisher(MultiDOFJointTrajectory, "walking_trajectory", RELIABLE_QOS)
         self._adapted_pub = publisher(Path, "adapted_footstep_plan", PLAN_QOS)
         self._markers_pub = publisher(MarkerArray, "footstep_markers", PLAN_QOS)
+        self._horizon_markers_pub = publisher(MarkerArray, "horizon_markers", PLAN_QOS)
+        self._plan_sub = self.create_subscription(
+            Path, "footstep_plan", guarded(self.on_plan, self.incidents, "footstep_plan"), PLAN_QOS, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_plan_qos))
         self._topics += [
-            self.guarded_subscription(Path, "footstep_plan", self.on_plan, PLAN_QOS, raw=True),
+            self._plan_sub,
             self.guarded_subscription(Odometry, "com_state", self.on_com_state, STREAM_QOS),
             self.guarded_subscription(PointStamped, "zmp_measured", self.on_zmp, STREAM_QOS),
         ]
@@ -345,7 +463,10 @@ class MpcNode(GuardedNode, LifecycleNode):
 
         Its time is its stamp (a zero stamp: its arrival; a stamp ahead of
         the node clock by up to ``state_timeout``: its arrival too). A state
-        not newer than the newest one is dropped (counted).
+        not newer than the newest one is dropped (counted). A state farther
+        than ``max_prediction_error`` from the prediction re-initializes the
+        node first (see the module docstring, *Resets*). The first state
+        admits a plan that came before it.
         """
         now = clock_seconds(self.get_clock())
         if now is None:
@@ -356,12 +477,13 @@ class MpcNode(GuardedNode, LifecycleNode):
         t = min(measurement_time(msg.header.stamp, now, s.state_timeout), now)
         if now - t > s.state_timeout:
             raise ValueError(f"stamp is {now - t:.3f} s old, older than state_timeout = {s.state_timeout} s")
-        self._restart_if_the_clock_went_back(now)
+        self._reinitialize_if_the_clock_went_back(now)
+        self._reinitialize_if_far(now, t, position)
         if not self.estimator.measure_state(t, position, velocity):
             return  # out of order or a duplicate: it cannot make the estimate fresher
         self._stamp = msg.header.stamp if msg.header.stamp.sec or msg.header.stamp.nanosec else seconds_to_stamp(t)
-        if self._unchecked and self.controller.plan is not None:
-            self._check_unchecked_plan(now)
+        if self._first_plan is not None:
+            self._admit_first_plan(now)
         self._waiting = self._awaits_zmp(now)
         if not self._waiting:
             self.ticks.event(now)
@@ -377,7 +499,7 @@ class MpcNode(GuardedNode, LifecycleNode):
         check_frame(msg.header, self.frames.value.world_frame, "zmp_measured")
         zmp = point_to_array(msg, "ZMP")
         t = min(measurement_time(msg.header.stamp, now, self.controller.settings.state_timeout), now)
-        self._restart_if_the_clock_went_back(now)
+        self._reinitialize_if_the_clock_went_back(now)
         if not self.estimator.measure_zmp(t, zmp):
             return
         self._zmp_arrival = now
@@ -399,95 +521,172 @@ class MpcNode(GuardedNode, LifecycleNode):
         offset = self.estimator.zmp_offset()
         return self._zmp_aligned and offset is not None and offset < 0.0 and not self.estimator.zmp_paired()
 
-    def _restart_if_the_clock_went_back(self, now: float) -> None:
-        if self.estimator.latest > now:
-            self.estimator.reset()  # the clock went back (a restarted simulation): nothing to predict from
-            self._zmp_aligned = self._waiting = False
+    # ------------------------------------------------------------ resets
+    def _on_time_jump(self, jump: TimeJump) -> None:
+        """The node clock jumped back or changed (rclpy's jump callback, after the new time is set)."""
+        if self.controller is None:
+            return
+        if jump.clock_change == ClockChange.ROS_TIME_ACTIVATED:
+            why = "the clock changed (use_sim_time: ROS time activated)"
+        elif jump.clock_change == ClockChange.ROS_TIME_DEACTIVATED:
+            why = "the clock changed (use_sim_time: ROS time deactivated)"
+        else:
+            why = f"the clock jumped back {-jump.delta.nanoseconds * 1e-9:.3f} s"
+        self._reinitialize(clock_seconds(self.get_clock()), why)
 
+    def _reinitialize_if_the_clock_went_back(self, now: float) -> None:
+        """A measurement or a tick at ``now`` before the newest input: the clock went back (a jump callback
+        that did not come, e.g. a clock overridden without one)."""
+        if self.estimator.latest > now:
+            self._reinitialize(now, f"the clock went back {self.estimator.latest - now:.3f} s")
+
+    def _reinitialize_if_far(self, now: float, t: float, position: np.ndarray) -> None:
+        """A state at ``t`` farther than ``max_prediction_error`` from the prediction: the robot is elsewhere."""
+        limit, estimator = self.dead_reckoning.value.max_prediction_error, self.estimator
+        if limit <= 0.0 or not estimator.has_state or t <= estimator.measured_at:
+            return
+        error = float(np.linalg.norm(estimator.predict(t)[0] - position))
+        if error > limit:
+            self._reinitialize(now, f"com_state {error:.3f} m from its prediction (more than max_prediction_error"
+                                    f" = {limit} m: the robot was moved or its simulation reset)")
+
+    def _reinitialize(self, now: float | None, why: str) -> None:
+        """End the walk and forget the robot: the estimate, the plan (and one held or cut), the solver's warm
+        start, the feet, the plan last received (a resend is a new plan then); WARN ``why`` for a while."""
+        if self.controller.plan is None and not self.estimator.has_state and self._first_plan is None:
+            return  # nothing to forget (e.g. the clock set at start)
+        self._walk(None)
+        self.controller.forget_state()
+        self.estimator.reset()
+        self.feet = FeetTrajectory.from_settings(self.controller.settings)
+        self._stamp, self._solution, self._control = None, None, "none"
+        self._zmp_arrival, self._zmp_aligned, self._waiting = -math.inf, False, False
+        self._first_plan = self._suspension = self._take_up = None
+        self._held_plan = self._stopped = self._cancelled = None
+        self._received, self._received_data, self._rejection = _NOTHING, None, None
+        note = f"{why}: walk ended, re-initialized (estimate, plan, solver, feet); standing where the CoM is"
+        self._plan_event = (-math.inf if now is None else now, Condition(WARN, note), "none")
+        self.get_logger().warning(note)
+
+    # ------------------------------------------------------------- plans
     def on_plan(self, data: bytes) -> None:
-        """Walk a new plan (a serialized Path) once checked, or cancel for an empty one; a rejected plan keeps the
-        previous one."""
-        f = self.frames.value
+        """Walk a new plan (a serialized Path) once admitted, or cancel for an empty one; a rejected plan keeps the
+        previous one; a resend of the last plan received is a no-op; before any state the plan is held."""
         now = clock_seconds(self.get_clock())
-        self._apply_pending_settings()  # check the plan under the settings it will be walked with
+        if self._is_resend(data):
+            self._resent(now)
+            return
+        f = self.frames.value
+        self._apply_pending_settings(now)  # check the plan under the settings it will be walked with
         s = self.controller.settings
+        plan: object = _NOTHING
         try:
             plan = serialized_path_to_plan(data, f.world_frame, f.left_foot_id, f.right_foot_id, s.max_plan_steps)
+            if self._received is not _NOTHING and same_walk(plan, self._received):
+                self._resent(now)  # the same plan restamped: nothing to do
+                return
+            self._received, self._rejection = plan, None
             if plan is None:
+                self._first_plan = None
                 self._cancel(now)
                 return
-            walked = self.controller.adapted_plan  # where the feet go (footsteps the MPC moved, if it does)
-            self.controller.check_plan(plan)
-            unchecked = now is None or (walked is None and not self.estimator.has_state)
-            if unchecked:
-                self._walk(plan)
-                shift = 0.0
-            else:
-                shift = self._admit(plan, now, walked)
+            if now is None or not self.estimator.has_state:
+                self._first_plan = plan  # checked against the robot at its first state
+                self._plan_event = None
+                self.get_logger().info(f"plan of {len(plan)} footsteps held: admitted at the first state")
+                return
+            self._first_plan = None
+            shift = self._admit(plan, now)
         except PlanError as error:
-            self._plan_event = (-math.inf if now is None else now, Condition(WARN, f"plan rejected: {error}"),
-                                f"rejected: {error}")
+            if plan is _NOTHING:
+                self._received = _NOTHING  # not a plan: what came before it is no longer the last one received
+            self._rejection = (Condition(WARN, f"plan rejected: {error}"), f"rejected: {error}")
+            self._plan_event = (-math.inf if now is None else now, *self._rejection)
             raise  # counted and logged by the guard
-        self._unchecked = unchecked
-        self._cancelled = None
-        self._held_plan = self._stopped = None
-        if shift == 0.0:
-            self._plan_event = None
-        plan = self.controller.plan
-        self.get_logger().info(f"new plan: {len(plan)} footsteps, touchdowns {plan.steps[0].t:.3f} s"
-                               f" to {plan.last_touchdown:.3f} s"
-                               f"{' (checked against the robot at its first state)' if unchecked else ''}")
+        self._accepted(shift)
+        if self._lifecycle != "active":
+            self._suspend(now)  # not walked until activated: re-checked then
 
-    def _admit(self, plan: FootstepPlan, now: float, walked: FootstepPlan | None) -> float:
-        """Check ``plan`` against the robot now and walk it (shifted if late); the shift in s.
+    def _is_resend(self, data: bytes) -> bool:
+        """Whether ``data`` is the last plan message again (but its header's stamp); otherwise it becomes the last.
+
+        Compared as bytes, before anything is deserialized: the same message sent again costs a memory compare,
+        not the 0.1-0.3 s per 1000 poses of building it (measured here). A copy serialized anew may differ in its
+        CDR padding: :func:`~lipm_mpc_ros.footsteps.same_walk` on the plan catches it then.
+        """
+        last = self._received_data
+        if last is not None and len(data) == len(last) and data[:4] == last[:4] and data[12:] == last[12:]:
+            return True
+        self._received_data = data
+        return False
+
+    def _resent(self, now: float | None) -> None:
+        """The last plan received came again: counted, nothing else; a rejected one stays reported as long as it
+        is resent (not counted again as a rejection)."""
+        self._plans_resent += 1
+        if self._rejection is not None and now is not None:
+            self._plan_event = (now, *self._rejection)
+
+    def _admit(self, plan: FootstepPlan, now: float, late: str = "plan came late") -> float:
+        """Check ``plan`` against the robot now and walk it (spliced onto the walk, shifted if late); the shift in s.
 
         Raises:
             PlanError: if it is rejected (the plan walked stays).
         """
         s = self.controller.settings
         com = self.estimator.predict(now)[:2] if self.estimator.has_state else None
-        admission = admit_plan(plan, now, s, walked, com)
-        self._walk(admission.plan)
+        admission = self.controller.admit(plan, now, com, feet=self.feet)
+        self._walk(admission.plan, admission.timeline)
         if admission.shift > 0.0:
-            note = f"plan came late: shifted by {admission.shift:.3f} s, first lift-off {s.min_lift_off_lead} s ahead"
+            note = f"{late}: shifted by {admission.shift:.3f} s, first lift-off {s.min_lift_off_lead} s ahead"
             self._plan_event = (now, Condition(WARN, note), "walking")
             self.get_logger().warning(note)
         return admission.shift
 
-    def _check_unchecked_plan(self, now: float) -> None:
-        """At the first state: the plan that came before it, checked against the robot (rejected: stand)."""
-        self._unchecked = False
+    def _accepted(self, shift: float, held: bool = False) -> None:
+        """A plan received was admitted (walked from now): the incidents of the previous walk end (a later plan's
+        rejection stays when the plan admitted is one ``held`` until the first state)."""
+        self._plans_accepted += 1
+        self._cancelled = None
+        self._held_plan = self._stopped = self._suspension = self._take_up = None
+        if shift == 0.0 and not held:
+            self._plan_event = None
         plan = self.controller.plan
-        self.controller.set_plan(None)
-        try:
-            self._admit(plan, now, None)
-        except PlanError as error:
-            self._plan_event = (now, Condition(WARN, f"plan rejected: {error}"), f"rejected: {error}")
-            self.incidents.reject("footstep_plan", str(error))
-            self._publish_adapted(only_if_changed=True)
+        self.get_logger().info(f"new plan: {len(plan)} footsteps, touchdowns {plan.steps[0].t:.3f} s"
+                               f" to {plan.last_touchdown:.3f} s{' (held until the first state)' if held else ''}")
 
-    def _walk(self, plan: FootstepPlan | None) -> None:
+    def _admit_first_plan(self, now: float) -> None:
+        """At the first state: the plan that came before it, admitted against the robot (rejected: stand)."""
+        plan, self._first_plan = self._first_plan, None
+        try:
+            shift = self._admit(plan, now)
+        except PlanError as error:
+            self._rejection = (Condition(WARN, f"plan rejected: {error}"), f"rejected: {error}")
+            self._plan_event = (now, *self._rejection)
+            self.incidents.reject("footstep_plan", str(error))
+            return
+        self._accepted(shift, held=True)
+        if self._lifecycle != "active":
+            self._suspend(now)
+
+    def _walk(self, plan: FootstepPlan | None, timeline: Timeline | None = None) -> None:
         """Walk ``plan`` from the next tick on (None: stand where the CoM is) and say so on
         ``adapted_footstep_plan`` (and on ``footstep_markers``, replacing the previous plan's soles).
+
+        ``timeline``: the plan's, as its admission built it (the plan is not checked again).
 
         Raises:
             PlanError: if the controller rejects it (the plan walked stays).
         """
-        self.controller.set_plan(plan)
+        self.controller.set_plan(plan, timeline)
         self._markers_replace = True
         self._markers_at = -math.inf
         self._publish_adapted(only_if_changed=True)
 
     def walked_plan(self) -> FootstepPlan | None:
         """The plan as it will now be walked: the controller's adapted plan (reactive stepping) once the solver
-        has taken the current plan up, else the plan (shifted, cut) as given to the controller."""
-        plan = self.controller.plan
-        adapted = self.controller.adapted_plan
-        if plan is None or adapted is None or adapted is plan:
-            return plan
-        same_timing = len(adapted) == len(plan) and all(
-            a.foot == b.foot and a.t == b.t for a, b in zip(adapted.steps, plan.steps))
-        return adapted if same_timing else plan  # not yet solved with the new plan: the plan itself
+        has taken the current plan up, else the plan (shifted, cut, spliced) as given to the controller."""
+        return self.controller.adapted_plan
 
     def _publish_adapted(self, only_if_changed: bool = False) -> None:
         """``adapted_footstep_plan``: the plan being walked, as adapted (shifted, cut, footsteps moved); empty
@@ -504,8 +703,8 @@ class MpcNode(GuardedNode, LifecycleNode):
 
     def _cancel(self, now: float | None) -> None:
         """An empty plan: stop at the footstep in progress (stand where the CoM is without a plan)."""
-        plan = self.controller.plan
-        self._held_plan = self._stopped = None
+        plan = self.walked_plan()  # as adapted: the footsteps on the ground stay where they are
+        self._held_plan = self._stopped = self._suspension = self._take_up = None
         self._plan_event = None
         if plan is None:
             self._walk(None)
@@ -517,6 +716,75 @@ class MpcNode(GuardedNode, LifecycleNode):
                 self._walk(plan)
             self._cancelled = f"standing after footstep {len(plan) - 1} (touchdown {plan.last_touchdown:.3f} s)"
         self.get_logger().warning(f"plan cancelled: {self._cancelled}")
+
+    # ------------------------------------------------- inactive mid-walk
+    def _suspend(self, now: float) -> None:
+        """Deactivated (or a plan admitted while inactive) at ``now``: cut the walk after the footstep in progress,
+        as the robot's own balance does without commands; :meth:`_reactivate` re-checks it."""
+        plan = self.walked_plan()
+        self._suspension = None
+        cut = None if plan is None else stopping_plan(plan, now, self.controller.settings.double_support_duration)
+        if cut is None:
+            return  # standing, or the last footstep in progress: it ends standing anyway (a rest to take up stays)
+        stopped, resume_before = cut
+        self._walk(stopped)
+        self._suspension, self._take_up = _Suspension(plan, stopped, resume_before, now), None
+        self.get_logger().info(f"walk cut while inactive: standing after footstep {len(stopped) - 1}"
+                               f" (touchdown {stopped.last_touchdown:.3f} s)")
+
+    def _reactivate(self, now: float) -> None:
+        """Activated at ``now`` after a walk was cut: the plan is checked against the robot now as a plan arriving
+        now would be (standing: :func:`~lipm_mpc_ros.plan_checks.admit_plan` against the CoM) — walked on if the
+        robot still walks it (continued; or shifted if it still stands in the initial stance), else the robot
+        stands on the feet that are down and the rest of the walk is taken up, shifted, once both are down."""
+        suspension, self._suspension = self._suspension, None
+        if suspension is None:
+            return
+        inactive = now - suspension.since
+        reason = "no state to check it against"
+        if self.estimator.has_state and now < suspension.resume_before:
+            s, com = self.controller.settings, self.estimator.predict(now)[:2]
+            try:
+                admission = admit_plan(suspension.plan, now, s, None, com)
+                self._walk(admission.plan, admission.timeline)
+            except PlanError as error:
+                timeline = Timeline.from_plan(suspension.plan, self.controller.geometry(), self.controller.model.omega)
+                offset = float(np.linalg.norm(com[0] + com[1] / timeline.omega
+                                              - timeline.dcm_reference(np.array([now]))[0]))
+                reason = (f"its DCM is {offset:.3f} m from the plan's, more than max_stance_offset ="
+                          f" {s.max_stance_offset} m" if offset > s.max_stance_offset else str(error))
+            else:
+                how = "walk continued" if admission.shift == 0.0 else f"walk shifted by {admission.shift:.3f} s"
+                self._activation_event(now, f"activated after {inactive:.3f} s inactive: {how}")
+                return
+        elif self.estimator.has_state:
+            reason = f"a footstep it dropped lifted off at {suspension.resume_before:.3f} s"
+        stopped = suspension.stopped
+        rest = FootstepPlan(stopped.steps[-2:] + suspension.plan.steps[len(stopped):])
+        self._take_up = (rest, stopped.last_touchdown)
+        self._stopped = f"inactive for {inactive:.3f} s mid-walk"
+        self._activation_event(now, f"activated after {inactive:.3f} s inactive: walk stopped ({reason}); standing"
+                                    f" after footstep {len(stopped) - 1} (touchdown {stopped.last_touchdown:.3f} s),"
+                                    " the rest of the walk taken up once both feet are down")
+
+    def _take_up_rest(self, t: float) -> None:
+        """Both feet down after a stop at activation: the rest of the walk admitted from the stance (shifted)."""
+        rest, _ = self._take_up
+        self._take_up = None
+        try:
+            shift = self._admit(rest, t, late="rest of the walk after the deactivation")
+        except PlanError as error:
+            self._plan_event = (t, Condition(WARN, f"rest of the walk rejected: {error}"), f"rejected: {error}")
+            self.get_logger().warning(f"the rest of the walk cut by the deactivation cannot be taken up: {error};"
+                                      " standing, waiting for a new plan")
+            return
+        self._stopped = None
+        if shift == 0.0:
+            self._activation_event(t, "rest of the walk after the deactivation taken up as planned")
+
+    def _activation_event(self, now: float, note: str) -> None:
+        self._plan_event = (now, Condition(WARN, note), "walking")
+        self.get_logger().warning(note)
 
     def _check_settings(self, settings: ControllerSettings) -> None:
         """Reject settings under which the plan being walked does not fit (PlanError); unconfigured: none."""
@@ -534,11 +802,13 @@ class MpcNode(GuardedNode, LifecycleNode):
         """
         if self._lifecycle != "active":
             return
-        self._restart_if_the_clock_went_back(t)
+        self._reinitialize_if_the_clock_went_back(t)
         if self._waiting:  # its ZMP did not come in time: the next states tick on arrival until one pairs again
             self._waiting = self._zmp_aligned = False
         try:
-            self._apply_pending_settings()
+            self._apply_pending_settings(t)
+            if self._take_up is not None and t >= self._take_up[1] - TIME_TOLERANCE and self.estimator.has_state:
+                self._take_up_rest(t)
             solution = self._solve(t)
         except Exception as error:
             self.incidents.fail("controller", error)
@@ -558,16 +828,20 @@ class MpcNode(GuardedNode, LifecycleNode):
             self._publish_references(t, seconds_to_stamp(t), solution, frame)
             self._publish_markers(t, solution)
 
-    def _apply_pending_settings(self) -> None:
+    def _apply_pending_settings(self, t: float | None) -> None:
+        """The settings accepted since the last tick, applied at ``t`` without forgetting the walk: the controller
+        keeps the plan as adapted, its timing and the estimate (:meth:`WalkingController.update_settings`), the
+        feet keep the swing in progress (:meth:`FeetTrajectory.reconfigure`)."""
         if self._pending is None:
             return
         new, self._pending = self._pending, None
         old = self.controller.settings
         self.controller.update_settings(new)
         self.estimator.configure(new)
-        swing = ("swing_height", "swing_max_speed", "double_support_duration")
-        if any(getattr(new, name) != getattr(old, name) for name in swing):
-            self.feet = FeetTrajectory.from_settings(new)  # follows the plan walked from the next tick
+        if t is None or not self.feet.has_feet:
+            self.feet = FeetTrajectory.from_settings(new)  # no feet yet: nothing to keep
+        else:
+            self.feet.reconfigure(t, new)
         if new.control_period != old.control_period:
             self.ticks.set_period(new.control_period)
         changed = [f.name for f in describe(ControllerSettings) if getattr(new, f.name) != getattr(old, f.name)]
@@ -600,7 +874,7 @@ class MpcNode(GuardedNode, LifecycleNode):
 
     def _stop(self, t: float, age: float) -> None:
         """Past the open-loop limit: cut the plan after the footstep in progress (once), keeping the rest back."""
-        plan = self.controller.plan
+        plan = self.walked_plan()  # as adapted: the footsteps on the ground stay where they are
         if self._stopped is not None or plan is None:
             return
         cut = stopping_plan(plan, t, self.controller.settings.double_support_duration)
@@ -687,29 +961,39 @@ class MpcNode(GuardedNode, LifecycleNode):
         return encoder.encode(t, times, com, s.com_height, self.feet)
 
     def _publish_markers(self, t: float, solution: Solution) -> None:
-        """``footstep_markers``: at once after a new plan (DELETEALL first), then every ``sampling_period``
-        of node time while someone listens; always the whole picture (the topic is latched, depth 1)."""
-        controller = self.controller
-        if not self._markers_replace and (t - self._markers_at < controller.settings.sampling_period
-                                          or not self._markers_pub.get_subscription_count()):
-            return
-        plan = controller.plan
-        self._markers_pub.publish(footstep_markers(
-            self.frames.value.world_frame, seconds_to_stamp(t), controller.geometry(), plan=plan,
-            adapted=None if plan is None else self.walked_plan(),
-            polygon=controller.timeline.support_polygon(t), predicted_com=solution.states[:, 0, :],
-            predicted_zmp=solution.zmp, com_height=controller.settings.com_height,
-            replace=self._markers_replace, previous_steps=self._marker_steps))
-        self._markers_at, self._markers_replace = t, False
-        self._marker_steps = 0 if plan is None else len(plan)
+        """``footstep_markers`` (the soles, latched: each message the whole picture) when what it draws changed:
+        the plan (at once), the foot size, the world frame, or the adapted plan walked (checked every
+        ``sampling_period``: a footstep moved by more than ``ADAPTED_TOLERANCE``); ``horizon_markers``
+        (latched) every ``sampling_period`` while someone listens. Neither rebuilds the other."""
+        controller, s = self.controller, self.controller.settings
+        frame = self.frames.value.world_frame
+        due = t - self._markers_at >= s.sampling_period
+        plan, geometry = controller.plan, controller.geometry()
+        walked = None if plan is None else self.walked_plan()
+        soles = self._soles
+        if soles.frame != frame:
+            soles = self._soles = SoleMarkers(frame)
+        drawn = soles.drawn
+        if (drawn is None or self._markers_replace or plan is not drawn[0] or geometry != drawn[2]
+                or (due and walked is not drawn[1] and not same_walk(walked, drawn[1]))):
+            self._markers_pub.publish(soles.encode(seconds_to_stamp(t), geometry, plan, walked))
+            self._markers_replace = False
+        if due:
+            self._markers_at = t
+            if self._horizon_markers_pub.get_subscription_count():
+                self._horizon_markers_pub.publish(horizon_markers(
+                    frame, seconds_to_stamp(t), controller.timeline.support_polygon(t), solution.states[:, 0, :],
+                    solution.zmp, s.com_height))
 
     # ------------------------------------------------------- diagnostics
     def plan_status(self, now: float | None) -> str:
-        """``none``, ``walking``, ``finished``, ``stopped: <why>``, ``cancelled: <how>`` or, for a while after a
-        rejected plan, ``rejected: <reason>``."""
+        """``none``, ``pending: ...`` (a plan held until the first state), ``walking``, ``finished``,
+        ``stopped: <why>``, ``cancelled: <how>`` or, for a while after a rejected plan, ``rejected: <reason>``."""
         event = self._recent_plan_event(now)
         if event is not None and event[2].startswith("rejected"):
             return event[2]
+        if self._first_plan is not None:
+            return f"pending: {len(self._first_plan)} footsteps, admitted at the first state"
         if self.controller.plan is None:
             return f"cancelled: {self._cancelled}" if self._cancelled else "none"
         if self._stopped is not None:
@@ -758,6 +1042,32 @@ class MpcNode(GuardedNode, LifecycleNode):
             return Condition(WARN, "inactive: no jerk_command until activated")
         return Condition(WARN, f"{state}: no controller")
 
+    def _on_incompatible_plan_qos(self, status) -> None:
+        """rclpy's event: a ``footstep_plan`` publisher's QoS cannot match the subscription's."""
+        kind = status.last_policy_kind
+        policy = (kind.name if isinstance(kind, QoSPolicyKind) else QoSPolicyKind(int(kind)).name).lower()
+        self._plan_qos = (status.total_count, policy)
+        self.get_logger().warning(f"footstep_plan: a publisher with an incompatible QoS ({policy}) never delivers:"
+                                  " plans need reliable + transient_local (latched)")
+
+    def plan_qos_condition(self) -> Condition | None:
+        """WARN while a ``footstep_plan`` publisher that cannot match is in the graph (after rclpy said so)."""
+        if self._plan_qos is None:
+            return None
+        topic = self._plan_sub.topic_name
+        bad = []
+        for info in self.get_publishers_info_by_topic(topic):
+            qos = info.qos_profile
+            policies = [name for name, wrong in (("reliability", qos.reliability == ReliabilityPolicy.BEST_EFFORT),
+                                                 ("durability", qos.durability == DurabilityPolicy.VOLATILE)) if wrong]
+            if policies:
+                bad.append(f"{info.node_namespace.rstrip('/')}/{info.node_name} ({', '.join(policies)})")
+        if not bad:
+            self._plan_qos = None  # gone
+            return None
+        return Condition(WARN, f"{topic.lstrip('/')}: incompatible QoS of {', '.join(bad)}: its plans never arrive"
+                               f" (footstep_plan is reliable + transient_local)")
+
     def swing_condition(self, now: float | None) -> Condition | None:
         """WARN for a while after a swing was retargeted over ``swing_max_speed`` (applied anyway)."""
         event = self.feet.last_retarget
@@ -772,6 +1082,7 @@ class MpcNode(GuardedNode, LifecycleNode):
             return [self.lifecycle_condition()], {"lifecycle": self._lifecycle, **solution_values(None)}
         solution, s, plan = self._solution, self.controller.settings, self.controller.plan
         event = self._recent_plan_event(now)
+        plan_qos = self.plan_qos_condition()
         conditions = [
             self.lifecycle_condition(),
             self.control_condition() if self._lifecycle == "active" else None,
@@ -781,6 +1092,7 @@ class MpcNode(GuardedNode, LifecycleNode):
             Condition(WARN, f"fallback: {solution.message}") if solution is not None and solution.fallback else None,
             self.zmp_condition(now),
             self.swing_condition(now),
+            plan_qos,
         ]
         estimator, feet = self.estimator, self.feet
         values = {
@@ -796,6 +1108,9 @@ class MpcNode(GuardedNode, LifecycleNode):
             "dropped_zmps": estimator.dropped_zmps,
             "plan_status": self.plan_status(now),
             "plan_steps": 0 if plan is None else len(plan),
+            "plans_accepted": self._plans_accepted,
+            "plans_resent": self._plans_resent,
+            "footstep_plan_qos": "ok" if plan_qos is None else plan_qos.message,
             "max_step_adjustment_m": max_step_adjustment(self.controller.plan, self.controller.adapted_plan),
             "swing_retargets": feet.retargets,
             "swing_over_speed": feet.over_speed,

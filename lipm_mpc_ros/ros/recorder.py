@@ -25,7 +25,7 @@ import threading
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
+from geometry_msgs.msg import PointStamped, PolygonStamped, PoseArray, Vector3Stamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -38,7 +38,7 @@ from ..simulation import Tick
 from ..solution import Solution
 from ..swing_foot import FeetTrajectory
 from .bag import BagWriter
-from .markers import footstep_markers
+from .markers import SoleMarkers, horizon_markers
 from .messages import (
     COM_FRAME,
     OK,
@@ -70,6 +70,8 @@ WALK_TOPICS: dict[str, tuple[type, QoSProfile]] = {
     "/com_state": (Odometry, RELIABLE_QOS),
     "/zmp_measured": (PointStamped, RELIABLE_QOS),
     "/true_zmp": (PointStamped, RELIABLE_QOS),
+    "/true_support_polygon": (PolygonStamped, RELIABLE_QOS),
+    "/true_feet": (PoseArray, RELIABLE_QOS),
     "/jerk_command": (Vector3Stamped, RELIABLE_QOS),
     "/zmp_reference": (PointStamped, RELIABLE_QOS),
     "/com_reference": (Odometry, RELIABLE_QOS),
@@ -78,9 +80,12 @@ WALK_TOPICS: dict[str, tuple[type, QoSProfile]] = {
     "/support_polygon": (PolygonStamped, RELIABLE_QOS),
     "/diagnostics": (DiagnosticArray, RELIABLE_QOS),
     "/footstep_markers": (MarkerArray, PLAN_QOS),
+    "/horizon_markers": (MarkerArray, PLAN_QOS),
     "/adapted_footstep_plan": (Path, PLAN_QOS),
     "/walking_trajectory": (MultiDOFJointTrajectory, RELIABLE_QOS),
 }
+#: The fake robot's truth (recorded live; a simulated bag has it in the CSV instead).
+ROBOT_TRUTH = frozenset({"/true_zmp", "/true_support_polygon", "/true_feet"})
 #: Topics whose publishers are all latched (transient local): recorded with a transient local subscription,
 #: so that a message published before the recorder started is recorded too. The others are recorded
 #: volatile, which matches every publisher (``footstep_markers`` and the #11 topics included, whatever
@@ -89,9 +94,9 @@ LATCHED_TOPICS = frozenset({"/footstep_plan"})
 #: Queue depth of the recorder's subscriptions (a burst of a few hundred ms at 100 Hz fits).
 RECORDER_DEPTH = 100
 #: Status name and hardware id of the controller's diagnostics (those of the mpc node).
-CONTROLLER_STATUS = "lipm_mpc: controller"
-CONTROLLER_NODE = "lipm_mpc"
-#: Period of ``footstep_markers`` in a simulated bag, in s of simulated time.
+CONTROLLER_STATUS = "/lipm_mpc: controller"
+CONTROLLER_NODE = "/lipm_mpc"
+#: Period of ``horizon_markers`` in a simulated bag, in s of simulated time (the node's ``sampling_period``).
 MARKER_PERIOD = 0.1
 
 
@@ -174,8 +179,9 @@ class SimulationRecorder:
     of the state at ``t + control_period``, the command applied),
     ``/predicted_com``, ``/predicted_zmp``,
     ``/support_polygon`` and the controller's ``/diagnostics`` status; the plan
-    (``/footstep_plan``) at the first tick, ``/footstep_markers`` every
-    :data:`MARKER_PERIOD` s (the soles' DELETEALL in the first).
+    (``/footstep_plan``) at the first tick, ``/footstep_markers`` (the soles)
+    then and whenever the adapted plan changes, ``/horizon_markers`` every
+    :data:`MARKER_PERIOD` s: as the mpc node publishes them.
 
     Args:
         writer: The bag.
@@ -193,12 +199,13 @@ class SimulationRecorder:
         self.com_height = controller.settings.com_height if com_height is None else com_height
         self.ticks = 0
         self._next_markers: float | None = None
+        self._soles = SoleMarkers(self.frames.world_frame)
         self._adapted: FootstepPlan | None = None  # as last written on /adapted_footstep_plan
         self.feet = FeetTrajectory.from_settings(controller.settings)
         self._encoder = WalkingTrajectoryEncoder(self.frames.world_frame,
                                                  (self.frames.left_foot_id, self.frames.right_foot_id))
         for topic, (msg_type, qos) in WALK_TOPICS.items():
-            if topic != "/true_zmp":  # the simulated robot's truth is in the CSV, not a node's topic
+            if topic not in ROBOT_TRUTH:  # the simulated robot's truth is in the CSV, not a node's topic
                 writer.add_topic(topic, msg_type, qos)
 
     @classmethod
@@ -245,19 +252,19 @@ class SimulationRecorder:
         if not same_walk(adapted, self._adapted):
             self._adapted = adapted
             writer.write_message("/adapted_footstep_plan", plan_to_path(adapted, frame, self.frames.foot_ids), now)
+            # the soles are redrawn when what they show changes, as the node does
+            writer.write("/footstep_markers", self._soles.encode(stamp, controller.geometry(), self.plan, adapted),
+                         now)
         self.feet.update(t, adapted)
         times = np.concatenate([[t + s.control_period], solution.times])
         com = np.concatenate([following[None], solution.states])
         writer.write("/walking_trajectory", self._encoder.encode(t, times, com, s.com_height, self.feet),
                      now)
         if self._next_markers is None or t >= self._next_markers - 1e-9:
-            replace = self._next_markers is None
             self._next_markers = t + MARKER_PERIOD
-            writer.write_message("/footstep_markers", footstep_markers(
-                frame, stamp, controller.geometry(), plan=self.plan,
-                polygon=None if timeline is None else timeline.support_polygon(t),
-                predicted_com=solution.states[:, 0, :], predicted_zmp=solution.zmp,
-                com_height=s.com_height, replace=replace), now)
+            writer.write_message("/horizon_markers", horizon_markers(
+                frame, stamp, polygon=None if timeline is None else timeline.support_polygon(t),
+                predicted_com=solution.states[:, 0, :], predicted_zmp=solution.zmp, com_height=s.com_height), now)
 
     def _status(self, t: float, solution: Solution) -> DiagnosticStatus:
         """The controller's status as the mpc node reports it while walking in closed loop."""

@@ -12,6 +12,10 @@ where the SingleThreadedExecutor misses ticks), and returns the exit code:
 
 The objects made before spinning are frozen out of the garbage collector
 (``gc.freeze``), so that its full collections stay short while the loop runs.
+With ``LIPM_MPC_NUMBA=1`` a node that samples feet loads numba's compiled
+kernel before it spins (:mod:`lipm_mpc_ros.feet_kernel`: 1-3 s more at
+start; by default the feet are sampled with numpy, and nothing heavy is
+imported: a node starts in about a second).
 
 :class:`TriggeredTick` is the control loop's trigger: one tick per control
 period, run by the arrival of the measurement when one comes in time (no
@@ -23,6 +27,7 @@ from __future__ import annotations
 import gc
 import math
 import signal
+import sys
 import threading
 from collections.abc import Callable
 
@@ -62,6 +67,7 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
         except CONFIGURATION_ERRORS as error:
             rclpy.logging.get_logger(name).error(f"invalid configuration: {error}")
             return EXIT_CONFIGURATION_ERROR
+        load_compiled_kernels(node.get_logger())
         executor = EventsExecutor()
         executor.add_node(node)
         # What exists now (imports, the node, its solver) lives as long as the
@@ -83,6 +89,26 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
     return 0
+
+
+def load_compiled_kernels(logger=None) -> str | None:
+    """With ``LIPM_MPC_NUMBA=1``, load numba's compiled feet kernel now if this process samples feet.
+
+    A node calls it before its loop (:func:`run` does): loaded while the loop
+    runs, numba stalled the loop's thread by up to 0.3 s (it holds the GIL).
+    The feet are sampled when :mod:`lipm_mpc_ros.swing_foot` was imported
+    (its :mod:`~lipm_mpc_ros.feet_kernel` is then in ``sys.modules``).
+
+    Returns:
+        The kernel's status (logged at info on ``logger``), or None when nothing was asked or nothing samples feet.
+    """
+    kernel = sys.modules.get("lipm_mpc_ros.feet_kernel")
+    if kernel is None or not kernel.wanted():
+        return None
+    kernel.load()
+    if logger is not None:
+        logger.info(f"feet kernel: {kernel.status}")
+    return kernel.status
 
 
 class TriggeredTick:

@@ -3,7 +3,11 @@
 What a whole-body controller consumes at every tick (issue 14): ``joint_names``
 = [``com``, ``left_foot_id``, ``right_foot_id``]; one point per sample time
 (the next tick, then every sample of the MPC horizon), ``time_from_start``
-counted from ``header.stamp`` (the tick's time). Per joint and point:
+counted from ``header.stamp`` (the tick's time), strictly increasing: a sample
+within :data:`SAME_TIME` of the previous one is that point again and is sent once
+(with ``control_period`` = ``sampling_period``, or the preview controller's
+one-sample horizon, the next tick is the horizon's first sample: the next
+tick's point is kept). Per joint and point:
 
 * ``transforms``: the CoM at height ``com_height`` with the identity rotation;
   each foot at its reference position (z = sole height above the ground) and
@@ -30,7 +34,7 @@ from geometry_msgs.msg import Transform, Twist
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from ..swing_foot import YAW, FeetSamples, FeetTrajectory, X, Y, Z
-from .messages import set_stamp, stamp_to_seconds, yaw_from_quaternion
+from .messages import CdrLayout, set_stamp, stamp_to_seconds, yaw_from_quaternion
 
 #: Name of the CoM joint (first of ``joint_names``).
 COM_JOINT: str = "com"
@@ -68,12 +72,37 @@ def _point_source() -> np.ndarray:
 
 _POINT_SOURCE = _point_source()
 
+#: Two sample times closer than this (s) are one point of the trajectory (float rounding of ``t + offset``
+#: at a wall-clock ROS time is about 2.4e-7 s; the closest distinct samples are a control period apart).
+SAME_TIME: float = 1e-6
+
+
+def distinct_points(offsets: np.ndarray) -> np.ndarray | None:
+    """The points to send of samples at ``offsets`` (n,) s: each one later than the previous by more than
+    :data:`SAME_TIME` (the first of a coinciding pair is kept); None when all are.
+
+    Raises:
+        ValueError: if the times go back (by more than :data:`SAME_TIME`).
+    """
+    if len(offsets) < 2:
+        return None
+    gaps = np.diff(offsets)
+    if gaps.min() > SAME_TIME:
+        return None
+    if gaps.min() < -SAME_TIME:
+        k = int(np.argmin(gaps)) + 1
+        raise ValueError(f"sample times must increase: sample {k} is {-gaps[k - 1]:.3g} s before sample {k - 1}")
+    keep = np.flatnonzero(np.concatenate([[True], gaps > SAME_TIME]))
+    if np.any(np.diff(offsets[keep]) <= 0.0):
+        raise ValueError("sample times must increase")
+    return keep
+
 
 def point_values(stamp: float, times: np.ndarray, com_states: np.ndarray, com_height: float,
                  feet: FeetSamples) -> tuple[np.ndarray, np.ndarray]:
-    """``time_from_start`` (n,) in s and the :data:`POINT_DOUBLES` doubles of each point (n, 57).
+    """``time_from_start`` (m,) in s and the :data:`POINT_DOUBLES` doubles of each point (m, 57).
 
-    Arguments as :func:`walking_trajectory_msg`. Raises ValueError (see there).
+    Arguments as :func:`walking_trajectory_msg`; m ≤ n: the :func:`distinct_points`. Raises ValueError (see there).
     """
     times = np.asarray(times, dtype=float).reshape(-1)
     com_states = np.asarray(com_states, dtype=float)
@@ -85,8 +114,14 @@ def point_values(stamp: float, times: np.ndarray, com_states: np.ndarray, com_he
     offsets = times - stamp
     if n and offsets.min() < -1e-9:
         raise ValueError(f"a sample is {-offsets.min():.3g} s before the stamp")
-    half_yaw = 0.5 * feet.values[:, :, 0, YAW]  # (2, n)
-    source = np.concatenate([com_states.reshape(n, 6), feet.values.transpose(1, 0, 2, 3).reshape(n, 24),
+    if not np.all(np.isfinite(offsets)):
+        raise ValueError("walking trajectory is not finite")
+    feet_values = feet.values
+    keep = distinct_points(offsets)
+    if keep is not None:
+        offsets, com_states, feet_values, n = offsets[keep], com_states[keep], feet_values[:, keep], len(keep)
+    half_yaw = 0.5 * feet_values[:, :, 0, YAW]  # (2, n)
+    source = np.concatenate([com_states.reshape(n, 6), feet_values.transpose(1, 0, 2, 3).reshape(n, 24),
                              np.sin(half_yaw).T, np.cos(half_yaw).T,
                              np.broadcast_to([0.0, 1.0, float(com_height)], (n, 3))], axis=1)
     values = source[:, _POINT_SOURCE]
@@ -118,7 +153,8 @@ def walking_trajectory_msg(stamp: float, times: np.ndarray, com_states: np.ndarr
 
     Args:
         stamp: Tick time in s (``header.stamp``; ``time_from_start`` is counted from it).
-        times: (n,) sample times in s, not before ``stamp`` (e.g. the next tick, then the horizon's samples).
+        times: (n,) sample times in s, not before ``stamp`` and not decreasing (e.g. the next tick, then the
+            horizon's samples); a time within :data:`SAME_TIME` of the previous one is not sent again.
         com_states: (n, 3, 2) CoM position (m), velocity (m/s), acceleration (m/s²) per axis x, y at ``times``.
         com_height: Height of the CoM, in m (``transforms[0].translation.z``).
         feet: Both feet's references at ``times`` (:meth:`FeetTrajectory.sample`).
@@ -127,7 +163,7 @@ def walking_trajectory_msg(stamp: float, times: np.ndarray, com_states: np.ndarr
         out: A message to fill in place (its points are reused when their number matches).
 
     Raises:
-        ValueError: on mismatched shapes, a sample before ``stamp``, or a non-finite value.
+        ValueError: on mismatched shapes, a sample before ``stamp``, times that go back, or a non-finite value.
     """
     offsets, values = point_values(stamp, times, com_states, com_height, feet)
     msg = out if out is not None else MultiDOFJointTrajectory()
@@ -148,37 +184,6 @@ def walking_trajectory_msg(stamp: float, times: np.ndarray, com_states: np.ndarr
             _set_twist(point.velocities[joint], row[_VELOCITIES + 6 * joint:_VELOCITIES + 6 * joint + 6])
             _set_twist(point.accelerations[joint], row[_ACCELERATIONS + 6 * joint:_ACCELERATIONS + 6 * joint + 6])
     return msg
-
-
-class _CdrLayout:
-    """A CDR (little endian) message being laid out: bytes so far, alignment from the payload's start."""
-
-    HEADER = b"\x00\x01\x00\x00"  # encapsulation: CDR_LE
-
-    def __init__(self) -> None:
-        self.data = bytearray(self.HEADER)
-
-    def align(self, size: int) -> None:
-        self.data += bytes(-(len(self.data) - len(self.HEADER)) % size)
-
-    def uint32(self, value: int = 0) -> int:
-        """Append a 32-bit integer; returns its byte offset."""
-        self.align(4)
-        offset = len(self.data)
-        self.data += int(value).to_bytes(4, "little")
-        return offset
-
-    def string(self, text: str) -> None:
-        encoded = text.encode()
-        self.uint32(len(encoded) + 1)
-        self.data += encoded + b"\x00"
-
-    def doubles(self, count: int) -> int:
-        """Append ``count`` zero doubles; returns the offset of the first."""
-        self.align(8)
-        offset = len(self.data)
-        self.data += bytes(8 * count)
-        return offset
 
 
 def _source_columns() -> dict[int, int]:
@@ -217,9 +222,10 @@ class WalkingTrajectoryEncoder:
         self.frame, self.joint_names = frame, (COM_JOINT, foot_ids[0], foot_ids[1])
         self._points = -1
         self._stamp = Time()
+        self._selection: tuple[bytes, np.ndarray | None] | None = None  # offsets checked, the points kept
 
     def _layout(self, points: int) -> None:
-        cdr = _CdrLayout()
+        cdr = CdrLayout()
         self._stamp_offset = cdr.uint32()
         cdr.uint32()
         cdr.string(self.frame)
@@ -236,7 +242,7 @@ class WalkingTrajectoryEncoder:
             cdr.uint32()
         self._size = len(cdr.data)
         cdr.doubles(1)  # scratch: where the values the message has no slot for (a foot's yaw) are written
-        start = len(_CdrLayout.HEADER)
+        start = len(CdrLayout.HEADER)
         self._buffer = cdr.data
         self._doubles = np.frombuffer(self._buffer, dtype="<f8", offset=start, count=(len(cdr.data) - start) // 8)
         self._uint32 = np.frombuffer(self._buffer, dtype="<u4", offset=start, count=(len(cdr.data) - start) // 4)
@@ -266,7 +272,7 @@ class WalkingTrajectoryEncoder:
         durations = (np.array(durations, dtype=int) - start) // 4
         self._duration_slots = np.stack([durations, durations + 1])
         self._durations = np.empty((2, points), dtype="<u4")
-        self._offsets_key: bytes | None = None  # of the durations written
+        self._durations_key: bytes | None = None  # offsets of the durations written
         self._points = points
 
     def encode(self, stamp: float, times: np.ndarray, com_states: np.ndarray, com_height: float,
@@ -288,19 +294,24 @@ class WalkingTrajectoryEncoder:
             feet = feet.values
         elif not isinstance(feet, FeetTrajectory) and feet.shape != (2, n, 3, 4):
             raise ValueError(f"feet values must have shape (2, {n}, 3, 4), got {feet.shape}")
-        if n != self._points:
-            self._layout(n)
         # The node's samples are the tick plus fixed offsets: the same bits from one tick to the next, checked
-        # and written (time_from_start) only when they change.
+        # (and the points kept chosen) and written (time_from_start) only when they change.
         offsets = times - stamp
         key = offsets.tobytes()
-        new_offsets = key != self._offsets_key
-        if new_offsets:
+        if self._selection is None or self._selection[0] != key:
             earliest = offsets.min() if n else 0.0
             if earliest < -1e-9:
                 raise ValueError(f"a sample is {-earliest:.3g} s before the stamp")
             if not math.isfinite(float(offsets.sum())):
                 raise ValueError("walking trajectory is not finite")
+            self._selection = (key, distinct_points(offsets))
+        keep = self._selection[1]
+        if keep is not None:  # a sample coincides with the previous one: sent once
+            times, offsets, com_states = times[keep], offsets[keep], com_states[keep]
+            if not isinstance(feet, FeetTrajectory):
+                feet = feet[:, keep]
+        if len(times) != self._points:
+            self._layout(len(times))
         doubles = self._doubles
         if isinstance(feet, FeetTrajectory):
             total = feet.sample_into(doubles, self._feet_slots, self._rotation_slots, times)
@@ -320,19 +331,18 @@ class WalkingTrajectoryEncoder:
             raise ValueError("walking trajectory is not finite")
         if com_height != self._height:
             doubles[self._height_slots] = self._height = float(com_height)
-        if new_offsets:  # time_from_start, rounded as set_stamp: whole seconds, then nanoseconds (1e9 carries over)
-            if earliest < 0.0:  # within the tolerance: from the stamp
-                offsets = np.maximum(offsets, 0.0)
+        if key != self._durations_key:  # time_from_start, rounded as set_stamp: whole s, then ns (1e9 carries over)
+            offsets = np.maximum(offsets, 0.0)  # within the tolerance before the stamp: from the stamp
             fraction, sec = np.modf(offsets)  # offsets >= 0: sec = floor, fraction exact
             nanosec = np.rint(fraction * 1e9)
-            if n and nanosec.max() >= 1e9:
+            if len(offsets) and nanosec.max() >= 1e9:
                 carry = nanosec >= 1e9
                 sec[carry] += 1.0
                 nanosec[carry] = 0.0
             durations = self._durations
             durations[0], durations[1] = sec, nanosec
             self._uint32[self._duration_slots] = durations
-            self._offsets_key = key
+            self._durations_key = key
         set_stamp(self._stamp, stamp)
         struct.pack_into("<iI", self._buffer, self._stamp_offset, self._stamp.sec, self._stamp.nanosec)
         return bytes(memoryview(self._buffer)[:self._size])
