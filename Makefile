@@ -52,7 +52,7 @@ $(VENV)/.installed: setup.py
 	  "$$py" -m venv $(VENV); \
 	fi; \
 	$(VENV_PY) -m pip install -q uv || echo "warning: could not install uv, using pip" >&2; \
-	if [ -x $(VENV)/bin/uv ] && $(VENV)/bin/uv pip install --python $(VENV_PY) $(ROS_PKGS) -e '.[test]'; then \
+	if [ -x $(VENV)/bin/uv ] && $(VENV)/bin/uv pip install --compile-bytecode --python $(VENV_PY) $(ROS_PKGS) -e '.[test]'; then \
 	  :; \
 	else \
 	  echo "uv failed or missing; installing with pip" >&2; \

@@ -31,16 +31,17 @@ last sample it stays.
 Speed limit, jumps. A foot never moves faster than ``max_speed`` (linear
 speed of x, y, z). A segment that would need more is replaced by a straight
 line at ``max_speed`` towards its sample: the foot lags, and catches up on
-later segments (reaching a sample, it takes that sample's motion on). When it falls short of the commanded pose by more than
-:data:`JUMP_TOLERANCE` the command was a jump (a teleport): a
-:class:`FootFault` ``"jump"``, counted once per episode (until the foot
-reaches a sample again). A foot in contact that moves horizontally or turns by more
-than :data:`SLIDE_TOLERANCE` (sole corners' travel) within one contact phase
-slides under its load: a :class:`FootFault` ``"slide"``, once per contact
-phase (not on top of a jump). The ground stops a foot: where a segment
-would take it below the ground the sole rests on it (height, vertical
-velocity and acceleration 0: a segment planned from there does not rebound
-off the ground, as one from the interpolant's upward acceleration would).
+later segments (reaching a sample, it takes that sample's motion on). When
+it falls short of the commanded pose by more than :data:`JUMP_TOLERANCE` the
+command was a jump (a teleport): a :class:`FootFault` ``"jump"``, counted
+once per episode (until the foot reaches a sample again). A foot in contact
+that moves horizontally or turns by more than :data:`SLIDE_TOLERANCE` (sole
+corners' travel) within one contact phase slides under its load: a
+:class:`FootFault` ``"slide"``, once per contact phase (not on top of a
+jump). The ground stops a foot: where a segment would take it below the
+ground the sole rests on it (height, vertical velocity and acceleration 0: a
+segment planned from there does not rebound off the ground, as one from the
+interpolant's upward acceleration would).
 
 No fresh command. After :meth:`PhysicalFeet.hold` (the caller's timeout), a
 foot in contact stays; a foot in the air follows the last command until it

@@ -24,6 +24,7 @@ from lipm_mpc_ros.controller import WalkingController
 from lipm_mpc_ros.footsteps import Footstep, FootstepPlan, plan_to_dict, walking_plan
 from lipm_mpc_ros.model import transition
 from lipm_mpc_ros.settings import ControllerSettings
+from lipm_mpc_ros.physical_feet import SupportPiece
 from lipm_mpc_ros.simulation import interval_zmp_violation, simulate_walk
 from lipm_mpc_ros.timeline import FootGeometry, Timeline
 
@@ -59,6 +60,12 @@ PLANS = {
 
 
 # ----------------------------------------------------------- the true ZMP between ticks
+def timeline_pieces(timeline: Timeline, t: float, dt: float) -> list[SupportPiece]:
+    """The support of ``timeline`` over ``[t, t + dt]`` split at its phase changes (what the physical feet give)."""
+    cuts = [t, *timeline.phase_changes(t, t + dt), t + dt]
+    return [SupportPiece(a, b, timeline.support_polygon((a + b) / 2.0)) for a, b in zip(cuts, cuts[1:]) if b > a]
+
+
 def test_interval_check_sees_the_zmp_between_ticks():
     """The simulator's check is exact per interval: a ZMP that leaves the sole only between two ticks is seen."""
     plan = walking_plan()
@@ -73,7 +80,7 @@ def test_interval_check_sees_the_zmp_between_ticks():
     for s in (0.0, dt):
         x = transition(s)[0] @ state
         assert polygon.signed_distance(x[0] - (h / g) * x[2]) < 0  # inside at both ticks
-    worst = interval_zmp_violation(timeline, t, state, np.zeros(2), dt, h / g)
+    worst = interval_zmp_violation(timeline_pieces(timeline, t, dt), t, state, np.zeros(2), h / g)
     assert worst == pytest.approx(3e-5, abs=1e-9)
 
 
@@ -85,8 +92,10 @@ def test_interval_check_uses_both_phases_at_an_off_grid_lift_off():
     h_over_g = 0.8 / 9.81
     # A ZMP at rest in the hull's middle, between the soles: fine before the lift-off, outside after it.
     state = np.array([[0.1, 0.0], [0.0, 0.0], [0.0, 0.0]])
-    before = interval_zmp_violation(timeline, lift_off - 0.01, state, np.zeros(2), 0.0099, h_over_g)
-    across = interval_zmp_violation(timeline, lift_off - 0.005, state, np.zeros(2), 0.01, h_over_g)
+    before = interval_zmp_violation(timeline_pieces(timeline, lift_off - 0.01, 0.0099), lift_off - 0.01, state,
+                                    np.zeros(2), h_over_g)
+    across = interval_zmp_violation(timeline_pieces(timeline, lift_off - 0.005, 0.01), lift_off - 0.005, state,
+                                    np.zeros(2), h_over_g)
     assert before < 0 and across == pytest.approx(timeline.support_polygon(lift_off + 1e-3).signed_distance([0.1, 0.0]))
     assert across > 0.01
 

@@ -22,7 +22,8 @@ on the ground.
   ``true_support_polygon`` and the status values; lockstep: the clock and
   the measurements of one instant, then nothing until the command (and,
   once trajectories stream, the trajectory) answering them; a timeout steps
-  on; a pause holds.
+  on, then the mpc node's watchdog ticks step it, each with its trajectory;
+  a pause holds.
 """
 
 from __future__ import annotations

@@ -328,7 +328,12 @@ def test_no_plan_robot_stands(ros):
           f" plan_status={status.value('plan_status')}; robot {robot.level} {robot.message!r}")
     assert drift < 0.01
     assert status.value("plan_status") == "none"
-    assert robot.level == OK and "no plan" in robot.message.lower()
+    # Without a plan the mpc node commands no feet (no walking_trajectory): the robot's physical feet stay
+    # unknown, it stands as it started and says so, never an ERROR, no foot moved.
+    assert robot.level == OK and "no walking_trajectory" in robot.message.lower(), robot.message
+    assert (robot.value("feet_in_contact"), robot.value("foot_jumps")) == ("unknown", "0"), robot.values
+    robot_errors = [s for s in setup.diagnostics.of(ROBOT_STATUS) if s.level >= ERROR]
+    assert not robot_errors, sorted({s.message for s in robot_errors})
     check_jerks_finite(setup.jerk)
     assert setup.mpc.alive() and setup.robot.alive()
 
@@ -339,14 +344,13 @@ def test_bad_plans_then_good_plan_walks(ros):
     confirm_plan_link(ros, setup.diagnostics, walking_plan(steps=4))
     t_bad_start, ros_bad_start = time.monotonic(), ros.node.now()
     published = {}
-    # Not the 10,000-step plan here: the fake robot takes it (no limits of its own) and stalls
-    # for seconds building its timeline (see test_huge_plan_keeps_the_control_period).
-    for name, builder, words in [b for b in BAD_PLANS if b[0] != "too_many_steps"]:
+    # All of them, the 10,000-pose plan too: the fake robot does not read plans (its feet follow
+    # walking_trajectory only), the mpc node refuses that one before converting it.
+    for name, builder, words in BAD_PLANS:
         t = time.monotonic()
         published[name] = round(t - t_bad_start, 2)
-        # Far ahead: the fake robot takes some of these (it checks less than the mpc node), and in lockstep
-        # simulated time runs as fast as the nodes answer: a plan starting 0.5 s ahead would lift a foot
-        # under the standing robot while the test waits for the next rejection.
+        # Far ahead: in lockstep simulated time runs as fast as the nodes answer; a plan wrongly taken
+        # would then only start walking long after the test has seen it rejected and moved on.
         ros.node.publish_plan(builder(ros.node.now() + 60.0))
         status = wait_plan_status(
             ros, setup.diagnostics,
@@ -356,10 +360,11 @@ def test_bad_plans_then_good_plan_walks(ros):
     ros.node.publish_plan(raw_path([]))
     coms = np.array([position_xy(m) for m in setup.com.snapshot()[0]])
     assert float(np.linalg.norm(coms - com0, axis=1).max()) < 0.01, "moved while refusing plans"
-    # The fake robot kept publishing its state through the bad plans (it converts them too), one a step of
-    # simulated time (lockstep: a stall of either process pauses the simulation, it does not open a gap in it).
+    # The fake robot kept publishing its state through the bad plans, one a step of simulated time (lockstep:
+    # a stall of either process pauses the simulation, it does not open a gap in it).
     bad_phase = np.array(sorted({m.stamp for m in setup.com.stamped_since(ros_bad_start)}))
-    state_gap = float(np.diff(bad_phase).max()) if len(bad_phase) > 1 else float("nan")
+    assert len(bad_phase) > 1, f"{len(bad_phase)} com_state during the bad plans"
+    state_gap = float(np.diff(bad_phase).max())
     stale = [s for s in setup.diagnostics.of(MPC_STATUS, t_bad_start) if "stale" in s.message]
     print(f"bad plans: {time.monotonic() - t_bad_start:.2f} s, com_state max gap {state_gap * 1e3:.0f} ms,"
           f" mpc stale reports {len(stale)} at {[round(s.receipt - t_bad_start, 2) for s in stale]}"

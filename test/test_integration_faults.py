@@ -374,11 +374,12 @@ def test_mpc_killed_and_restarted_mid_walk_resumes_on_the_latched_plan(ros):
     t_kill = time.monotonic()
     old_endpoints = endpoints(ros)
     setup.mpc = restart_process(ros, setup.mpc, {"use_sim_time": True}, kill=True)
-    # The new node: the latched plan, and the robot's clock (sent again while paused).
+    # The new node: the latched plan, held until its first state (none while the simulation is paused: the
+    # robot's state of this instant was answered by the killed node), and the robot's clock (sent again).
     status = wait_plan_status(ros, setup.diagnostics,
-                              lambda s: s.hardware_id == f"/{MPC_NAME}" and s.value("plan_steps") == str(len(plan))
-                              and s.value("plan_status") == "walking", t_kill, timeout=30.0,
-                              message="the new mpc node reports the latched plan, walking")
+                              lambda s: s.hardware_id == f"/{MPC_NAME}"
+                              and s.value("plan_status") == f"pending: {len(plan)} footsteps, admitted at the first state",
+                              t_kill, timeout=30.0, message="the new mpc node holds the latched plan")
     # The killed node's endpoints linger in the graph (its lease has not expired): wait for the new ones.
     ros.wait_for(lambda: all(endpoints(ros)[k] - old_endpoints[k] for k in old_endpoints), 30.0,
                  "the new node's jerk_command publisher and com_state subscription")
@@ -390,6 +391,11 @@ def test_mpc_killed_and_restarted_mid_walk_resumes_on_the_latched_plan(ros):
     ros.wait_for(lambda: len(setup.jerk) > jerks_before + 10, 30.0, "jerk_command from the new node")
     resumed = wait_plan_status(ros, setup.diagnostics, lambda s: s.hardware_id == f"/{MPC_NAME}" and s.level != ERROR,
                                wall_resume, timeout=30.0, message="the new node tracking")
+    # At its first state the held plan is checked against the robot, which walks it already: taken as it is.
+    walking = wait_plan_status(ros, setup.diagnostics, lambda s: s.hardware_id == f"/{MPC_NAME}"
+                               and s.value("plan_status") == "walking", wall_resume, timeout=30.0,
+                               message="the new node walks the latched plan")
+    assert walking.value("plan_steps") == str(len(plan)), walking.values
     print(f"after the resume: {resumed.level} {resumed.message!r} source={resumed.value('source')}")
     figures = finish(ros, setup, absolute, "mpc node killed and restarted mid-step")
     assert figures["robot_errors"] == 0, figures["robot_error_messages"]
@@ -406,8 +412,9 @@ def test_plan_replaced_mid_step_by_a_turning_one(ros):
     t_replace = pause_at(ros, setup.diagnostics, absolute.steps[0].t + MID_STEP_5)
     wall = time.monotonic()
     ros.node.publish_plan(plan_message(turning, 0.0))
-    status = wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_steps") == str(len(turning)), wall,
-                              timeout=30.0, message="the turning plan taken by the mpc node")
+    # Spliced onto the walk (plan_checks): the walked footstep before the stance is kept, then the turning plan.
+    status = wait_plan_status(ros, setup.diagnostics, lambda s: s.value("plan_steps") == str(len(turning) + 1),
+                              wall, timeout=30.0, message="the turning plan taken by the mpc node")
     resume(ros)
     print(f"plan replaced at plan time {t_replace - absolute.steps[0].t:.3f} s (simulation paused):"
           f" {status.level} {status.message!r}")

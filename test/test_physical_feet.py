@@ -18,6 +18,8 @@ sole geometry, not from the module:
   however it lands); a slow move of a loaded foot is a slide;
 * without fresh commands a foot in the air lands along the last command,
   then both feet stay, though that command lifts a foot again later;
+* commands taken a period late (the feet go by the horizon's samples): the
+  ground stops a landing foot, which stays down (no rebound off the ground);
 * offline, :func:`~lipm_mpc_ros.simulation.simulate_walk` judges the ZMP
   against these feet: no jump and no violation on the example plans, and a
   plan that moves the footstep a foot stands on (issue 19 case 2) is seen

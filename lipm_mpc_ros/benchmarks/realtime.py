@@ -73,7 +73,7 @@ from pathlib import Path
 import numpy as np
 
 from ..footsteps import FootstepPlan
-from ..ros.processes import check_alive, child_env, start_node, stop
+from ..ros.processes import check_alive, child_env, default_domain, start_node, stop
 from ..ros.processes import spin_until as processes_spin_until
 from .soak import MPC_STATUS, ROBOT_STATUS, circle_segment
 
@@ -411,9 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status (1 if a node died or did not start, 2 on bad arguments)."""
     options = build_parser().parse_args(args)
-    domain = options.domain_id
-    if domain is None:
-        domain = int(os.environ["ROS_DOMAIN_ID"]) if os.environ.get("ROS_DOMAIN_ID") else 150 + os.getpid() % 50
+    domain = options.domain_id if options.domain_id is not None else default_domain()
     try:
         result = measure(options.rate, options.scenario, options.duration, domain,
                          progress=lambda line: print(f"{PROG}: {line}", file=sys.stderr))

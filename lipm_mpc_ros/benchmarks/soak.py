@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ..footsteps import FootstepPlan, walking_plan
-from ..ros.processes import child_env, start_node, stop
+from ..ros.processes import child_env, default_domain, start_node, stop
 from ..ros.processes import spin_until as processes_spin_until
 
 PROG = "bench soak"
@@ -282,9 +282,7 @@ def main(args: Sequence[str] | None = None) -> int:
     if not math.isfinite(options.duration) or options.duration <= 0:
         print(f"{PROG}: error: --duration must be a positive number of seconds", file=sys.stderr)
         return 2
-    domain = options.domain_id
-    if domain is None:
-        domain = int(os.environ["ROS_DOMAIN_ID"]) if os.environ.get("ROS_DOMAIN_ID") else 150 + os.getpid() % 50
+    domain = options.domain_id if options.domain_id is not None else default_domain()
     try:
         result = soak(options.duration, domain, progress=lambda line: print(f"{PROG}: {line}", file=sys.stderr))
     except RuntimeError as error:

@@ -70,6 +70,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from ..ros.processes import default_domain  # standard library only: no ROS, no numpy
 from .arguments import positive_float, positive_int  # argparse and math only: no numpy yet
 
 PROG = "bench"
@@ -259,12 +260,6 @@ def run_scaling(quick: bool) -> dict:
 
 
 # ----------------------------------------------------------------- realtime
-def default_domain() -> int:
-    """$ROS_DOMAIN_ID, else 150 + pid mod 50."""
-    value = os.environ.get("ROS_DOMAIN_ID")
-    return int(value) if value else 150 + os.getpid() % 50
-
-
 def run_realtime(duration: float, domain: int) -> tuple[dict, list[str]]:
     """The ``realtime`` block (one entry per :data:`REALTIME` configuration) and the errors met."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

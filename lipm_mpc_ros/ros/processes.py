@@ -21,6 +21,12 @@ from pathlib import Path
 from typing import Any
 
 
+def default_domain() -> int:
+    """The ROS domain of a benchmark run without one: $ROS_DOMAIN_ID, else 150 + pid mod 50."""
+    value = os.environ.get("ROS_DOMAIN_ID")
+    return int(value) if value else 150 + os.getpid() % 50
+
+
 def child_env(domain: int | None, log_dir: str | os.PathLike[str], *, force_localhost: bool = False,
               unbuffered: bool = False) -> dict[str, str]:
     """The environment of a node process on ROS domain ``domain``, logging under ``log_dir``.
