@@ -319,11 +319,12 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
                                              pre_args=[role])
         spin_until(lambda: "mpc" in seen and "robot" in seen, STARTUP_TIMEOUT, "both nodes' diagnostics")
         spin_until(lambda: len(bare_jerks) > 0, STARTUP_TIMEOUT, "the bare pair's first echo")
-        spin_until(lambda: plan_publisher.get_subscription_count() >= 2, STARTUP_TIMEOUT, "the plan subscriptions")
-        # The initial stance alone first: once both nodes report it, a plan published next arrives at once.
+        spin_until(lambda: plan_publisher.get_subscription_count() >= 1, STARTUP_TIMEOUT, "the plan subscriptions")
+        # The initial stance alone first: once the mpc node reports it (the only plan subscriber: the robot's feet
+        # follow walking_trajectory), a plan published next arrives at once.
         stance = circle_segment((0.0, 0.0, 0.0), 0)
         publish(FootstepPlan(stance.steps[:2]), now() - 1.0)
-        spin_until(lambda: seen.get("mpc") == "2" and seen.get("robot") != "no plan", STARTUP_TIMEOUT,
+        spin_until(lambda: seen.get("mpc") == "2", STARTUP_TIMEOUT,
                    "the plan link")
         absolute = publish(circle_segment((0.0, 0.0, 0.0), SEGMENT_STEPS), now() + 0.5)
         say(f"{rate_hz:g} Hz, {scenario}: walking for {duration_s:g} s on ROS domain {domain_id} (logs in {log_dir})")

@@ -203,11 +203,12 @@ def soak(duration: float, domain: int, progress=None) -> dict:
         for name, module in (("fake_robot", "lipm_mpc_ros.ros.fake_robot_node"), ("mpc_node", "lipm_mpc_ros.ros.mpc_node")):
             processes[name] = start_node(module, env, Path(log_dir) / f"{name}.log")
         spin_until(lambda: "mpc" in plan_steps_seen and "robot" in plan_steps_seen, 30.0, "both nodes' diagnostics")
-        spin_until(lambda: plan_publisher.get_subscription_count() >= 2, 30.0, "the plan subscriptions")
-        # A first plan that is the initial stance alone: once both nodes have it, the link is up.
+        spin_until(lambda: plan_publisher.get_subscription_count() >= 1, 30.0, "the plan subscriptions")
+        # A first plan that is the initial stance alone: once the mpc node has it (the only plan subscriber), the link
+        # is up.
         stance = circle_segment((0.0, 0.0, 0.0), 0)
         publish(FootstepPlan(stance.steps[:2]), now() - 1.0)
-        spin_until(lambda: plan_steps_seen.get("mpc") == "2" and plan_steps_seen.get("robot") != "no plan", 30.0,
+        spin_until(lambda: plan_steps_seen.get("mpc") == "2", 30.0,
                    "the plan link")
         plan, t0 = circle_segment((0.0, 0.0, 0.0)), now() + 0.5
         publish(plan, t0)
