@@ -64,6 +64,13 @@ def command(feet: PhysicalFeet, t: float, source: FeetTrajectory, horizon: bool 
     feet.command(t, times, values[:, :, 0], values[:, :, 1], values[:, :, 2], issued=t)
 
 
+def tick(feet: PhysicalFeet, t: float, source: FeetTrajectory) -> float:
+    """One control period: command ``feet`` at ``t`` from ``source`` and move them to the next tick (its time)."""
+    command(feet, t, source)
+    feet.advance(t + DT)
+    return round(t + DT, 9)
+
+
 def still(x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> np.ndarray:
     return np.array([x, y, z, yaw])
 
@@ -92,9 +99,7 @@ def test_commanded_every_tick_the_feet_are_the_references_without_fault(name: st
     feet = PhysicalFeet(L, W)
     t, single = plan.steps[0].t, 0
     while t < plan.last_touchdown + 0.5:
-        command(feet, t, source)
-        feet.advance(t + DT)
-        t = round(t + DT, 9)
+        t = tick(feet, t, source)
         np.testing.assert_allclose(feet.poses, source.poses(np.array([t]))[0], rtol=0, atol=1e-12)
         # Mid single support of footstep i (i >= 2): the support is the stance sole alone.
         i = int(np.searchsorted([s.t for s in plan.steps], t)) - 1
@@ -195,18 +200,14 @@ def test_a_plan_taken_mid_swing_as_a_new_stance_makes_the_swinging_foot_jump() -
     feet = PhysicalFeet(L, W)
     t = plan.steps[0].t
     while t < t_replan - 1e-9:
-        command(feet, t, source)
-        feet.advance(t + DT)
-        t = round(t + DT, 9)
+        t = tick(feet, t, source)
     before = feet.poses[0].copy()
     assert feet.contact_names == "right" and before[2] > 0.04
     replanned = FootstepPlan(plan.steps[2:])  # [right stance, left landing, the rest]
     source.update(t, replanned)
     assert source.jumps == 1  # the reference itself jumps
     for _ in range(15):
-        command(feet, t, source)
-        feet.advance(t + DT)
-        t = round(t + DT, 9)
+        t = tick(feet, t, source)
     (fault,) = feet.recent_faults
     assert (fault.kind, fault.foot) == ("jump", "left") and fault.t == pytest.approx(t_replan)
     assert fault.size == pytest.approx(math.dist(before[:3], [0.4, 0.1, 0.0]), abs=1e-9) and fault.size > 0.24
@@ -237,9 +238,7 @@ def test_without_fresh_commands_a_foot_in_the_air_lands_along_the_last_command_t
     feet = PhysicalFeet(L, W)
     t = plan.steps[0].t
     while t < t_stop - 1e-9:
-        command(feet, t, source)
-        feet.advance(t + DT)
-        t = round(t + DT, 9)
+        t = tick(feet, t, source)
     assert feet.contact_names == "left"
     feet.hold()  # the last command's horizon lifts the left foot at 3.5 s and lands it at 4.2 s
     heights = []
@@ -265,9 +264,7 @@ def test_a_foot_on_the_ground_when_commands_stop_stays_there() -> None:
     feet = PhysicalFeet(L, W)
     t = plan.steps[0].t
     while t < plan.steps[1].t + 0.05:  # double support before the first lift-off (1.1 s)
-        command(feet, t, source)
-        feet.advance(t + DT)
-        t = round(t + DT, 9)
+        t = tick(feet, t, source)
     poses = feet.poses.copy()
     feet.hold()
     feet.advance(t + 2.0)
@@ -411,9 +408,7 @@ def test_a_footstep_moved_mid_swing_is_followed_continuously_and_landed_on() -> 
             s = steps[swing]
             steps[swing] = Footstep(s.foot, s.x + 0.05, s.y + 0.03, s.yaw, s.t)
             source.update(t, FootstepPlan(tuple(steps)))
-        command(feet, t, source)
-        feet.advance(t + DT)
-        t = round(t + DT, 9)
+        t = tick(feet, t, source)
     s = plan.steps[swing]
     side = FEET.index(s.foot)
     np.testing.assert_allclose(feet.poses[side], [s.x + 0.05, s.y + 0.03, 0.0, s.yaw], atol=1e-9)
