@@ -23,6 +23,10 @@ from setuptools import find_packages, setup
 
 package_name = 'lipm_mpc_ros'
 
+# The humanoid body (issue 21, lipm_mpc_ros.body): MuJoCo, the G1 and TALOS models, differential IK
+# (optional: `pip install .[humanoid]`; the core and the nodes import none of it).
+HUMANOID = ['mujoco>=4.2', 'mink>=1.3', 'example-robot-data>=6.0', 'daqp', 'imageio', 'imageio-ffmpeg']
+
 # Peers timed by the `bench` console script (optional: `pip install .[bench]`).
 BENCH_PEERS = [
     'qpmpc',
@@ -43,6 +47,8 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.rviz')),
         ('share/' + package_name + '/config/plans', glob('config/plans/*.yaml')),
+        ('share/' + package_name + '/config/plans/g1', glob('config/plans/g1/*.yaml')),
+        ('share/' + package_name + '/config/robots', glob('config/robots/*.yaml')),
     ],
     install_requires=[
         'setuptools',
@@ -59,8 +65,9 @@ setup(
         # The peers of `bench` (issue 5) are in the test extra too: test/test_bench.py
         # runs them (they install in a few seconds: 1.7 s measured with uv, wheels cached).
         # rosbags and mcap-ros2-support read the bags back (test/test_bag.py), independently of the writer.
-        'test': ['pytest', 'hypothesis', 'daqp', 'quadprog', 'rosbags', 'mcap-ros2-support'] + BENCH_PEERS,
+        'test': ['pytest', 'hypothesis', 'daqp', 'quadprog', 'rosbags', 'mcap-ros2-support'] + BENCH_PEERS + HUMANOID,
         'bench': BENCH_PEERS,
+        'humanoid': HUMANOID,
     },
     tests_require=['pytest'],
     zip_safe=True,

@@ -28,6 +28,13 @@ fake_robot:
     balance_dcm_gain: 2.0          # 1/s
     balance_zmp_gain: 50.0         # 1/s
     balance_margin: 0.01           # m
+    # Past this distance of the true DCM outside the soles on the ground the robot has fallen: it lies
+    # still (commands ignored, ERROR fallen) until the node restarts.
+    fall_distance: 1.0             # m
+    # Wall clock: the simulation runs this far behind the node clock, so that a command takes effect at
+    # the instant it was sent however late this process gets to it (within the delay); the measurements
+    # are stamped with their simulated time (that much older when published).
+    simulation_delay: 0.04         # s
     # Lockstep: the robot owns simulated time (/clock) and steps it by lockstep_period once the
     # jerk_command answering its latest com_state (and that tick's walking_trajectory) has arrived.
     # Run both nodes with use_sim_time:=true.

@@ -84,12 +84,22 @@
     max_open_loop: 1.0
     # [m] Largest distance between a com_state's position and the node's prediction for its time: a state farther (a simulator reset, a robot carried elsewhere) ends the plan and re-initializes the node (estimate, plan, solver warm start, feet); 0: never. A CoM moves millimetres between two states 10 ms apart, centimetres from the prediction through max_open_loop of dead reckoning. Range [0, 100].
     max_prediction_error: 0.1
+    # [s] Longest time between two of the node's own ticks: after a longer gap (its process stalled, its executor held up) the robot went without commands (its own balance took over, its feet stayed down), so the walk is handled as after a deactivation: cut after the footstep in progress at the last tick, then re-checked against the robot at the first fresh state (continued, or stopped and the rest taken up); 0: never. Range [0, 10].
+    max_tick_gap: 0.1
+    # [s] Once the walk stopped for a lost state (max_open_loop) and its last touchdown is this far past (at once without a plan), the node stops commanding on dead reckoning: no jerk_command until a state comes back, so that the robot's own balance holds it; 0: command on dead reckoning forever. Range [0, 100].
+    release_after: 1.0
     # [s] Age past which a measured ZMP is no longer used to estimate the CoM acceleration. Range [0, 10].
     zmp_timeout: 0.05
     # [s] Largest stamp difference at which a measured ZMP counts as measured with a CoM state (the same instant); farther apart it is brought to the state's time through the commanded jerks. Range [0, 1].
     zmp_pairing_tolerance: 0.006
     # [s] Time constant of the CoM acceleration observer used without a measured ZMP: an acceleration error decays as exp(-t / acceleration_time_constant). Range [0.001, 10].
     acceleration_time_constant: 0.05
+    # [s] Latency assumed at the start of a measurement stamped at its arrival (a zero stamp on com_state or zmp_measured; every measurement of simulate's robot): it is taken as measured this long before it arrived and predicted to the tick through the jerks commanded since. Below state_timeout. Range [0, 0.5].
+    measurement_delay: 0.0
+    # Identify the latency of measurements stamped at their arrival online, from measurement_delay on, within [0, max_measurement_delay]: the latency at which the measured CoM velocities follow the commanded jerks (lipm_mpc_ros.measurement_latency).
+    estimate_measurement_delay: true
+    # [s] Largest latency estimate_measurement_delay identifies; from measurement_delay to below state_timeout. Range [0, 0.5].
+    max_measurement_delay: 0.08
     # --- Plan checks.
     # [m] Largest distance accepted between a new plan's initial stance and the feet the robot stands on (standing without a plan: between the stance's midpoint and the CoM). Range [0, 100].
     max_stance_offset: 0.05

@@ -36,16 +36,24 @@ room for per-instant constraints. Since the model's jerk is unbounded, the
 ZMP's continuity at the push instant does not restrict anything either: the
 limit is an upper bound for every controller of this model, feet and timing.
 
+With footsteps that may move (reactive stepping), :func:`stepping_push_limit`
+keeps double support as a weighted pair of points (a lower bound, the MPC's
+own model) and :func:`n_step_push_limit` is the exact N-step limit: the hull
+of both soles, footsteps anywhere within reach, by branch and bound on the
+double supports' weight splits with LP relaxations (HiGHS); see the comments
+above each.
+
 Units: times in s, positions in m, velocities in m/s, ``ω`` in 1/s.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import heapq
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
-from scipy.optimize import linprog
+from scipy.optimize import Bounds, LinearConstraint, linprog, milp
 
 from .footstep_reach import reach_rows
 from .support_polygon import SupportPolygon, double_support, sole
@@ -293,9 +301,10 @@ def push_limits(timeline: Timeline, time: float, directions: dict[str, np.ndarra
 # into the final stance the weight goes to 1/2, and the DCM ends at ``(u + v)/2``. Every such ZMP is
 # inside the hull, so every path the LP finds is one a robot can follow: each schedule's figure, and
 # so their maximum (``schedule="best"``), is a LOWER bound of the N-step limit of this model, reach and
-# timing (the hull allows more: any weight at any instant), and the exact limit of a controller that
-# treats double support with that schedule. Double supports whose two soles are already down keep the
-# exact hull, so with every footstep fixed the LP is the exact fixed-footstep limit.
+# timing (the hull allows more: any weight at any instant; :func:`n_step_push_limit` is the exact limit),
+# and the exact limit of a controller that treats double support with that schedule. Double supports
+# whose two soles are already down keep the exact hull, so with every footstep fixed the LP is the
+# exact fixed-footstep limit.
 
 #: Weight schedules of a double support with a moving sole: the ZMP reference's ramp, or all on the sole landed.
 SCHEDULES: tuple[str, ...] = ("ramp", "immediate")
@@ -472,3 +481,400 @@ def stepping_push_limit(plan, geometry, omega: float, time: float, direction: np
     return SteppingPushLimit(limit=limit, direction=direction, time=float(time), adjusted=tuple(adjustable),
                              positions=positions, planned=planned, fixed_limit=fixed_limit,
                              schedule=schedule)
+
+
+# --------------------------------------------------------------------------------------------------
+# The exact N-step limit: the hull of both soles in double support, footsteps free within reach.
+#
+# The robot's support in double support is the convex hull of both soles (``physical_feet``, the
+# true check), so that is what the limit uses, not "the ZMP on either sole". Within one phase of
+# the timing model the soles in contact do not change, and the phase enters ``ξ(t₀)`` only through
+# the discounted mean of its ZMP, ``W_k z̄_k``, with ``W_k`` the phase's weight
+# (``e^{-ω(s_k-t₀)} - e^{-ω(e_k-t₀)}``) and ``z̄_k`` a point of its polygon (convex: a constant ZMP
+# at ``z̄_k`` realizes it). So the exact limit needs no time grid: one point per phase, exact at
+# every instant, not only at samples. A point of the hull of soles ``S₁ + p₁`` and ``S₂ + p₂``
+# (``S`` the sole at the origin with its yaw) is ``(1 - λ) u + λ v`` with ``u ∈ S₁ + p₁``,
+# ``v ∈ S₂ + p₂`` and a split ``λ ∈ [0, 1]``; with ``σ = λ W``,
+#
+#     W z̄ = a + b + W p₁ + q,   q = σ (p₂ - p₁),   a ∈ (W - σ) S₁,   b ∈ σ S₂,
+#
+# linear in ``(a, b, σ, p)`` but for the product ``q``: the hull with a moving sole is not convex in
+# the sole's position (a disjunction: the ZMP is on one side or the other). Fix every split and
+# the problem is an LP (the weighted-pair schedules above are such splits, hence lower bounds);
+# fix the placement and it is an LP (the exact fixed-footstep hull). The exact limit is the
+# maximum over both, found by branch and bound on the splits (every node an LP, HiGHS):
+#
+# * relaxation of a node, where each split ``λ_k`` lies in ``[l_k, h_k]``: with ``Δ = p₂ - p₁`` in
+#   the polytope ``D`` of the pair's reach rows (and the bounds of each axis over all of them),
+#   ``Δ = A + B``, ``A ∈ (1 - μ) D``, ``B ∈ μ D``, ``λ = l + (h - l) μ``, ``q = W (l A + h B)``:
+#   the convex hull of ``{(λ, Δ, λ W Δ)}`` on the box (exact where ``λ`` is at an end), so its
+#   optimum is an UPPER bound of every placement and ZMP path of the node;
+# * its splits, then the placement they give, each solved as an LP, are a placement and a ZMP path
+#   a robot can follow: a LOWER bound;
+# * the node whose upper bound is largest is split at its split of the phase whose ``q`` is
+#   farthest from ``σ Δ``, until no open node's upper bound exceeds the best lower bound by ``gap``.
+#
+# "The ZMP on either sole" at each sample (issue 20's MILP) is a subset of the hull: on a grid it
+# reaches the splits that are sums of the samples' weights, a lower bound that tends to the hull's
+# figure as the grid is refined (in continuous time, sharing the time between the soles reaches
+# every split). With an unbounded jerk the ZMP crosses from one sole to the other inside the hull as
+# fast as it likes, so the figure is the supremum over the jerk sequences of this model, reach and
+# timing, as the fixed-footstep LP's is.
+
+#: Width of the bracket (upper - lower) at which the exact N-step limit stops branching, in m/s (1/20 of
+#: ``bench push``'s bisection step; 112 cases of three plans, five instants, eight directions: 1 to 457 nodes,
+#: 9 on average).
+EXACT_GAP: float = 1e-4
+#: Most LP relaxations (nodes) one exact N-step limit solves (then it reports ``converged = False``).
+MAX_NODES: int = 2000
+#: A node is split at its split unless that is closer than this share of the box's width to an end (then
+#: halfway).
+EDGE_SHARE: float = 1e-3
+
+
+@dataclass(frozen=True)
+class NStepPushLimit:
+    """The exact largest push caught with footsteps that may move (the hull of both soles in double support).
+
+    Attributes:
+        limit: Largest velocity change along ``direction`` that ``positions`` and a ZMP path inside the
+            support polygons catch, in m/s (the bracket's lower end: attained).
+        upper: No placement within reach and no ZMP path catches more, in m/s (the largest upper bound of
+            the open nodes; equal to ``limit`` when no footstep moves).
+        direction: Unit (2,) push direction, world frame.
+        time: Instant of the push, in s.
+        adjusted: Indices of the footsteps that were free to move.
+        positions: (len(adjusted), 2) where they go at ``limit``, in m.
+        planned: (len(adjusted), 2) their planned positions, in m.
+        fixed_limit: The exact fixed-footstep limit (every footstep where planned), in m/s.
+        splits: Per double support with a moving sole, ``(start, λ)``: its start (s) and the share of its
+            weight on the later sole at ``limit``.
+        nodes: LP relaxations solved.
+        converged: Whether ``upper - limit <= gap``.
+    """
+
+    limit: float
+    upper: float
+    direction: np.ndarray
+    time: float
+    adjusted: tuple[int, ...]
+    positions: np.ndarray
+    planned: np.ndarray
+    fixed_limit: float
+    splits: tuple[tuple[float, float], ...]
+    nodes: int
+    converged: bool
+
+
+@dataclass(frozen=True)
+class _Phase:
+    """One phase of the timing model from the push on: its weight in ``ξ(t₀)`` and the feet in contact."""
+
+    start: float
+    weight: float
+    feet: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class _Answer:
+    """One LP of :class:`_NStepProgram`: the push (m/s), the placement, the splits and, from a relaxation, how
+    far each split phase's ``q`` is from ``σ (p₂ - p₁)`` (× ω: m/s)."""
+
+    value: float
+    positions: np.ndarray
+    shares: dict[int, float]
+    errors: dict[int, float] = field(default_factory=dict)
+
+
+class _Program:
+    """A sparse LP under construction: variables with bounds, rows ``lower <= A x <= upper``."""
+
+    def __init__(self) -> None:
+        self.lower: list[float] = []
+        self.upper: list[float] = []
+        self.rows: list[int] = []
+        self.cols: list[int] = []
+        self.vals: list[float] = []
+        self.row_lower: list[float] = []
+        self.row_upper: list[float] = []
+
+    def variables(self, count: int, lower: float = -np.inf, upper: float = np.inf) -> list[int]:
+        first = len(self.lower)
+        self.lower += [lower] * count
+        self.upper += [upper] * count
+        return list(range(first, first + count))
+
+    def row(self, terms: list[tuple[int, float]], lower: float = -np.inf, upper: float = np.inf) -> None:
+        r = len(self.row_lower)
+        for column, value in terms:
+            self.rows.append(r)
+            self.cols.append(column)
+            self.vals.append(float(value))
+        self.row_lower.append(float(lower))
+        self.row_upper.append(float(upper))
+
+    def maximize(self, objective: int):
+        """Maximize variable ``objective`` with HiGHS; the :func:`scipy.optimize.milp` result (no integers)."""
+        n = len(self.lower)
+        cost = np.zeros(n)
+        cost[objective] = -1.0
+        matrix = sparse.csr_matrix((self.vals, (self.rows, self.cols)), shape=(len(self.row_lower), n))
+        return milp(cost, bounds=Bounds(self.lower, self.upper),
+                    constraints=LinearConstraint(matrix, self.row_lower, self.row_upper))
+
+
+def _phases_after(plan, ds: float, omega: float, time: float) -> list[_Phase]:
+    """The phases of ``plan``'s timing model from ``time`` on, with their weights (they sum to 1)."""
+    phases = []
+    for start, end, _, feet in _stepping_phases(plan, ds):
+        if end <= time:
+            continue
+        start = max(start, time)
+        weight = np.exp(-omega * (start - time)) - (np.exp(-omega * (end - time)) if np.isfinite(end) else 0.0)
+        if weight > 0.0:
+            phases.append(_Phase(float(start), float(weight), feet))
+    return phases
+
+
+class _NStepProgram:
+    """The LPs of one push (see the comment above): the placement fixed, the splits fixed, or both free with
+    the splits in a box (the relaxation).
+
+    Attributes:
+        adjustable: Indices of the footsteps that may move.
+        phases: The phases from the push on.
+        split_phases: Indices (into ``phases``) of the double supports with a moving sole.
+    """
+
+    def __init__(self, plan, geometry, omega: float, time: float, direction: np.ndarray, reach,
+                 nominal_dcm: np.ndarray, adjustable: list[int], tolerance: float) -> None:
+        self.plan, self.geometry, self.omega, self.time = plan, geometry, omega, time
+        self.direction, self.reach, self.nominal_dcm, self.tolerance = direction, reach, nominal_dcm, tolerance
+        self.adjustable = adjustable
+        self.phases = _phases_after(plan, geometry.double_support_duration, omega, time)
+        self.local = [sole(0.0, 0.0, s.yaw, geometry.foot_length, geometry.foot_width) for s in plan.steps]
+        moving = set(adjustable)
+        self.split_phases = [k for k, p in enumerate(self.phases) if len(p.feet) == 2 and moving & set(p.feet)]
+        self._polytopes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def difference_polytope(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rows ``G Δ <= g`` that ``Δ = p₂ - p₁`` of split phase ``k`` keeps: the reach rows of the pair (the
+        later footstep in the earlier one's frame) and the bounds of each axis over every reach row (LPs; once)."""
+        if k not in self._polytopes:
+            first, second = self.phases[k].feet
+            steps = self.plan.steps
+            pair, pair_bounds = reach_rows(self.plan, [second], self.reach)
+            rows = [pair[:4]]
+            bounds = [pair_bounds[:4] - pair[:4] @ steps[first].position]
+            A, b = reach_rows(self.plan, self.adjustable, self.reach)
+            column = {j: 2 * i for i, j in enumerate(self.adjustable)}
+            for a in range(2):
+                cost, constant = np.zeros(A.shape[1]), 0.0
+                for f, sign in ((second, 1.0), (first, -1.0)):
+                    if f in column:
+                        cost[column[f] + a] += sign
+                    else:
+                        constant += sign * steps[f].position[a]
+                for sense in (-1.0, 1.0):                          # the largest, then the smallest Δ[a]
+                    result = linprog(sense * cost, A_ub=A, b_ub=b, bounds=[(None, None)] * A.shape[1],
+                                     method="highs")
+                    if not result.success:
+                        raise CapturabilityError(f"the reach rows have no solution: {result.message}")
+                    rows.append(-sense * np.eye(2)[a][None, :])
+                    bounds.append(np.array([-sense * (sense * result.fun + constant)]))
+            self._polytopes[k] = (np.vstack(rows), np.concatenate(bounds))
+        return self._polytopes[k]
+
+    def solve(self, placement: np.ndarray | None = None, shares: dict[int, float] | None = None,
+              boxes: dict[int, tuple[float, float]] | None = None, required: bool = True) -> _Answer | None:
+        """Largest push with the footsteps at ``placement``, or with the splits at ``shares``, or neither fixed
+        and each split in ``boxes[k]`` (the relaxation: an upper bound there); None if not even the nominal state
+        is caught that way and not ``required``.
+
+        Raises:
+            CapturabilityError: if the nominal DCM is not capturable (and ``required``) or HiGHS fails.
+        """
+        steps, omega, tolerance = self.plan.steps, self.omega, self.tolerance
+        free = [] if placement is not None else self.adjustable
+        position = {j: np.asarray(s.position, dtype=float) for j, s in enumerate(steps)}
+        if placement is not None:
+            position.update({j: np.asarray(p, dtype=float) for j, p in zip(self.adjustable, placement)})
+        program = _Program()
+        columns = {j: program.variables(2) for j in free}
+        push = program.variables(1, lower=0.0)[0]
+        equality = [[(push, -self.direction[a] / omega)] for a in range(2)]
+        rhs = self.nominal_dcm.astype(float).copy()
+
+        def foot(f: int, a: int, scale: float) -> tuple[list[tuple[int, float]], float]:
+            """``scale · p_f[a]``: its terms and its constant."""
+            if f in columns:
+                return [(columns[f][a], scale)], 0.0
+            return [], scale * position[f][a]
+
+        def add(a: int, terms: list[tuple[int, float]], constant: float = 0.0) -> None:
+            equality[a].extend(terms)
+            rhs[a] -= constant
+
+        def inside(point: list[int], polygon: SupportPolygon, scale: float, share: int | None = None,
+                   sign: float = 1.0) -> None:
+            """``N point <= (b + tolerance) (scale - sign σ)``: ``point`` in the polygon scaled."""
+            for normal, offset in zip(polygon.normals, polygon.offsets + tolerance):
+                terms = [(point[0], normal[0]), (point[1], normal[1])]
+                if share is not None:
+                    terms.append((share, sign * offset))
+                program.row(terms, upper=offset * scale)
+
+        shares_columns: dict[int, int] = {}
+        products: dict[int, list[list[tuple[int, float]]]] = {}    # the relaxation's q per split phase and axis
+        for k, phase in enumerate(self.phases):
+            w = phase.weight
+            if k not in self.split_phases:
+                if len(phase.feet) == 1:
+                    polygon = self.local[phase.feet[0]]
+                else:
+                    polygon = double_support(*(sole(*position[f], steps[f].yaw, self.geometry.foot_length,
+                                                    self.geometry.foot_width) for f in phase.feet))
+                point = program.variables(2)
+                inside(point, polygon, w)
+                for a in range(2):
+                    add(a, [(point[a], 1.0)])
+                    if len(phase.feet) == 1:
+                        add(a, *foot(phase.feet[0], a, w))
+                continue
+            first, second = phase.feet
+            share = program.variables(1, 0.0, w)[0]                # σ = λ W
+            shares_columns[k] = share
+            u, v = program.variables(2), program.variables(2)
+            inside(u, self.local[first], w, share, 1.0)             # u ∈ (W - σ) S₁
+            inside(v, self.local[second], 0.0, share, -1.0)         # v ∈ σ S₂
+            for a in range(2):
+                add(a, [(u[a], 1.0), (v[a], 1.0)])
+                add(a, *foot(first, a, w))
+            if placement is not None:                               # p fixed: q = σ Δ, linear in σ
+                difference = position[second] - position[first]
+                for a in range(2):
+                    add(a, [(share, difference[a])])
+            elif shares is not None:                                # σ fixed: q = σ (p₂ - p₁), linear in p
+                s = shares[k] * w
+                program.lower[share] = program.upper[share] = s
+                for a in range(2):
+                    add(a, *foot(second, a, s))
+                    add(a, *foot(first, a, -s))
+            else:                                                   # the relaxation on the box [l, h]
+                low, high = boxes[k]
+                rows, bounds = self.difference_polytope(k)
+                towards = program.variables(1, 0.0, 1.0)[0]         # μ: λ = l + (h - l) μ
+                program.row([(share, 1.0), (towards, -w * (high - low))], w * low, w * low)
+                start, end = program.variables(2), program.variables(2)
+                for normal, bound in zip(rows, bounds):             # A ∈ (1 - μ) D, B ∈ μ D
+                    program.row([(start[0], normal[0]), (start[1], normal[1]), (towards, bound)], upper=bound)
+                    program.row([(end[0], normal[0]), (end[1], normal[1]), (towards, -bound)], upper=0.0)
+                for a in range(2):
+                    terms_2, constant_2 = foot(second, a, -1.0)
+                    terms_1, constant_1 = foot(first, a, 1.0)
+                    link = -(constant_1 + constant_2)
+                    program.row([(start[a], 1.0), (end[a], 1.0)] + terms_2 + terms_1, link, link)  # Δ = A + B
+                    q = [(start[a], w * low), (end[a], w * high)]
+                    add(a, q)                                       # q = W (l A + h B)
+                    products.setdefault(k, []).append(q)
+        if free:
+            A_reach, b_reach = reach_rows(self.plan, free, self.reach)
+            order = [columns[j][a] for j in free for a in range(2)]
+            for r in range(len(A_reach)):
+                program.row([(order[c], A_reach[r, c]) for c in np.flatnonzero(A_reach[r])], upper=b_reach[r])
+        for a in range(2):
+            program.row(equality[a], rhs[a], rhs[a])
+        result = program.maximize(push)
+        if result.status == 2 and not required:
+            return None
+        if result.status == 2:
+            raise CapturabilityError(f"the DCM {self.nominal_dcm.round(4).tolist()} m at t = {self.time:.3f} s is"
+                                     " not capturable even without a push")
+        if result.status != 0 or result.x is None:
+            raise CapturabilityError(f"N-step LP failed at t = {self.time:.3f} s: {result.message}")
+        x = result.x
+        positions = (np.array([x[columns[j]] for j in free]).reshape(-1, 2) if placement is None
+                     else np.asarray(placement, dtype=float).reshape(-1, 2))
+        found = {k: float(np.clip(x[c] / self.phases[k].weight, 0.0, 1.0)) for k, c in shares_columns.items()}
+        errors = {}
+        for k, axes in products.items():
+            first, second = self.phases[k].feet
+            where = {f: x[columns[f]] if f in columns else position[f] for f in (first, second)}
+            q = np.array([sum(c * x[i] for i, c in terms) for terms in axes])
+            errors[k] = omega * float(np.linalg.norm(q - x[shares_columns[k]] * (where[second] - where[first])))
+        return _Answer(float(x[push]), positions, found, errors)
+
+
+def n_step_push_limit(plan, geometry, omega: float, time: float, direction: np.ndarray, reach,
+                      nominal_dcm: np.ndarray | None = None, lock: float = 0.0, tolerance: float = 0.0,
+                      adjust: bool = True, gap: float = EXACT_GAP) -> NStepPushLimit:
+    """The exact largest CoM velocity change along ``direction`` at ``time`` that some footstep placement within
+    ``reach`` and some ZMP path inside the true support polygons (both soles' hull in double support) catch.
+
+    Args:
+        plan: The planned footsteps (:class:`~lipm_mpc_ros.footsteps.FootstepPlan`); touchdown times and yaws
+            stay as planned.
+        geometry: Soles and double-support duration (:class:`~lipm_mpc_ros.timeline.FootGeometry`).
+        omega: ``√(g/h)`` of the pendulum, in 1/s.
+        time: Instant of the push, in s.
+        direction: (2,) push direction, world frame.
+        reach: :class:`~lipm_mpc_ros.footstep_reach.StepReach` of every moved footstep (no crossing).
+        nominal_dcm: DCM just before the push, in m (default: the plan's DCM reference).
+        lock: Footsteps touching down before ``time + lock`` stay where planned, in s.
+        tolerance: Allowed ZMP distance outside every edge, in m: of the hull when both soles of a double
+            support are fixed, of each sole when one moves (with a negative tolerance, a margin, the hull of
+            the shrunk soles is a little smaller than the shrunk hull).
+        adjust: False fixes every footstep (then the figure is the exact fixed-footstep limit).
+        gap: Width of the bracket ``[limit, upper]`` to reach, in m/s.
+
+    Returns:
+        The bracket (see the comment above), the placement that attains its lower end, the fixed-footstep limit.
+
+    Raises:
+        CapturabilityError: if the nominal DCM is not capturable or HiGHS fails.
+    """
+    direction = unit_direction(direction)
+    steps = plan.steps
+    if nominal_dcm is None:
+        nominal_dcm = Timeline.from_plan(plan, geometry, omega).dcm_reference(np.array([time]))[0]
+    nominal_dcm = np.asarray(nominal_dcm, dtype=float)
+    adjustable = [j for j in range(2, len(steps)) if steps[j].t > time + lock] if adjust else []
+    planned = np.array([steps[j].position for j in adjustable], dtype=float).reshape(-1, 2)
+    fixed = _NStepProgram(plan, geometry, omega, time, direction, reach, nominal_dcm, [], tolerance).solve()
+    program = _NStepProgram(plan, geometry, omega, time, direction, reach, nominal_dcm, adjustable, tolerance)
+    if not program.adjustable:
+        return NStepPushLimit(fixed.value, fixed.value, direction, float(time), (), planned, planned,
+                              fixed.value, (), 0, True)
+    best = program.solve(placement=planned)
+    root = {k: (0.0, 1.0) for k in program.split_phases}
+    relaxed = program.solve(boxes=root)
+    nodes, order = 1, 0
+    heap = [(-relaxed.value, order, root, relaxed)]           # open nodes, the largest upper bound first
+    closed = -np.inf                                          # the largest upper bound of a node closed
+    while heap and -heap[0][0] > best.value + gap and nodes < MAX_NODES:
+        _, _, box, relaxed = heapq.heappop(heap)
+        placed = program.solve(shares=relaxed.shares, required=False)   # its splits, the best placement for them
+        if placed is not None:                                           # that placement, the best splits for it
+            best = max(best, placed, program.solve(placement=placed.positions), key=lambda answer: answer.value)
+        if relaxed.value <= best.value + gap or not relaxed.errors:
+            closed = max(closed, relaxed.value)
+            continue
+        k = max(relaxed.errors, key=relaxed.errors.get)
+        low, high = box[k]
+        share = relaxed.shares[k]
+        cut = share if min(share - low, high - share) > EDGE_SHARE * (high - low) else 0.5 * (low + high)
+        for part in ((low, cut), (cut, high)):
+            child = {**box, k: part}
+            answer = program.solve(boxes=child, required=False)
+            nodes += 1
+            if answer is None:                                 # no split of this box catches even no push
+                continue
+            if answer.value > best.value + gap:
+                order += 1
+                heapq.heappush(heap, (-answer.value, order, child, answer))
+            else:
+                closed = max(closed, answer.value)
+    upper = max([best.value, closed] + [-bound for bound, *_ in heap])
+    splits = tuple((program.phases[k].start, best.shares.get(k, 0.0)) for k in program.split_phases)
+    return NStepPushLimit(best.value, upper, direction, float(time), tuple(adjustable), best.positions, planned,
+                          fixed.value, splits, nodes, upper - best.value <= gap)

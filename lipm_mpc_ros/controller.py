@@ -26,13 +26,15 @@ from .preview import PreviewController
 from .riccati import RiccatiMpc
 from .settings import ControllerSettings, validate
 from .solution import Solution
+from .measurement_latency import LatencyEstimator, latency_settings
 from .state_estimation import CoMEstimator
 from .timeline import FootGeometry, Timeline
 
 #: Settings that do not change the solver (no rebuild when only they change).
 _NON_STRUCTURAL = {"state_timeout", "zmp_timeout", "max_plan_steps", "max_step_length", "zmp_pairing_tolerance",
                    "acceleration_time_constant", "max_stance_offset", "late_plan", "min_lift_off_lead",
-                   "swing_height", "swing_max_speed"}
+                   "swing_height", "swing_max_speed", "measurement_delay", "estimate_measurement_delay",
+                   "max_measurement_delay"}
 #: Settings that cannot change while a plan is walked, and why.
 _FIXED_WHILE_WALKING = {
     "double_support_duration": "it would move the lift-off or the touchdown phase in progress",
@@ -67,6 +69,7 @@ class WalkingController:
         self.plan: FootstepPlan | None = None
         self.timeline: Timeline | None = None
         self.estimator = CoMEstimator(self._settings)  # the state of step()'s loop
+        self.latency = LatencyEstimator(*latency_settings(self._settings))  # of step()'s measurements
         #: Time of the latest tick (:meth:`solve`), in s; None before the first.
         self.time: float | None = None
 
@@ -97,6 +100,7 @@ class WalkingController:
         self.model = LipmModel(settings.com_height, settings.gravity)
         self.plan, self.timeline = plan, timeline
         self.estimator.configure(settings)
+        self.latency.configure(*latency_settings(settings))
 
     def check_settings(self, settings: ControllerSettings) -> Timeline | None:
         """The timeline the plan walked (or standing point) would have under ``settings``.
@@ -217,8 +221,8 @@ class WalkingController:
         return self.solver.solve(t, state, self.timeline)
 
     def step(self, t: float, com: np.ndarray, velocity: np.ndarray,
-             zmp: np.ndarray | None = None) -> Solution:
-        """One control tick from measurements taken at ``t``, through :attr:`estimator`.
+             zmp: np.ndarray | None = None, measured_at: float | None = None) -> Solution:
+        """One control tick at ``t`` from measurements that have just arrived, through :attr:`estimator`.
 
         Args:
             t: Current time, in s (a time before the previous call's restarts the estimate).
@@ -227,18 +231,26 @@ class WalkingController:
             zmp: Measured ZMP (2,) in m, if the robot measures it: the
                 acceleration is then ``(g/h)(c - z)``; else the estimator's
                 observer gives it (:mod:`~lipm_mpc_ros.state_estimation`).
+            measured_at: When they were taken, in s (their stamp), if known; None: stamped at their arrival,
+                taken as old as the latency :attr:`latency` identifies (from ``measurement_delay`` on,
+                :mod:`~lipm_mpc_ros.measurement_latency`). Either way they are predicted to ``t`` through
+                the jerks commanded since.
         """
         estimator = self.estimator
         if estimator.latest > t:
             estimator.reset()
-        estimator.measure_state(t, com, velocity)
+            self.latency.reset()
+        at = self.latency.observe(t, velocity) if measured_at is None else min(float(measured_at), t)
+        estimator.measure_state(at, com, velocity)
         if zmp is not None:
-            estimator.measure_zmp(t, zmp)
+            estimator.measure_zmp(at, zmp)
         solution = self.solve(t, estimator.predict(t))
         estimator.command(t, solution.jerk)
+        self.latency.command(t, solution.jerk)
         return solution
 
     def forget_state(self) -> None:
         """Forget the state estimate of :meth:`step` and the solver's warm start (after a gap or a failure)."""
         self.estimator.reset()
+        self.latency.reset()
         self.solver.reset()

@@ -20,18 +20,27 @@ depend only on the settings; per tick only vectors change.
 
 Each tick:
 
-1. the unconstrained optimum and the ZMP it gives at every constraint point,
-   as one precomputed matrix times the stacked state and references; if it
-   meets every constraint it is the QP's optimum too (the slack cost is
+1. the unconstrained optimum, the ZMP it gives at every constraint point and
+   the states it predicts, as one precomputed matrix times the stacked state
+   and references (:meth:`WalkingMpc.condensed_law`'s product; the references
+   in one call, :meth:`~lipm_mpc_ros.timeline.Timeline.reference_values`); if
+   it meets every constraint it is the QP's optimum too (the slack cost is
    separable and minimal at zero) and is applied — most ticks of a nominal walk;
-2. otherwise the QP is solved (:class:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp`)
-   under an iteration budget and ``solver_time_budget`` as a deadline. If a
-   solve that converged still needs the ZMP slacks (more than
-   :data:`RELIEF_THRESHOLD`, in m), keeping ``zmp_margin`` is infeasible (e.g.
-   after a push): it is solved again, with a full budget of its own, with the
-   margin relieved to ``zmp_margin_min`` (and the next ticks of that sampling
-   period start there): the margin is a reserve for model errors, spent only
-   when the alternative is to plan outside it;
+2. otherwise the QP is solved (:class:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp`:
+   active sets from the warm start, ProxQP where they do not settle) under an
+   iteration budget and ``solver_time_budget`` as a deadline. If a solve that
+   converged still needs the ZMP slacks (more than :data:`RELIEF_THRESHOLD`,
+   in m), keeping ``zmp_margin`` is infeasible (e.g. after a push): it is
+   solved again, with a full budget of its own, with the margin relieved to
+   ``zmp_margin_min`` (and the next ticks of that sampling period start
+   there): the margin is a reserve for model errors, spent only when the
+   alternative is to plan outside it. The full margin is first *probed* (active
+   sets only, a bounded effort); a probe that does not settle is solved with
+   every means, unless its best plan needs more slack than the relief (then
+   the margin is relieved). A solve the budget cut short whose best plan needs
+   the slacks relieves the margin from the next tick on (not in this one: its
+   budget is spent), so that a starved solver (a loaded machine) works on the
+   feasible problem rather than timing out on the full margin tick after tick;
 3. the solver's answer is not trusted: its true cost (recomputed, violation
    included) is compared with the shifted previous plan and the unconstrained
    optimum, and the best that meets the bounds is applied; anything but the
@@ -42,6 +51,7 @@ Each tick:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -54,6 +64,11 @@ from .settings import ControllerSettings
 from .solution import Solution
 from .support_polygon import MAX_EDGES
 from .timeline import PHASE_TOLERANCE, Timeline
+
+def _perf_counter() -> float:
+    """:func:`time.perf_counter`, looked up at each call."""
+    return time.perf_counter()
+
 
 #: Constraint tolerance under which the unconstrained optimum is accepted, in m.
 FEASIBILITY_TOLERANCE: float = 1e-9
@@ -171,6 +186,8 @@ class _Plan(NamedTuple):
     objective: float
     max_violation: float   # m: the ZMP slack the plan needs (the margin's violation)
     converged: bool        # the solver's answer is the QP's optimum and was applied
+    status: str            # the solver's status
+    solved: bool           # the solver claims its answer optimal
 
 
 class ConstraintPoints(NamedTuple):
@@ -201,10 +218,13 @@ class WalkingMpc:
     Args:
         settings: Controller settings; the MPC uses the timing, model, cost,
             bounds and solver fields.
+        clock: The clock ``solver_time_budget`` is measured on, in s (default
+            :func:`time.perf_counter`, looked up at each reading; tests inject one).
     """
 
-    def __init__(self, settings: ControllerSettings) -> None:
+    def __init__(self, settings: ControllerSettings, clock: Callable[[], float] | None = None) -> None:
         s = self.settings = settings
+        self.clock = clock or _perf_counter
         single_threaded_linear_algebra()
         self.model = LipmModel(s.com_height, s.gravity)
         self.horizon = walking_horizon(s.sampling_period, s.horizon_steps, s.control_period)
@@ -221,6 +241,7 @@ class WalkingMpc:
         # first sample, then the samples), one slack each; the phase changes
         # inside intervals are added per tick (:meth:`constraint_points`).
         self.point_offsets = self.horizon.offsets
+        self._interval_starts = self.horizon.starts
         self._sample_offsets = self.horizon.offsets[self.horizon.samples]
         self.point_state, self.point_input = self.horizon.output(self.model.zmp_row)  # (P, 3), (P, N)
         self.n_points = N
@@ -233,6 +254,10 @@ class WalkingMpc:
         #: Index of the last interval of the first sample (control periods): phase changes inside the
         #: intervals up to it get constraint points of their own.
         self._near_end = int(self.horizon.samples[0])
+        #: The samples among the points (the last intervals' ends): a slice where they follow each other.
+        samples = self.horizon.samples
+        contiguous = bool(np.all(np.diff(samples) == 1))
+        self._sample_points = slice(int(samples[0]), int(samples[-1]) + 1) if contiguous else samples
         # The predicted states at the samples, as two 2D maps: (3N, 3) from X0, (3N, n) from U.
         k = self.horizon.samples
         self._sample_state = self.horizon.state_matrix[k].reshape(3 * len(k), 3)
@@ -254,48 +279,76 @@ class WalkingMpc:
             self._solver = DaqpSolver(self._qp_hessian, self._box, s.solver_eps_abs, s.solver_max_iterations,
                                       s.solver_time_budget)
         else:
-            self._solver = WorkingSetProxQp(s.solver_eps_abs, s.solver_max_iterations, s.solver_time_budget)
+            self._solver = WorkingSetProxQp(s.solver_eps_abs, s.solver_max_iterations, s.solver_time_budget,
+                                            clock=self.clock)
         self._previous: tuple[float, np.ndarray] | None = None
         self._relieved_until = -np.inf  # time until which the margin stays relieved, s
         #: The tick of the solver's last active set: (t, point times, polygon rows), or None.
         self._active_points: tuple[float, np.ndarray, int] | None = None
+        #: Per margin (full: False, relieved: True) the last solve's warm start: (active points, solver state).
+        #: The full-margin probe and the relieved solve of a tick start each from their own last one.
+        self._warm: dict[bool, tuple] = {}
         #: QP solve phases of the last tick: 0 (unconstrained optimum), 1, or 2 (margin relieved).
         self.qp_phases = 0
 
     def _build_unconstrained_map(self) -> None:
-        """One matrix from the tick's inputs to the unconstrained optimum and its ZMP.
+        """One matrix from the tick's inputs to the unconstrained optimum, its ZMP and its predicted states.
 
-        Per axis the inputs are ``v = [X0 (3), z* (N), c'* (N), c* (N, only if
-        weighted), ξ*_N (1)]``; ``[w*; z_points] = map @ v`` gives the whitened
-        unconstrained optimum ``w* = -basisᵀ g`` and the ZMP it yields at every
-        interval end, in one product per tick.
+        Per axis the inputs are ``v = [X0 (3), (z*_k, c*_k, c'*_k) per sample k (3N)]``: the state and
+        the references as :meth:`~lipm_mpc_ros.timeline.Timeline.reference_values` gives them (the
+        final DCM reference ``ξ*_N = c*_N + c'*_N / ω`` is folded in). ``map @ v`` stacks the whitened
+        unconstrained optimum ``w* = -basisᵀ g`` (n), its jerks ``U* = basis w*`` (n), the ZMP it yields
+        at every interval end (n) and the states it predicts at the samples (3N, (N, 3) row-major):
+        the nominal tick's whole plan in one product.
         """
-        c, s = self.cost, self.settings
-        blocks = [c.state_gradient, -c.zmp_gradient, -c.velocity_gradient]
-        self._use_position = s.weight_com_position != 0.0
-        if self._use_position:
-            blocks.append(-c.position_gradient)
-        blocks.append(-c.dcm_gradient[:, None])
-        gradient_map = np.hstack(blocks)              # g = gradient_map @ v
-        whitened = -self.basis.T @ gradient_map       # w* = whitened @ v
-        zmp = self._point_basis @ whitened
-        zmp[:, :3] += self.point_state
-        self._unconstrained_map = np.vstack([whitened, zmp])
-        self._n_inputs = gradient_map.shape[1]
+        c, N = self.cost, len(self.horizon.samples)
+
+        def plan(gradient_map: np.ndarray) -> np.ndarray:
+            """[w*; U*; ZMP; states] (their parts through the jerks) for ``g = gradient_map @ v``."""
+            whitened = -self.basis.T @ gradient_map       # w* = whitened @ v
+            jerks = self.basis @ whitened
+            return np.vstack([whitened, jerks, self.point_input @ jerks, self._sample_input @ jerks])
+
+        gradient_map = np.zeros((self.n_samples, 3 + 3 * N))  # g = gradient_map @ v
+        gradient_map[:, :3] = c.state_gradient
+        gradient_map[:, 3::3] = -c.zmp_gradient
+        gradient_map[:, 4::3] = -c.position_gradient
+        gradient_map[:, 5::3] = -c.velocity_gradient
+        gradient_map[:, -2] -= c.dcm_gradient                  # ξ*_N = c*_N + c'*_N / ω
+        gradient_map[:, -1] -= c.dcm_gradient / self.model.omega
+        self._unconstrained_map = plan(gradient_map)
+        n = self.n_samples
+        self._unconstrained_map[2 * n:3 * n, :3] += self.point_state   # the ZMP's and states' free response
+        self._unconstrained_map[3 * n:, :3] += self._sample_state
+        #: The same map's rows per unit of ξ*_N (the correction when a timeline's ω is not the model's).
+        self._dcm_map = plan(-c.dcm_gradient[:, None])
+        self._n_inputs = 3 + 3 * N
+        s = self.settings
+        self._has_bounds = s.jerk_limit > 0 or s.com_velocity_limit > 0 or s.com_acceleration_limit > 0
+
+    @property
+    def condensed_law(self) -> np.ndarray:
+        """The unconstrained optimum's jerks as a linear law ``U* = K v``: ``K`` (n, 3 + 3N), per axis, with
+        ``v`` the state and references of :meth:`_build_unconstrained_map` (a copy)."""
+        n = self.n_samples
+        return self._unconstrained_map[n:2 * n].copy()
 
     # ----------------------------------------------------------- public API
     def solve(self, t: float, state: np.ndarray, timeline: Timeline) -> Solution:
         """Plan from ``state`` (3, 2) = [c, c', c''] × (x, y) at time ``t`` (s)."""
-        start = time.perf_counter()
-        s = self.settings
+        start = self.clock()
+        s, n = self.settings, self.n_samples
         times = t + self._sample_offsets
         points = self.constraint_points(t, timeline)
-        whitened, zmp_points = self._unconstrained(times, state, timeline, points)
+        out = self._unconstrained_plan(times, state, timeline)
+        whitened, unconstrained, zmp_points = out[:n], out[n:2 * n], out[2 * n:3 * n]
+        if len(points.times) > self.n_points:  # phase changes inside intervals
+            extra = slice(self.n_points, None)
+            zmp_points = np.vstack([zmp_points, points.state[extra] @ state + points.basis[extra] @ whitened])
         margin = s.zmp_margin
-        excess = np.matmul(points.normals, zmp_points[:, :, None])[:, :, 0] - (points.offsets - margin)  # (P, E)
-        unconstrained = self.basis @ whitened
-        worst = max(float(excess.max()), 0.0)
-        bound_excess = self.bound_excess(unconstrained, state)
+        excess = np.matmul(points.normals, zmp_points[:, :, None])[:, :, 0] - points.offsets  # (P, E), margin apart
+        worst = max(float(excess.max()) + margin, 0.0)
+        bound_excess = self.bound_excess(unconstrained, state) if self._has_bounds else -np.inf
         self.qp_phases = 0
         if worst <= FEASIBILITY_TOLERANCE and bound_excess <= 0.0:
             jerks, source, fallback, iterations, qp_time, message = unconstrained, "unconstrained", False, 0, 0.0, ""
@@ -307,32 +360,54 @@ class WalkingMpc:
             relieved = relief > 0 and t < self._relieved_until
             if relieved:
                 margin -= relief
-                plan = self._solve_constrained(t, state, -whitened, points, bounds + relief, unconstrained)
+                plan = self._solve_constrained(t, state, -whitened, points, bounds + relief, unconstrained,
+                                               relieved=True)
             else:
-                plan = self._solve_constrained(t, state, -whitened, points, bounds, unconstrained)
-                if relief > 0 and plan.converged and plan.max_violation > RELIEF_THRESHOLD:
+                # With a margin to relieve, the full margin is first probed (active sets only, a bounded
+                # effort: where keeping it is infeasible the slacks make that QP the hardest of all).
+                probe = relief > 0
+                plan = self._solve_constrained(t, state, -whitened, points, bounds, unconstrained, probe=probe)
+                if probe and not plan.solved and not plan.status.endswith("TIME_BUDGET") \
+                        and plan.max_violation <= relief:
+                    # Unsettled, and the best plan needs less slack than the relief: whether the margin can be
+                    # kept is open, so that QP is solved with every means (its own budget). (A best plan that
+                    # needs more: the margin is relieved below, as after a converged solve that needs slack;
+                    # in the walks of `bench tick` with `jerk_limit: 10` every such probe was confirmed.)
+                    first = plan
+                    plan = self._solve_constrained(t, state, -whitened, points, bounds, unconstrained,
+                                                   others=[("fallback:probe", first.jerks)])
+                    plan = plan._replace(iterations=plan.iterations + first.iterations,
+                                         qp_time=plan.qp_time + first.qp_time)
+                if relief > 0 and plan.max_violation > RELIEF_THRESHOLD and not plan.status.endswith("TIME_BUDGET"):
                     # Keeping the full margin is infeasible for the ZMP rows (a converged
-                    # solve needs their slacks): give it up to zmp_margin_min rather than
-                    # plan outside it, for one sampling period before trying the full
-                    # margin again. The relieved solve has a full budget of its own.
+                    # solve, or the best plan of a probe that did not settle, needs their
+                    # slacks): give it up to zmp_margin_min rather than plan outside it, for
+                    # one sampling period before trying the full margin again. The relieved
+                    # solve has a full budget of its own.
                     relieved, margin, first = True, margin - relief, plan
                     self._relieved_until = t + s.sampling_period - 1e-9
                     plan = self._solve_constrained(t, state, -whitened, points, bounds + relief, unconstrained,
-                                                   others=[("fallback:full_margin", first.jerks)])
+                                                   others=[("fallback:full_margin", first.jerks)], relieved=True)
                     plan = plan._replace(iterations=plan.iterations + first.iterations,
                                          qp_time=plan.qp_time + first.qp_time)
+                elif relief > 0 and plan.max_violation > RELIEF_THRESHOLD:
+                    # The budget ran out and the best plan needs the slacks: the margin is relieved from the
+                    # next tick on (no second solve in this one: its budget is spent), so that a starved
+                    # solver works on the feasible, easier problem rather than on this one every tick.
+                    self._relieved_until = t + s.sampling_period - 1e-9
             if relieved:
                 plan = plan._replace(message=f"margin relieved to {margin * 1e3:.1f} mm; {plan.message}")
-            jerks, source, fallback, iterations, qp_time, message, objective, max_violation, _ = plan
+            jerks, source, fallback, iterations, qp_time, message, objective, max_violation = plan[:8]
         self._previous = (t, jerks)
-        states = (self._sample_state @ state + self._sample_input @ jerks).reshape(-1, 3, 2)
-        if source == "unconstrained":
-            zmp = zmp_points[self.horizon.samples]  # already computed, the same plan
+        if source == "unconstrained":  # already computed: the same plan
+            states = out[3 * n:].reshape(-1, 3, 2)
+            zmp = zmp_points[self._sample_points]
         else:
+            states = (self._sample_state @ state + self._sample_input @ jerks).reshape(-1, 3, 2)
             zmp = states[:, 0] + self.model.zmp_row[2] * states[:, 2]
         return Solution(
             jerk=jerks[0].copy(), times=times, states=states, zmp=zmp, source=source, fallback=fallback,
-            iterations=iterations, solve_time=time.perf_counter() - start, qp_time=qp_time,
+            iterations=iterations, solve_time=self.clock() - start, qp_time=qp_time,
             max_violation=max_violation, objective=objective, message=message, jerks=jerks, margin=margin,
         )
 
@@ -341,6 +416,9 @@ class WalkingMpc:
         self._previous = None
         self._relieved_until = -np.inf
         self._active_points = None
+        self._warm = {}
+        if isinstance(self._solver, WorkingSetProxQp):
+            self._solver.restore(None)
 
     def constraint_points(self, t: float, timeline: Timeline) -> ConstraintPoints:
         """The ZMP constraint points of the tick at ``t``: every interval end, and every phase
@@ -354,9 +432,12 @@ class WalkingMpc:
         between the points by at most ``max|c''| dt²/8`` (25 µm at 2 m/s² and 10 ms).
         """
         ends = t + self.point_offsets
-        changes = timeline.phase_changes(t + PHASE_TOLERANCE, ends[self._near_end] - PHASE_TOLERANCE)
-        if len(changes):
-            interval = np.searchsorted(ends, changes)  # ends[j-1] < change <= ends[j]
+        starts = timeline.phase_starts  # the phase changes in (t, ends[near_end]), tolerance apart:
+        first = starts.searchsorted(t + PHASE_TOLERANCE, "right")
+        last = starts.searchsorted(ends[self._near_end] - PHASE_TOLERANCE, "right")
+        changes = starts[first:last]
+        if first < last:
+            interval = ends.searchsorted(changes)  # ends[j-1] < change <= ends[j]
             begin = t + self.horizon.starts[interval]
             inside = (ends[interval] - changes > PHASE_TOLERANCE) & (changes - begin > PHASE_TOLERANCE)
             changes, interval, begin = changes[inside], interval[inside], begin[inside]
@@ -413,11 +494,17 @@ class WalkingMpc:
         between), the jerk bound on every jerk: so a plan that meets them meets
         them at every instant.
         """
-        worst = -np.inf
+        return float(self._bound_excesses(np.asarray(jerks)[None], state)[0])
+
+    def _bound_excesses(self, plans: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """:meth:`bound_excess` of each of ``plans`` (K, n, 2): (K,)."""
+        worst = np.full(len(plans), -np.inf)
         for mx, mu, limit in self._state_limits:
-            worst = max(worst, float((np.abs(mx @ state + mu @ jerks).max() - limit) / limit))
-        if self.settings.jerk_limit > 0:
-            worst = max(worst, float(np.abs(jerks).max() - self.settings.jerk_limit) / self.settings.jerk_limit)
+            values = np.abs(mx @ state + mu @ plans).max(axis=(1, 2))
+            np.maximum(worst, (values - limit) / limit, out=worst)
+        limit = self.settings.jerk_limit
+        if limit > 0:
+            np.maximum(worst, (np.abs(plans).max(axis=(1, 2)) - limit) / limit, out=worst)
         return worst
 
     # ------------------------------------------------------------- internals
@@ -432,27 +519,16 @@ class WalkingMpc:
         """Right-hand sides (P, E) of the polygon rows: the edge offsets less ``margin`` and the free response."""
         return points.offsets - margin - np.einsum("pjd,pd->pj", points.normals, points.state @ state)
 
-    def _inputs(self, times: np.ndarray, state: np.ndarray, timeline: Timeline) -> np.ndarray:
-        """The stacked inputs ``v`` (see :meth:`_build_unconstrained_map`)."""
-        N = len(times)
-        zmp, com, velocity = timeline.references(times)
+    def _unconstrained_plan(self, times: np.ndarray, state: np.ndarray, timeline: Timeline) -> np.ndarray:
+        """:meth:`_build_unconstrained_map`'s product for the samples at ``times``: (3n + 3N, 2)."""
         v = np.empty((self._n_inputs, 2))
         v[:3] = state
-        v[3:3 + N] = zmp
-        v[3 + N:3 + 2 * N] = velocity
-        if self._use_position:
-            v[3 + 2 * N:3 + 3 * N] = com
-        v[-1] = com[-1] + velocity[-1] / timeline.omega  # final DCM reference
-        return v
-
-    def _unconstrained(self, times, state, timeline, points: ConstraintPoints):
-        """Whitened unconstrained optimum (N, 2) and its ZMP at the points (P, 2)."""
-        out = self._unconstrained_map @ self._inputs(times, state, timeline)
-        whitened, zmp = out[:self.n_samples], out[self.n_samples:]
-        if len(points.times) > self.n_points:  # phase changes inside intervals
-            extra = slice(self.n_points, None)
-            zmp = np.vstack([zmp, points.state[extra] @ state + points.basis[extra] @ whitened])
-        return whitened, zmp
+        references = v[3:].reshape(-1, 3, 2)
+        timeline.reference_values(times, out=references)
+        out = self._unconstrained_map @ v
+        if timeline.omega != self.model.omega:  # its ξ*_N = c*_N + c'*_N / ω with the timeline's ω
+            out += self._dcm_map * (references[-1, 2] * (1.0 / timeline.omega - 1.0 / self.model.omega))
+        return out
 
     def _qp_gradient(self, gradient: np.ndarray) -> np.ndarray:
         return np.concatenate([self.basis.T @ gradient[:, 0], self.basis.T @ gradient[:, 1],
@@ -460,12 +536,16 @@ class WalkingMpc:
 
     def _zmp_need(self, jerks: np.ndarray, points: ConstraintPoints, bounds: np.ndarray) -> np.ndarray:
         """Smallest slack (N,) each slack variable needs for ``jerks`` (n, 2) to meet the polygon rows, in m."""
-        zmp = points.input @ jerks  # (P, 2), the part that depends on the jerks
-        excess = np.maximum((np.einsum("pjd,pd->pj", points.normals, zmp) - bounds).max(axis=1), 0.0)
-        if len(excess) == self.n_points:
+        return self._zmp_needs(np.asarray(jerks)[None], points, bounds)[0]
+
+    def _zmp_needs(self, plans: np.ndarray, points: ConstraintPoints, bounds: np.ndarray) -> np.ndarray:
+        """:meth:`_zmp_need` of each of ``plans`` (K, n, 2): (K, N)."""
+        zmp = points.input @ plans  # (K, P, 2), the part that depends on the jerks
+        excess = np.maximum((np.matmul(points.normals, zmp[..., None])[..., 0] - bounds).max(axis=2), 0.0)
+        if excess.shape[1] == self.n_points:
             return excess
-        need = np.zeros(self.n_points)
-        np.maximum.at(need, points.slack, excess)
+        need = np.zeros((len(plans), self.n_points))
+        np.maximum.at(need, (slice(None), points.slack), excess)
         return need
 
     def _objective(self, jerks: np.ndarray, gradient: np.ndarray, slack: np.ndarray | float) -> float:
@@ -481,8 +561,8 @@ class WalkingMpc:
         t_prev, jerks = self._previous
         if t < t_prev:
             return None
-        old_starts = t_prev + self.horizon.starts
-        index = np.searchsorted(old_starts, t + self.horizon.starts + 1e-9, side="right") - 1
+        old_starts = t_prev + self._interval_starts
+        index = old_starts.searchsorted(t + self._interval_starts + 1e-9, side="right") - 1
         return jerks[np.clip(index, 0, len(jerks) - 1)]
 
     def _build_limit_rows(self) -> None:
@@ -576,19 +656,22 @@ class WalkingMpc:
         index = np.flatnonzero(mapped)
         return index, mapped[index]
 
-    def _whitened_merit(self, jerks: np.ndarray, whitened_gradient: np.ndarray, need: np.ndarray) -> float:
-        """:meth:`_objective` computed in the whitened variables (``w = Lᵀ U``): the same value, cheaper."""
-        w = self._unwhiten @ jerks
-        return float(0.5 * np.sum(w * w) + np.sum(whitened_gradient * w)
-                     + 0.5 * np.sum(self.slack_weights * need * need))
+    def _whitened_merits(self, plans: np.ndarray, whitened_gradient: np.ndarray, needs: np.ndarray) -> np.ndarray:
+        """:meth:`_objective` of each of ``plans`` (K, n, 2) with the slacks ``needs`` (K, N), computed in the
+        whitened variables (``w = Lᵀ U``): the same values, cheaper."""
+        w = (self._unwhiten @ plans).reshape(len(plans), -1)
+        return (0.5 * np.einsum("ki,ki->k", w, w) + w @ whitened_gradient.reshape(-1)
+                + 0.5 * (needs * needs) @ self.slack_weights)
 
     def _solve_constrained(self, t, state, whitened_gradient, points: ConstraintPoints, bounds, unconstrained,
-                           others=()) -> _Plan:
+                           others=(), probe: bool = False, relieved: bool = False) -> _Plan:
         """QP, then the best of {solver, shifted previous, unconstrained} by true cost.
 
         ``bounds``: the polygon rows' right-hand sides (:meth:`_polygon_bounds`);
         ``others``: more (name, jerks) candidates. The QP gets a full
-        ``solver_time_budget`` from now, as a deadline.
+        ``solver_time_budget`` from now, as a deadline; ``probe``: a bounded
+        effort (:meth:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp.solve`'s);
+        ``relieved``: the margin is relieved (the warm start is the last relieved solve's).
 
         A candidate that breaks a hard bound (velocity, acceleration; jerks are
         clipped to theirs) is applied only when none meets them: then the bounds
@@ -598,19 +681,23 @@ class WalkingMpc:
         self.qp_phases += 1
         rows = self._soft_rows(points)
         b = self._row_bounds(state, bounds)
-        qp_start = time.perf_counter()
+        qp_start = self.clock()
         g_w = whitened_gradient.T.reshape(-1)  # [g_x; g_y] in the whitened variables
         if isinstance(self._solver, WorkingSetProxQp):
             # Every row the unconstrained optimum (w = -g, no slack) violates: polygon and bounds.
             start_rows = np.flatnonzero(rows.product(-g_w) - b > 0.0)
+            if relieved in self._warm:
+                self._active_points, warm = self._warm[relieved]
+                self._solver.restore(warm)
             result = self._solver.solve(rows, g_w, b, start_rows, qp_start + s.solver_time_budget,
-                                        self._warm_start(t, points, rows))
+                                        self._warm_start(t, points, rows), probe=probe)
             self._active_points = (t, points.times, rows.n_polygon_rows)
+            self._warm[relieved] = (self._active_points, self._solver.warm_state)
         else:
             qp_gradient = np.concatenate([g_w, np.zeros(self.n_points)])
             result = self._solver.solve(qp_gradient, self._primal_matrix(rows), np.full(len(b), -INFINITY),
                                         np.minimum(b, INFINITY))
-        qp_time = time.perf_counter() - qp_start
+        qp_time = self.clock() - qp_start
         name, x = s.solver, result.x
         candidates: list[tuple[str, np.ndarray]] = []
         if np.all(np.isfinite(x)):
@@ -621,11 +708,13 @@ class WalkingMpc:
             candidates.append(("fallback:shifted", shifted))
         candidates.append(("fallback:unconstrained", unconstrained))
         candidates += list(others)
+        plans = np.stack([j for _, j in candidates])  # (K, n, 2), checked together
         if s.jerk_limit > 0:
-            candidates = [(n, np.clip(j, -s.jerk_limit, s.jerk_limit)) for n, j in candidates]
-        needs = [self._zmp_need(j, points, bounds) for _, j in candidates]
-        merits = np.array([self._whitened_merit(j, whitened_gradient, need) for (_, j), need in zip(candidates, needs)])
-        excess = np.array([self.bound_excess(j, state) for _, j in candidates])
+            np.clip(plans, -s.jerk_limit, s.jerk_limit, out=plans)
+        candidates = [(n, plan) for (n, _), plan in zip(candidates, plans)]
+        needs = self._zmp_needs(plans, points, bounds)
+        merits = self._whitened_merits(plans, whitened_gradient, needs)
+        excess = self._bound_excesses(plans, state) if self._has_bounds else np.full(len(plans), -np.inf)
         feasible = excess <= BOUND_TOLERANCE
         if feasible.any():
             best = int(np.argmin(np.where(feasible, merits, np.inf)))
@@ -641,4 +730,5 @@ class WalkingMpc:
             message += f"; applied {source.split(':', 1)[1]} (cost {merits[best]:.6g} vs solver {merits[0]:.6g})"
         fallback = source != name or not feasible.any()
         return _Plan(jerks, source, fallback, result.iterations, qp_time, message, float(merits[best]),
-                     float(needs[best].max(initial=0.0)), source == name and not fallback)
+                     float(needs[best].max(initial=0.0)), source == name and not fallback, result.status,
+                     result.solved)

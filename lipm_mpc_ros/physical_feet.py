@@ -69,6 +69,9 @@ CONTACT_HEIGHT: float = 1e-5
 SLIDE_TOLERANCE: float = 1e-3
 #: Shortfall of a speed-limited foot from its commanded pose beyond which the command was a jump, in m.
 JUMP_TOLERANCE: float = 1e-3
+#: Largest magnitude of a feet command's position (m), yaw (rad) or rate: anything beyond is a broken producer
+#: (as the nodes' MAX_MAGNITUDE for other inputs), and the soles' hull would lose its precision there.
+MAX_COMMAND_MAGNITUDE: float = 1e6
 #: Default largest speed of a foot, in m/s (the fake robot's ``max_foot_speed``).
 MAX_FOOT_SPEED: float = 3.0
 #: A first sample closer to now than this fraction of its lead over the command's issue time is skipped
@@ -385,19 +388,10 @@ class PhysicalFeet:
         self._polygon: SupportPolygon | None = None
 
     # ------------------------------------------------------------ commands
-    def command(self, t: float, times: np.ndarray, poses: np.ndarray, velocities: np.ndarray,
-                accelerations: np.ndarray | None = None, issued: float | None = None) -> None:
-        """Samples of both feet from ``t`` (s) on, replacing the previous ones.
-
-        Args:
-            t: Now (the feet are moved there first).
-            times: (n,) sample times in s, increasing; those not after ``t`` are dropped.
-            poses: (2, n, 4) left, right foot x, y, z (m), yaw (rad) at ``times``.
-            velocities: (2, n, 4) their velocities (m/s, rad/s).
-            accelerations: (2, n, 4) their accelerations (m/s², rad/s²); None: zero.
-            issued: When the command was computed, in s (e.g. the message stamp): a first sample
-                closer to ``t`` than :data:`MIN_LEAD_FRACTION` of its lead over ``issued`` is skipped
-                when later samples follow.
+    @staticmethod
+    def check_command(times: np.ndarray, poses: np.ndarray, velocities: np.ndarray,
+                      accelerations: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """A feet command's arrays as floats (accelerations None: zero), checked as :meth:`command` needs them.
 
         Raises:
             ValueError: on mismatched shapes, non-finite values, or times that go back.
@@ -416,6 +410,31 @@ class PhysicalFeet:
             raise ValueError("feet command is not finite")
         if n > 1 and bool((times[1:] <= times[:-1]).any()):
             raise ValueError("feet command sample times must increase")
+        largest = max(float(np.abs(poses).max()), float(np.abs(velocities).max()), float(np.abs(accelerations).max()))
+        if largest > MAX_COMMAND_MAGNITUDE:
+            raise ValueError(f"feet command has a value of magnitude {largest:.3g}, beyond {MAX_COMMAND_MAGNITUDE:g}"
+                             " (m, rad and their rates)")
+        return times, poses, velocities, accelerations
+
+    def command(self, t: float, times: np.ndarray, poses: np.ndarray, velocities: np.ndarray,
+                accelerations: np.ndarray | None = None, issued: float | None = None) -> None:
+        """Samples of both feet from ``t`` (s) on, replacing the previous ones.
+
+        Args:
+            t: Now (the feet are moved there first).
+            times: (n,) sample times in s, increasing; those not after ``t`` are dropped.
+            poses: (2, n, 4) left, right foot x, y, z (m), yaw (rad) at ``times``.
+            velocities: (2, n, 4) their velocities (m/s, rad/s).
+            accelerations: (2, n, 4) their accelerations (m/s², rad/s²); None: zero.
+            issued: When the command was computed, in s (e.g. the message stamp): a first sample
+                closer to ``t`` than :data:`MIN_LEAD_FRACTION` of its lead over ``issued`` is skipped
+                when later samples follow.
+
+        Raises:
+            ValueError: on mismatched shapes, non-finite values, or times that go back (:meth:`check_command`).
+        """
+        times, poses, velocities, accelerations = self.check_command(times, poses, velocities, accelerations)
+        n = len(times)
         if self.known:
             self.advance(t)
         sample_times = times.tolist()

@@ -2,19 +2,24 @@
 
 Both solve the MPC's whitened, soft-constrained QP ``min ½‖w‖² + gᵀw + ½ W ‖s‖²``
 s.t. ``C w - s <= b``, ``s >= 0``: :class:`WorkingSetProxQp` by constraint
-generation with ProxQP on the small dual of each working set, warm-started
-from the previous tick's active rows and multipliers; :class:`DaqpSolver` on
-the whole primal QP. ProxQP's answer on each working set is polished to the
-exact multipliers of the rows it found active (:meth:`WorkingSetProxQp._polish`);
-where the dual is ill-posed (many active jerk bounds) the working set is solved
-in the primal instead, with the jerk bounds as ProxQP box constraints.
-Neither is trusted: the MPC checks what they return.
+generation on working sets, warm-started from the previous tick's active rows
+and multipliers; :class:`DaqpSolver` on the whole primal QP. Each working set
+is first solved by exact active-set steps on its small dual from the warm start
+(:meth:`WorkingSetProxQp._active_set`: one LU solve per step, settled in one
+or two steps on most ticks); with jerk bounds in it, the jerks at a bound are
+fixed instead and the others solved for (:meth:`WorkingSetProxQp._box_active_set`:
+their dual is ill-posed). Only where those do not settle does ProxQP solve the
+dual, polished to the exact multipliers of the rows it found active
+(:meth:`WorkingSetProxQp._polish`), or the primal with the jerk bounds as ProxQP
+box constraints. Neither solver is trusted: the MPC checks what they return.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import proxsuite
@@ -39,6 +44,18 @@ HARD_ROW_REGULARIZATION: float = 1e-9
 #: Share of the iterations left that a dual solve gets when its working set holds hard rows (it may
 #: be ill-posed then); the primal fallback (:meth:`WorkingSetProxQp._primal`) gets the rest.
 DUAL_SHARE_WITH_HARD_ROWS: float = 0.25
+#: Active-set steps tried from the warm start before ProxQP is called on a working set
+#: (:meth:`WorkingSetProxQp._active_set`; one row joins or leaves per step).
+ACTIVE_SET_ROUNDS: int = 8
+#: Updates of the jerks fixed at their bounds in :meth:`WorkingSetProxQp._box_active_set` (each changes
+#: every jerk that needs it at once, or one jerk where that would lead back to a set already tried).
+BOX_ACTIVE_SET_ROUNDS: int = 12
+#: The same in a probing solve (``probe``: a bounded effort; most that settle do within 3 updates).
+BOX_PROBE_ROUNDS: int = 3
+#: Rounds of adding rows in a probing solve.
+PROBE_ROUNDS: int = 2
+#: Inverse Cholesky factors of free-jerk blocks kept by :meth:`JerkBox.free_block_inverse`.
+FREE_BLOCK_CACHE: int = 256
 #: Iterations of the primal fallback's first (warm) attempt before a cold restart.
 PRIMAL_ATTEMPT_ITERATIONS: int = 500
 #: ProxQP's primal and dual infeasibility tolerances in the primal fallback (its default is 1e-4).
@@ -46,6 +63,11 @@ PRIMAL_INFEASIBILITY_TOLERANCE: float = 1e-12
 #: A hard row left violated by more than this share of its bound (or of 1) at a converged
 #: reduced problem: the hard rows are infeasible.
 INFEASIBILITY_RATIO: float = 1e-6
+
+
+def _perf_counter() -> float:
+    """:func:`time.perf_counter`, looked up at each call."""
+    return time.perf_counter()
 
 
 def single_threaded_linear_algebra() -> None:
@@ -86,6 +108,39 @@ class JerkBox:
     first: int
     unwhiten: np.ndarray
     basis: np.ndarray
+    _free_blocks: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @cached_property
+    def hessian(self) -> np.ndarray:
+        """The jerks' Hessian per axis, ``Mᵀ M`` (n, n)."""
+        return self.unwhiten.T @ self.unwhiten
+
+    def free_block_inverse(self, free: np.ndarray) -> np.ndarray | None:
+        """``L_F⁻¹`` with ``hessian[F, F] = L_F L_Fᵀ`` (Cholesky) for the free jerks ``F``, or None where that
+        fails; the last :data:`FREE_BLOCK_CACHE` are kept (the jerks at their bounds repeat from tick to tick)."""
+        key = free.tobytes()
+        cache = self._free_blocks
+        inverse = cache.pop(key, None)
+        if inverse is None:
+            try:
+                inverse = np.linalg.inv(np.linalg.cholesky(self.hessian[np.ix_(free, free)]))
+            except np.linalg.LinAlgError:
+                return None
+            if len(cache) >= FREE_BLOCK_CACHE:
+                cache.pop(next(iter(cache)))  # the least recently used
+        cache[key] = inverse
+        return inverse
+
+    def rows(self, rows: SoftRows) -> tuple[int, int]:
+        """The range ``[first, end)`` of the jerk-bound rows among all the rows of ``rows``."""
+        first = rows.n_polygon_rows + self.first
+        return first, first + 4 * len(self.basis)
+
+    def holds(self, rows: SoftRows, index: np.ndarray) -> bool:
+        """Whether the working set ``index`` (sorted) holds a jerk-bound row."""
+        first, end = self.rows(rows)
+        k = index.searchsorted(first)
+        return k < len(index) and index[k] < end
 
 
 class SoftRows:
@@ -124,6 +179,10 @@ class SoftRows:
         self.slack_weight = np.broadcast_to(weight, (self.n_slacks,))
         polygon_slack = np.repeat(np.arange(P) if point_slack is None else np.asarray(point_slack), E)
         self.slack = polygon_slack if extra is None else np.concatenate([polygon_slack, extra_slack])
+        #: The soft rows (a slack each) and their slacks; whether any row is hard.
+        self.soft = np.flatnonzero(self.slack >= 0)
+        self.soft_slack = self.slack[self.soft]
+        self.has_hard = len(self.soft) < len(self.slack)
 
     @property
     def n_rows(self) -> int:
@@ -178,13 +237,21 @@ class WorkingSetProxQp:
         time_budget: Wall time per call, in s, checked between rounds.
         feasibility_tolerance: Row violation accepted at the end, in the rows' units.
         max_rounds: Rounds of adding rows per call.
+        clock: The clock of the deadlines (s; default :func:`time.perf_counter`, looked up at each reading).
+        active_set_steps: Whether each reduced problem is first tried by exact active-set steps from the warm
+            start (one LU solve of the reduced KKT system a step: cheap on the fixed MPC's few tens of rows; the
+            stepping QP's larger ones spent a 5 ms budget on them and left ProxQP no iteration) before ProxQP.
     """
 
     name = "proxqp"
 
     def __init__(self, eps_abs: float, max_iterations: int, time_budget: float,
-                 feasibility_tolerance: float = 1e-8, max_rounds: int = 12) -> None:
+                 feasibility_tolerance: float = 1e-8, max_rounds: int = 12,
+                 clock: Callable[[], float] | None = None, active_set_steps: bool = True) -> None:
         single_threaded_linear_algebra()
+        self.active_set_steps = active_set_steps
+        #: The clock the deadlines are read on, in s (default :func:`time.perf_counter`; tests inject one).
+        self.clock = clock or _perf_counter
         self.eps_abs, self.max_iterations, self.time_budget = eps_abs, max_iterations, time_budget
         self.tolerance, self.max_rounds = feasibility_tolerance, max_rounds
         #: Rows with a positive multiplier at the last call (solved or not), and those multipliers.
@@ -194,9 +261,21 @@ class WorkingSetProxQp:
         self._seconds_per_iteration: dict[str, float] = {}  # of the last ProxQP run, per kind
         self._last_w: np.ndarray | None = None  # the last call's answer (a guess for the next primal)
 
+    @property
+    def warm_state(self) -> tuple:
+        """What the next call starts from (:attr:`active`, the last answer, :attr:`prefer_primal`): to keep one
+        per kind of problem (:meth:`restore`)."""
+        return self.active, self._last_w, self.prefer_primal
+
+    def restore(self, state: tuple | None) -> None:
+        """Start the next call from ``state`` (:attr:`warm_state`; None: cold)."""
+        if state is None:
+            state = ((np.zeros(0, dtype=int), np.zeros(0)), None, False)
+        self.active, self._last_w, self.prefer_primal = state
+
     def solve(self, rows: SoftRows, gradient: np.ndarray, bound: np.ndarray, initial_rows: np.ndarray,
               deadline: float | None = None,
-              warm_start: tuple[np.ndarray, np.ndarray] | None = None) -> QpResult:
+              warm_start: tuple[np.ndarray, np.ndarray] | None = None, probe: bool = False) -> QpResult:
         """Minimize with linear term ``gradient`` (n,) under ``C w - s <= bound`` (m,).
 
         Args:
@@ -206,6 +285,12 @@ class WorkingSetProxQp:
                 ProxQP call starts (default: ``time_budget`` from now).
             warm_start: Rows and their multipliers to start from (e.g. the
                 previous tick's :attr:`active`, mapped onto this tick's rows).
+            probe: Only the active-set methods (:meth:`_active_set`,
+                :meth:`_box_active_set` with :data:`BOX_PROBE_ROUNDS`) and
+                :data:`PROBE_ROUNDS` rounds of adding rows, no ProxQP: a bounded
+                effort whose answer is exact or reported unsolved (status
+                ``PROXQP_ACTIVE_SET_UNSETTLED``, or ``PROXQP_ROWS_ADDED`` when rows
+                were still violated after the last round).
 
         With hard rows in the working set the dual may be ill-posed (40
         active jerk rows: condition number 1e17, ProxQP stalled and its answer
@@ -221,7 +306,7 @@ class WorkingSetProxQp:
         :data:`INFEASIBILITY_RATIO` of its bound: the hard rows cannot all be met.
         """
         if deadline is None:
-            deadline = time.perf_counter() + self.time_budget
+            deadline = self.clock() + self.time_budget
         W = rows.slack_weight
         finite = bound < INFINITY / 2
         active = np.zeros(len(bound), dtype=bool)
@@ -239,25 +324,58 @@ class WorkingSetProxQp:
         # there if the hard rows are in its working set again (they usually stay for many ticks).
         primal = self.prefer_primal and bool(hard[active].any())
         primal_guess: tuple[np.ndarray, np.ndarray] | None = None  # (w, slacks)
-        for _ in range(self.max_rounds):
+        for _ in range(PROBE_ROUNDS if probe else self.max_rounds):
             index = np.flatnonzero(active)
             budget = self.max_iterations - iterations
             if budget <= 0 or len(index) == 0:
                 break
-            if time.perf_counter() >= deadline:
+            if self.clock() >= deadline:
                 status, solved = "TIME_BUDGET", False
                 break
             with_hard = bool(hard[index].any())
-            if not primal:
+            boxed = None
+            if (self.active_set_steps and rows.jerk_box is not None and with_hard
+                    and rows.jerk_box.holds(rows, index)):
+                # Jerk bounds in the working set: their dual is ill-posed, the jerks at their bounds are
+                # fixed instead (:meth:`_box_active_set`); ProxQP only where that fails.
+                guess = self._last_w if iterations == 0 and status == "NO_ROUND" and self._last_w is not None \
+                    and len(self._last_w) == len(gradient) else w
+                rounds = (BOX_PROBE_ROUNDS, 1) if probe else (BOX_ACTIVE_SET_ROUNDS, 3)
+                boxed = self._box_active_set(rows, index, gradient, bound, multipliers, guess, deadline,
+                                             min(budget, rounds[0]), rounds[1])
+                if boxed is None and probe:
+                    status = "TIME_BUDGET" if self.clock() >= deadline else "ACTIVE_SET_UNSETTLED"
+                    solved = False
+                    break
+            if boxed is not None:
+                w, slacks, multipliers = boxed
+                active |= multipliers > 0.0  # jerk bounds active outside the set join it
+                excess = self._excess(rows, w, slacks, bound)
+                status, solved, primal = "PROXQP_SOLVED_BOX_ACTIVE_SET", True, False
+            elif not primal:
                 reduced = rows.take(index)
-                # With hard rows the dual may be ill-posed: it gets a share of the iterations, the
-                # primal (its fallback) the rest.
-                lam, rounds_iterations, status, solved = self._dual(
-                    reduced, rows.slack[index], W, gradient, bound[index], multipliers[index],
-                    max(1, int(budget * DUAL_SHARE_WITH_HARD_ROWS)) if with_hard else budget, deadline)
+                # First active-set steps from the warm start (the last round's or tick's multipliers and the
+                # rows now violated): exact in a few steps where the working set changed little, without
+                # ProxQP.
+                # (its steps count against the iteration budget: solver_max_iterations caps every solve)
+                lam = None if not self.active_set_steps else self._active_set(
+                    reduced, rows.slack[index], W, gradient, bound[index], multipliers[index], deadline,
+                    min(budget, ACTIVE_SET_ROUNDS + len(index)))
+                if lam is not None:
+                    rounds_iterations, status, solved = 0, "PROXQP_SOLVED_ACTIVE_SET", True
+                elif probe:
+                    status = "TIME_BUDGET" if self.clock() >= deadline else "ACTIVE_SET_UNSETTLED"
+                    solved = False
+                    break
+                else:
+                    # With hard rows the dual may be ill-posed: it gets a share of the iterations, the
+                    # primal (its fallback) the rest.
+                    lam, rounds_iterations, status, solved = self._dual(
+                        reduced, rows.slack[index], W, gradient, bound[index], multipliers[index],
+                        max(1, int(budget * DUAL_SHARE_WITH_HARD_ROWS)) if with_hard else budget, deadline)
                 iterations += rounds_iterations
                 finite_dual = bool(np.all(np.isfinite(lam)))
-                if finite_dual:
+                if finite_dual and status != "PROXQP_SOLVED_ACTIVE_SET":
                     lam = np.maximum(lam, 0.0)
                     # An unconverged dual with hard rows goes to the primal without a polish (its
                     # active-set steps on an ill-posed dual cost 1-3 ms and rarely end exact).
@@ -267,12 +385,13 @@ class WorkingSetProxQp:
                     if polished is not lam:
                         lam, solved = polished, True
                         status = "PROXQP_SOLVED" if status == "PROXQP_SOLVED" else f"{status}_POLISHED"
+                if finite_dual:
                     multipliers[:] = 0.0
                     multipliers[index] = lam
                     w = -(gradient + reduced.T @ lam)
-                    slacks = np.zeros(rows.n_slacks)
-                    soft = rows.slack[index] >= 0
-                    np.add.at(slacks, rows.slack[index][soft], lam[soft] / W[rows.slack[index][soft]])
+                    slack_of = rows.slack[index]
+                    soft = slack_of >= 0
+                    slacks = np.bincount(slack_of[soft], lam[soft] / W[slack_of[soft]], minlength=rows.n_slacks)
                     excess = self._excess(rows, w, slacks, bound)
                     unmet = self._hard_rows_unmet(excess[index], bound[index], hard[index])
                 # The dual did not converge (but for the deadline), or too ill-conditioned for its
@@ -283,8 +402,11 @@ class WorkingSetProxQp:
                 if not finite_dual and not primal:
                     solved = False
                     break
-            if primal:
-                if self.max_iterations <= iterations or time.perf_counter() >= deadline:
+            if primal and boxed is None:
+                if probe:
+                    status, solved = "ACTIVE_SET_UNSETTLED", False
+                    break
+                if self.max_iterations <= iterations or self.clock() >= deadline:
                     status, solved = "MAX_ITER_REACHED" if self.max_iterations <= iterations else "TIME_BUDGET", False
                     break
                 if primal_guess is None and self._last_w is not None and len(self._last_w) == len(gradient):
@@ -341,7 +463,7 @@ class WorkingSetProxQp:
         chunk_time = CHUNK_SHARE * self.time_budget
         status, solved, x = "NO_CALL", False, np.zeros(qp.model.dim)
         while True:
-            now = time.perf_counter()
+            now = self.clock()
             left = budget - iterations
             if now >= deadline or left <= 0:
                 status = "PROXQP_TIME_BUDGET" if now >= deadline else "PROXQP_MAX_ITER_REACHED"
@@ -362,7 +484,7 @@ class WorkingSetProxQp:
                 qp.solve(guess[0], None, guess[1])
             else:
                 qp.solve()
-            elapsed = time.perf_counter() - now
+            elapsed = self.clock() - now
             info = qp.results.info
             iterations += int(info.iter)
             spent += elapsed
@@ -379,6 +501,133 @@ class WorkingSetProxQp:
                 settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
                 first = False
         return x.copy(), iterations, status, solved
+
+    def _box_active_set(self, rows: SoftRows, index: np.ndarray, gradient: np.ndarray, bound: np.ndarray,
+                        multipliers: np.ndarray, guess: np.ndarray, deadline: float,
+                        rounds: int = 40, steps_per_row: int = 3,
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The reduced problem on rows ``index`` with every jerk bound as a box on the jerks, exactly, or None.
+
+        A primal-dual active set on the boxes (``rounds`` updates at most, each
+        reduced problem :data:`ACTIVE_SET_ROUNDS` plus ``steps_per_row`` steps
+        per row at most): the jerks guessed at a bound (from ``guess``, whitened ``w``: the
+        jerks past or on a bound) are fixed there; the others, ``U_F`` per
+        axis, see the Hessian ``H_FF = L_F L_Fᵀ`` (a principal block of the
+        jerks' Hessian: as well posed as the jerks are, unlike the dual of the
+        jerk rows, whose block of ``H⁻¹`` reached condition numbers of 1e17),
+        and in ``v = L_Fᵀ U_F`` the reduced problem is again a whitened soft QP
+        over the other rows of ``index``, solved by :meth:`_active_set`. Then a
+        free jerk past its bound joins the fixed ones, and a fixed one whose box
+        multiplier ``∓(H U + q + Aᵀ λ)_k`` is negative is freed, until no set
+        changes: then the point meets the KKT conditions of the reduced problem
+        with all jerk boxes (as :meth:`_primal` with ProxQP).
+
+        Returns (w, slacks (S,), multipliers of every row (m,)), or None when
+        it does not settle (or an inner solve fails, or ``deadline`` passes).
+        """
+        box = rows.jerk_box
+        n = len(box.basis)
+        first, end = box.rows(rows)
+        general = index[(index < first) | (index >= end)]
+        M, H = box.unwhiten, box.hessian
+        C = rows.take(general)
+        A = (C[:, :n] @ M, C[:, n:] @ M)  # the rows in the jerks, per axis
+        q = (M.T @ gradient[:n], M.T @ gradient[n:])
+        limits = bound[first:end].reshape(4, n)
+        upper, lower = (limits[0], limits[2]), (-limits[1], -limits[3])
+        slack, b, W = rows.slack[general], bound[general], rows.slack_weight
+        start = (box.basis @ guess[:n], box.basis @ guess[n:])
+        tolerance = tuple(self.tolerance * np.maximum(np.abs(limit), 1.0) for limit in upper)
+        at_upper = [start[a] >= upper[a] - tolerance[a] for a in range(2)]
+        at_lower = [start[a] <= lower[a] + tolerance[a] for a in range(2)]
+        lam = multipliers[general]
+        seen = {b"".join(u.tobytes() + l.tobytes() for u, l in zip(at_upper, at_lower))}
+        for _ in range(rounds):
+            if self.clock() >= deadline:
+                return None
+            # The reduced problem in v = L_Fᵀ U_F per axis: rows A_F L_F⁻ᵀ, gradient L_F⁻¹ (q_F + H_FB U_B).
+            U, free, back = [], [], []
+            rows_v, gradient_v, shift = [], [], b.copy()
+            for a in range(2):
+                fixed_value = np.where(at_upper[a], upper[a], np.where(at_lower[a], lower[a], 0.0))
+                F = np.flatnonzero(~(at_upper[a] | at_lower[a]))
+                shift -= A[a] @ fixed_value
+                if len(F):
+                    inverse = box.free_block_inverse(F)  # L_F⁻¹
+                    if inverse is None:
+                        return None
+                    rows_v.append(A[a][:, F] @ inverse.T)
+                    gradient_v.append(inverse @ (q[a][F] + H[F] @ fixed_value))
+                else:
+                    inverse = np.zeros((0, 0))
+                U.append(fixed_value)
+                free.append(F)
+                back.append(inverse)
+            if gradient_v:
+                reduced = np.hstack(rows_v)
+                reduced_gradient = np.concatenate(gradient_v)
+                if len(general):
+                    lam = self._active_set(reduced, slack, W, reduced_gradient, shift, lam, deadline,
+                                           ACTIVE_SET_ROUNDS + steps_per_row * len(general))
+                    if lam is None:
+                        return None
+                    v = -(reduced_gradient + reduced.T @ lam)
+                else:
+                    v = -reduced_gradient
+                offset = 0
+                for a in range(2):
+                    k = len(free[a])
+                    U[a][free[a]] = back[a].T @ v[offset:offset + k]  # U_F = L_F⁻ᵀ v
+                    offset += k
+            elif len(general):
+                return None  # every jerk fixed: nothing left to meet the other rows with
+            # Box multipliers (stationarity: H U + q + Aᵀ λ + ν⁺ - ν⁻ = 0) and the sets' update: all at once
+            # for the first rounds, then (it may cycle) one jerk at a time: the one furthest past its bound
+            # joins, else the one with the most negative multiplier leaves.
+            updates, worst = [], (0.0, None)
+            for a in range(2):
+                grad = H @ U[a] + q[a] + A[a].T @ lam
+                free_now = ~(at_upper[a] | at_lower[a])
+                over, under = (U[a] - upper[a]) - tolerance[a], (lower[a] - U[a]) - tolerance[a]
+                new_upper = (free_now & (over > 0.0)) | (at_upper[a] & (grad <= 0.0))
+                new_lower = (free_now & (under > 0.0)) | (at_lower[a] & (grad >= 0.0))
+                updates.append((new_upper, new_lower))
+                past = np.where(free_now, np.maximum(over, under), -np.inf)
+                k = int(np.argmax(past))
+                if past[k] > 0.0 and (worst[1] is None or worst[1][0] != "join" or past[k] > worst[0]):
+                    worst = (float(past[k]), ("join", a, k, over[k] > 0.0))
+                if worst[1] is None or worst[1][0] != "join":
+                    wrong = np.where(at_upper[a], grad, np.where(at_lower[a], -grad, -np.inf))  # > 0: wrong sign
+                    k = int(np.argmax(wrong))
+                    if wrong[k] > 0.0 and wrong[k] > worst[0]:
+                        worst = (float(wrong[k]), ("leave", a, k, None))
+            if worst[1] is None:
+                break
+            key = b"".join(u.tobytes() + l.tobytes() for u, l in updates)
+            if key not in seen:  # all at once, unless that leads back to a set already tried (a cycle)
+                seen.add(key)
+                for a in range(2):
+                    at_upper[a], at_lower[a] = updates[a]
+            else:
+                kind, a, k, up = worst[1]
+                at_upper[a], at_lower[a] = at_upper[a].copy(), at_lower[a].copy()
+                if kind == "join":
+                    (at_upper if up else at_lower)[a][k] = True
+                else:
+                    at_upper[a][k] = at_lower[a][k] = False
+                seen.add(b"".join(u.tobytes() + l.tobytes() for u, l in zip(at_upper, at_lower)))
+        else:
+            return None
+        w = np.concatenate([M @ U[0], M @ U[1]])
+        soft = slack >= 0
+        slacks = np.bincount(slack[soft], lam[soft] / W[slack[soft]], minlength=rows.n_slacks)
+        out = np.zeros(rows.n_rows)
+        out[general] = lam
+        for a in range(2):  # rows +U_x, -U_x, +U_y, -U_y: ν⁺ = -grad at the upper bound, ν⁻ = grad at the lower
+            grad = H @ U[a] + q[a] + A[a].T @ lam
+            out[first + 2 * a * n:first + (2 * a + 1) * n] = np.where(at_upper[a], np.maximum(-grad, 0.0), 0.0)
+            out[first + (2 * a + 1) * n:first + (2 * a + 2) * n] = np.where(at_lower[a], np.maximum(grad, 0.0), 0.0)
+        return w, slacks, out
 
     def _primal(self, rows: SoftRows, index: np.ndarray, gradient: np.ndarray, bound: np.ndarray, budget: int,
                 deadline: float, guess: tuple[np.ndarray, np.ndarray] | None = None,
@@ -486,14 +735,29 @@ class WorkingSetProxQp:
         nearly dependent rows (neighbouring points, tiny jerk weight) an
         answer within ``eps_abs`` left a row 2.5 mm outside, and the hard rows'
         regularization leaves them violated by ``ε λ``. From ProxQP's answer,
-        the rows guessed active ``A = {i: μ_i + e_i > 0}`` (Jacobi-scaled
-        multiplier ``μ`` and row excess ``e``) get the exact multipliers of
-        ``H_AA λ_A = -(C_A g + b_A)`` (least squares: dependent active rows,
-        such as a jerk bound and the ZMP one tick ahead that only that jerk
-        moves, leave it singular but consistent), the others zero; repeated
-        with one row leaving (the most negative multiplier) or joining (the most
-        violated) at a time. ``lam`` itself is returned unless the result is
-        exact (λ >= 0, every row met to its tolerance). No step starts past ``deadline``.
+        :meth:`_active_set` finds the exact multipliers; ``lam`` itself is
+        returned unless the result is exact (λ >= 0, every row met to its
+        tolerance). No step starts past ``deadline``.
+        """
+        exact = self._active_set(C, slack, W, gradient, bound, lam, deadline, rounds)
+        return lam if exact is None else exact
+
+    def _active_set(self, C: np.ndarray, slack: np.ndarray, W: np.ndarray, gradient: np.ndarray, bound: np.ndarray,
+                    lam: np.ndarray, deadline: float, rounds: int = 12) -> np.ndarray | None:
+        """The reduced dual's exact multipliers by active-set steps from ``lam``, or None if not found.
+
+        The rows guessed active ``A = {i: μ_i + e_i > 0}`` (Jacobi-scaled
+        multiplier ``μ`` and row excess ``e``: from a warm start, the rows that
+        were active and those now violated) get the exact multipliers of
+        ``H_AA λ_A = -(C_A g + b_A)``, the others zero; repeated with one row
+        leaving (the most negative multiplier) or joining (the most violated)
+        at a time, at most ``rounds`` times. Each step is one LU solve
+        (:func:`numpy.linalg.solve`, 10-20 µs on 10-40 rows); where that is
+        singular or inaccurate (dependent active rows, such as a jerk bound and
+        the ZMP one tick ahead that only that jerk moves: singular but
+        consistent), least squares (5-15 times as costly). The answer is exact
+        when λ >= 0 and every row is met to its tolerance: the reduced problem's
+        KKT conditions. No step starts past ``deadline``.
         """
         inverse_weight = np.where(slack < 0, 0.0, 1.0 / W[np.maximum(slack, 0)])
         hessian = C @ C.T + (slack[:, None] == slack[None, :]) * inverse_weight[:, None]
@@ -504,41 +768,48 @@ class WorkingSetProxQp:
         mu = lam / scale
         support = mu - (scaled @ mu + linear) > 0.0
         for _ in range(rounds):
-            if time.perf_counter() >= deadline:
+            if self.clock() >= deadline:
                 break
             index = np.flatnonzero(support)
             candidate = np.zeros_like(mu)
             if len(index):
-                candidate[index] = np.linalg.lstsq(scaled[np.ix_(index, index)], -linear[index], rcond=1e-13)[0]
+                candidate[index] = _solve_consistent(scaled[index[:, None], index], -linear[index])
             excess = -(scaled @ candidate + linear)
-            if candidate.min(initial=0.0) >= -1e-12 * max(float(candidate.max(initial=0.0)), 1.0) \
-                    and np.all(excess <= tolerance):
+            low = candidate.min(initial=0.0)
+            if low >= -1e-12 * max(float(candidate.max(initial=0.0)), 1.0) and np.all(excess <= tolerance):
                 return scale * np.maximum(candidate, 0.0)
             # One row at a time (a whole-set update cycled on ill-conditioned duals):
             # the most negative multiplier's row leaves, else the most violated row joins.
-            if candidate.min(initial=0.0) < 0.0:
+            if low < 0.0:
                 support[int(np.argmin(candidate))] = False
             else:
                 support[int(np.argmax(excess - tolerance))] = True
-        return lam
+        return None
 
     @staticmethod
     def _excess(rows: SoftRows, w: np.ndarray, slacks: np.ndarray, bound: np.ndarray) -> np.ndarray:
         """Each row's violation at ``(w, slacks)``, in the rows' units (≤ 0: met)."""
         excess = rows.product(w) - bound
-        soft = rows.slack >= 0
-        excess[soft] -= slacks[rows.slack[soft]]
+        if rows.has_hard:
+            excess[rows.soft] -= slacks[rows.soft_slack]
+        else:
+            excess -= slacks[rows.slack]
         return excess
 
     @staticmethod
     def _hard_rows_unmet(excess: np.ndarray, bound: np.ndarray, hard: np.ndarray) -> bool:
         """Whether a hard row is violated by more than :data:`INFEASIBILITY_RATIO` of its bound (or of 1)."""
+        if not hard.any():
+            return False
         return bool(np.any(excess[hard] > INFEASIBILITY_RATIO * np.maximum(np.abs(bound[hard]), 1.0)))
 
     def _row_tolerance(self, C: np.ndarray, slack: np.ndarray) -> np.ndarray:
         """Violation accepted per row: :attr:`tolerance` in m for the polygon rows, relative to the row's
         norm in the whitened variables for the hard (bound) rows (their units and scales differ)."""
-        return np.where(slack < 0, self.tolerance * np.maximum(np.linalg.norm(C, axis=1), 1.0), self.tolerance)
+        hard = slack < 0
+        if not hard.any():
+            return np.full(len(slack), self.tolerance)
+        return np.where(hard, self.tolerance * np.maximum(np.sqrt(np.einsum("ij,ij->i", C, C)), 1.0), self.tolerance)
 
     def _dual(self, C: np.ndarray, slack: np.ndarray, W: np.ndarray, gradient: np.ndarray, bound: np.ndarray,
               guess: np.ndarray, budget: int, deadline: float) -> tuple[np.ndarray, int, str, bool]:
@@ -578,6 +849,21 @@ class WorkingSetProxQp:
         x, iterations, status, solved = self._run(qp, (guess / scale, None) if np.any(guess > 0.0) else None,
                                                   budget, deadline, "dual")
         return scale * x, iterations, status, solved
+
+
+def _solve_consistent(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """A solution of ``matrix @ x = rhs`` (a symmetric positive semi-definite system that is consistent): by LU,
+    or by least squares where LU fails or leaves a residual above 1e-10 of the right-hand side (a singular or
+    nearly singular matrix)."""
+    try:
+        x = np.linalg.solve(matrix, rhs)
+        if np.all(np.isfinite(x)):
+            residual = matrix @ x - rhs
+            if float(residual @ residual) <= 1e-20 * max(float(rhs @ rhs), 1e-300):
+                return x
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.lstsq(matrix, rhs, rcond=1e-13)[0]
 
 
 class DaqpSolver:

@@ -74,6 +74,9 @@ class ControllerSettings:
     zmp_timeout: float = setting(0.05, "Age past which a measured ZMP is no longer used to estimate the CoM acceleration", "s", 0.0, 10.0)
     zmp_pairing_tolerance: float = setting(0.006, "Largest stamp difference at which a measured ZMP counts as measured with a CoM state (the same instant); farther apart it is brought to the state's time through the commanded jerks. Keep it below the state period: a ZMP one period from the state is the next sample's (whose state may be lost)", "s", 0.0, 1.0)
     acceleration_time_constant: float = setting(0.05, "Time constant of the CoM acceleration observer used without a measured ZMP: an acceleration error decays as exp(-t / acceleration_time_constant)", "s", 0.001, 10.0)
+    measurement_delay: float = setting(0.0, "Latency assumed at the start of a measurement stamped at its arrival (a zero stamp on com_state or zmp_measured; every measurement of simulate's robot): it is taken as measured this long before it arrived and predicted to the tick through the jerks commanded since. Below state_timeout", "s", 0.0, 0.5)
+    estimate_measurement_delay: bool = setting(True, "Identify the latency of measurements stamped at their arrival online, from measurement_delay on, within [0, max_measurement_delay]: the latency at which the measured CoM velocities follow the commanded jerks (lipm_mpc_ros.measurement_latency)")
+    max_measurement_delay: float = setting(0.08, "Largest latency estimate_measurement_delay identifies; from measurement_delay to below state_timeout", "s", 0.0, 0.5)
     # Plan checks.
     max_stance_offset: float = setting(0.05, "Largest distance accepted between a new plan's initial stance and the feet the robot stands on (standing without a plan: between the stance's midpoint and the CoM)", "m", 0.0, 100.0)
     late_plan: str = setting("shift", "What to do with a plan whose first lift-off is less than min_lift_off_lead ahead: shift it in time (only while the robot stands in its initial stance) or reject it", choices=LATE_PLAN_ACTIONS)
@@ -152,6 +155,12 @@ def validate(settings: ControllerSettings) -> None:
         raise SettingsError("min_step_width", f"{s.min_step_width} m exceeds max_step_width = {s.max_step_width} m")
     if s.step_adjustment and s.method != "proxqp":
         raise SettingsError("step_adjustment", f"needs method proxqp (got {s.method})")
+    if s.measurement_delay >= s.state_timeout:
+        raise SettingsError("measurement_delay", f"{s.measurement_delay} s is not below state_timeout ="
+                            f" {s.state_timeout} s: every state stamped at its arrival would be stale")
+    if s.estimate_measurement_delay and not s.measurement_delay <= s.max_measurement_delay < s.state_timeout:
+        raise SettingsError("max_measurement_delay", f"{s.max_measurement_delay} s must lie in [measurement_delay"
+                            f" = {s.measurement_delay} s, state_timeout = {s.state_timeout} s)")
     if s.horizon_duration > 20.0:
         raise SettingsError("horizon_steps", f"horizon of {s.horizon_duration:.1f} s exceeds 20 s")
 

@@ -3,8 +3,10 @@
 The robot integrates the commanded jerk exactly over each control period. It
 may differ from the controller's model: its true CoM height sets its true ZMP
 ``z = c - (h_true/g) c''``, its measurements (CoM position, velocity, ZMP) can
-be noisy and arrive one tick late, and pushes change its CoM velocity at
-given times. Its feet are physical (:class:`~lipm_mpc_ros.physical_feet.PhysicalFeet`,
+be noisy and arrive late (``delay`` s, any value: the state of that instant,
+exact between ticks; stamped at their arrival, the tick's time, as a robot
+without measurement stamps, or with the time they were taken), and pushes
+change its CoM velocity at given times. Its feet are physical (:class:`~lipm_mpc_ros.physical_feet.PhysicalFeet`,
 as the fake robot's): they follow the controller's own swing references
 (:class:`~lipm_mpc_ros.swing_foot.FeetTrajectory`, sampled at the next tick
 each tick) continuously, never faster than ``max_foot_speed`` (a commanded
@@ -17,10 +19,18 @@ to each edge line is extreme at the interval's ends, at the instants a
 foot's contact changes inside it (found on the feet's height polynomials,
 :meth:`~lipm_mpc_ros.physical_feet.PhysicalFeet.advance`), or where its
 derivative (a quadratic) vanishes (:func:`interval_zmp_violation`).
+
+A robot whose true ZMP left the soles by more than :data:`FALL_DISTANCE` has
+fallen (``WalkResult.fell``, at ``WalkResult.fell_at``); once it is *down* —
+the true ZMP more than :data:`DOWN_DISTANCE` outside, or no sole on the
+ground — nothing after it means anything (the LIPM would run on to 1e27 m):
+the integration stops there and the arrays end with that tick.
 """
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,6 +50,9 @@ from .timeline import FootGeometry
 
 #: The robot fell: its true ZMP was outside the true support polygon by more than this, in m.
 FALL_DISTANCE: float = 1e-3
+#: The robot is down: its true ZMP more than this outside the support polygon (m; half a sole's width), or no
+#: sole on the ground. The simulation stops integrating at the tick it happens in.
+DOWN_DISTANCE: float = 0.05
 #: A tick's QP time past this factor of ``solver_time_budget`` (per solve phase) counts as over budget.
 BUDGET_OVERSHOOT: float = 1.2
 
@@ -135,7 +148,11 @@ class RobotOptions:
         position_noise: Std of the CoM position measurement noise, in m.
         velocity_noise: Std of the CoM velocity measurement noise, in m/s.
         zmp_noise: Std of the ZMP measurement noise, in m.
-        delay_ticks: Measurement latency, in control ticks.
+        delay: Measurement latency, in s (≥ 0): the controller gets at each tick the state (and ZMP) of this long
+            before, exact between ticks (the jerk is constant over a tick); before the walk, the robot at rest.
+        stamped: Whether a measurement carries the time it was taken (the controller then predicts it to the
+            tick exactly); False: stamped at its arrival (a robot without measurement stamps, the mpc node's zero
+            stamp), and the controller takes it as ``measurement_delay`` old.
         measure_zmp: Whether the controller gets the measured ZMP (force sensors).
         pushes: Velocity pushes.
         seed: Seed of the noise generator.
@@ -146,11 +163,16 @@ class RobotOptions:
     position_noise: float = 0.0
     velocity_noise: float = 0.0
     zmp_noise: float = 0.0
-    delay_ticks: int = 0
+    delay: float = 0.0
+    stamped: bool = False
     measure_zmp: bool = True
     pushes: tuple[Push, ...] = ()
     seed: int = 0
     max_foot_speed: float = MAX_FOOT_SPEED
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.delay) and self.delay >= 0.0):
+            raise ValueError(f"delay must be a finite number of s >= 0, got {self.delay!r}")
 
 
 @dataclass
@@ -180,6 +202,7 @@ class WalkResult:
     feet: np.ndarray | None = None              # (ticks, 2, 4) left, right physical foot x, y, z (m), yaw (rad)
     foot_jumps: int = 0                         # commanded foot moves the physical feet could not make (jumps, slides)
     max_foot_speed: float = 0.0                 # largest speed a physical foot moved at, m/s
+    down_at: float | None = None                # tick the robot was down at (DOWN_DISTANCE): the arrays end there
 
     @property
     def max_zmp_violation(self) -> float:
@@ -196,9 +219,17 @@ class WalkResult:
         return float(np.linalg.norm(self.com_velocity[-1]))
 
     @property
+    def fell_at(self) -> float | None:
+        """Time (s) of the tick in whose interval the true ZMP first left the true support polygon by more than
+        :data:`FALL_DISTANCE` (or no sole was on the ground); None if it never did."""
+        v = self.zmp_violation
+        fallen = np.flatnonzero(~np.isfinite(v) | (v > FALL_DISTANCE))
+        return float(self.time[fallen[0]]) if len(fallen) else None
+
+    @property
     def fell(self) -> bool:
         """The true ZMP left the true support polygon by more than :data:`FALL_DISTANCE` at some instant."""
-        return bool(not np.all(np.isfinite(self.zmp_violation)) or self.max_zmp_violation > FALL_DISTANCE)
+        return self.fell_at is not None
 
     @property
     def completed(self) -> bool:
@@ -239,6 +270,8 @@ class WalkResult:
         return {
             "completed": self.completed,
             "fell": self.fell,
+            "fell_at": self.fell_at,
+            "down_at": self.down_at,
             "max_zmp_violation_m": self.max_zmp_violation,
             "final_com_error_m": self.final_error,
             "final_speed_mps": self.final_speed,
@@ -326,9 +359,10 @@ def simulate_walk(
     rng = np.random.default_rng(robot.seed)
     state = np.zeros((3, 2))
     state[0] = (plan.steps[0].position + plan.steps[1].position) / 2.0
+    rest = state.copy()  # before the walk: what a late measurement of the first ticks shows
     pushes = sorted(robot.pushes, key=lambda p: p.t)
     next_push = 0
-    measurements: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()  # (tick, true state, jerk) for the latency
     rows = {k: np.empty((n_ticks, 2)) for k in ("com", "vel", "acc", "zmp", "jerk")}
     times = t0 + dt * np.arange(n_ticks)
     violation = np.empty(n_ticks)
@@ -345,18 +379,16 @@ def simulate_walk(
             state[1] += [pushes[next_push].vx, pushes[next_push].vy]
             next_push += 1
         true_zmp = state[0] - (h_true / g) * state[2]
-        measurements.append((
-            state[0] + rng.normal(0.0, robot.position_noise, 2) if robot.position_noise else state[0].copy(),
-            state[1] + rng.normal(0.0, robot.velocity_noise, 2) if robot.velocity_noise else state[1].copy(),
-            true_zmp + rng.normal(0.0, robot.zmp_noise, 2) if robot.zmp_noise else true_zmp,
-        ))
-        com_m, vel_m, zmp_m = measurements[max(0, len(measurements) - 1 - robot.delay_ticks)]
-        if len(measurements) > robot.delay_ticks + 1:
-            measurements.pop(0)
-        solution = controller.step(t, com_m, vel_m, zmp_m if robot.measure_zmp else None)
+        measured_at = t - robot.delay
+        sample = _state_at(history, measured_at, t, state, rest)
+        sample_zmp = sample[0] - (h_true / g) * sample[2]
+        com_m = sample[0] + rng.normal(0.0, robot.position_noise, 2) if robot.position_noise else sample[0].copy()
+        vel_m = sample[1] + rng.normal(0.0, robot.velocity_noise, 2) if robot.velocity_noise else sample[1].copy()
+        zmp_m = sample_zmp + rng.normal(0.0, robot.zmp_noise, 2) if robot.zmp_noise else sample_zmp
+        solution = controller.step(t, com_m, vel_m, zmp_m if robot.measure_zmp else None,
+                                   measured_at=measured_at if robot.stamped else None)
         if on_tick is not None:
-            on_tick(Tick(float(t), float(times[max(0, i - robot.delay_ticks)]), com_m, vel_m,
-                         zmp_m if robot.measure_zmp else None, solution))
+            on_tick(Tick(float(t), float(measured_at), com_m, vel_m, zmp_m if robot.measure_zmp else None, solution))
         jerk = np.asarray(solution.jerk, dtype=float)
         rows["com"][i], rows["vel"][i], rows["acc"][i] = state
         rows["zmp"][i], rows["jerk"][i] = true_zmp, jerk
@@ -371,16 +403,40 @@ def simulate_walk(
         physical.command(t, following, command[:, :, 0], command[:, :, 1], command[:, :, 2])
         feet[i] = physical.poses
         violation[i] = interval_zmp_violation(physical.advance(t + dt, pieces=True), t, state, jerk, h_true / g)
+        history.append((float(t), state, jerk.copy()))
+        while len(history) > 1 and history[1][0] <= measured_at + dt - 1e-12:  # the oldest is no longer needed
+            history.popleft()
         state = integrate(state, jerk, dt)
+        if not violation[i] <= DOWN_DISTANCE:  # down (or no sole on the ground): nothing after it means anything
+            down_at, n_ticks = float(t), i + 1
+            break
+    else:
+        down_at = None
+    times, violation, feet, solve_time, qp_time, qp_phases, margins = (
+        a[:n_ticks] for a in (times, violation, feet, solve_time, qp_time, qp_phases, margins))
+    rows = {k: v[:n_ticks] for k, v in rows.items()}
     steps_taken = taken.steps_taken(controller.adapted_plan)
     return WalkResult(
         time=times, com=rows["com"], com_velocity=rows["vel"], zmp=rows["zmp"], jerk=rows["jerk"],
         zmp_violation=violation, solve_time=solve_time, sources=sources,
         final_stance_center=steps_taken.final_stance_center, settings=settings, plan=plan, steps_taken=steps_taken,
         com_acceleration=rows["acc"], qp_time=qp_time, qp_phases=qp_phases, margins=margins, feet=feet,
-        foot_jumps=physical.fault_count, max_foot_speed=float(physical.max_speeds.max()),
+        foot_jumps=physical.fault_count, max_foot_speed=float(physical.max_speeds.max()), down_at=down_at,
         extra={"events": queue.log, "plan_walked": taken.planned} if events else {},
     )
+
+
+def _state_at(history: Sequence[tuple[float, np.ndarray, np.ndarray]], at: float, now: float,
+              current: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """The true state (3, 2) at ``at`` (s): ``current`` (the state at the tick ``now``) if ``at`` is not before it,
+    else from the ticks integrated before — ``(tick, state, jerk)``, oldest first, each jerk held to the next
+    tick — exactly; before the first of them (before the walk), ``rest`` (the robot stood there at rest)."""
+    if at >= now - 1e-12:
+        return current.copy()
+    for t_k, state_k, jerk_k in reversed(history):
+        if t_k <= at + 1e-12:
+            return integrate(state_k, jerk_k, max(at - t_k, 0.0))
+    return rest.copy()
 
 
 def interval_zmp_violation(support: Sequence[SupportPiece], t: float, state: np.ndarray, jerk: np.ndarray,

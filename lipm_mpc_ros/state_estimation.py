@@ -31,11 +31,25 @@ and estimates the acceleration, which no sensor gives directly:
   (the first state, or after :meth:`CoMEstimator.reset`) it is 0 — a robot
   at rest — and the first correction is deadbeat (``l = 1``): a node
   restarted mid-walk has the acceleration right from its second state on.
+  After that, a velocity error that would need an acceleration error of more
+  than ``ω² · foot_length`` (2.45 m/s² at the defaults: the model's ZMP a
+  sole away from the robot's, which no robot standing on its soles has) is a
+  velocity step — a push — and corrects nothing: the velocity is taken as
+  measured, the acceleration is kept (read as an acceleration, a 0.15 m/s
+  push became 2.7 m/s² and the robot without force sensors fell, its ZMP
+  211 mm outside; counted in ``velocity_steps``).
 
 Measurements out of order are dropped and counted, never raised: a state not
 newer than the newest one (a duplicate, or one overtaken by a later state)
 cannot make the estimate fresher; likewise a ZMP not newer than the newest
 ZMP.
+
+Every input carries the time it was *measured*: its stamp, or, for a
+measurement stamped at its arrival (a robot without measurement stamps), the
+arrival minus its latency, which
+:class:`~lipm_mpc_ros.measurement_latency.LatencyEstimator` identifies (taken
+as fresh, a 25 ms old state made the walk diverge: the MPC fought its own
+past commands).
 
 Units: s, m, m/s, m/s², m/s³; positions in the world frame; times in the
 caller's clock (the node clock). Arrays have a last axis of 2 (x, y).
@@ -71,6 +85,8 @@ class CoMEstimator:
     Attributes:
         dropped_states: States dropped for not being newer than the newest one.
         dropped_zmps: ZMPs dropped for not being newer than the newest one.
+        velocity_steps: States whose velocity error the observer took for a velocity step, not an
+            acceleration error (see the module docstring).
         acceleration_source: Where the current acceleration comes from:
             ``zmp``, ``observer`` or ``none`` (not observed yet: 0, or the
             prediction).
@@ -81,6 +97,7 @@ class CoMEstimator:
         self.configure(settings or ControllerSettings())
         self.dropped_states = 0
         self.dropped_zmps = 0
+        self.velocity_steps = 0
         self.reset()
 
     def configure(self, settings: ControllerSettings) -> None:
@@ -89,6 +106,7 @@ class CoMEstimator:
         self._time_constant = settings.acceleration_time_constant
         self._tolerance = settings.zmp_pairing_tolerance
         self._zmp_timeout = settings.zmp_timeout
+        self._largest_error = self._model.omega ** 2 * settings.foot_length  # m/s²: the model ZMP a sole away
 
     def reset(self) -> None:
         """Forget everything measured and commanded (counters are kept): nothing to predict from."""
@@ -208,6 +226,10 @@ class CoMEstimator:
             gain = 1.0  # nothing observed yet: deadbeat
         else:
             gain = -math.expm1(-dt / self._time_constant)
+            if np.abs(velocity - prior[1]).max() > self._largest_error * dt:
+                self.acceleration_source = "observer"
+                self.velocity_steps += 1
+                return prior[2]  # a velocity step (a push): the velocity is taken as measured, not as an acceleration
         self.acceleration_source = "observer"
         return prior[2] + gain * (velocity - prior[1]) / dt
 

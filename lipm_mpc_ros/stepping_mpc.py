@@ -9,7 +9,10 @@ touchdown times never change.
 
 Cost (half form, per axis, the fixed MPC's terms and weights): the ZMP, CoM
 velocity and CoM position tracking at the N samples, the jerk, the terminal
-DCM, plus ``weight_footstep · |p - p̄|²`` and the slacks. The references move
+DCM, plus ``weight_footstep · |p - p̄|²``, ``FOOTSTEP_CHANGE_WEIGHT ·
+weight_footstep · |p - p_held|²`` (``p_held``: where the last tick left the
+footstep; a one-tick change of the constraints does not swing a footstep out and
+back) and the slacks. The references move
 with the footsteps: the timeline's ZMP reference is a piecewise-linear
 interpolation of sole centres and its CoM/DCM references are the LIPM's
 closed forms for it, all linear in the knots, so each reference is its value
@@ -17,7 +20,9 @@ for the planned positions plus a constant matrix times ``d``
 (:func:`reference_sensitivity`).
 
 Constraints (all linear, soft ZMP rows with the fixed MPC's slack weights,
-hard reach rows of :mod:`~lipm_mpc_ros.footstep_reach`):
+hard reach rows of :mod:`~lipm_mpc_ros.footstep_reach`, and the optional bounds
+``jerk_limit``, ``com_velocity_limit``, ``com_acceleration_limit`` as the fixed
+MPC's hard rows on the jerks, checked where their extremes are):
 
 * single support on an adjustable sole ``j``: ``N_j (z - p_j) <= b_j - margin``
   (the sole at the origin with its planned yaw);
@@ -45,43 +50,59 @@ Each tick:
    with the footsteps where they are: if its plan (its QP's or a fallback's) keeps the full
    margin without slack (the unconstrained shortcut included), it is applied and no footstep
    moves — nominal ticks cost what they cost without stepping;
-2. otherwise the stepping QP is solved with ProxQP (dense, box constraints on
-   the slacks) under ``solver_max_iterations`` outer and
-   :data:`MAX_INNER_ITERATIONS` inner iterations, with the margin
-   ``min(zmp_margin_min, zmp_margin)``: it runs only when the full margin could
-   not be kept (a push) or while a footstep it moved has not landed, so it
-   spends the reserve as the fixed MPC's margin relief does. The tick-to-tick
-   warm start is the previous stepping plan (jerks shifted, footsteps where it
-   put them) as a candidate of step 3 and as the footsteps the next tick starts
-   from; ProxQP's own ``WARM_START`` from the previous primal/dual point was
-   measured and dropped: it took 20-44 iterations where a cold solve takes 20-24,
-   and reached the iteration limit on 2 ticks of 8 (and, without an inner bound,
-   300 000 inner iterations, 10 s). ``WARM_START_WITH_PREVIOUS_RESULT`` is never set;
-3. its answer is checked, not trusted: the true cost (least slacks) and the reach
-   rows of the solver's answer, of the shifted previous plan and of the
-   unconstrained optimum with the footsteps where they are are compared, and the
-   best feasible one is applied; if the solver's answer is not finite or breaks
-   the reach, the fixed-footstep MPC's answer joins the candidates.
-
-The optional jerk/velocity/acceleration bounds are not rows of the stepping QP:
-with one of them set, a stepping answer that breaks it is replaced by the
-fixed-footstep MPC's.
+2. otherwise the stepping QP runs, lexicographically on the margin: first at the
+   full ``zmp_margin``; only if that plan, converged, still needs its ZMP slacks
+   (more than :data:`~lipm_mpc_ros.mpc.RELIEF_THRESHOLD`: no footstep move within
+   reach keeps the margin) or the solve failed, it runs again with the margin
+   relieved to ``zmp_margin_min`` (the full-margin plan is a candidate of step 3).
+   A push that moving a footstep absorbs is so caught with the full 1 cm (the old
+   QP always planned at ``zmp_margin_min``: the ZMP 2 mm from the edge at the push
+   tick, a fall with a CoM 10 % higher than the model's). The relief is all or
+   nothing, as the fixed MPC's: an exact penalty (a relief variable per point,
+   priced per metre) gives it up only as far as needed, but took 60-130 ProxQP
+   iterations per solve (median 4 without it), and a quadratic one (the full
+   margin with the slack weights alone) lost 0.03-0.04 m/s of every survivable
+   push (``bench push`` scenario, exact model);
+3. each solve is :class:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp` (the fixed
+   MPC's solver) on the QP whitened in jerks and footsteps together
+   (:meth:`_SteppingQp.whitened`), under ``solver_max_iterations`` and with
+   ``solver_time_budget`` from its start (the QP built, as the fixed MPC's QP gets
+   its budget) as a **deadline**, on :attr:`SteppingMpc.clock`: none of the
+   solver's rounds or ProxQP calls starts past it, a solve whose deadline has
+   passed does not run, and a solve stopped by it is not followed by the relieved
+   one. The relieved solve starts from the first one's active rows
+   and multipliers. Dense ProxQP on the whole primal QP (before) took up to 17 ms
+   a solve, and with ``jerk_limit: 30`` 20-40 ms (this machine, loaded);
+4. its answer is checked, not trusted: the true cost (least slacks), the reach and
+   the optional bounds (jerks clipped to ``jerk_limit``) of the solver's answer,
+   of the shifted previous plan and of the unconstrained optimum, both with the
+   footsteps held where they are, are compared, and the best that meets them is
+   applied; if the solver's answer is missing (deadline), unconverged or breaks a
+   constraint, the fixed-footstep MPC's answer **with the footsteps held where
+   they are** (a solve of its own, with its own budget) joins the candidates. Any
+   answer but the solver's is reported as a fallback (``Solution.source``
+   ``fallback:<candidate>``, ``fallback``, and the reason in ``message``: ``time
+   budget spent``, ``bounds infeasible from this state``); a fallback never moves
+   a footstep back to its plan (before, a stepping answer that broke a bound was
+   replaced by the fixed MPC's with the footsteps reset to the plan).
 
 Units: m, s, m/s, m/s², m/s³; world frame.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-import proxsuite
 
 from .footstep_reach import StepReach, reach_rows
 from .footsteps import Footstep, FootstepPlan
 from .model import LipmModel
-from .mpc import RELIEF_THRESHOLD, SAME_COST, WalkingMpc
+from .mpc import BOUND_TOLERANCE, RELIEF_THRESHOLD, SAME_COST, WalkingMpc
+from .qp_solvers import SoftRows, WorkingSetProxQp
 from .settings import ControllerSettings
 from .solution import Solution
 from .support_polygon import sole
@@ -96,11 +117,11 @@ REACH_TOLERANCE: float = 1e-6
 #: Share of the double support over which the weighted pair's weight goes from the sole left to the
 #: sole landed (1: the ZMP reference's ramp; the ``ramp`` schedule of the stepping LP).
 WEIGHT_TRANSFER: float = 1.0
-#: Inner (Newton) iterations ProxQP may spend per outer one (its default is unbounded in practice:
-#: a badly warm-started solve spent 300 000 of them, 10 s).
-MAX_INNER_ITERATIONS: int = 100
-#: Infinite bound for ProxQP.
-INFINITY: float = 1e20
+#: Weight of an adjustable footstep's squared move from where the last tick left it, per unit of
+#: ``weight_footstep``: it damps a footstep swung out and back by a one-tick change of the constraints (with
+#: ``jerk_limit: 30``, a near-infeasible tick moved a footstep still on the ground 0.28 m out and back; 0.15 m with
+#: this weight; a push's first reaction, from the plan, pays it once).
+FOOTSTEP_CHANGE_WEIGHT: float = 1.0
 
 
 @dataclass(slots=True)
@@ -198,8 +219,11 @@ class SteppingMpc:
     and :attr:`adapted_plan` is the plan as it will now be walked.
     """
 
-    def __init__(self, settings: ControllerSettings) -> None:
+    def __init__(self, settings: ControllerSettings, clock: Callable[[], float] = time.perf_counter) -> None:
         s = self.settings = settings
+        #: The clock (s) that ``solver_time_budget`` is measured on: the deadline of each stepping solve is
+        #: ``clock()`` at its start plus the budget (tests inject a fake one).
+        self.clock = clock
         self.fixed = WalkingMpc(settings)
         self.model = LipmModel(s.com_height, s.gravity)
         self.horizon = self.fixed.horizon
@@ -222,9 +246,14 @@ class SteppingMpc:
         self.always_step = False
         #: Time (s) the weighted pair takes to put all the weight on the landed sole (see the module doc).
         self.transfer_time = WEIGHT_TRANSFER * s.double_support_duration
-        #: ZMP margin of the stepping QP, in m: it runs when the fixed-footstep plan cannot keep ``zmp_margin``
-        #: (a push), so it spends the reserve down to ``zmp_margin_min`` as the fixed MPC's relief does.
-        self.margin = min(s.zmp_margin_min, s.zmp_margin)
+        #: How far (m) the relieved stepping solve gives ``zmp_margin`` up (to ``zmp_margin_min``), when no
+        #: footstep move keeps it (0: never).
+        self.relief = s.zmp_margin - min(s.zmp_margin_min, s.zmp_margin)
+        self._bounded = s.com_velocity_limit > 0 or s.com_acceleration_limit > 0 or s.jerk_limit > 0
+        #: Weight (1/m²) of an adjustable footstep's squared move from where the last tick left it.
+        self.change_weight = FOOTSTEP_CHANGE_WEIGHT * s.weight_footstep
+        self._solver = WorkingSetProxQp(s.solver_eps_abs, s.solver_max_iterations, s.solver_time_budget,
+                                        active_set_steps=False)  # its reduced problems are too large for them
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -235,12 +264,15 @@ class SteppingMpc:
         self._positions: np.ndarray | None = None      # (M, 2) adapted positions
         self._planned: np.ndarray | None = None
         self._adapted_plan: FootstepPlan | None = None
+        self._max_adjustment = 0.0
         self._base: tuple[bytes, Timeline, FootstepPlan] | None = None
         self._base_plan: FootstepPlan | None = None  # the plan of the base timeline
         self._sensitivity: dict[int, ReferenceSensitivity] = {}
         self._sole_sets: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
         self._stepping = False
-        self._previous: tuple[float, np.ndarray, dict[int, np.ndarray]] | None = None
+        self._previous: tuple[float, np.ndarray] | None = None  # (t, jerks) of the last tick
+        self._held: tuple[bytes, Timeline] | None = None  # the timeline of the footsteps where they were held
+        self._reach: tuple[FootstepPlan, tuple[int, ...], tuple[np.ndarray, np.ndarray]] | None = None
         self._last_t = -np.inf
 
     @property
@@ -254,8 +286,9 @@ class SteppingMpc:
         if self._plan is None:
             return None
         if self._adapted_plan is None:
-            moved = np.any(np.abs(self._positions - self._planned) > 0.0)
-            self._adapted_plan = with_positions(self._plan, self._positions) if moved else self._plan
+            distance = np.linalg.norm(self._positions - self._planned, axis=1)
+            self._max_adjustment = float(distance.max(initial=0.0))
+            self._adapted_plan = with_positions(self._plan, self._positions) if self._max_adjustment > 0 else self._plan
         return self._adapted_plan
 
     @property
@@ -263,7 +296,8 @@ class SteppingMpc:
         """Largest distance of an adapted footstep from its plan, in m."""
         if self._positions is None:
             return 0.0
-        return float(np.linalg.norm(self._positions - self._planned, axis=1).max(initial=0.0))
+        self.adapted_plan  # noqa: B018 (computes it with the plan)
+        return self._max_adjustment
 
     def _adopt(self, plan: FootstepPlan) -> None:
         self.reset()
@@ -290,7 +324,7 @@ class SteppingMpc:
     # ------------------------------------------------------------------ solve
     def solve(self, t: float, state: np.ndarray, timeline: Timeline) -> SteppingSolution:
         """Plan from ``state`` (3, 2) = [c, c', c''] × (x, y) at ``t`` (s) on ``timeline`` (its plan's footsteps may move)."""
-        start = time.perf_counter()
+        start = self.clock()
         s = self.settings
         plan = timeline.plan
         if plan is None:
@@ -317,15 +351,23 @@ class SteppingMpc:
                          and fixed_solution.margin >= s.zmp_margin - 1e-12))
             if keeps and adjustable and base_timeline is not timeline:
                 # A footstep landed away from its plan: the planned next ones may be out of its reach.
-                A_reach, b_reach = reach_rows(self._base_plan, adjustable, self.reach)
+                A_reach, b_reach = self._reach_rows(adjustable)
                 keeps = float((A_reach @ base[adjustable].reshape(-1) - b_reach).max()) <= REACH_TOLERANCE
             if keeps or not adjustable:
-                self._positions[adjustable] = self._planned[adjustable]
-                self._adapted_plan = None
-                self._previous = (t, fixed_solution.jerks.copy(), {})
+                if not np.array_equal(self._positions[adjustable], self._planned[adjustable]):
+                    self._positions[adjustable] = self._planned[adjustable]
+                    self._adapted_plan = None
+                self._previous = (t, fixed_solution.jerks.copy())
                 return self._wrap(fixed_solution, ())
         solution = self._solve_stepping(t, state, base_timeline, base, adjustable, fixed_solution, start)
         return solution
+
+    def _reach_rows(self, adjustable: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`~lipm_mpc_ros.footstep_reach.reach_rows` of the base plan (kept while it and ``adjustable`` stay)."""
+        key = tuple(adjustable)
+        if self._reach is None or self._reach[0] is not self._base_plan or self._reach[1] != key:
+            self._reach = (self._base_plan, key, reach_rows(self._base_plan, adjustable, self.reach))
+        return self._reach[2]
 
     def _wrap(self, solution: Solution, adjusted: tuple[int, ...]) -> SteppingSolution:
         fields = {name: getattr(solution, name) for name in Solution.__slots__}
@@ -358,54 +400,161 @@ class SteppingMpc:
         return self._sole_sets[feet]
 
     def _rows(self, t: float, state: np.ndarray, timeline: Timeline, base: np.ndarray, adjustable: list[int]):
-        """ZMP rows over [w_x, w_y, d] (R, 2n + 2m), their slack index (R,) and right-hand sides (R,)."""
+        """ZMP rows over [w_x, w_y, d] (R, 2n + 2m) at ``zmp_margin``, their slack index (R,) and right-hand sides
+        (R,): per phase of the timing model, the points in it at once (grouped by phase, not in time order)."""
         n = self.n
         points = self.fixed.constraint_points(t, timeline)
         column = {j: 2 * k for k, j in enumerate(adjustable)}
         m2 = 2 * len(adjustable)
-        transfer, margin = self.transfer_time, self.margin
+        transfer, margin = self.transfer_time, self.settings.zmp_margin
         phase = np.searchsorted(self._phase_starts, points.times, "right") - 1
         all_normals, all_offsets, owners, moving_rows = [], [], [], []  # moving_rows: (first row, count, shares)
         count = 0
-        for p, tau in enumerate(points.times):
-            kind, feet, touchdown = self._phase_list[phase[p]]
+        for ph in np.unique(phase):
+            index = np.flatnonzero(phase == ph)
+            kind, feet, touchdown = self._phase_list[ph]
             if not any(f in column for f in feet):
-                keep = np.isfinite(points.offsets[p])
-                normals, offsets = points.normals[p][keep], points.offsets[p][keep] - margin
+                # The timeline's own rows at each point (padding rows have infinite offsets).
+                keep = np.isfinite(points.offsets[index])
+                normals, offsets = points.normals[index][keep], points.offsets[index][keep] - margin
+                owner = np.broadcast_to(index[:, None], keep.shape)[keep]
             else:
                 if kind == "single":
-                    weights = np.ones(1)
+                    weights = np.ones((len(index), 1))
                 else:
-                    ramp = min(1.0, max(0.0, (tau - touchdown) / transfer)) if transfer > 0 else 1.0
+                    ramp = (np.clip((points.times[index] - touchdown) / transfer, 0.0, 1.0) if transfer > 0
+                            else np.ones(len(index)))
                     share = 0.5 * ramp if kind == "final" else ramp
-                    weights = np.array([1.0 - share, share])
-                normals, support = self._sole_set(feet)
-                centre = weights @ base[list(feet)]
-                offsets = weights @ support + normals @ centre - margin
-                moving_rows.append((count, len(normals), normals, list(zip(feet, weights))))
+                    weights = np.column_stack([1.0 - share, share])          # (k, feet)
+                sole_normals, support = self._sole_set(feet)                 # (E, 2), (feet, E)
+                centre = weights @ base[list(feet)]                          # (k, 2)
+                offsets = (weights @ support + centre @ sole_normals.T - margin).reshape(-1)
+                normals = np.tile(sole_normals, (len(index), 1))
+                owner = np.repeat(index, len(sole_normals))
+                moving_rows.append((count, sole_normals, feet, weights))
             all_normals.append(normals)
             all_offsets.append(offsets)
-            owners.append(np.full(len(normals), p))
-            count += len(normals)
+            owners.append(owner)
+            count += len(owner)
         normals, offsets, owner = np.vstack(all_normals), np.concatenate(all_offsets), np.concatenate(owners)
         block = np.zeros((count, 2 * n + m2))
         basis = points.basis[owner]
         block[:, :n] = normals[:, :1] * basis
         block[:, n:2 * n] = normals[:, 1:] * basis
-        for first, length, rows_normals, shares in moving_rows:
-            for f, w in shares:
+        for first, sole_normals, feet, weights in moving_rows:
+            length = len(weights) * len(sole_normals)
+            for i, f in enumerate(feet):
                 if f in column:
-                    block[first:first + length, 2 * n + column[f]:2 * n + column[f] + 2] = -w * rows_normals
+                    block[first:first + length, 2 * n + column[f]:2 * n + column[f] + 2] = \
+                        -(weights[:, i, None, None] * sole_normals[None]).reshape(-1, 2)
         free = points.state[owner] @ state  # (R, 2): the ZMP's free response at each row's point
         bounds = offsets - np.einsum("rd,rd->r", normals, free)
         return block, points.slack[owner], bounds
 
     def _solve_stepping(self, t, state, timeline, base, adjustable, fixed_solution, start) -> SteppingSolution:
+        """The stepping QP under its deadline, then the best checked candidate (see the module doc)."""
+        s, n = self.settings, self.n
+        clock = self.clock
+        m = len(adjustable)
+        held = self._positions[adjustable] - base[adjustable]          # (m, 2): the footsteps where they are now
+        problem = self._problem(t, state, timeline, base, adjustable, held)
+        x, status, iterations, qp_time = self._run(problem)
+        late = qp_time - s.solver_time_budget  # s past the deadline (> 0: the last round ended after it)
+        phases = 1
+        candidates: list[tuple[str, np.ndarray, np.ndarray]] = []   # (name, jerks (n, 2), d (m, 2))
+        if (self.relief > 0
+                and (x is None or status != "PROXQP_SOLVED"
+                     or float(x[2 * n + 2 * m:].max(initial=0.0)) > RELIEF_THRESHOLD)):
+            # No footstep move within reach keeps zmp_margin (the converged full-margin plan needs its slacks), or
+            # the solve failed, for time too (a push on a loaded machine: the relieved problem, warm-started from the
+            # full-margin rows, is the one most likely to settle): the margin is relieved to zmp_margin_min, in a
+            # solve with a budget of its own.
+            if x is not None:
+                candidates.append(("fallback:full_margin", problem.jerks(x), problem.deviations(x)))
+            problem = problem.relieved(self.relief)
+            x, status, more, seconds = self._run(problem, self._solver.active)
+            iterations += more
+            qp_time += seconds
+            late = max(late, seconds - s.solver_time_budget)
+            phases = 2
+        solved = status == "PROXQP_SOLVED"
+
+        # ---- candidates (name, jerks (n, 2), d (m, 2)), judged by their true cost with the least slacks
+        if x is not None:
+            candidates.insert(0, ("proxqp_stepping" if solved else "fallback:proxqp_stepping_iterate",
+                                  problem.jerks(x), problem.deviations(x)))
+        if self._previous is not None and self._previous[0] <= t:
+            candidates.append(("fallback:shifted", self._shift(t), held))
+        candidates.append(("fallback:unconstrained", problem.unconstrained(held), held))
+        if fixed_solution is not None:  # already solved this tick (footsteps within STEPPING_DISTANCE of held)
+            candidates.append(("fallback:fixed_footsteps", fixed_solution.jerks, np.zeros((m, 2))))
+        checked = [self._check(problem, state, c) for c in candidates]
+        qp_ok = bool(candidates) and candidates[0][0] == "proxqp_stepping" and checked[0].feasible
+        if not qp_ok and fixed_solution is None:
+            # The QP's answer is missing, unconverged or breaks a constraint: the fixed-footstep MPC (a solve of its
+            # own, with its own budget) with the footsteps held where they are, never moved back to the plan.
+            fixed_solution = self.fixed.solve(t, state, self._held_timeline(timeline, base, adjustable))
+            candidates.append(("fallback:fixed_footsteps", fixed_solution.jerks, held))
+            checked.append(self._check(problem, state, candidates[-1]))
+        feasible = np.array([c.feasible for c in checked])
+        reach_ok = np.array([c.reach_ok for c in checked])
+        merits = np.array([c.merit for c in checked])
+        infeasible_bounds = False
+        if feasible.any():
+            best = int(np.argmin(np.where(feasible, merits, np.inf)))
+            if qp_ok and merits[0] <= merits[best] + SAME_COST * abs(merits[best]):
+                best = 0
+        elif reach_ok.any():
+            # No candidate meets the optional bounds from this state: the one that breaks them least.
+            infeasible_bounds = True
+            best = int(np.argmin(np.where(reach_ok, [c.bound_excess for c in checked], np.inf)))
+        else:
+            # No candidate keeps the reach (the plan is out of reach of a landed footstep and the QP failed):
+            # the first candidate's jerks with its footsteps pulled back into the reach box by least squares.
+            name0, jerks0, d0 = candidates[0]
+            d_fix = _into_rows(problem.A_reach, problem.b_reach, d0.reshape(-1)).reshape(m, 2)
+            candidates.append((f"fallback:{name0.split(':')[-1]}_reach_projected", jerks0, d_fix))
+            checked.append(self._check(problem, state, candidates[-1]))
+            best = len(candidates) - 1
+        name, _, d_best = candidates[best]
+        jerks, slack = checked[best].jerks, checked[best].slack
+        self._positions[adjustable] = base[adjustable] + d_best
+        self._adapted_plan = None
+        self._previous = (t, jerks.copy())
+        self._stepping = bool(m) and float(np.linalg.norm(d_best, axis=1).max()) > STEPPING_DISTANCE
+        self.qp_phases = (self.fixed.qp_phases if fixed_solution is not None else 0) + phases
+        states = self.horizon.states(state, jerks)[self.horizon.samples]
+        zmp = states[:, 0] + self.model.zmp_row[2] * states[:, 2]
+        margin = s.zmp_margin - problem.relief
+        message = (f"{status}, {iterations} iterations, {qp_time * 1e3:.2f} ms of {s.solver_time_budget * 1e3:.2f} ms;"
+                   f" footsteps {adjustable} moved by {np.linalg.norm(d_best, axis=1).round(4).tolist()} m")
+        if problem.relief > 0:
+            message = f"margin relieved to {margin * 1e3:.1f} mm; {message}"
+        if "TIME_BUDGET" in status:
+            message += "; time budget spent"
+        elif late > 0:
+            message += f"; {late * 1e3:.2f} ms past the deadline"
+        if infeasible_bounds:
+            message += f"; bounds infeasible from this state (best plan {checked[best].bound_excess * 100:.3g} % over)"
+        if name != "proxqp_stepping":
+            message += f"; applied {name.split(':', 1)[-1]} (cost {checked[best].merit:.6g})"
+        fallback = name != "proxqp_stepping" or infeasible_bounds
+        solution = Solution(
+            jerk=jerks[0].copy(), times=problem.times, states=states, zmp=zmp, source=name, fallback=fallback,
+            iterations=iterations, solve_time=clock() - start,
+            qp_time=qp_time + (fixed_solution.qp_time if fixed_solution is not None else 0.0),
+            max_violation=float(slack.max(initial=0.0)), objective=checked[best].merit, message=message,
+            jerks=jerks, margin=margin,
+        )
+        return self._wrap(solution, tuple(adjustable))
+
+    def _problem(self, t, state, timeline, base, adjustable, held) -> _SteppingQp:
+        """The stepping QP of this tick (see the module doc), dense; ``held`` (m, 2): the adjustable footsteps'
+        deviations from the plan as the last tick left them."""
         s, n = self.settings, self.n
         m = len(adjustable)
         times = t + self._sample_offsets
-        refs = timeline.references(times)
-        zmp_ref, com_ref, velocity_ref = refs
+        zmp_ref, com_ref, velocity_ref = timeline.references(times)
         dcm_ref = com_ref[-1] + velocity_ref[-1] / timeline.omega
         Gz, Gc, Gv, Gd = self._sensitivities(adjustable, times, timeline.omega)
         c = self.cost
@@ -414,7 +563,7 @@ class SteppingMpc:
                  + np.outer(c.dcm_gradient, Gd))                       # (n, m)
         H_wp = self.basis.T @ H_up                                     # whitened
         H_pp = (s.weight_zmp * Gz.T @ Gz + s.weight_com_velocity * Gv.T @ Gv + s.weight_com_position * Gc.T @ Gc
-                + s.weight_terminal_dcm * np.outer(Gd, Gd) + s.weight_footstep * np.eye(m))
+                + s.weight_terminal_dcm * np.outer(Gd, Gd) + (s.weight_footstep + self.change_weight) * np.eye(m))
         g_u = c.gradient(state, _Refs(zmp_ref, com_ref, velocity_ref, dcm_ref))  # (n, 2)
         g_w = self.basis.T @ g_u
         e_z = self._zmp_free @ state - zmp_ref
@@ -424,10 +573,9 @@ class SteppingMpc:
         g_p = -(s.weight_zmp * Gz.T @ e_z + s.weight_com_velocity * Gv.T @ e_v + s.weight_com_position * Gc.T @ e_c
                 + s.weight_terminal_dcm * np.outer(Gd, e_d))           # (m, 2)
         # Deviation from the *plan* (base = plan for the adjustable ones): footstep cost at d = 0 is 0.
-        rows, slack_index, bounds = self._rows(t, state, timeline, base, adjustable)
-        n_slack = self.fixed.n_points
-        nv = 2 * n + 2 * m + n_slack
-        H = np.zeros((nv, nv))
+        zmp_rows, slack_index, zmp_bounds = self._rows(t, state, timeline, base, adjustable)
+        core = 2 * n + 2 * m
+        H = np.zeros((core, core))
         H[:2 * n, :2 * n] = np.eye(2 * n)
         dx, dy = 2 * n + 2 * np.arange(m), 2 * n + 2 * np.arange(m) + 1
         for axis, d_cols in ((0, dx), (1, dy)):
@@ -435,113 +583,82 @@ class SteppingMpc:
             H[w_cols, d_cols] = H_wp
             H[d_cols, w_cols] = H_wp.T
             H[np.ix_(d_cols, d_cols)] = H_pp
-        slack_weights = self.fixed.slack_weights
-        H[2 * n + 2 * m:, 2 * n + 2 * m:] = np.diag(slack_weights)
-        g = np.zeros(nv)
+        g = np.empty(core)
         g[:n], g[n:2 * n] = g_w[:, 0], g_w[:, 1]
-        g[dx], g[dy] = g_p[:, 0], g_p[:, 1]
-        A_reach, b_reach = reach_rows(self._base_plan, adjustable, self.reach)
+        g[dx], g[dy] = g_p[:, 0] - self.change_weight * held[:, 0], g_p[:, 1] - self.change_weight * held[:, 1]
+        A_reach, b_reach = self._reach_rows(adjustable)
         b_reach = b_reach - A_reach @ base[adjustable].reshape(-1)
-        C = np.zeros((len(rows) + len(A_reach), nv))
-        C[:len(rows), :2 * n + 2 * m] = rows
-        C[np.arange(len(rows)), 2 * n + 2 * m + slack_index] = -1.0
-        C[len(rows):, 2 * n:2 * n + 2 * m] = A_reach
-        upper = np.concatenate([bounds, b_reach])
-        lower = np.full(len(upper), -INFINITY)
-        box_lower = np.full(nv, -INFINITY)
-        box_lower[2 * n + 2 * m:] = 0.0
-        box_upper = np.full(nv, INFINITY)
-        qp_start = time.perf_counter()
-        qp = proxsuite.proxqp.dense.QP(nv, 0, len(upper), True)
-        qp.settings.eps_abs = max(s.solver_eps_abs, 1e-9)
-        qp.settings.eps_rel = 0.0
-        qp.settings.max_iter = s.solver_max_iterations
-        qp.settings.verbose = False
-        # Without ProxQP's equilibration: the whitened jerks and the sole-sized rows are well scaled already,
-        # and computing it took a third of the solve (1.7 -> 1.2 ms, the same optimum to 1e-6).
-        qp.init(H, g, None, None, C, lower, upper, box_lower, box_upper, compute_preconditioner=False)
-        qp.settings.max_iter_in = MAX_INNER_ITERATIONS
-        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
-        qp.solve()
-        qp_time = time.perf_counter() - qp_start
-        x = np.array(qp.results.x)
-        status = str(qp.results.info.status).split(".")[-1]
-        solved = status == "PROXQP_SOLVED"
-        iterations = int(qp.results.info.iter)
+        limit_rows, limit_bounds = self._limit_rows(state)
+        n_zmp, n_reach = len(zmp_rows), len(A_reach)
+        rows = np.zeros((n_zmp + n_reach + len(limit_bounds), core))
+        rows[:n_zmp] = zmp_rows
+        rows[n_zmp:n_zmp + n_reach, 2 * n:] = A_reach
+        if len(limit_bounds):
+            rows[n_zmp + n_reach:, :2 * n] = limit_rows
+        upper = np.concatenate([zmp_bounds, b_reach, limit_bounds])
+        return _SteppingQp(times, H, g, self.fixed.slack_weights, rows, upper, n_zmp, slack_index, 0.0, A_reach,
+                           b_reach, n, m, self.basis, self._unwhiten)
 
-        # ---- candidates, judged by their true cost with the least slacks
-        def need(jerks_w: np.ndarray, d: np.ndarray) -> np.ndarray:
-            core = np.concatenate([jerks_w[:, 0], jerks_w[:, 1], d.reshape(-1)])
-            excess = np.maximum(rows @ core - bounds, 0.0)
-            slack = np.zeros(n_slack)
-            np.maximum.at(slack, slack_index, excess)
-            return slack
+    def _limit_rows(self, state: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+        """The optional bounds (jerk, velocity, acceleration) as hard rows ``L w <= b`` over the whitened jerks
+        ``[w_x, w_y]`` (the fixed MPC's rows: the stepping QP has the same jerks and whitening), or (None, (0,))."""
+        rows = self.fixed._limit_rows[0]
+        if rows is None:
+            return None, np.zeros(0)
+        return rows, self.fixed._row_bounds(state, np.zeros(0))
 
-        def merit(jerks_w: np.ndarray, d: np.ndarray) -> float:
-            slack = need(jerks_w, d)
-            z = np.concatenate([jerks_w[:, 0], jerks_w[:, 1], d.reshape(-1), slack])
-            return float(0.5 * z @ H @ z + g @ z)
+    def _check(self, problem: _SteppingQp, state: np.ndarray, candidate) -> _Checked:
+        """A candidate's jerks (clipped to ``jerk_limit``), its true cost with the least relief and slacks,
+        and whether it keeps the reach and the optional bounds."""
+        _, jerks, d = candidate
+        limit = self.settings.jerk_limit
+        if limit > 0:
+            jerks = np.clip(jerks, -limit, limit)
+        merit, slack = problem.merit(jerks, d)
+        reach_ok = problem.reach_excess(d) <= REACH_TOLERANCE
+        excess = self.fixed.bound_excess(jerks, state) if self._bounded else -np.inf
+        return _Checked(jerks, merit, slack, reach_ok, excess, reach_ok and excess <= BOUND_TOLERANCE)
 
-        def reach_excess(d: np.ndarray) -> float:
-            return float((A_reach @ d.reshape(-1) - b_reach).max(initial=-np.inf))
+    def _run(self, problem: _SteppingQp, warm_start: tuple[np.ndarray, np.ndarray] | None = None,
+             ) -> tuple[np.ndarray | None, str, int, float]:
+        """One solve of ``problem``: :class:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp` on it whitened
+        (:meth:`_SteppingQp.whitened`) until solved, ``solver_max_iterations`` or its deadline,
+        ``solver_time_budget`` from now on :attr:`clock` (none of the solver's rounds or ProxQP calls starts past
+        it; past it before the solver starts, it does not run).
 
-        unwhiten = self._unwhiten
-        candidates: list[tuple[str, np.ndarray, np.ndarray]] = []  # (name, whitened jerks (n, 2), d (m, 2))
-        if np.all(np.isfinite(x)):
-            d_qp = x[2 * n:2 * n + 2 * m].reshape(m, 2)
-            w_qp = np.column_stack([x[:n], x[n:2 * n]])
-            candidates.append(("proxqp_stepping" if solved else "fallback:proxqp_stepping_iterate", w_qp, d_qp))
-        if self._previous is not None and self._previous[0] <= t:
-            shifted = self._shift(t)
-            d_prev = np.array([self._previous[2].get(j, np.zeros(2)) for j in adjustable]).reshape(m, 2)
-            candidates.append(("fallback:shifted", unwhiten @ shifted, d_prev))
-        candidates.append(("fallback:unconstrained", -g_w, np.zeros((m, 2))))
-        usable = candidates and candidates[0][0] == "proxqp_stepping" and reach_excess(candidates[0][2]) <= REACH_TOLERANCE
-        if not usable:
-            if fixed_solution is None:
-                fixed_solution = self.fixed.solve(t, state, timeline)
-            candidates.append(("fallback:fixed_footsteps", unwhiten @ fixed_solution.jerks, np.zeros((m, 2))))
-        merits = np.array([merit(w, d) if reach_excess(d) <= REACH_TOLERANCE else np.inf for _, w, d in candidates])
-        best = int(np.argmin(merits))
-        if not np.isfinite(merits[best]):
-            # No candidate keeps the reach (the QP failed and the plan is out of reach of a landed footstep):
-            # the QP's jerks with its footsteps pulled back into the reach box by least squares on the rows.
-            name0, w0, d0 = candidates[0]
-            d_fix = _into_rows(A_reach, b_reach, d0.reshape(-1)).reshape(m, 2)
-            candidates.append((f"fallback:{name0.split(':')[-1]}_reach_projected", w0, d_fix))
-            merits = np.append(merits, merit(w0, d_fix))
-            best = len(candidates) - 1
-        if candidates[0][0] == "proxqp_stepping" and merits[0] <= merits[best] + SAME_COST * abs(merits[best]):
-            best = 0
-        name, w_best, d_best = candidates[best]
-        jerks = np.column_stack([self.basis @ w_best[:, 0], self.basis @ w_best[:, 1]])
-        bounded = s.com_velocity_limit > 0 or s.com_acceleration_limit > 0 or s.jerk_limit > 0
-        if bounded and self.fixed.bound_excess(jerks, state) > 1e-6:
-            if fixed_solution is None:
-                fixed_solution = self.fixed.solve(t, state, timeline)
-            name, jerks, d_best = "fallback:fixed_footsteps", fixed_solution.jerks, np.zeros((m, 2))
-        self._positions[adjustable] = base[adjustable] + d_best
-        self._adapted_plan = None
-        self._previous = (t, jerks.copy(), {j: d_best[k].copy() for k, j in enumerate(adjustable)})
-        self._stepping = bool(m) and float(np.linalg.norm(d_best, axis=1).max()) > STEPPING_DISTANCE
-        self.qp_phases = (self.fixed.qp_phases if fixed_solution is not None else 0) + 1
-        slack = need(w_best, d_best)
-        states = self.horizon.states(state, jerks)[self.horizon.samples]
-        zmp = states[:, 0] + self.model.zmp_row[2] * states[:, 2]
-        message = (f"{status}, {iterations} iterations, {qp_time * 1e3:.2f} ms; footsteps {adjustable} moved by"
-                   f" {np.linalg.norm(d_best, axis=1).round(4).tolist()} m")
-        if name != "proxqp_stepping":
-            message += f"; applied {name.split(':', 1)[-1]}"
-        solution = Solution(
-            jerk=jerks[0].copy(), times=times, states=states, zmp=zmp, source=name,
-            fallback=name != "proxqp_stepping", iterations=iterations, solve_time=time.perf_counter() - start,
-            qp_time=qp_time, max_violation=float(slack.max(initial=0.0)), objective=float(merits[best]),
-            message=message, jerks=jerks, margin=self.margin,
-        )
-        return self._wrap(solution, tuple(adjustable))
+        Returns (x = [w, d, s] or None if it did not run or gave no finite point, status, iterations, the
+        solve's time on :attr:`clock` in s); status ``TIME_BUDGET``: the deadline passed before the solver ran.
+        """
+        clock = self.clock
+        start = clock()
+        deadline = start + self.settings.solver_time_budget
+        rows, gradient, bound, transform = problem.whitened()
+        remaining = deadline - clock()
+        if remaining <= 0.0:
+            return None, "TIME_BUDGET", 0, clock() - start
+        start_rows = np.flatnonzero(rows.product(-gradient) - bound > 0.0)  # every row the unconstrained optimum breaks
+        if not len(start_rows) and (warm_start is None or not len(warm_start[0])):
+            # The unconstrained optimum (v = -gradient, no slack) meets every row: it is the QP's optimum.
+            return np.concatenate([transform @ -gradient, np.zeros(rows.n_slacks)]), "PROXQP_SOLVED", 0, clock() - start
+        # The solver reads the wall clock: the same deadline, as a time.perf_counter time.
+        result = self._solver.solve(rows, gradient, bound, start_rows, time.perf_counter() + remaining, warm_start)
+        core = len(gradient)
+        x = np.concatenate([transform @ result.x[:core], result.x[core:]])
+        status = "PROXQP_SOLVED" if result.solved else result.status
+        return (x if np.all(np.isfinite(x)) else None), status, result.iterations, clock() - start
+
+    def _held_timeline(self, timeline: Timeline, base: np.ndarray, adjustable: list[int]) -> Timeline:
+        """The timeline with every footstep where it is now (``timeline``: the base one, adjustable at their plan)."""
+        if np.array_equal(self._positions[adjustable], base[adjustable]):
+            return timeline
+        key = self._positions.tobytes()
+        if self._held is None or self._held[0] != key:
+            plan = with_positions(self._plan, self._positions)
+            self._held = (key, Timeline.from_plan(plan, self.geometry, timeline.omega))
+        return self._held[1]
 
     def _shift(self, t: float) -> np.ndarray:
-        t_prev, jerks, _ = self._previous
+        t_prev, jerks = self._previous
         old_starts = t_prev + self.horizon.starts
         index = np.searchsorted(old_starts, t + self.horizon.starts + 1e-9, side="right") - 1
         return jerks[np.clip(index, 0, len(jerks) - 1)]
@@ -568,3 +685,97 @@ class _Refs:
     com: np.ndarray
     com_velocity: np.ndarray
     dcm_final: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Checked:
+    """One candidate as checked: jerks (n, 2) as applied (clipped to ``jerk_limit``), its true cost, the ZMP slack
+    (n_slack,) it needs at each constraint point (m), whether it keeps the reach, its worst excess of the optional
+    bounds (relative, ≤ 0: met; -inf without bounds) and whether it meets both."""
+
+    jerks: np.ndarray
+    merit: float
+    slack: np.ndarray
+    reach_ok: bool
+    bound_excess: float
+    feasible: bool
+
+
+@dataclass(frozen=True)
+class _SteppingQp:
+    """One tick's stepping QP: minimize ``½ xᵀ H x + gᵀ x + ½ Σ_p W_p s_p²`` over ``x = [w_x (n), w_y (n), d (2m)]``
+    (whitened jerks; footstep deviations from the plan, x and y per footstep, m) and the ZMP slacks ``s >= 0`` (m,
+    one per constraint point) s.t. ``rows @ x - s[slack_index] <= upper`` for the first ``n_zmp`` rows (the ZMP rows:
+    at ``zmp_margin`` but for ``relief``, m, the margin given up) and ``rows @ x <= upper`` (hard) for the others: the
+    reach rows ``A_reach d <= b_reach``, then the optional bounds on ``w``.
+    """
+
+    times: np.ndarray
+    H: np.ndarray
+    g: np.ndarray
+    slack_weights: np.ndarray
+    rows: np.ndarray
+    upper: np.ndarray
+    n_zmp: int
+    slack_index: np.ndarray
+    relief: float
+    A_reach: np.ndarray
+    b_reach: np.ndarray
+    n: int
+    m: int
+    basis: np.ndarray
+    unwhiten: np.ndarray
+
+    def relieved(self, relief: float) -> _SteppingQp:
+        """The same QP with the margin relieved by ``relief`` (m) at every constraint point."""
+        upper = self.upper.copy()
+        upper[:self.n_zmp] += relief - self.relief
+        return dataclasses.replace(self, upper=upper, relief=relief)
+
+    def whitened(self) -> tuple[SoftRows, np.ndarray, np.ndarray, np.ndarray]:
+        """The QP in the whitened variables ``v`` of ``x`` (Hessian the identity), as
+        :class:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp` takes it: (rows, gradient, right-hand sides, ``T``
+        with ``x = T v``).
+
+        ``H = [[I, B], [Bᵀ, P]]`` = ``L Lᵀ`` with ``L = [[I, 0], [Bᵀ, Lₛ]]``, ``Lₛ Lₛᵀ = P - BᵀB`` (positive definite:
+        ``weight_footstep > 0``), so ``T = L⁻ᵀ = [[I, -B Lₛ⁻ᵀ], [0, Lₛ⁻ᵀ]]``. Every row is dense in ``v`` (the ZMP
+        rows soft, with their point's slack; the reach and bound rows hard).
+        """
+        n2, core = 2 * self.n, len(self.g)
+        B = self.H[:n2, n2:]
+        inverse = np.linalg.inv(np.linalg.cholesky(self.H[n2:, n2:] - B.T @ B)).T  # Lₛ⁻ᵀ
+        transform = np.eye(core)
+        transform[:n2, n2:] = -B @ inverse
+        transform[n2:, n2:] = inverse
+        whitened = self.rows.copy()  # rows @ transform, by blocks
+        whitened[:, n2:] = self.rows[:, n2:] @ inverse + self.rows[:, :n2] @ transform[:n2, n2:]
+        slack = np.concatenate([self.slack_index, np.full(len(self.upper) - self.n_zmp, -1)])
+        rows = SoftRows(np.zeros((0, 1, 2)), np.zeros((0, core // 2)), whitened, slack, self.slack_weights)
+        return rows, transform.T @ self.g, self.upper, transform
+
+    def jerks(self, x: np.ndarray) -> np.ndarray:
+        """Jerks (n, 2) of a point ``x`` of the QP."""
+        n = self.n
+        return np.column_stack([self.basis @ x[:n], self.basis @ x[n:2 * n]])
+
+    def deviations(self, x: np.ndarray) -> np.ndarray:
+        """Footstep deviations (m, 2) of a point ``x`` of the QP, in m."""
+        return x[2 * self.n:2 * self.n + 2 * self.m].reshape(self.m, 2)
+
+    def unconstrained(self, d: np.ndarray) -> np.ndarray:
+        """Jerks (n, 2) of the unconstrained optimum with the footsteps at ``d`` (m, 2) (the jerks' Hessian is
+        the identity: ``w = -(g_w + H_wd d)``)."""
+        n2 = 2 * self.n
+        return self.jerks(-(self.g[:n2] + self.H[:n2, n2:] @ d.reshape(-1)))
+
+    def merit(self, jerks: np.ndarray, d: np.ndarray) -> tuple[float, np.ndarray]:
+        """True cost of ``jerks`` (n, 2) with the footsteps at ``d`` (m, 2) with the least slacks, and those (m)."""
+        w = self.unwhiten @ jerks
+        x = np.concatenate([w[:, 0], w[:, 1], d.reshape(-1)])
+        slack = np.zeros(len(self.slack_weights))
+        np.maximum.at(slack, self.slack_index, self.rows[:self.n_zmp] @ x - self.upper[:self.n_zmp])
+        return float(0.5 * x @ self.H @ x + self.g @ x + 0.5 * self.slack_weights @ (slack * slack)), slack
+
+    def reach_excess(self, d: np.ndarray) -> float:
+        """Worst excess (m) of the reach rows by the footsteps at ``d`` (m, 2) (-inf without rows)."""
+        return float((self.A_reach @ d.reshape(-1) - self.b_reach).max(initial=-np.inf))

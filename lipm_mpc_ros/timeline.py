@@ -141,6 +141,7 @@ class Timeline:
         self._built = np.zeros(k + 1, dtype=bool)
         self._built[0] = True
         self._areas = np.full(k, np.nan)
+        self._prepare_support_lookup()
         self._knot_times = np.asarray(knot_times, dtype=float)
         self._knot_zmp = np.asarray(knot_zmp, dtype=float)
         self._prepare_references()
@@ -212,6 +213,48 @@ class Timeline:
                 self._padded_normals[row], self._padded_offsets[row] = polygon.padded_halfplanes()
             self._built[row] = True
 
+    def _prepare_support_lookup(self) -> None:
+        """The table behind :meth:`support_index`: one search over the tolerance windows' edges.
+
+        ``before(τ)`` (the phase at ``τ - tol``) counts the phase starts ``b <= τ - tol``, ``after(τ)`` (at
+        ``τ + tol``) those ``b <= τ + tol``: both are piecewise constant with steps at ``b + tol`` and
+        ``b - tol``. Sorted together those edges cut time into windows; in window ``j`` (``j`` edges
+        ``<= τ``) ``before`` is the number of ``+tol`` edges among the first ``j``, ``after`` that of the
+        ``-tol`` ones. :attr:`_support_rows` holds per window the padded-array row (phase + 1) of the
+        polygon the ZMP must be in, or 0 until it has been resolved (areas compared, half-planes built):
+        a tick's lookup is one :func:`numpy.searchsorted` and one gather.
+        """
+        starts = self._phase_starts[1:]
+        edges = np.concatenate([starts - PHASE_TOLERANCE, starts + PHASE_TOLERANCE])
+        order = np.argsort(edges, kind="stable")
+        self._support_edges = edges[order]
+        plus = (order >= len(starts)).astype(np.int64)
+        self._window_before = np.concatenate([[0], np.cumsum(plus)])
+        self._window_after = np.concatenate([[0], np.cumsum(1 - plus)])
+        self._support_rows = np.zeros(len(edges) + 1, dtype=np.int64)
+
+    def _resolve_windows(self, windows: np.ndarray) -> None:
+        """Fill :attr:`_support_rows` for ``windows`` (the smallest polygon of the phases that meet there)
+        and build the half-planes of those polygons."""
+        for j in np.unique(windows[self._support_rows[windows] == 0]):
+            first, last = int(self._window_before[j]), int(self._window_after[j])
+            if first == last:
+                phase = last
+            else:  # at a phase change (or several, zero-length phases): the smallest polygon
+                phases = range(first, last + 1)
+                phase = min(phases, key=self._area)
+            self._support_rows[j] = phase + 1
+        self._prepare_halfplanes(self._support_rows[windows])
+
+    def _support_rows_at(self, times) -> np.ndarray:
+        """Padded-array rows (support index + 1) at ``times``, their half-planes built."""
+        windows = self._support_edges.searchsorted(times, "right")
+        rows = self._support_rows[windows]
+        if np.count_nonzero(rows) < rows.size:  # (count_nonzero: a third of rows.all()'s cost)
+            self._resolve_windows(np.atleast_1d(windows))
+            rows = self._support_rows[windows]
+        return rows
+
     def _area(self, k: int) -> float:
         if np.isnan(self._areas[k]):
             polygon = self.polygons[k]
@@ -246,27 +289,47 @@ class Timeline:
         self._xi, self._zeta = xi, zeta
         # Segment j = searchsorted(t, τ, "right"): 0 before t_0, n after t_{n-1}.
         # On each:  z = z_a + m (τ - t_a),
-        #           ξ = z + m/ω + e^{-ω (t_b - τ)} A,   ζ = z - m/ω + e^{-ω max(τ - t_a, 0)} B.
+        #           ξ = z + m/ω + e^{-ω (t_b - τ)} A,   ζ = z - m/ω + e^{-ω max(τ - t_a, 0)} B,
+        # so with the weights  r = [1, τ - t_a, e^{-ω (t_b - τ)}, e^{-ω max(τ - t_a, 0)}]  the ZMP, the CoM
+        # (ξ + ζ)/2 and its velocity ω (ξ - ζ)/2 are  r @ table[j]  (table (4, 6): x, y of each).
         start = np.concatenate([[t[0]], t])           # t_a (before: t_0, only multiplies m = 0)
         end = np.concatenate([t, [np.inf]])           # t_b (after: ∞, e^{-∞} = 0)
         z_start = np.concatenate([z[:1], z])
         m = np.concatenate([np.zeros((1, 2)), slopes, np.zeros((1, 2))])
         A = np.concatenate([xi[:1] - z[:1], xi[1:] - z[1:] - slopes / w, np.zeros((1, 2))])
         B = np.concatenate([np.zeros((1, 2)), zeta[:-1] - z[:-1] + slopes / w, zeta[-1:] - z[-1:]])
-        self._segments = np.column_stack([start, end, z_start, m, m / w, A, B])  # (n+1, 12)
+        self._segment_start, self._segment_end_phase, self._segment_start_phase = start, w * end, w * start
+        table = np.zeros((n + 1, 4, 6))
+        table[:, 0, 0:2] = table[:, 0, 2:4] = z_start
+        table[:, 1, 0:2] = table[:, 1, 2:4] = table[:, 0, 4:6] = m
+        table[:, 2, 2:4], table[:, 3, 2:4] = A / 2.0, B / 2.0
+        table[:, 2, 4:6], table[:, 3, 4:6] = (w / 2.0) * A, -(w / 2.0) * B
+        self._reference_table = table
+
+    def reference_values(self, times: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """ZMP (m), CoM position (m) and CoM velocity (m/s) references at ``times`` (n,) as one (n, 3, 2)
+        array (:meth:`references`' three, in that order): one search and one product (the MPC's per-tick call).
+
+        ``out``: a C-contiguous (n, 3, 2) array to write them to (returned)."""
+        seg = self._knot_times.searchsorted(times, "right")
+        x = self.omega * times
+        weights = np.empty((len(seg), 1, 4))
+        weights[:, 0, 0] = 1.0
+        weights[:, 0, 1] = times - self._segment_start[seg]
+        weights[:, 0, 2] = np.exp(x - self._segment_end_phase[seg])
+        weights[:, 0, 3] = np.exp(np.minimum(self._segment_start_phase[seg] - x, 0.0))
+        # take, not [seg]: numpy's fancy indexing of a 3-d array costs 3-4 times as much here
+        table = self._reference_table.take(seg, 0)
+        if out is None:
+            return np.matmul(weights, table).reshape(-1, 3, 2)
+        np.matmul(weights, table, out=out.reshape(-1, 1, 6))
+        return out
 
     def _components(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """ZMP, DCM ξ and convergent component ζ at ``times`` (n,) → three (n, 2)."""
-        times = np.asarray(times, dtype=float)
-        seg = self._segments[np.searchsorted(self._knot_times, times, "right")]
-        w = self.omega
-        since = times - seg[:, 0]
-        zmp = seg[:, 2:4] + seg[:, 4:6] * since[:, None]
-        to_end = np.exp(w * (times - seg[:, 1]))[:, None]
-        from_start = np.exp(-w * np.maximum(since, 0.0))[:, None]
-        xi = zmp + seg[:, 6:8] + to_end * seg[:, 8:10]
-        zeta = zmp - seg[:, 6:8] + from_start * seg[:, 10:12]
-        return zmp, xi, zeta
+        values = self.reference_values(np.asarray(times, dtype=float))
+        zmp, com, velocity = values[:, 0], values[:, 1], values[:, 2]
+        return zmp, com + velocity / self.omega, com - velocity / self.omega
 
     def zmp_reference(self, times: np.ndarray) -> np.ndarray:
         """ZMP reference at ``times`` (n,), shape (n, 2), in m."""
@@ -279,15 +342,14 @@ class Timeline:
     def references(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """ZMP (m), CoM position (m) and CoM velocity (m/s) references at ``times``, each (n, 2).
 
-        One evaluation of the closed forms for all three (the MPC's per-tick call).
+        One evaluation of the closed forms for all three (:meth:`reference_values`, as separate arrays).
         """
-        zmp, xi, zeta = self._components(times)
-        return zmp, 0.5 * (xi + zeta), (0.5 * self.omega) * (xi - zeta)
+        values = self.reference_values(np.asarray(times, dtype=float))
+        return values[:, 0], values[:, 1], values[:, 2]
 
     def com_reference(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """CoM position (m) and velocity (m/s) references at ``times``, each (n, 2)."""
-        _, xi, zeta = self._components(times)
-        return (xi + zeta) / 2.0, self.omega * (xi - zeta) / 2.0
+        return self.references(times)[1:]
 
     # ------------------------------------------------------- support polygons
     def phase_index(self, times: np.ndarray) -> np.ndarray:
@@ -299,15 +361,10 @@ class Timeline:
 
         The phase's, except within :data:`PHASE_TOLERANCE` of a phase change:
         there the smallest of the polygons that meet (the sole, inside the hull).
+        One search per call (:meth:`_prepare_support_lookup`); the comparison of
+        areas is made once per phase change, the first time it is needed.
         """
-        times = np.asarray(times, dtype=float)
-        before = np.searchsorted(self._phase_starts, times - PHASE_TOLERANCE, side="right") - 1
-        after = np.searchsorted(self._phase_starts, times + PHASE_TOLERANCE, side="right") - 1
-        index = after.copy()
-        for k in np.flatnonzero(after != before):  # at a phase change (rare)
-            phases = np.arange(before[k], after[k] + 1)
-            index[k] = phases[np.argmin([self._area(int(j)) for j in phases])]
-        return index
+        return self._support_rows_at(np.asarray(times, dtype=float)) - 1
 
     def support_polygon(self, time: float) -> SupportPolygon | None:
         """Support polygon at ``time`` (at a phase change: the smaller one), or None when standing without known feet."""
@@ -321,10 +378,8 @@ class Timeline:
             the ZMP ``z`` at ``times[k]`` must satisfy
             ``normals[k] @ z <= offsets[k]``; padding rows have offset ``inf``.
         """
-        k = self.support_index(times) + 1  # rows 1.. of the padded arrays
-        if not self._built[k].all():
-            self._prepare_halfplanes(k)
-        return self._padded_normals[k], self._padded_offsets[k]
+        k = self._support_rows_at(times)  # rows 1.. of the padded arrays
+        return self._padded_normals.take(k, 0), self._padded_offsets.take(k, 0)
 
     def phase_changes(self, start: float, end: float) -> np.ndarray:
         """Times of the phase changes in ``(start, end]``, in s, ascending."""

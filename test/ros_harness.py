@@ -765,7 +765,9 @@ def lockstep_params(mpc_params: Mapping[str, Any] | None, robot_params: Mapping[
                     lockstep: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
     """The nodes' parameters with lockstep added: the robot owns the clock, both nodes on ``use_sim_time``.
 
-    The robot's step is the mpc node's ``control_period`` (given or its default).
+    The robot's step is the mpc node's ``control_period`` (given or its default). The solver's time budget
+    is wall-clock time, which lockstep does not stop: unless a test sets it, it is 1 s there, so that a loaded
+    machine cannot turn a solve into a fallback (what the budget does is tested where it is set).
     """
     mpc, robot = dict(mpc_params or {}), dict(robot_params or {})
     if lockstep:
@@ -773,6 +775,7 @@ def lockstep_params(mpc_params: Mapping[str, Any] | None, robot_params: Mapping[
 
         period = mpc.get("control_period", ControllerSettings().control_period)
         mpc.setdefault("use_sim_time", True)
+        mpc.setdefault("solver_time_budget", 1.0)
         robot = {"lockstep": True, "use_sim_time": True, "lockstep_period": period, **robot}
     return mpc, robot
 

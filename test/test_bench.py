@@ -5,8 +5,10 @@
   the exact peers (daqp) agree with the MPC on the ticks they were timed on;
 * ``bench --json push --quick`` and ``bench push --json --quick``: issue 4's
   push contract with issue 13's stepping fields (``limit_steps_mps``,
-  ``proxqp_stepping``, ``stepping_ratios``), both orders of the options, and
-  the text table of the same result;
+  ``proxqp_stepping``, ``stepping_ratios``) and issue 20's exact N-step limit
+  (its bracket, the weighted-pair bound below it), both orders of the
+  options, and the text table of the same result; ``stepping_directions``
+  (the sweep over directions and plans) in-process with a fake bisection;
 * ``bench realtime``: the block's contract through a fake
   :func:`lipm_mpc_ros.benchmarks.realtime.measure` (the real one runs the
   nodes for a minute per configuration: ``make bench``);
@@ -35,6 +37,7 @@ import numpy as np
 import pytest
 
 from lipm_mpc_ros.benchmarks import peers, push, walks
+from lipm_mpc_ros.capturability import EXACT_GAP
 from lipm_mpc_ros.cli import bench
 
 REPO = Path(__file__).resolve().parents[1]
@@ -157,17 +160,22 @@ def test_push_contract_in_both_option_orders(outputs, key):
         limit_steps = block["limit_steps_mps"]
         _positive(limit_steps, f"push.{direction}.limit_steps_mps")
         assert limit_steps >= block["limit_mps"] - 1e-4, (direction, block)  # free footsteps catch at least as much
-        assert 0.0 < block["limit_steps_ramp_mps"] <= limit_steps + 1e-4, (direction, block)  # best of 2 schedules
+        # Issue 20: limit_steps_mps is the exact N-step limit, bracketed; the weighted-pair LPs are lower bounds.
+        assert limit_steps <= block["limit_steps_upper_mps"] <= limit_steps + EXACT_GAP + 1e-4, (direction, block)
+        assert 0.0 < block["limit_steps_pair_mps"] <= limit_steps + 1e-4, (direction, block)
+        assert 0.0 < block["limit_steps_ramp_mps"] <= block["limit_steps_pair_mps"] + 1e-4, (direction, block)
         stepping = block["proxqp_stepping"]
         assert isinstance(stepping, float) and 0.0 < stepping <= 1.25 * limit_steps + 1e-9, (direction, block)
         ratios = block["stepping_ratios"]
         assert ratios["to_limit_steps"] == pytest.approx(stepping / limit_steps, abs=2e-3)
+        assert ratios["to_limit_steps_pair"] == pytest.approx(stepping / block["limit_steps_pair_mps"], abs=2e-3)
         assert ratios["to_fixed_proxqp"] == pytest.approx(stepping / block["proxqp"], abs=2e-3)
         assert ratios["limit_steps_to_limit"] == pytest.approx(limit_steps / block["limit_mps"], abs=2e-3)
         failed = block["failed_mps"]["proxqp_stepping"]
         assert failed is None or stepping < failed <= 1.25 * limit_steps + 1e-9, (direction, block)
         assert 0.0 <= block["max_step_adjustment_m"] <= 0.3 * 2 ** 0.5 + 1e-6  # inside step_adjustment_range's box
     assert "lateral_inward" not in result["push"]  # --quick: one lateral sign unless --both-signs
+    assert "stepping_directions" not in result  # --quick: no sweep unless --directions
     text = push.table(result)  # the text table renders the same result, stepping columns included
     assert "proxqp_stepping" in text and f"{result['push']['forward']['proxqp_stepping']:.3f}" in text
     for n in ("16", "32"):
@@ -175,11 +183,51 @@ def test_push_contract_in_both_option_orders(outputs, key):
         assert isinstance(ratio, float) and 0.0 < ratio <= 1.25
 
 
+def test_stepping_directions_contract(monkeypatch):
+    """The sweep over directions (issue 20): per plan and direction the limits (fixed <= exact N-step, its
+    bracket), the survived pushes with and without stepping and their ratios to their limits, the directions
+    below the target; a fake bisection (with stepping it survives 0.95, then 0.85, of what it is given as the
+    bracket's top, 1.25 × the limit; without, 0.92) keeps it in-process and quick; and its text table."""
+    calls = []
+
+    def fake_bisect(scenario, settings, direction, upper, tolerance):
+        calls.append((settings.step_adjustment, settings.method, upper))
+        stepping = [call for call in calls if call[0]]
+        share = (0.95 if len(stepping) % 2 else 0.85) if settings.step_adjustment else 0.92
+        return push.Bisection(share * upper / push.UPPER_FACTOR, upper, 3, 0.1)
+
+    monkeypatch.setattr(push, "bisect", fake_bisect)
+    result = push.sweep(push.default_scenario().settings, directions=2, tolerance=0.01)
+    assert set(result["plans"]) == {"straight", "turning"} and result["target_ratio"] == 0.9
+    assert all(call[1] == "proxqp" for call in calls) and [call[0] for call in calls] == [False, True] * 4
+    for name, entry in result["plans"].items():
+        assert entry["t_push_s"] == pytest.approx(5.45)
+        assert list(entry["directions"]) == ["0", "180"]
+        for angle, row in entry["directions"].items():
+            _positive(row["limit_mps"], f"{name}.{angle}.limit_mps")
+            assert row["limit_mps"] - 1e-4 <= row["limit_steps_mps"] <= row["limit_steps_upper_mps"], row
+            assert row["limit_steps_upper_mps"] <= row["limit_steps_mps"] + EXACT_GAP + 1e-4, row
+            assert row["ratio"] == pytest.approx(row["proxqp_stepping"] / row["limit_steps_mps"], abs=2e-3)
+            assert np.linalg.norm(row["direction"]) == pytest.approx(1.0)
+            assert row["proxqp_ratio"] == pytest.approx(0.92, abs=2e-3)
+        assert entry["below_target"] == ["180"] and entry["min_ratio"] == pytest.approx(0.85, abs=2e-3)
+        assert entry["proxqp_below_target"] == [] and entry["min_proxqp_ratio"] == pytest.approx(0.92, abs=2e-3)
+    # 0 deg is forward along the stance foot's heading: the turning plan's stance foot (5.0 s) has yaw 0.75.
+    assert result["plans"]["turning"]["directions"]["0"]["direction"] == pytest.approx([np.cos(0.75), np.sin(0.75)])
+    text = push.table({"push": {}, "horizons": {}, "stepping_directions": result})
+    assert "turning" in text and "(0.85)" in text and "(0.95)" in text and "[0.92]" in text
+
+
 def test_options_before_or_after_the_mode():
     parser = bench.build_parser()
     for args in (["--json", "--quick", "push"], ["push", "--json", "--quick"], ["--json", "push", "--quick"]):
         options = parser.parse_args(args)
         assert (options.mode, options.json, options.quick) == ("push", True, True), args
+    options = parser.parse_args(["push", "--directions", "8"])
+    assert (options.mode, options.directions) == ("push", 8)
+    assert parser.parse_args(["push", "--directions", "0"]).directions == 0
+    with pytest.raises(SystemExit):
+        parser.parse_args(["push", "--directions", "-1"])
     options = parser.parse_args(["scaling"])
     assert (options.mode, options.json, options.quick) == ("scaling", False, False)
     options = parser.parse_args([])

@@ -88,7 +88,7 @@ def test_parameter_file_lists_every_setting_at_its_default():
     values = yaml.safe_load(path.read_text())["/**/lipm_mpc"]["ros__parameters"]
     names = [f.name for f in describe()]
     assert set(values) == set(names) | {"world_frame", "left_foot_id", "right_foot_id", "max_open_loop",
-                                        "max_prediction_error"}
+                                        "max_prediction_error", "max_tick_gap", "release_after"}
     assert values["world_frame"] == "odom"
     assert values["left_foot_id"] == "left" and values["right_foot_id"] == "right"
     for f in describe():
@@ -401,7 +401,8 @@ def turned(steps, first: int, yaw: float):
 def test_parameter_change_after_a_push_offline(capsys, change):
     """Issue 19 case 2 through simulate: stepping catches the push (a footstep moved ~0.23 m), then a parameter
     changes at 6.1 s: the moved footstep stays, nothing jumps, the walk completes."""
-    args = ("--plan", STRAIGHT, "--set", "step_adjustment=true", "--push", "5.45:0:0.35")
+    args = ("--plan", STRAIGHT, "--set", "step_adjustment=true", "--push", "5.45:0:0.35",
+            "--set", "solver_time_budget=1.0")  # no load can reach it: the verdict does not depend on the machine
     plain = run_json(capsys, *args)
     assert plain["completed"] and plain["max_step_adjustment_m"] > 0.2
     data = run_json(capsys, *args, "--set-at", f"6.1:{change}")

@@ -78,7 +78,7 @@ def test_example_walks_complete(plan, method):
 
 
 def test_measurement_noise_and_delay():
-    robot = RobotOptions(position_noise=0.001, velocity_noise=0.005, zmp_noise=0.002, delay_ticks=1, seed=3)
+    robot = RobotOptions(position_noise=0.001, velocity_noise=0.005, zmp_noise=0.002, delay=0.01, seed=3)
     check_walk(simulate_walk(walking_plan(turn_per_step=0.1), SETTINGS, robot))
 
 

@@ -25,7 +25,8 @@ from lipm_mpc_ros.footsteps import Footstep, FootstepPlan, plan_to_dict, walking
 from lipm_mpc_ros.model import transition
 from lipm_mpc_ros.settings import ControllerSettings
 from lipm_mpc_ros.physical_feet import SupportPiece
-from lipm_mpc_ros.simulation import interval_zmp_violation, simulate_walk
+from lipm_mpc_ros.mpc import WalkingMpc
+from lipm_mpc_ros.simulation import Push, RobotOptions, interval_zmp_violation, simulate_walk
 from lipm_mpc_ros.timeline import FootGeometry, Timeline
 
 #: A generous budget keeps the runs deterministic on a loaded machine (the budget is tested on its own below).
@@ -270,6 +271,48 @@ def test_time_budget_is_a_deadline(monkeypatch):
     solution = mpc.solve(2.65, state, timeline)
     assert "TIME_BUDGET" in solution.message and solution.fallback
     assert solution.qp_time <= 1.2 * s.solver_time_budget + 3 * clock.step
+
+
+def pushed_state(t: float, push: float) -> tuple[Timeline, np.ndarray]:
+    """The straight walk's timeline and the MPC's state at ``t`` after a lateral push of ``push`` m/s at 5.45 s
+    (recorded with a generous budget: the same on every machine)."""
+    from lipm_mpc_ros.benchmarks.tick_cost import record
+
+    timeline, ticks = record(ControllerSettings(**DETERMINISTIC), (Push(5.45, 0.0, push),), duration=t + 0.01)
+    return timeline, next(state for time, state in ticks if abs(time - t) < 1e-9)
+
+
+def test_a_solve_cut_by_the_budget_gives_the_margin_up_from_the_next_tick():
+    """Issue 20 item 4: after a push keeping ``zmp_margin`` is infeasible; a solve the budget cuts short
+    (every clock reading past it) leaves a plan that needs the ZMP slacks. The margin is relieved from the
+    next tick on, so that a starved solver works on the feasible problem (before, only a converged solve
+    relieved it: under load the solver timed out on the full margin tick after tick, 156 fallbacks, a fall)."""
+    timeline, state = pushed_state(5.46, -0.18)
+    mpc = WalkingMpc(ControllerSettings(), clock=FakeClock(1.0))
+    first = mpc.solve(5.46, state, timeline)
+    assert first.fallback and "TIME_BUDGET" in first.message and first.margin == ControllerSettings().zmp_margin
+    assert first.max_violation > 1e-3  # the plan applied needs the slacks: the margin cannot be kept
+    second = mpc.solve(5.47, state, timeline)
+    assert second.margin == pytest.approx(ControllerSettings().zmp_margin_min)
+    assert second.message.startswith("margin relieved")
+
+
+@pytest.mark.parametrize("changes, pushes", [
+    ({}, (Push(5.45, 0.0, -0.18),)),
+    ({"jerk_limit": 10.0}, ()),
+], ids=["pushed-0.18", "jerk_limit-10"])
+def test_a_starved_solver_still_walks(changes, pushes):
+    """Issue 20 item 4, deterministic: the MPC's clock advances a sixth of ``solver_time_budget`` per reading
+    (whatever the machine: a solver with a few steps per tick, as under load). The 0.18 m/s push of the
+    issue (it fell at load ~6: 156 ``shifted`` fallbacks) and the jerk-bounded walk are walked with the true
+    ZMP inside the soles; the fallbacks are reported."""
+    s = ControllerSettings(**changes)
+    controller = WalkingController(s)
+    controller.solver = WalkingMpc(s, clock=FakeClock(s.solver_time_budget / 6.0))
+    result = simulate_walk(walking_plan(), robot=RobotOptions(pushes=pushes), controller=controller,
+                           duration=8.0 if pushes else None)
+    assert result.fallbacks > 0  # the budget did run out
+    assert not result.fell and result.max_zmp_violation <= ZERO, result.summary()
 
 
 def test_over_budget_ticks_are_counted():

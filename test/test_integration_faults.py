@@ -91,6 +91,9 @@ VIOLATION_TOLERANCE = 1e-3
 STARVED_ZMP_TOLERANCE = 0.01
 #: Plan times (s) between which the solver is starved in the straight walk.
 STARVED = (3.0, 7.0)
+#: The starved solver: one iteration per solve (its warm active-set steps solve many pushed ticks exactly in
+#: one step; the others fall back).
+STARVED_SOLVER = {"solver_max_iterations": 1}
 #: The push of the starved walk: CoM velocity change (m/s) at MID_STEP_5, sideways (as in ``bench push``).
 PUSH = (0.0, -0.12)
 #: Heading change per footstep of the plan that replaces the straight one mid-step, in rad.
@@ -244,30 +247,31 @@ def finish(ros: RosSession, setup: WalkSetup, absolute: FootstepPlan, title: str
 
 
 def offline_fallbacks(plan: FootstepPlan, starved: tuple[float, float], push: tuple[float, tuple[float, float]]
-                      ) -> list[float]:
-    """Tick times (s) at which the controller falls back with one solver iteration, for ``plan`` walked offline.
+                      ) -> dict[float, tuple[str, bool]]:
+    """The ticks that need the QP with one solver iteration, for ``plan`` walked offline: tick time (s) →
+    (solution source, whether it is a fallback).
 
     The walk of the topic-level test: the core's controller every control
     period from the exact state of a LIPM robot with the same model, the
-    jerk held from the tick's time; ``solver_max_iterations`` 1 from the tick
+    jerk held from the tick's time; :data:`STARVED_SOLVER` from the tick
     after ``starved[0]`` (a parameter applies at the next tick) to
     ``starved[1]``; ``push`` = (time, CoM velocity change) added to the state
     of the tick at that time.
     """
     controller = WalkingController(DEFAULTS)
     controller.set_plan(plan)
-    starved_settings = dataclasses.replace(DEFAULTS, solver_max_iterations=1)
+    starved_settings = dataclasses.replace(DEFAULTS, **STARVED_SOLVER)
     model = LipmModel(DEFAULTS.com_height, DEFAULTS.gravity)
     state = np.zeros((3, 2))  # the fake robot's initial CoM: the middle of the initial stance
-    found, t, k = [], plan.steps[0].t - 0.5, 0
+    found, t, k = {}, plan.steps[0].t - 0.5, 0
     while t < starved[1]:
         if starved[0] < t - 1e-9 and controller.settings != starved_settings:
             controller.update_settings(starved_settings)
         if abs(t - push[0]) < 1e-9:
             state[1] += push[1]
         solution = controller.step(t, state[0].copy(), state[1].copy(), model.zmp(state))
-        if solution.fallback and t < starved[1] - PERIOD:
-            found.append(t)
+        if solution.source != "unconstrained" and starved[0] + 2 * PERIOD < t < starved[1] - PERIOD:
+            found[round(t, 6)] = (solution.source, solution.fallback)
         state = integrate(state, solution.jerk, PERIOD)
         k += 1
         t = plan.steps[0].t - 0.5 + k * PERIOD
@@ -426,30 +430,35 @@ def test_plan_replaced_mid_step_by_a_turning_one(ros):
 
 
 def test_starved_solver_falls_back_and_recovers(ros):
-    """Pushed sideways, the walk needs the QP for a while: the ticks that do, starved, fall back."""
+    """Pushed sideways, the walk needs the QP for a while: on the ticks that do, the starved solver solves or
+    falls back exactly as the same walk offline does, and says which."""
     plan = walking_plan()
     t0 = plan.steps[0].t
     relative_starved = (t0 + STARVED[0], t0 + STARVED[1])
-    needed = middles_of_runs(offline_fallbacks(plan, relative_starved, (t0 + MID_STEP_5, PUSH)))
-    assert needed, "the offline walk never falls back: the push does not need the QP any more"
+    offline = offline_fallbacks(plan, relative_starved, (t0 + MID_STEP_5, PUSH))
+    assert any(fallback for _, fallback in offline.values()), "one iteration never falls back: not starved"
+    needed = middles_of_runs(sorted(t for t, (_, fallback) in offline.items() if fallback), shortest=1)
     needed = [needed[round(k * (len(needed) - 1) / (READS - 1))] for k in range(READS)] if len(needed) > READS else needed
     setup = start_nodes(ros)
     client = ros.node.parameter_client()
     absolute = publish_walk(ros, plan, delay=0.5, diagnostics=setup.diagnostics)
     shift = absolute.steps[0].t - plan.steps[0].t
     t_starve = pause_at(ros, setup.diagnostics, absolute.steps[0].t + STARVED[0])
-    result = client.set("solver_max_iterations", 1)
-    assert result.successful, result.reason
+    for name, value in STARVED_SOLVER.items():
+        result = client.set(name, value)
+        assert result.successful, result.reason
     ros.node.publish_push(*PUSH, at=absolute.steps[0].t + MID_STEP_5)
     ros.wait_for(lambda: "pushed" in setup.robot.output(), 30.0, "the robot got the push (for its stamp)")
     read = []
     for t in needed:  # the simulation paused on each tick that needs the QP: what the node says there
         at = pause_at(ros, setup.diagnostics, t + shift, exact=True)
-        read.append((round(at - absolute.steps[0].t, 3), paused_statuses(ros, setup, MPC_STATUS)[-1]))
+        read.append((round(at - absolute.steps[0].t, 3), paused_statuses(ros, setup, MPC_STATUS)[-1], t))
     pause_at(ros, setup.diagnostics, absolute.steps[0].t + STARVED[1])
-    result = client.set("solver_max_iterations", DEFAULTS.solver_max_iterations)
-    assert result.successful, result.reason
-    assert client.get(["solver_max_iterations"]) == {"solver_max_iterations": DEFAULTS.solver_max_iterations}
+    fed = {"solver_max_iterations": DEFAULTS.solver_max_iterations}
+    for name, value in fed.items():
+        result = client.set(name, value)
+        assert result.successful, result.reason
+    assert client.get(list(fed)) == fed
     t_fed = ros.node.now()
     resume(ros)
     figures = finish(ros, setup, absolute, f"solver starved (1 iteration) from {t_starve - absolute.steps[0].t:.2f}"
@@ -457,11 +466,13 @@ def test_starved_solver_falls_back_and_recovers(ros):
                                            f" {MID_STEP_5} s")
     starved = statuses_stamped(setup, MPC_STATUS, t_starve + 2 * PERIOD, t_fed - PERIOD)
     after = statuses_stamped(setup, MPC_STATUS, t_fed + 2 * PERIOD, math.inf)
-    print(f"paused on {[(t, s.value('fallback'), s.value('source'), s.value('iterations')) for t, s in read]};"
+    print(f"paused on {[(t, s.value('fallback'), s.value('source'), s.value('iterations')) for t, s, _ in read]};"
           f" starved: iterations {sorted({s.value('iterations') for s in starved})};"
           f" after: sources {sorted({s.value('source') for s in after})}")
-    assert all(s.value("fallback") == "true" for _, s in read), "no fallback reported on a starved tick that needs the QP"
-    assert all(s.level == WARN and "fallback" in s.message.lower() for _, s in read)
+    for at, status, t in read:  # the node's answer is the offline one, fallback and source
+        source, fallback = offline[round(t, 6)]
+        assert (status.value("source"), status.value("fallback")) == (source, "true" if fallback else "false"), at
+        assert status.level == WARN and "fallback" in status.message.lower(), (at, status.message)
     assert {s.value("iterations") for s in starved} <= {"0", "1", "2"}  # ProxQP may overrun its cap by one
     assert not [s for s in after if s.value("fallback") == "true"], "fallbacks after the budget came back"
     assert not [s for s in setup.diagnostics.of(MPC_STATUS) if s.level == ERROR and s.stamp >= absolute.steps[0].t]

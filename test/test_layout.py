@@ -85,3 +85,28 @@ def test_simulate_runs_without_ros():
     assert result.returncode == 0, result.stderr[-2000:]
     summary = json.loads(result.stdout)
     assert summary["completed"] is True
+
+
+#: The body's modules that drive MuJoCo (issue 21: its model, IK, walk, command line, video); every other core
+#: module must import without it (simulate imports the body only for --robot).
+MUJOCO_MODULES = {"lipm_mpc_ros.body.model", "lipm_mpc_ros.body.whole_body", "lipm_mpc_ros.body.walk",
+                  "lipm_mpc_ros.body.cli", "lipm_mpc_ros.body.video"}
+NO_MUJOCO_HOOK = r'''
+class RefuseMujoco:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("mujoco", "mink", "example_robot_data"):
+            raise ImportError(f"MuJoCo package {name!r} imported outside lipm_mpc_ros.body's simulation")
+        return None
+sys.meta_path.insert(0, RefuseMujoco())
+'''
+
+
+def test_the_controller_imports_no_mujoco():
+    """The controller, its CLI and the body's stabilizer and presets import neither ROS nor MuJoCo: only the
+    body's model, whole-body IK and offline walk do (the core runs on robots that have no MuJoCo)."""
+    modules = [m for m in core_modules() if m not in MUJOCO_MODULES]
+    assert "lipm_mpc_ros.body.stabilizer" in modules and "lipm_mpc_ros.controller" in modules
+    result = run_without_ros(NO_MUJOCO_HOOK + f"import importlib\nfor m in {modules!r}: importlib.import_module(m)")
+    assert result.returncode == 0, result.stderr[-2000:]
+    result = run_without_ros(NO_MUJOCO_HOOK + "import lipm_mpc_ros.body.model")
+    assert result.returncode != 0 and "MuJoCo package" in result.stderr  # the hook works

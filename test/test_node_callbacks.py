@@ -29,9 +29,10 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import Header
 
 from lipm_mpc_ros.exceptions import PlanError
-from lipm_mpc_ros.ros.fake_robot_node import BalanceMonitor, DelayLine, FakeRobotNode, LipmRobot
+from lipm_mpc_ros.ros.fake_robot_node import BalanceMonitor, DelayLine, FakeRobotNode, LipmRobot, balance_jerk
 from lipm_mpc_ros.ros.footstep_plan_publisher import FootstepPlanPublisher
 from lipm_mpc_ros.footsteps import walking_plan
+from lipm_mpc_ros.state_prediction import stopping_plan
 from lipm_mpc_ros.ros.mpc_node import MpcNode
 from lipm_mpc_ros.ros.messages import (
     ERROR,
@@ -44,7 +45,7 @@ from lipm_mpc_ros.ros.messages import (
     seconds_to_stamp,
     time_to_seconds,
 )
-from lipm_mpc_ros.model import LipmModel
+from lipm_mpc_ros.model import LipmModel, integrate
 from lipm_mpc_ros.ros.diagnostics import GuardedNode
 from lipm_mpc_ros.ros.parameters import parameter_descriptor
 from lipm_mpc_ros.ros.runtime import TriggeredTick
@@ -114,6 +115,8 @@ def callback(node: Node, name: str):
     """The guarded callback the executor would call: of a subscription (by topic) or a timer (by method)."""
     for sub in node.subscriptions:
         if sub.topic_name == f"/{name}":
+            if sub._callback_type == sub.CallbackType.WithMessageInfo:  # the executor would add the info
+                return lambda msg, callback=sub.callback: callback(msg, None)
             return sub.callback
     for timer in node.timers:
         if timer.callback.__name__ == name:
@@ -177,7 +180,7 @@ def test_without_state_the_command_is_zero_and_the_state_stale(mpc) -> None:
         "open_loop_s", "plan_status", "plan_steps", "rejected_messages", "method", "horizon_steps",
         "acceleration_source", "zmp_age_s", "dropped_states", "dropped_zmps", "lifecycle", "swing_retargets",
         "swing_over_speed", "max_retarget_speed_mps", "max_step_adjustment_m", "plans_accepted", "plans_resent",
-        "footstep_plan_qos"}
+        "footstep_plan_qos", "tick_stalls"}
     assert diagnostic_values(status)["control"] == "none"
     assert diagnostic_values(status)["lifecycle"] == "active"
 
@@ -522,8 +525,87 @@ class ClosedLoop:
             if k % 10 == 0:
                 self.statuses.append((t - start, self.node.diagnostics.publish().status[0]))
 
+    def stall(self, duration: float, command_timeout: float = 0.05) -> None:
+        """The node's process stalls ``duration`` s: no tick, no callback. The robot holds the last jerk
+        ``command_timeout`` s, then balances on its own (the fake robot's DCM feedback, every ms) over the feet
+        that are down: the walk cut after the footstep in progress (no foot lifts off without commands)."""
+        start, end = self.t0 + self._k * self.PERIOD, self.t0 + (self._k + round(duration / self.PERIOD)) * self.PERIOD
+        cut, _ = stopping_plan(self.node.controller.plan, start, ControllerSettings().double_support_duration)
+        self.timeline = Timeline.from_plan(cut, FootGeometry(), self.model.omega)
+        hold = self.robot.state[0].copy()
+        t = start
+        while t < end - 1e-9:
+            t = min(end, t + 0.001)
+            if t > start + command_timeout:
+                self.robot.jerk = balance_jerk(self.robot.state, self.model, self.timeline.support_polygon(t), hold,
+                                               2.0, 50.0, 0.01)
+            self.robot.advance(t)
+            self.balance.check(self.timeline.support_polygon(t), self.model.zmp(self.robot.state))
+        self._k += round(duration / self.PERIOD)
+
     def close(self) -> None:
         self.node.destroy_node()
+
+
+def test_a_stall_of_the_node_cuts_the_walk_after_the_footstep_in_progress() -> None:
+    """0.3 s without a tick mid-step (max_tick_gap 0.1 s): the robot went without commands, so the walk is cut
+    after the footstep in progress at the last tick, as a deactivation cuts it, and the node says why."""
+    loop = ClosedLoop()
+    try:
+        loop.run(3.55)  # step 5 swinging (lift-off 3.6 s)
+        full, last_tick = loop.node.controller.plan, loop.jerks[-1][0]
+        loop.stall(0.3)
+        loop.run(3.9)
+        status = loop.node.diagnostics.publish().status[0]
+        values = diagnostic_values(status)
+        assert values["tick_stalls"] == "1"
+        cut, _ = stopping_plan(full, last_tick, ControllerSettings().double_support_duration)
+        assert loop.node.controller.plan.steps == cut.steps  # stands after the swing in progress lands
+        assert len(cut) < len(full)
+        assert status.level == WARN and status.message.startswith("after a stall of 0.3"), status.message
+        loop.run(12.0)  # stopped or continued, the rest of the walk is walked
+        assert np.all(np.isfinite([j for _, j in loop.jerks]))
+        assert loop.balance.max_violation == 0.0  # up: its own balance through the stall, the node's after
+        assert np.linalg.norm(loop.robot.state[1]) < 0.01
+        assert np.linalg.norm(loop.robot.state[0] - full.final_stance_center) < 0.02
+        assert diagnostic_values(loop.node.diagnostics.publish().status[0])["plan_status"] == "finished"
+    finally:
+        loop.close()
+
+
+def test_short_tick_gaps_are_no_stall() -> None:
+    """Gaps up to max_tick_gap (a loaded machine's jitter) leave the walk as it is."""
+    loop = ClosedLoop()
+    try:
+        loop.run(3.45)
+        full = loop.node.controller.plan
+        loop.stall(0.08)
+        loop.run(3.8)
+        assert loop.node.controller.plan is full
+        assert diagnostic_values(loop.node.diagnostics.publish().status[0])["tick_stalls"] == "0"
+    finally:
+        loop.close()
+
+
+def test_past_release_after_the_node_stops_commanding_on_dead_reckoning() -> None:
+    """State lost for good: open loop, the walk stopped (max_open_loop), and once its last touchdown is
+    release_after past, no jerk_command any more (the robot's own balance holds it); a state brings it back."""
+    loop = ClosedLoop([Parameter("max_open_loop", value=0.2), Parameter("release_after", value=0.5)])
+    try:
+        loop.run(3.45)
+        jerks = len(loop.jerks)
+        for k in range(1, 400):  # 4 s of watchdog ticks without a state
+            t = loop.t0 + (loop._k + k) * loop.PERIOD
+            loop.set_time(t)
+            loop.node.tick(t)
+        plan = loop.node.controller.plan
+        released = [t for t, _ in loop.jerks[jerks:]]
+        assert released and released[-1] < plan.last_touchdown + 0.5 + 0.02 <= t
+        status = loop.node.diagnostics.publish().status[0]
+        assert diagnostic_values(status)["control"] == "released"
+        assert "own balance" in status.message
+    finally:
+        loop.close()
 
 
 def test_open_loop_through_a_state_gap_commands_what_closed_loop_would() -> None:
@@ -659,7 +741,7 @@ def test_robot_reports_no_plan_then_its_balance(robot) -> None:
         "/fake_robot: balance", "feet unknown: no walking_trajectory yet")
     assert published.messages["/com_state"][-1].child_frame_id == "com"
     callback(node, "walking_trajectory")(standing_trajectory(node))  # the feet put down where it says
-    callback(node, "on_integration_tick")()
+    callback(node, "on_state_tick")()
     node.diagnostics.publish()
     values = diagnostic_values(published.last_status())
     assert published.last_status().level == OK and float(values["zmp_margin_m"]) < 0.0
@@ -667,14 +749,48 @@ def test_robot_reports_no_plan_then_its_balance(robot) -> None:
     push.vector.x = 5.0
     callback(node, "push")(push)
     node.robot.advance(node.robot.time + 0.5)
-    callback(node, "on_integration_tick")()
+    callback(node, "on_state_tick")()
     node.diagnostics.publish()
     assert published.last_status().level == ERROR and published.last_status().message.startswith("fell: ZMP")
 
 
+def test_on_the_wall_clock_a_command_takes_effect_at_the_instant_it_was_sent(robot) -> None:
+    """simulation_delay: the simulation runs behind the clock, and a jerk_command takes effect at its source
+    timestamp however late the robot's process handles it; one later than the delay is applied at once
+    (counted in late_commands), one older than command_timeout dropped (stale_commands). The fall of a held
+    jerk is logged with what the robot was doing."""
+    node, _ = robot
+    delay = node.parameters.value.simulation_delay
+    assert delay > 0.0 and node.needs_message_info
+    callback(node, "walking_trajectory")(standing_trajectory(node))
+    start = node.sim.robot.time  # the clock less the delay, when the feet were put down
+    clock = [start]
+    node._now = lambda: clock[0]  # the simulation's time: the node clock less simulation_delay
+    jerk = Vector3Stamped(header=Header(frame_id="odom"))
+    jerk.vector.x = 2.0
+    sent = start + 0.005
+    node.on_jerk(jerk, {"source_timestamp": round(sent * 1e9)})  # handled before the simulation gets there
+    clock[0] = sent + 0.02
+    node.on_state_tick()
+    expected = integrate(np.zeros((3, 2)), np.array([2.0, 0.0]), 0.02)  # at rest until sent, then 2 m/s³
+    np.testing.assert_allclose(node.sim.robot.state, expected, rtol=1e-4)  # (clock times: ~0.2 µs resolution)
+    assert node.late_commands == 0
+    jerk.vector.x = -10.0
+    node.on_jerk(jerk, {"source_timestamp": round((sent + 0.01) * 1e9)})  # sent before the simulation's time
+    assert node.late_commands == 1 and node.sim.robot.jerk[0] == -10.0  # applied at once
+    jerk.vector.x = 5.0  # sent longer than command_timeout before the simulation's time: stale, dropped
+    node.on_jerk(jerk, {"source_timestamp": round((node.sim.robot.time - 0.2) * 1e9)})
+    assert node.stale_commands == 1 and node.sim.robot.jerk[0] == -10.0
+    assert node.set_parameters([Parameter("command_timeout", value=0.0)])[0].successful  # holds it forever: a fall
+    for _ in range(10):
+        clock[0] += 0.05
+        node.on_state_tick()
+    assert node.sim.incidents >= 1 and node.sim.last_incident.describe().startswith("fall at")
+
+
 @st.composite
 def robot_events(draw):
-    kind = draw(st.sampled_from(["jerk_command", "push", "walking_trajectory", "on_integration_tick", "on_state_tick",
+    kind = draw(st.sampled_from(["jerk_command", "push", "walking_trajectory", "on_state_tick",
                                  "publish"]))
     if kind in ("jerk_command", "push"):
         msg = Vector3Stamped(header=Header(frame_id=draw(frames)))
@@ -730,3 +846,24 @@ def test_plan_publisher_waits_for_a_subscriber_then_publishes_once(monkeypatch: 
 def test_plan_publisher_with_a_bad_plan_file_does_not_start() -> None:
     with pytest.raises(PlanError, match="cannot read"):
         FootstepPlanPublisher(parameter_overrides=[Parameter("plan_file", value="/nonexistent.yaml")])
+
+
+def test_a_robot_whose_dcm_leaves_far_outside_its_soles_has_fallen_and_lies_still() -> None:
+    """Past fall_distance the fake robot lies still: a fallen body does not run to 1e30 m (as the pendulum
+    integrated on would), and it reports it."""
+    from lipm_mpc_ros.ros.fake_robot_node import FakeRobotSettings, RobotSimulation
+
+    sim = RobotSimulation(FakeRobotSettings(command_timeout=0.0))
+    sim.advance(10.0)
+    poses = np.array([[[0.0, 0.1, 0.0, 0.0]], [[0.0, -0.1, 0.0, 0.0]]])
+    sim.command_feet(10.0, np.array([10.5]), poses, np.zeros_like(poses))
+    sim.command(10.0, np.array([30.0, 0.0]))  # held: the ZMP leaves the soles, the CoM falls away
+    for k in range(1, 501):
+        sim.advance(10.0 + 0.01 * k)
+    assert sim.fallen_at is not None and 10.0 < sim.fallen_at < 13.0
+    com = sim.robot.state.copy()
+    sim.command(15.0, np.array([1e3, 1e3]))
+    sim.push(15.0, np.array([5.0, 5.0]))
+    sim.advance(15.5)
+    np.testing.assert_array_equal(sim.robot.state, com)
+    assert np.all(com[1:] == 0.0) and np.linalg.norm(com[0]) < 5.0

@@ -62,7 +62,7 @@ def test_bad_arguments_are_refused_before_anything_starts() -> None:
         realtime.measure(100.0, "S1", math.nan, 0)
     assert realtime.node_parameters(500.0, "S3") == (
         {"control_period": 0.002, "sampling_period": 0.01, "horizon_steps": 160},
-        {"state_period": 0.002, "integration_period": 0.001})
+        {"state_period": 0.002, "integration_period": 0.001, "simulation_delay": 0.0})
 
 
 @pytest.mark.ros

@@ -123,3 +123,83 @@ def test_long_horizon_closed_loop_completes():
     settings = ControllerSettings(control_period=0.005, sampling_period=0.005, horizon_steps=320)
     result = simulate_walk(walking_plan(steps=4), settings)
     assert result.completed and result.max_zmp_violation <= 1e-3
+
+
+# ------------------------------------------------------------ the active sets (issue 20)
+@pytest.mark.parametrize("changes, robot", [
+    ({}, RobotOptions(pushes=(Push(5.45, 0.0, -0.12),))),
+    ({"jerk_limit": 10.0}, None),
+    ({"com_acceleration_limit": 0.8}, None),
+], ids=["pushed", "jerk_limit-10", "com_acceleration_limit-0.8"])
+def test_qp_ticks_are_solved_by_active_sets_exactly(changes, robot):
+    """The tick's QP is solved by active-set steps from the warm start (the ZMP and bound rows in the dual,
+    the jerks at a jerk bound fixed in the primal), ProxQP only where they do not settle: ProxQP ran on
+    nearly every QP tick before (2.6 ms a pushed tick, 16 ms p99 with ``jerk_limit: 10``). Every QP tick
+    is still the exact optimum (against quadprog/daqp)."""
+    settings = ControllerSettings(**changes, **DETERMINISTIC)
+    controller = WalkingController(settings)
+    statuses, solve = [], controller.solver._solver.solve
+
+    def recorded(*args, **kwargs):
+        result = solve(*args, **kwargs)
+        statuses.append(result.status)
+        return result
+
+    controller.solver._solver.solve = recorded
+    mpc = controller.solver
+    gaps, mpc_solve = [], mpc.solve
+
+    def checked(t, state, timeline):
+        solution = mpc_solve(t, state, timeline)
+        if solution.source != "unconstrained" and len(gaps) < 60:
+            qp = mpc.condensed_qp(t, state, timeline, solution.margin)
+            best = mpc.merit(qp.jerks(solve_exact(qp)), t, state, timeline, solution.margin)
+            gaps.append((solution.objective - best) / max(abs(best), 1e-9))
+        return solution
+
+    mpc.solve = checked
+    result = simulate_walk(walking_plan(), robot=robot, controller=controller, duration=8.0)
+    active_set = sum(status.endswith(("ACTIVE_SET", "BOX_ACTIVE_SET")) for status in statuses)
+    assert active_set >= 0.9 * len(statuses), sorted(set(statuses))
+    assert len(gaps) >= 20 and max(gaps) <= 1e-6
+    assert not result.fell and result.max_zmp_violation <= 1e-3
+
+
+def test_the_unconstrained_tick_is_one_product_of_the_condensed_law():
+    """The nominal tick's plan, its ZMP and its predicted states come from one product (issue 20): they are
+    the condensed cost's optimum ``-H⁻¹ g`` and its prediction, also with a timeline whose ω is not the
+    model's (its final DCM reference then has its own ω)."""
+    settings = ControllerSettings(weight_com_position=0.3)
+    mpc = WalkingMpc(settings)
+    for omega in (mpc.model.omega, 3.3):
+        timeline = Timeline.from_plan(walking_plan(), FootGeometry(), omega)
+        for t in np.arange(0.0, 3.0, 0.13):  # a tick whose unconstrained optimum meets every constraint
+            com, velocity = timeline.com_reference(np.array([t]))
+            state = np.vstack([com, velocity, [[0.0, 0.0]]])
+            mpc.reset()
+            solution = mpc.solve(t, state, timeline)
+            if solution.source == "unconstrained":
+                break
+        assert solution.source == "unconstrained"
+        _, _, gradient = mpc._tick_data(t, state, timeline)
+        expected = -mpc.hessian_inverse @ gradient
+        np.testing.assert_allclose(solution.jerks, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+        states = mpc.horizon.states(state, solution.jerks)[mpc.horizon.samples]
+        np.testing.assert_allclose(solution.states, states, atol=1e-12)
+        np.testing.assert_allclose(solution.zmp, mpc.model.zmp(states.transpose(1, 0, 2)), atol=1e-12)
+        law = mpc.condensed_law
+        assert law.shape == (mpc.n_samples, 3 + 3 * settings.horizon_steps)
+
+
+def test_bench_tick_reports_ratios_to_the_law_product():
+    """``bench tick``'s figures (issue 20) on a short walk: every field there and finite. No timing assert."""
+    from lipm_mpc_ros.benchmarks import tick_cost
+
+    settings = dataclasses.replace(ControllerSettings(), solver_time_budget=tick_cost.RECORD_BUDGET)
+    timeline, ticks = tick_cost.record(settings, (Push(1.25, 0.0, -0.15),), duration=2.0)
+    result = tick_cost.replay(settings, timeline, ticks, repeats=2)
+    assert result["ticks"] == len(ticks) == 201 and 0 < result["qp_ticks"] < result["ticks"]
+    assert result["product_us"] > 0 and result["law_shape"] == [25, 3 + 3 * 16]
+    for key in ("nominal_median", "qp_median", "qp_p99"):
+        assert np.isfinite(result["ratios"][key]) and result["ratios"][key] > 0
+    assert "nominal" in tick_cost.table({"nominal": result})

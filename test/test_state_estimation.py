@@ -13,7 +13,7 @@ from lipm_mpc_ros.controller import WalkingController
 from lipm_mpc_ros.footsteps import walking_plan
 from lipm_mpc_ros.model import LipmModel, integrate
 from lipm_mpc_ros.settings import ControllerSettings
-from lipm_mpc_ros.simulation import RobotOptions, simulate_walk
+from lipm_mpc_ros.simulation import Push, RobotOptions, simulate_walk
 from lipm_mpc_ros.state_estimation import CoMEstimator
 
 MODEL = LipmModel()
@@ -53,6 +53,33 @@ def test_an_acceleration_error_decays_with_the_time_constant() -> None:
         assert errors[at + n] == pytest.approx(-jump * math.exp(-n * DT / tau), abs=1e-9), n
     assert np.abs(errors[at + 20]).max() < 0.02 * np.abs(jump).max()  # 4 τ: 2 % left
     assert estimator.acceleration_source == "observer"
+
+
+def test_a_velocity_step_is_a_push_not_an_acceleration() -> None:
+    """A push changes the velocity at once: taken as measured, the acceleration kept (read as an acceleration
+    error it was 0.2 m/s / 0.01 s × l = 3.6 m/s²). A velocity error within ω² · foot_length still corrects it."""
+    truth = Trajectory(seed=4)
+    estimator, push = CoMEstimator(), np.array([0.2, -0.1])
+    for k in range(40, 60):
+        state = truth.states[k] + (np.array([[0.0, 0.0], push, [0.0, 0.0]]) if k >= 50 else 0.0)
+        estimator.measure_state(truth.time(k), state[0], state[1])
+        if k > 40:  # from the second state on (deadbeat), through the push
+            np.testing.assert_allclose(estimator.predict(truth.time(k))[1:], state[1:], atol=1e-9)
+        estimator.command(truth.time(k), truth.jerks[k])
+    assert estimator.velocity_steps == 1 and estimator.acceleration_source == "observer"
+    bound = MODEL.omega ** 2 * ControllerSettings().foot_length
+    assert 2.4 < bound < 2.5  # m/s²: a model ZMP a sole away
+    estimator.measure_state(truth.time(60), *(truth.states[60][:2] + [[0.0, 0.0], push + 0.9 * bound * DT]))
+    assert estimator.velocity_steps == 1  # below the bound: an acceleration error, corrected
+
+
+def test_without_zmp_a_push_is_caught() -> None:
+    """A robot without force sensors, pushed 0.15 m/s sideways mid-walk: it fell (211 mm outside) when the
+    observer read the push as an acceleration; now it walks on (as with the ZMP measured)."""
+    settings_ = ControllerSettings(solver_time_budget=1.0)
+    robot = RobotOptions(measure_zmp=False, pushes=(Push(5.45, 0.0, 0.15),))
+    result = simulate_walk(walking_plan(), settings_, robot)
+    assert result.completed and result.max_zmp_violation <= 1e-3, result.summary()
 
 
 def test_the_first_acceleration_is_found_at_the_second_state() -> None:

@@ -26,7 +26,9 @@ from lipm_mpc_ros.timeline import FootGeometry, Timeline
 REPO = Path(__file__).resolve().parents[1]
 STRAIGHT_FILE = REPO / "config" / "plans" / "straight.yaml"
 STRAIGHT = load_plan(STRAIGHT_FILE)
-STEPPING = dataclasses.replace(ControllerSettings(), step_adjustment=True)
+#: ``solver_time_budget`` is a deadline of the stepping solves too (issue 20): a budget the machine's load cannot
+#: reach keeps these walks' verdicts off the load (the deadline itself: test_stepping_deadline.py).
+STEPPING = dataclasses.replace(ControllerSettings(), step_adjustment=True, solver_time_budget=30.0)
 OMEGA = float(np.sqrt(9.81 / 0.8))
 
 
@@ -101,7 +103,8 @@ def test_push_above_the_fixed_limit_is_caught_by_stepping_and_lost_without(tmp_p
     1 mm of the polygons of the steps taken; the same push without stepping falls."""
     taken_file, trajectory = tmp_path / "taken.yaml", tmp_path / "walk.csv"
     status, out, err = run_cli("--plan", str(STRAIGHT_FILE), "--set", "step_adjustment=true", "--push", "5.45:0:0.4",
-                               "--steps-taken", str(taken_file), "--trajectory", str(trajectory), "--json")
+                               "--set", "solver_time_budget=30.0", "--steps-taken", str(taken_file),
+                               "--trajectory", str(trajectory), "--json")
     assert status == 0, err
     data = json.loads(out)
     assert data["completed"] and not data["fell"]
@@ -119,7 +122,8 @@ def test_push_above_the_fixed_limit_is_caught_by_stepping_and_lost_without(tmp_p
     final = np.genfromtxt(trajectory, delimiter=",", names=True)[-1]
     assert np.hypot(final["com_x"] - taken.final_stance_center[0], final["com_y"] - taken.final_stance_center[1]) < 0.02
 
-    status, out, err = run_cli("--plan", str(STRAIGHT_FILE), "--push", "5.45:0:0.4", "--json")
+    status, out, err = run_cli("--plan", str(STRAIGHT_FILE), "--push", "5.45:0:0.4", "--set", "solver_time_budget=30.0",
+                               "--json")
     assert status == 0, err
     data = json.loads(out)
     assert data["fell"] and not data["completed"]
@@ -173,11 +177,16 @@ def test_footstep_weight_keeps_a_nominal_walk_on_its_plan_even_when_the_qp_runs_
        speed=st.floats(0.1, 0.45))
 def test_every_step_taken_keeps_the_reach(t, angle, speed):
     """In random pushed walks with stepping on, every footstep taken keeps the reach limits (whether or not the
-    walk survives), the initial stance never moves and the true ZMP is checked against the steps taken."""
+    walk survives), the initial stance never moves and the true ZMP is checked against the steps taken.
+
+    A walk that falls stops there: the footsteps after it were never taken (one outside the horizon may still be
+    where the plan had it, out of reach of a moved one until it enters the horizon)."""
     push = Push(t, speed * np.cos(angle), speed * np.sin(angle))
     result = simulate_walk(STRAIGHT, STEPPING, RobotOptions(pushes=(push,)))
     taken = result.steps_taken
-    assert np.all(violations(taken, STRAIGHT, step_reach(STEPPING)) <= 1e-6)
+    landed = max(2, sum(s.t <= result.time[-1] + 1e-9 for s in taken.steps))
+    assert np.all(violations(FootstepPlan(taken.steps[:landed]), FootstepPlan(STRAIGHT.steps[:landed]),
+                             step_reach(STEPPING)) <= 1e-6)
     assert np.all(adjustments(taken, STRAIGHT)[:2] == 0.0)
     landed = [s for s in taken.steps if s.t <= t + STEPPING.step_adjustment_lock]
     assert all(a == b for a, b in zip(landed, STRAIGHT.steps))  # locked/landed before the push: never moved

@@ -91,3 +91,57 @@ def test_plan_limits_and_single_support_shorter_than_double_support():
                           Footstep("right", 0.2, -0.1, 0, 1.05)))
     with pytest.raises(PlanError, match="double_support_duration"):
         Timeline.from_plan(tight, GEOMETRY, OMEGA)
+
+
+# ------------------------------------------------------------- the per-tick lookups (issue 20)
+def brute_support_index(tl: Timeline, times: np.ndarray) -> np.ndarray:
+    """The definition, one time at a time: the phase at ``t``; within PHASE_TOLERANCE of phase changes, the
+    smallest polygon of the phases that meet there."""
+    from lipm_mpc_ros.timeline import PHASE_TOLERANCE
+
+    starts = tl.phase_starts
+    out = []
+    for t in times:
+        before = int(np.searchsorted(starts, t - PHASE_TOLERANCE, "right")) - 1
+        after = int(np.searchsorted(starts, t + PHASE_TOLERANCE, "right")) - 1
+        phases = range(before, after + 1)
+        out.append(min(phases, key=lambda k: tl.polygons[k].area))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("double_support", [0.1, 0.0, 0.25], ids=["ds-0.1", "ds-0 (zero-length phases)", "ds-0.25"])
+def test_support_index_is_the_smallest_polygon_at_every_phase_change(double_support):
+    """One search per call (issue 20: the per-time loop was a third of the tick) and the same answer as the
+    definition: on and around every phase change (at, within and just past the tolerance), on the tick grid
+    and off it, in shuffled order, with zero-length phases (no double support) too."""
+    plan = walking_plan(turn_per_step=0.2)
+    tl = Timeline.from_plan(plan, FootGeometry(0.2, 0.1, double_support), OMEGA)
+    changes = tl.phase_starts[1:]
+    rng = np.random.default_rng(3)
+    times = np.concatenate([changes + d for d in (0.0, 1e-7, -1e-7, 0.99e-7, -0.99e-7, 1.01e-7, -1.01e-7, 1e-9)]
+                           + [np.arange(-1.0, plan.last_touchdown + 2.0, 0.01),
+                              rng.uniform(-1.0, plan.last_touchdown + 2.0, 2000)])
+    rng.shuffle(times)
+    expected = brute_support_index(tl, times)
+    np.testing.assert_array_equal(tl.support_index(times), expected)
+    normals, offsets = tl.halfplanes(times)
+    for k in np.flatnonzero(np.isin(expected, np.unique(expected)[:6])):
+        n, o = tl.polygons[expected[k]].padded_halfplanes()
+        np.testing.assert_array_equal(normals[k], n)
+        np.testing.assert_array_equal(offsets[k], o)
+
+
+def test_reference_values_are_the_references_in_one_array():
+    """``reference_values`` (the MPC's one call per tick: ZMP, CoM, CoM velocity as (n, 3, 2)) is
+    ``references``, and writes into a given array; far from the origin of time too (1e4 s)."""
+    for plan in (walking_plan(turn_per_step=0.15), walking_plan().shifted(1e4)):
+        tl = Timeline.from_plan(plan, GEOMETRY, OMEGA)
+        times = plan.steps[0].t + np.linspace(-2.0, plan.last_touchdown - plan.steps[0].t + 3.0, 333)
+        values = tl.reference_values(times)
+        for k, reference in enumerate(tl.references(times)):
+            np.testing.assert_array_equal(values[:, k], reference)
+        out = np.empty((len(times), 3, 2))
+        assert tl.reference_values(times, out=out) is out
+        np.testing.assert_array_equal(out, values)
+        # The closed forms stay consistent there: ξ = c + c'/ω.
+        np.testing.assert_allclose(tl.dcm_reference(times), values[:, 1] + values[:, 2] / OMEGA, atol=1e-9)

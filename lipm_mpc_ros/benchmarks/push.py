@@ -28,21 +28,40 @@ For each direction:
   controller's ``zmp_margin`` (what the MPC is asked to use; the 1 cm default
   leaves 83 % of the lateral limit);
 * ``failed_mps``: the smallest push run that was not survived;
-* reactive stepping (issue 13): ``limit_steps_mps``, the limit of stepping
-  (:func:`~lipm_mpc_ros.capturability.stepping_push_limit`: some ZMP path
-  *and some placement of the footsteps* touching down later than
-  ``step_adjustment_lock`` from the push, inside the reach of the settings'
-  ``step_*`` values, keeps the pendulum bounded; the larger of its two
-  double-support schedules, a lower bound of the N-step limit) and
-  ``limit_steps_ramp_mps`` (the same LP with the MPC's ``ramp`` schedule);
-  ``proxqp_stepping``, the MPC with ``step_adjustment`` on, bisected the same
-  way (between 0 and 1.25 × ``limit_steps_mps``) and judged against the
-  polygons of the **steps taken** (where the feet touched down) and their
-  final stance; ``stepping_ratios``: it over ``limit_steps_mps``
-  (``to_limit_steps``) and over the fixed MPC's ``proxqp``
-  (``to_fixed_proxqp``), and ``limit_steps_mps / limit_mps``;
+* reactive stepping (issues 13 and 20): ``limit_steps_mps``, the exact N-step
+  limit (:func:`~lipm_mpc_ros.capturability.n_step_push_limit`: the largest
+  push from which some ZMP path inside the true support polygons, the hull of
+  both soles in double support, *and some placement of the footsteps*
+  touching down later than ``step_adjustment_lock`` from the push, inside the
+  reach of the settings' ``step_*`` values, keep the pendulum bounded;
+  branch and bound on the double supports' weight splits with LP
+  relaxations, HiGHS; attained by a placement) and ``limit_steps_upper_mps``
+  (the bound of the branch and bound: nothing catches more; within
+  :data:`~lipm_mpc_ros.capturability.EXACT_GAP` of it);
+  ``limit_steps_pair_mps`` and ``limit_steps_ramp_mps``: the older lower
+  bounds (:func:`~lipm_mpc_ros.capturability.stepping_push_limit`, double
+  support as a weighted pair of points: the larger of its two schedules, and
+  the MPC's ``ramp`` schedule); ``proxqp_stepping``, the MPC with
+  ``step_adjustment`` on, bisected the same way (between 0 and 1.25 ×
+  ``limit_steps_mps``) and judged against the polygons of the **steps
+  taken** (where the feet touched down) and their final stance;
+  ``stepping_ratios``: it over ``limit_steps_mps`` (``to_limit_steps``), over
+  the weighted-pair bound (``to_limit_steps_pair``) and over the fixed MPC's
+  ``proxqp`` (``to_fixed_proxqp``), and ``limit_steps_mps / limit_mps``;
   ``max_step_adjustment_m``: how far a footstep taken was from the plan in
   the run of ``proxqp_stepping``.
+
+``stepping_directions`` (the full run, or ``--directions K``): the MPC with
+stepping, and without (``proxqp``, against the fixed-footstep limit), in K directions (default 8: every 45°, measured from the heading of
+the stance foot at the push, so 270° is outwards on both plans) on the
+straight plan and on the turning one (``config/plans/turning.yaml`` ==
+``walking_plan(steps=8, turn_per_step=0.15)``), pushed at the same instant
+(mid single support of step 5, 5.45 s): per direction the fixed-footstep
+limit and the fixed MPC's survived push (``proxqp``, ``proxqp_ratio``), the
+exact N-step limit (with its upper end), the stepping MPC's survived push,
+its ``ratio`` to the exact limit and the smallest push it lost;
+``below_target`` (``proxqp_below_target``) lists the directions under
+:data:`TARGET_RATIO`.
 
 ``horizons`` repeats the MPC (``proxqp``) with N = 16 and N = 32 samples of
 T = 0.1 s (N = 16 is the default: the same runs as ``push``).
@@ -79,7 +98,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..capturability import push_limit, stepping_push_limit
+from ..capturability import n_step_push_limit, push_limit, stepping_push_limit
+from ..cli.arguments import non_negative_int
 from ..controller import WalkingController
 from ..footsteps import FootstepPlan, walking_plan
 from ..settings import METHODS, ControllerSettings
@@ -109,6 +129,12 @@ TIME_BUDGET: float = 1.0
 HORIZONS: tuple[int, ...] = (16, 32)
 #: Name of the MPC with reactive stepping (``method = proxqp``, ``step_adjustment = true``) in the blocks.
 STEPPING: str = "proxqp_stepping"
+#: Directions of ``stepping_directions`` in the full run (every 360°/K from the stance foot's heading).
+SWEEP_DIRECTIONS: int = 8
+#: Plans of ``stepping_directions``: the straight and the turning example plans (``config/plans``).
+SWEEP_PLANS: dict[str, dict] = {"straight": {}, "turning": {"steps": 8, "turn_per_step": 0.15}}
+#: Survived push over the exact N-step limit that issue 20 asks of the MPC with stepping, in every direction.
+TARGET_RATIO: float = 0.9
 
 
 class _Fell(Exception):
@@ -131,14 +157,15 @@ class _WatchedController(WalkingController):
         self._taken = StepsTaken(plan, geometry, self.model.omega)
         self.worst = 0.0
 
-    def step(self, t: float, com: np.ndarray, velocity: np.ndarray, zmp: np.ndarray | None = None) -> Solution:
+    def step(self, t: float, com: np.ndarray, velocity: np.ndarray, zmp: np.ndarray | None = None,
+             **stamps) -> Solution:
         if zmp is not None:
             # The robot put its feet down, up to now, where the plan adapted by the previous tick said.
             true_timeline = self._taken.touch_down(t + 1e-9, self.adapted_plan)
             self.worst = max(self.worst, true_timeline.support_polygon(t).signed_distance(zmp))
             if self.worst > VIOLATION_TOLERANCE:
                 raise _Fell
-        return super().step(t, com, velocity, zmp)
+        return super().step(t, com, velocity, zmp, **stamps)  # (the measurements' stamp, as simulate_walk gives it)
 
 
 @dataclass(frozen=True)
@@ -248,18 +275,33 @@ def _rounded(value: float | None, digits: int = 4) -> float | None:
     return None if value is None else round(float(value), digits)
 
 
+def _feet(scenario: Scenario) -> tuple[FootGeometry, float]:
+    settings = scenario.settings
+    geometry = FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration)
+    return geometry, float(np.sqrt(settings.gravity / settings.com_height))
+
+
 def stepping_limit(scenario: Scenario, direction: np.ndarray, schedule: str = "best") -> float:
-    """The limit of stepping (:func:`~lipm_mpc_ros.capturability.stepping_push_limit`) along ``direction``, m/s.
+    """The weighted-pair lower bound of stepping (:func:`~lipm_mpc_ros.capturability.stepping_push_limit`) along
+    ``direction``, m/s.
 
     The reach (:class:`~lipm_mpc_ros.footstep_reach.StepReach`) is the settings' ``step_*`` values, the lock
     ``step_adjustment_lock``; ``schedule`` is the double-support weight schedule (``best``: the larger of both;
     ``ramp``: the MPC's).
     """
+    geometry, omega = _feet(scenario)
     settings = scenario.settings
-    geometry = FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration)
-    omega = float(np.sqrt(settings.gravity / settings.com_height))
     return stepping_push_limit(scenario.plan, geometry, omega, scenario.t_push, direction, step_reach(settings),
                                lock=settings.step_adjustment_lock, schedule=schedule).limit
+
+
+def exact_stepping_limit(scenario: Scenario, direction: np.ndarray):
+    """The exact N-step limit (:func:`~lipm_mpc_ros.capturability.n_step_push_limit`) along ``direction``, with the
+    settings' reach and lock: a :class:`~lipm_mpc_ros.capturability.NStepPushLimit`."""
+    geometry, omega = _feet(scenario)
+    settings = scenario.settings
+    return n_step_push_limit(scenario.plan, geometry, omega, scenario.t_push, direction, step_reach(settings),
+                             lock=settings.step_adjustment_lock)
 
 
 def direction_block(scenario: Scenario, direction: Sequence[float], tolerance: float,
@@ -282,17 +324,21 @@ def direction_block(scenario: Scenario, direction: Sequence[float], tolerance: f
     block["failed_mps"] = {m: _rounded(b.failed) for m, b in results.items()}
     block["limit_with_margin_mps"] = _rounded(shrunk)
     if stepping:
-        limit_steps = stepping_limit(scenario, direction)
+        exact = exact_stepping_limit(scenario, direction)
+        limit_steps, pair = exact.limit, stepping_limit(scenario, direction)
         found = bisect(scenario, stepping_settings(scenario.settings), direction, UPPER_FACTOR * limit_steps,
                        tolerance)
         results[STEPPING] = found
         block["limit_steps_mps"] = _rounded(limit_steps)
+        block["limit_steps_upper_mps"] = _rounded(exact.upper)
+        block["limit_steps_pair_mps"] = _rounded(pair)
         block["limit_steps_ramp_mps"] = _rounded(stepping_limit(scenario, direction, schedule="ramp"))
         block[STEPPING] = _rounded(found.survived)
         block["failed_mps"][STEPPING] = _rounded(found.failed)
         fixed = results["proxqp"].survived if "proxqp" in results else None
         block["stepping_ratios"] = {
             "to_limit_steps": _rounded(found.survived / limit_steps, 3),
+            "to_limit_steps_pair": _rounded(found.survived / pair, 3),
             "to_fixed_proxqp": _rounded(found.survived / fixed, 3) if fixed else None,
             "limit_steps_to_limit": _rounded(limit_steps / limit, 3),
         }
@@ -303,8 +349,60 @@ def direction_block(scenario: Scenario, direction: Sequence[float], tolerance: f
     return block, results
 
 
+def heading_direction(plan: FootstepPlan, t: float, angle: float) -> np.ndarray:
+    """Unit (2,) world direction ``angle`` degrees counter-clockwise from the yaw of the footstep last landed at
+    ``t`` (the stance foot in single support): 0 forward, 90 left, 270 right."""
+    landed = [s for s in plan.steps if s.t <= t]
+    heading = landed[-1].yaw if landed else plan.steps[0].yaw
+    theta = heading + np.radians(angle)
+    return np.array([np.cos(theta), np.sin(theta)])
+
+
+def sweep(settings: ControllerSettings, directions: int = SWEEP_DIRECTIONS, tolerance: float = TOLERANCE,
+          plans: dict[str, dict] | None = None, progress=None) -> dict:
+    """``stepping_directions`` (see the module doc): the MPC with stepping against the exact N-step limit, and the
+    fixed-footstep MPC against the fixed-footstep limit, in ``directions`` directions on each plan of ``plans``
+    (:func:`~lipm_mpc_ros.footsteps.walking_plan` keywords, default :data:`SWEEP_PLANS`)."""
+    say = progress or (lambda _: None)
+    result: dict = {"target_ratio": TARGET_RATIO, "tolerance_mps": tolerance, "plans": {}}
+    for name, keywords in (SWEEP_PLANS if plans is None else plans).items():
+        plan = walking_plan(**keywords)
+        scenario = Scenario(plan, push_time(plan, settings.double_support_duration), settings)
+        timeline = scenario.timeline
+        rows: dict = {}
+        for k in range(directions):
+            start = time.perf_counter()
+            angle = 360.0 * k / directions
+            direction = heading_direction(plan, scenario.t_push, angle)
+            exact = exact_stepping_limit(scenario, direction)
+            limit = push_limit(timeline, scenario.t_push, direction).limit
+            fixed = bisect(scenario, dataclasses.replace(settings, method="proxqp"), direction, UPPER_FACTOR * limit,
+                           tolerance)
+            found = bisect(scenario, stepping_settings(settings), direction, UPPER_FACTOR * exact.limit, tolerance)
+            rows[f"{angle:g}"] = {
+                "direction": [round(float(v), 6) for v in direction],
+                "limit_mps": _rounded(limit),
+                "proxqp": _rounded(fixed.survived),
+                "proxqp_ratio": _rounded(fixed.survived / limit, 3),
+                "limit_steps_mps": _rounded(exact.limit),
+                "limit_steps_upper_mps": _rounded(exact.upper),
+                STEPPING: _rounded(found.survived),
+                "ratio": _rounded(found.survived / exact.limit, 3),
+                "failed_mps": _rounded(found.failed),
+                "max_step_adjustment_m": _rounded(found.max_step_adjustment),
+            }
+            say(f"{name} {angle:g} deg: {rows[f'{angle:g}']} ({time.perf_counter() - start:.0f} s)")
+        entry: dict = {"t_push_s": round(scenario.t_push, 6), "directions": rows}
+        for key, prefix in (("ratio", ""), ("proxqp_ratio", "proxqp_")):
+            ratios = {angle: row[key] for angle, row in rows.items()}
+            entry[f"min_{prefix}ratio"] = min(ratios.values()) if ratios else None
+            entry[f"{prefix}below_target"] = [angle for angle, ratio in ratios.items() if ratio < TARGET_RATIO]
+        result["plans"][name] = entry
+    return result
+
+
 def measure(quick: bool = False, both_signs: bool | None = None, scenario: Scenario | None = None,
-            progress=None) -> dict:
+            progress=None, directions: int | None = None) -> dict:
     """The whole ``bench push`` result as a JSON-ready mapping (see the module doc).
 
     Args:
@@ -312,10 +410,12 @@ def measure(quick: bool = False, both_signs: bool | None = None, scenario: Scena
         both_signs: Also measure the inward lateral push (default: not ``quick``).
         scenario: Another plan, push instant or settings (default :func:`default_scenario`).
         progress: Called with a line of text after each block (e.g. ``print`` to stderr).
+        directions: Directions of ``stepping_directions`` (default :data:`SWEEP_DIRECTIONS`, ``quick``: 0, none).
     """
     scenario = scenario or default_scenario()
     tolerance = QUICK_TOLERANCE if quick else TOLERANCE
     both_signs = (not quick) if both_signs is None else both_signs
+    directions = (0 if quick else SWEEP_DIRECTIONS) if directions is None else directions
     say = progress or (lambda _: None)
     push: dict = {}
     bisections: dict[str, dict[str, Bisection]] = {}
@@ -351,12 +451,15 @@ def measure(quick: bool = False, both_signs: bool | None = None, scenario: Scena
             direction = np.asarray(block["direction"])
             block["default_budget_survives"] = survives(scenario, budget, block["proxqp"] * direction)
             block["stepping_default_budget_survives"] = survives(scenario, stepping, block[STEPPING] * direction)
-    return {"push": push, "horizons": horizons}
+    result = {"push": push, "horizons": horizons}
+    if directions > 0:
+        result["stepping_directions"] = sweep(scenario.settings, directions, tolerance, progress=say)
+    return result
 
 
 def table(result: dict) -> str:
     """The result as a text table (m/s; ratio to the limit of its kind in parentheses, stepping / fixed MPC last)."""
-    lines = [" " * 17 + "footsteps fixed" + " " * 43 + "with reactive stepping",
+    lines = [" " * 17 + "footsteps fixed" + " " * 43 + "with reactive stepping (exact N-step limit)",
              "direction        limit   proxqp          riccati         preview         limit   proxqp_stepping  x proxqp"]
     for name, block in result["push"].items():
         cells = [f"{block[m]:.3f} ({block['ratios'][m]:.2f})" for m in METHODS]
@@ -372,6 +475,22 @@ def table(result: dict) -> str:
     for n, entry in result["horizons"].items():
         lines.append(f"N = {n:<3} ({entry['horizon_s']:.1f} s)  {entry['lateral_mps']:.3f} ({entry['lateral_ratio']:.2f})"
                      f"    {entry['forward_mps']:.3f} ({entry['forward_ratio']:.2f})")
+    sweep_result = result.get("stepping_directions")
+    if sweep_result:
+        plans = sweep_result["plans"]
+        lines += ["", f"proxqp_stepping by direction (deg from the stance heading): survived / exact N-step limit"
+                      f" (ratio; target {sweep_result['target_ratio']:.2f}) [proxqp / fixed-footstep limit]",
+                  "angle  " + "".join(f"{name:<35}" for name in plans)]
+        angles = next(iter(plans.values()))["directions"] if plans else {}
+        for angle in angles:
+            cells = []
+            for entry in plans.values():
+                row = entry["directions"][angle]
+                cells.append(f"{row[STEPPING]:.3f} / {row['limit_steps_mps']:.3f} ({row['ratio']:.2f})"
+                             f" [{row['proxqp_ratio']:.2f}]")
+            lines.append(f"{angle:>5}  " + "".join(f"{c:<35}" for c in cells))
+        lines.append("min    " + "".join(f"{entry['min_ratio']:.2f} [{entry['min_proxqp_ratio']:.2f}]".ljust(35)
+                                         for entry in plans.values()))
     return "\n".join(lines)
 
 
@@ -384,6 +503,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"bisect to {QUICK_TOLERANCE} m/s instead of {TOLERANCE} m/s, skip the extra checks")
     parser.add_argument("--both-signs", action="store_true", default=None,
                         help="also measure the inward (+y) lateral push (default in the full run)")
+    parser.add_argument("--directions", type=non_negative_int, default=None, metavar="K",
+                        help=f"stepping_directions: K directions on the straight and turning plans (default "
+                        f"{SWEEP_DIRECTIONS}, --quick 0)")
     return parser
 
 
@@ -391,7 +513,7 @@ def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``bench push [--json] [--quick] [--both-signs]``; returns the exit status."""
     options = build_parser().parse_args(args)
     start = time.perf_counter()
-    result = measure(quick=options.quick, both_signs=options.both_signs,
+    result = measure(quick=options.quick, both_signs=options.both_signs, directions=options.directions,
                      progress=lambda line: print(f"{PROG}: {line}", file=sys.stderr))
     if options.json:
         print(json.dumps(result))

@@ -202,7 +202,8 @@ def node_parameters(rate_hz: float, scenario: str) -> tuple[dict, dict]:
     period = 1.0 / rate_hz
     sampling_period, horizon_steps = SCENARIOS[scenario]
     mpc = {"control_period": period, "sampling_period": sampling_period, "horizon_steps": horizon_steps}
-    robot = {"state_period": period, "integration_period": min(0.001, period)}
+    # No simulation_delay: the latencies are measured from the states' stamps, which it would age by 40 ms.
+    robot = {"state_period": period, "integration_period": min(0.001, period), "simulation_delay": 0.0}
     return mpc, robot
 
 

@@ -196,10 +196,11 @@ class _TimedController(WalkingController):
         for name in extra:
             record.extra[name], record.extra_sources[name] = [], []
 
-    def step(self, t: float, com: np.ndarray, velocity: np.ndarray, zmp: np.ndarray | None = None) -> Solution:
+    def step(self, t: float, com: np.ndarray, velocity: np.ndarray, zmp: np.ndarray | None = None,
+             **stamps) -> Solution:
         record = self._record
         start = time.perf_counter()
-        solution = super().step(t, com, velocity, zmp)
+        solution = super().step(t, com, velocity, zmp, **stamps)  # (the measurements' stamp, as simulate_walk gives it)
         record.ours.append(time.perf_counter() - start)
         if zmp is None:  # the benchmark robot always measures its ZMP
             raise RuntimeError("benchmark walk without a measured ZMP")

@@ -6,10 +6,11 @@ Usage::
     bench [--json] [--quick] scenarios [--scenario S1 ...] [--peer-ticks K]
     bench [--json] [--quick] scaling
     bench [--json] [--quick] realtime [--duration S] [--domain-id ID]
-    bench [--json] [--quick] push [--both-signs]
+    bench [--json] [--quick] push [--both-signs] [--directions K]
     bench [--json] soak [--duration S] [--domain-id ID]
     bench [--json] [--quick] trajectory [--runs R] [--ticks K] [--domain-id ID]
     bench [--json] [--quick] bounds
+    bench [--json] [--quick] tick
     bench [--json] [--quick] long_plan [--steps N] [--window S] [--domain-id ID]
 
 ``--json`` and ``--quick`` may come before or after the mode (``bench --json
@@ -33,7 +34,9 @@ object on stdout; otherwise a table. Progress goes to stderr.
 * ``push`` (:mod:`lipm_mpc_ros.benchmarks.push`): survivable pushes against
   the capturability limit, with the footsteps fixed (``proxqp``, ``riccati``,
   ``preview`` vs ``limit_mps``) and with reactive stepping
-  (``proxqp_stepping`` vs the limit of stepping ``limit_steps_mps``).
+  (``proxqp_stepping`` vs the exact N-step limit ``limit_steps_mps``), and
+  ``stepping_directions``: the MPC with stepping in K directions (default 8;
+  ``--quick``: none unless ``--directions``) on the straight and turning plans.
 * ``soak`` (:mod:`lipm_mpc_ros.benchmarks.soak`): the nodes for ``--duration``
   s (600 by default), RSS growth and solve-time drift.
 * ``trajectory`` (:mod:`lipm_mpc_ros.benchmarks.trajectory_cost`): the mpc
@@ -44,6 +47,10 @@ object on stdout; otherwise a table. Progress goes to stderr.
   (``jerk_limit`` 5 and 10, the acceleration and velocity bounds, a tiny jerk
   weight) at the default 5 ms ``solver_time_budget``: QP ticks over 1.2 × the
   budget, fallbacks, QP time, true ZMP.
+* ``tick`` (:mod:`lipm_mpc_ros.benchmarks.tick_cost`): issue 20's CPU time per
+  tick of the fixed-footstep MPC (nominal, pushed, ``jerk_limit`` 10,
+  ``com_acceleration_limit`` 0.8 walks, recorded then replayed), as ratios to
+  the bare product of its condensed law timed in the same run.
 * ``long_plan`` (:mod:`lipm_mpc_ros.benchmarks.long_plan`): issue 19's item 5,
   both nodes on the wall clock: the gaps between consecutive ``jerk_command``
   after a 1000-pose plan sent mid-walk with a ``footstep_markers`` subscriber, beside
@@ -71,7 +78,7 @@ from pathlib import Path
 from typing import Any
 
 from ..ros.processes import default_domain  # standard library only: no ROS, no numpy
-from .arguments import positive_float, positive_int  # argparse and math only: no numpy yet
+from .arguments import non_negative_int, positive_float, positive_int  # argparse and math only: no numpy yet
 
 PROG = "bench"
 #: Realtime configurations: name → (control rate in Hz, scenario).
@@ -399,6 +406,9 @@ def build_parser() -> argparse.ArgumentParser:
     push = sub.add_parser("push", parents=[_common(True)],
                           help="survivable pushes vs the capturability limit, footsteps fixed and with stepping")
     push.add_argument("--both-signs", action="store_true", default=None, help="also the inward lateral push")
+    push.add_argument("--directions", type=non_negative_int, default=None, metavar="K",
+                      help="stepping_directions: the MPC with stepping in K directions on the straight and turning "
+                      "plans against the exact N-step limit (default 8, --quick 0)")
     soak = sub.add_parser("soak", parents=[_common(True)], help="the nodes for a long time: RSS, solve-time drift")
     soak.add_argument("--duration", type=positive_float, default=None, metavar="S", help="walking time in s (default 600)")
     soak.add_argument("--domain-id", type=int, default=None, metavar="ID",
@@ -413,6 +423,8 @@ def build_parser() -> argparse.ArgumentParser:
                             help="ROS domain (default $ROS_DOMAIN_ID, else 150 + pid mod 50)")
     sub.add_parser("bounds", parents=[_common(True)],
                    help="the optional bounds' cases at the default time budget: over-budget ticks, fallbacks")
+    sub.add_parser("tick", parents=[_common(True)],
+                   help="CPU time of the MPC's tick as ratios to its condensed law's product (nominal, pushed, bounds)")
     long_plan = sub.add_parser("long_plan", parents=[_common(True)],
                                help="jerk_command gaps with a 1000-pose mid-walk plan and a markers subscriber")
     long_plan.add_argument("--steps", type=positive_int, default=None, metavar="N",
@@ -434,7 +446,7 @@ def measure(options: argparse.Namespace) -> tuple[dict, str]:
     if mode == "push":
         from ..benchmarks import push
 
-        result = push.measure(quick=quick, both_signs=options.both_signs,
+        result = push.measure(quick=quick, both_signs=options.both_signs, directions=options.directions,
                               progress=lambda line: _say(f"push: {line}"))
         return result, push.table(result)
     if mode == "soak":
@@ -470,6 +482,14 @@ def measure(options: argparse.Namespace) -> tuple[dict, str]:
         result["machine"] = {**info, "loadavg_end": list(os.getloadavg())}
         result["quick"] = bool(quick)
         return result, long_plan.table(result)
+    if mode == "tick":
+        from ..benchmarks import tick_cost
+
+        single_thread()
+        info = machine()
+        cases = tick_cost.measure(quick=bool(quick), progress=_say)
+        return {"machine": {**info, "loadavg_end": list(os.getloadavg())}, "quick": bool(quick),
+                "cases": cases}, tick_cost.table(cases)
     if mode == "bounds":
         from ..benchmarks import bounds
 

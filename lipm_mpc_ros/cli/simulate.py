@@ -6,7 +6,7 @@ Usage::
              [--params PARAMS.yaml] [--method proxqp|riccati|preview]
              [--duration S] [--json] [--trajectory OUT.csv] [--plot OUT.png]
              [--bag OUT.mcap] [--seed N] [--set NAME=VALUE ...] [--steps-taken OUT.yaml]
-             [--replan T:PLAN.yaml ...] [--set-at T:NAME=VALUE ...]
+             [--replan T:PLAN.yaml ...] [--set-at T:NAME=VALUE ...] [--delay S [--stamped]] [--no-zmp]
 
 (or ``python -m lipm_mpc_ros.cli.simulate ...``). The simulated robot starts
 at rest with its CoM above the middle of the initial stance and is driven by
@@ -31,6 +31,17 @@ the same core calls as the mpc node (between the ticks around ``T``, effective f
 
 Both are repeatable; ``--json`` lists each with ``accepted`` and, if rejected, ``reason``, and counts the
 ``rejections``.
+
+``--delay S`` makes the robot's measurements (CoM state, ZMP) arrive ``S`` s late, stamped at their arrival as a
+robot without measurement stamps does (the node's zero stamp): the controller takes them as
+``measurement_delay`` old and identifies the latency online (``estimate_measurement_delay``,
+:mod:`~lipm_mpc_ros.measurement_latency`); ``--json`` reports ``delay_s`` and the latency identified at the end,
+``measurement_delay_identified_s``. With ``--stamped`` they carry the time they were taken instead (then the
+prediction through the commanded jerks is exact).
+
+A robot whose true ZMP leaves the soles by more than 1 mm has fallen (``fell``, at ``fell_at`` s, the tick the
+first such instant lies in); once it is down (more than 5 cm outside, or no sole on the ground: ``down_at``)
+the simulation stops integrating there and the figures are those of the walk up to it.
 
 Exit status: 0 when the simulation ran (whether or not the walk completed:
 see ``completed``, which means walked to the end without falling, and
@@ -67,7 +78,7 @@ from ..simulation import (
     simulate_walk,
 )
 from ..stepping_mpc import ADJUSTED_DISTANCE, adjustments
-from .arguments import positive_float
+from .arguments import non_negative_float, positive_float
 
 PROG = "simulate"
 NODE_NAME = "lipm_mpc"
@@ -76,7 +87,7 @@ PARAMS_FILE_NAME = "lipm_mpc.yaml"
 
 #: Parameters of the lipm_mpc node that are not controller settings (not used offline).
 NODE_PARAMETERS = frozenset({"world_frame", "left_foot_id", "right_foot_id", "use_sim_time", "max_open_loop",
-                             "max_prediction_error"})
+                             "max_prediction_error", "max_tick_gap", "release_after"})
 
 
 class InputError(Exception):
@@ -105,6 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--plan", required=True, metavar="PLAN.yaml",
                         help="footstep plan: steps: [{foot, x, y, yaw, t}, ...], t in s from the plan's start")
+    parser.add_argument("--robot", default="lipm", metavar="ROBOT",
+                        help="lipm (the LIPM robot, default), or a humanoid body in MuJoCo: g1, talos (config/robots/)"
+                             " or a preset YAML (needs the humanoid extra: mujoco, mink, daqp, example-robot-data)")
+    parser.add_argument("--video", metavar="OUT.mp4", help="with --robot g1|talos: write the walk's video (MP4)")
     parser.add_argument("--push", action="append", default=[], metavar="T:VX:VY",
                         help="add VX, VY m/s to the CoM velocity at plan time T s (repeatable)")
     parser.add_argument("--com-height-true", type=positive_float, default=None, metavar="H",
@@ -133,6 +148,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--set-at", action="append", default=[], metavar="T:NAME=VALUE", dest="set_at",
                         help="change one controller setting at plan time T s, as a parameter change on the node"
                              " (repeatable)")
+    parser.add_argument("--delay", type=non_negative_float, default=0.0, metavar="S",
+                        help="measurements arrive S s late, stamped at their arrival (a robot without measurement"
+                             " stamps; the controller identifies the latency, see estimate_measurement_delay)")
+    parser.add_argument("--stamped", action="store_true",
+                        help="measurements carry the time they were taken (with --delay: the latency is known)")
+    parser.add_argument("--no-zmp", action="store_true",
+                        help="the robot measures no ZMP (no force sensors): the acceleration comes from the"
+                             " estimator's observer")
     return parser
 
 
@@ -282,8 +305,10 @@ def _finite_or_none(value: Any) -> Any:
     return value
 
 
-def report(result: WalkResult, args: argparse.Namespace, files: list[str], robot: RobotOptions) -> dict:
-    """The JSON object of a run: :meth:`WalkResult.summary` plus what was run."""
+def report(result: WalkResult, args: argparse.Namespace, files: list[str], robot: RobotOptions,
+           latency: float | None = None) -> dict:
+    """The JSON object of a run: :meth:`WalkResult.summary` plus what was run (``latency``: the latency the
+    controller identified at the end, s)."""
     data = dict(result.summary())
     data.update({
         "plan": str(args.plan),
@@ -293,6 +318,10 @@ def report(result: WalkResult, args: argparse.Namespace, files: list[str], robot
         "com_height_true_m": robot.com_height if robot.com_height is not None else result.settings.com_height,
         "pushes": [{"t": p.t, "vx": p.vx, "vy": p.vy} for p in robot.pushes],
         "seed": robot.seed,
+        "delay_s": robot.delay,
+        "stamped": robot.stamped,
+        "measured_zmp": robot.measure_zmp,
+        "measurement_delay_identified_s": latency,
     })
     taken = result.steps_taken if result.steps_taken is not None else result.plan
     planned = result.extra.get("plan_walked", result.plan)
@@ -347,11 +376,19 @@ def human_summary(data: dict, plan: FootstepPlan) -> str:
         f"completed: {'yes' if data['completed'] else 'NO'} (final CoM error {mm(data['final_com_error_m'])},"
         f" speed {'n/a' if speed is None else f'{speed * 1e3:.3f} mm/s'})",
         f"max ZMP violation: {mm(data['max_zmp_violation_m'])} at any instant"
-        f" ({'FELL: more than 1 mm outside the sole' if data['fell'] else 'did not fall'})",
+        f" ({'FELL: more than 1 mm outside the sole' if data['fell'] else 'did not fall'})"
+        + (f", fell at {data['fell_at']:g} s" if data["fell"] else "")
+        + (f", down at {data['down_at']:g} s (simulation stopped)" if data["down_at"] is not None else ""),
         f"solve time: median {times['median']:.0f} us, p99 {times['p99']:.0f} us, max {times['max']:.0f} us;"
         f" QP ticks {data['qp_ticks']}, fallbacks {data['fallbacks']},"
         f" over 1.2 x budget {data['qp_ticks_over_budget']}, margin relieved {data['margin_relieved_ticks']}",
     ]
+    if data["delay_s"] or data["stamped"]:
+        identified = data["measurement_delay_identified_s"]
+        lines.append(f"measurements {data['delay_s'] * 1e3:g} ms late, "
+                     + ("stamped with the time they were taken" if data["stamped"] else
+                        "stamped at arrival: latency identified "
+                        + ("n/a" if identified is None else f"{identified * 1e3:.1f} ms")))
     if data["pushes"]:
         lines.append("pushes: " + ", ".join(f"{p['vx']:+g},{p['vy']:+g} m/s at {p['t']:g} s" for p in data["pushes"]))
     for entry in data.get("replans", []) + data.get("parameter_changes", []):
@@ -403,12 +440,19 @@ def open_bag(path: str, controller: WalkingController, plan: FootstepPlan, robot
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.robot != "lipm":
+        from ..body.cli import run_body  # MuJoCo, imported only for a body
+
+        return run_body(args)
+    if args.video is not None:
+        raise InputError("--video needs --robot g1|talos (a body to draw)")
     pushes = load_pushes(args.push)
     settings, files = load_configuration(args)
     plan, controller = load_walk(args, settings)
     check_outputs(args)
     events = load_events(args, settings)
-    robot = RobotOptions(com_height=args.com_height_true, pushes=pushes, seed=args.seed)
+    robot = RobotOptions(com_height=args.com_height_true, pushes=pushes, seed=args.seed, delay=args.delay,
+                         stamped=args.stamped, measure_zmp=not args.no_zmp)
     t0 = plan.steps[0].t
     end = t0 + (args.duration if args.duration is not None else plan.last_touchdown - t0 + 3.0)
     for what, at in [("push", p.t) for p in pushes] + [("--replan" if isinstance(e, Replan) else "--set-at", e.t)
@@ -426,7 +470,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if bag is not None:
             bag.close()
-    data = report(result, args, files, robot)
+    data = report(result, args, files, robot, controller.latency.delay)
     outputs = (("--trajectory", args.trajectory, lambda p: write_trajectory(p, result)),
                ("--plot", args.plot, lambda p: write_plot(p, result, controller, data)),
                ("--steps-taken", args.steps_taken, lambda p: write_steps_taken(p, result)))

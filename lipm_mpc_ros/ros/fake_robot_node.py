@@ -43,9 +43,10 @@ in the air follows the last trajectory until it touches down, then stays;
 the next trajectory moves them again. ``command_timeout`` 0 keeps the
 unprotected robot, which holds the last jerk and trajectory forever.
 
-Clock. By default the robot runs on the node clock: integration every
-``integration_period``, measurements every ``state_period`` (timers), a
-command or a ``push`` taking effect at its arrival. With ``lockstep`` the
+Clock. By default the robot runs on the node clock: measurements every
+``state_period`` (a timer), a command or a ``push`` taking effect at its
+arrival; the exact integration runs up to each of these instants (no timer
+of its own: 1 kHz of callbacks cost a loaded machine more than the physics). With ``lockstep`` the
 robot owns simulated time: it publishes ``/clock`` (start at
 ``lockstep_start``) and advances its simulation, and the clock, by
 ``lockstep_period`` (the mpc node's ``control_period``) only once the
@@ -77,18 +78,21 @@ Run: ``python -m lipm_mpc_ros.ros.fake_robot_node --ros-args --params-file confi
 from __future__ import annotations
 
 import heapq
+import itertools
 import math
 import struct
 import sys
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from builtin_interfaces.msg import Time as StampMsg
 from geometry_msgs.msg import Point32, PointStamped, Pose, PoseArray, PolygonStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType, ROSClock
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -124,6 +128,9 @@ MAX_INTEGRATION_STEP: float = 1.0
 LOCKSTEP_RESEND: float = 0.1
 #: Lockstep: period of the wall-clock timer that checks the timeout and the pause, in s.
 LOCKSTEP_POLL: float = 0.02
+#: jerk_command: best effort (matches any publisher), but queued: on the wall clock each takes effect at its instant.
+COMMAND_QOS = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
 
 
 @dataclass(frozen=True)
@@ -160,6 +167,11 @@ class FakeRobotSettings:
                                       "feedback wants it", "1/s", 1.0, 1000.0)
     balance_margin: float = setting(0.01, "Distance the robot's own balance keeps its ZMP inside the support polygon",
                                     "m", 0.0, 0.1)
+    fall_distance: float = setting(
+        1.0, "Distance of the true DCM (capture point) outside the soles on the ground (any, with no foot on the "
+        "ground) past which the robot has fallen: it lies still from then on (at rest where its CoM was, commands, "
+        "feet commands and pushes ignored, ERROR fallen) until the node restarts; far beyond any step's reach",
+        "m", 0.01, 100.0)
     lockstep: bool = setting(False, "Own simulated time: publish /clock and step it by lockstep_period once the "
                              "command answering the latest com_state has arrived (run the nodes with use_sim_time)")
     lockstep_period: float = setting(0.01, "Simulated time of one lockstep step (the mpc node's control_period)",
@@ -169,6 +181,12 @@ class FakeRobotSettings:
     lockstep_start: float = setting(100.0, "Simulated time at start, in lockstep", "s", 1.0, 1e6)
     lockstep_pause_at: float = setting(0.0, "In lockstep, hold the simulation once its time reaches this (0: never)",
                                        "s", 0.0, 1e9)
+    simulation_delay: float = setting(
+        0.04, "On the wall clock, how far the simulation runs behind the node clock: a jerk_command or "
+        "walking_trajectory takes effect at the instant it was sent (its DDS source timestamp), however late this "
+        "process gets to it within that delay; the measurements are stamped with their true (simulated) time, so "
+        "they are that much older when published. 0: commands take effect when this process handles them",
+        "s", 0.0, 1.0)
 
     @property
     def model(self) -> LipmModel:
@@ -322,6 +340,41 @@ def balance_jerk(state: np.ndarray, model: LipmModel, polygon: SupportPolygon | 
     return omega**2 * (velocity - zmp_gain * (wanted - zmp))
 
 
+@dataclass(frozen=True)
+class Incident:
+    """The first instant of a fall (the true ZMP just left the soles on the ground), with what the robot was doing.
+
+    Attributes:
+        time: When, in s (robot clock).
+        violation: Distance of the true ZMP outside the soles on the ground, in m (inf: no foot on the ground).
+        com: (3, 2) CoM position (m), velocity (m/s), acceleration (m/s²) then.
+        jerk: (2,) jerk held then, in m/s³.
+        balancing: Whether the robot balanced on its own (no fresh command).
+        command_age: Time since the latest jerk command, in s (inf: none yet).
+        trajectory_age: Time since the latest feet command, in s (inf: none yet).
+        contact: The feet on the ground (``left,right``, ``left``, ``right``, ``none``).
+    """
+
+    time: float
+    violation: float
+    com: np.ndarray
+    jerk: np.ndarray
+    balancing: bool
+    command_age: float
+    trajectory_age: float
+    contact: str
+
+    def describe(self) -> str:
+        c = self.com
+        how = "balancing on its own" if self.balancing else "holding the commanded jerk"
+        outside = "no foot on the ground" if self.violation == math.inf else \
+            f"true ZMP {self.violation * 1e3:.1f} mm outside the soles on the ground ({self.contact})"
+        return (f"fall at {self.time:.3f} s: {outside}; CoM ({c[0, 0]:.3f}, {c[0, 1]:.3f}) m at "
+                f"({c[1, 0]:.3f}, {c[1, 1]:.3f}) m/s, jerk ({self.jerk[0]:.1f}, {self.jerk[1]:.1f}) m/s^3, {how};"
+                f" last jerk_command {self.command_age:.3f} s ago, last walking_trajectory "
+                f"{self.trajectory_age:.3f} s ago")
+
+
 class RobotSimulation:
     """The fake robot without ROS: state, physical feet, commands, pushes, its own balance, its measurements' history.
 
@@ -350,6 +403,9 @@ class RobotSimulation:
         self._hold = self.robot.state[0].copy()  # where the CoM is kept without feet known
         self._pushes: list[tuple[float, int, np.ndarray]] = []  # heap of (time, order, velocity change)
         self._order = 0
+        self.incidents = 0  # falls begun (the true ZMP leaving the soles on the ground)
+        self.last_incident: Incident | None = None
+        self.fallen_at: float | None = None  # when the robot fell for good (fall_distance), None: up
 
     # -------------------------------------------------------------- inputs
     def configure(self, settings: FakeRobotSettings) -> None:
@@ -358,8 +414,10 @@ class RobotSimulation:
         self.feet.configure(settings.foot_length, settings.foot_width, settings.max_foot_speed)
 
     def command(self, t: float, jerk: np.ndarray) -> None:
-        """Hold ``jerk`` (2,) m/s³ from ``t`` on (the robot's own balance stops)."""
+        """Hold ``jerk`` (2,) m/s³ from ``t`` on (the robot's own balance stops); ignored once fallen."""
         self.advance(t)
+        if self.fallen_at is not None:
+            return
         self.robot.jerk = np.asarray(jerk, dtype=float)
         self.last_command = t
         self._balancing = False
@@ -372,6 +430,9 @@ class RobotSimulation:
             ValueError: on a malformed or non-finite command.
         """
         self.advance(t)
+        if self.fallen_at is not None:
+            self.feet.check_command(times, poses, velocities, accelerations)
+            return
         known = self.feet.known
         self.feet.command(t, times, poses, velocities, accelerations, issued)
         self.last_feet_command = t
@@ -382,6 +443,8 @@ class RobotSimulation:
         """Add ``velocity_change`` (2,) m/s to the CoM velocity at ``t`` (now if ``t`` has passed); when, in s."""
         now = self.robot.time
         when = t if now is None or t > now else now
+        if self.fallen_at is not None:
+            return when  # lying still
         heapq.heappush(self._pushes, (when, self._order, np.asarray(velocity_change, dtype=float)))
         self._order += 1
         if now is not None and when <= now:
@@ -429,9 +492,12 @@ class RobotSimulation:
             self._apply_pushes(t)
             self._sample(t)
             return False
+        if self.fallen_at is not None:  # lying still
+            robot.time = t
+            return True
         step = self.settings.integration_period
         feet = self.feet
-        while robot.time < t:
+        while robot.time < t and self.fallen_at is None:
             now = robot.time
             end = min(t, now + step)
             if self._pushes:
@@ -451,7 +517,24 @@ class RobotSimulation:
             feet.advance(end)
             self._apply_pushes(end)
             self._sample(end)
+            self._check_fallen(end)
+        if self.fallen_at is not None:
+            robot.time = t
         return True
+
+    def _check_fallen(self, t: float) -> None:
+        """Fallen for good at ``t`` if the true DCM is more than ``fall_distance`` outside the soles on the ground:
+        the robot lies still from then on (its velocity and acceleration zero)."""
+        if not self.feet.known:
+            return
+        polygon, state = self.feet.support(), self.robot.state
+        dcm = state[0] + state[1] / self.model.omega
+        if polygon is not None and polygon.signed_distance(dcm) <= self.settings.fall_distance:
+            return
+        self.fallen_at = t
+        state[1:] = 0.0
+        self.robot.jerk = np.zeros(2)
+        self._pushes.clear()
 
     def _balance(self, t: float) -> None:
         """Set the jerk of the robot's own balance at ``t``, over the soles on the ground."""
@@ -473,10 +556,19 @@ class RobotSimulation:
         self._check()
 
     def _check(self) -> None:
-        if self.feet.known:
-            self.balance.check(self.feet.support(), self.model.zmp(self.robot.state))
-        else:
+        if not self.feet.known:
             self.balance.forget()
+            return
+        was_outside = self.balance.margin > 0.0
+        self.balance.check(self.feet.support(), self.model.zmp(self.robot.state))
+        if self.balance.margin > 0.0 and not was_outside:
+            robot, t = self.robot, self.robot.time
+            self.incidents += 1
+            self.last_incident = Incident(
+                t, self.balance.margin, robot.state.copy(), robot.jerk.copy(), self._balancing,
+                math.inf if self.last_command is None else t - self.last_command,
+                math.inf if self.last_feet_command is None else t - self.last_feet_command,
+                self.feet.contact_names)
 
     def true_zmp(self) -> np.ndarray:
         """The true ZMP now (2,), in m."""
@@ -693,14 +785,31 @@ class FakeRobotNode(GuardedNode):
         self._support_pub = self.create_publisher(PolygonStamped, "true_support_polygon", RELIABLE_QOS)
         self._feet_pub = self.create_publisher(PoseArray, "true_feet", RELIABLE_QOS)
         self._support_drawn: SupportPolygon | None | bool = False  # the polygon in _support_msg (False: none yet)
-        self.guarded_subscription(Vector3Stamped, "jerk_command", self.on_jerk, STREAM_QOS)
+        # On the wall clock with a simulation delay, the commands take effect at the instant they were sent:
+        # the callbacks get the message info (its DDS source timestamp), which only rclpy's
+        # SingleThreadedExecutor passes (runtime.run picks it for a node that sets needs_message_info).
+        self.needs_message_info = not s.lockstep and s.simulation_delay > 0.0
+        on_jerk, on_trajectory = self.on_jerk, self.on_trajectory
+        if self.needs_message_info:
+            on_jerk = lambda msg, info: self.on_jerk(msg, info)  # noqa: E731 (two parameters: info wanted)
+            on_trajectory = lambda data, info: self.on_trajectory(data, info)  # noqa: E731
+        # Every command matters on the wall clock (each takes effect at its own instant): a queue, not the newest.
+        self.guarded_subscription(Vector3Stamped, "jerk_command", on_jerk, COMMAND_QOS)
         # Reliable as the mpc node publishes it: every tick's feet arrive (raw: decoded with numpy, not rclpy).
         self._trajectory_reader = WalkingTrajectoryReader()
-        self.guarded_subscription(MultiDOFJointTrajectory, "walking_trajectory", self.on_trajectory, RELIABLE_QOS,
+        self.guarded_subscription(MultiDOFJointTrajectory, "walking_trajectory", on_trajectory, RELIABLE_QOS,
                                   raw=True)
         self.guarded_subscription(Vector3Stamped, "push", self.on_push, RELIABLE_QOS)
         self.lockstep: Lockstep | None = None
         self._timeouts_reported = 0
+        self._incidents_logged = 0
+        #: Wall clock: commands waiting for the simulation to reach the instant they were sent, a heap of
+        #: (time in s, order, apply(time), topic); and how many came later than simulation_delay.
+        self._commands: list[tuple[float, int, Callable[[float], None], str]] = []
+        self._order = itertools.count()
+        self.late_commands = 0
+        self.stale_commands = 0  # later than command_timeout: dropped
+        self._sent: float | None = None  # source time of the command being taken
         self._faults_reported = 0
         self._fault_seen = -math.inf  # monotonic time of the latest foot fault reported
         if s.lockstep:
@@ -711,8 +820,8 @@ class FakeRobotNode(GuardedNode):
             self.sim.advance(self.lockstep.time)
             self.lockstep.answered = not self._publish(self.lockstep.time)
         else:
-            self._integration_timer = self.guarded_timer(s.integration_period, self.on_integration_tick,
-                                                         "integration")
+            # No integration timer: the integration is exact, so it runs when something happens (a command, a
+            # trajectory, a push, a measurement), up to that instant, in steps of at most integration_period.
             self._state_timer = self.guarded_timer(s.state_period, self.on_state_tick, "state publication")
         self.diagnostics = DiagnosticsReporter(self, self.STATUS_NAME, self.report)
 
@@ -733,20 +842,52 @@ class FakeRobotNode(GuardedNode):
         if s.seed != self._seed:
             self._rng, self._seed = np.random.default_rng(s.seed), s.seed
         if self.lockstep is None:
-            for timer, period in ((self._integration_timer, s.integration_period),
-                                  (self._state_timer, s.state_period)):
-                if timer.timer_period_ns != round(period * 1e9):
-                    timer.timer_period_ns = round(period * 1e9)
+            if self._state_timer.timer_period_ns != round(s.state_period * 1e9):
+                self._state_timer.timer_period_ns = round(s.state_period * 1e9)
         else:
             self._run_lockstep()  # a pause lifted
 
     # ------------------------------------------------------------ inputs
     def _now(self) -> float | None:
-        """The robot's time: the simulated one in lockstep, else the node clock's (None before it starts)."""
-        return self.lockstep.time if self.lockstep is not None else clock_seconds(self.get_clock())
+        """The robot's time: the simulated one in lockstep, else the node clock's less ``simulation_delay``
+        (None before the clock starts)."""
+        if self.lockstep is not None:
+            return self.lockstep.time
+        now = clock_seconds(self.get_clock())
+        return None if now is None else now - self.parameters.value.simulation_delay
 
-    def on_jerk(self, msg: Vector3Stamped) -> None:
-        """Hold the commanded jerk from now on (in lockstep: the step's command, then the next step)."""
+    def _when_sent(self, info: dict | None, now: float) -> float:
+        """Wall clock: the instant a command takes effect, the time it was sent (DDS source timestamp, on the
+        system clock, as the node clock unless ``use_sim_time``), never before the simulation's time (a command
+        handled more than ``simulation_delay`` after it was sent is late: counted, and applied at once)."""
+        sim_time = self.sim.robot.time
+        sent = now
+        self._sent = None
+        if info is not None and info.get("source_timestamp") and not self.get_clock().ros_time_is_active:
+            sent = self._sent = info["source_timestamp"] * 1e-9
+        if sim_time is not None and sent < sim_time:
+            if sent < sim_time - 1e-6:
+                self.late_commands += 1
+            sent = sim_time
+        return sent
+
+    def _take_effect(self, info: dict | None, now: float, apply: Callable[[float], None], topic: str) -> None:
+        """Wall clock: ``apply(t)`` at the instant the command was sent (:meth:`_when_sent`), once the
+        simulation gets there (at once if it is there); one that raises ValueError then (a command checked on
+        arrival, but that the state of the feet cannot take) is a rejected message of ``topic``. A command
+        older than ``command_timeout`` when it would take effect (delivered late: e.g. resent by DDS after its
+        sender's process stalled) is dropped: the robot went on without it, a stale swing must not move a foot."""
+        when = self._when_sent(info, now)
+        timeout, sent = self.parameters.value.command_timeout, self._sent
+        if timeout > 0.0 and sent is not None and when - sent > timeout:
+            self.stale_commands += 1
+            return
+        heapq.heappush(self._commands, (when, next(self._order), apply, topic))
+        self._advance(now)
+
+    def on_jerk(self, msg: Vector3Stamped, info: dict | None = None) -> None:
+        """Hold the commanded jerk from the instant it was sent on (wall clock, :meth:`_take_effect`; in lockstep:
+        from now, the step's command, then the next step)."""
         now = self._now()
         if now is None:
             return
@@ -754,7 +895,7 @@ class FakeRobotNode(GuardedNode):
         jerk = vector_to_array(msg, "jerk")
         step = self.lockstep
         if step is None:
-            self.sim.command(now, jerk)
+            self._take_effect(info, now, lambda t: self.sim.command(t, jerk), "jerk_command")
             return
         if step.answered:
             return  # a second command for a step that has its own (paused): the first one stands
@@ -776,8 +917,9 @@ class FakeRobotNode(GuardedNode):
         when = self.sim.push(stamp_to_seconds(stamp) if stamp.sec or stamp.nanosec else now, change)
         self.get_logger().info(f"pushed: CoM velocity changed by {change.tolist()} m/s at {when:.3f} s")
 
-    def on_trajectory(self, data: bytes) -> None:
-        """Move the feet along a serialized ``walking_trajectory`` from now on (in lockstep: the step's).
+    def on_trajectory(self, data: bytes, info: dict | None = None) -> None:
+        """Move the feet along a serialized ``walking_trajectory`` from the instant it was sent on (wall clock,
+        :meth:`_take_effect`; in lockstep: from now, the step's).
 
         The first one puts the feet down where its first sample says.
         """
@@ -789,35 +931,54 @@ class FakeRobotNode(GuardedNode):
         if command.frame not in ("", f.world_frame):
             raise ValueError(f"walking_trajectory: frame_id {command.frame!r} is not the world frame "
                              f"{f.world_frame!r}")
-        known = self.sim.feet.known
+        if self.lockstep is None:
+            PhysicalFeet.check_command(command.times, command.poses, command.velocities, command.accelerations)
+            self._take_effect(info, now, lambda t: self._move_feet(t, command), "walking_trajectory")
+            return
         self._advance(now)
-        self.sim.command_feet(now, command.times, command.poses, command.velocities, command.accelerations,
-                              issued=command.stamp)
-        if not known:
-            left, right = self.sim.feet.poses[:, :2].round(3).tolist()
-            self.get_logger().info(f"feet put down where the first walking_trajectory says: left {left},"
-                                   f" right {right}")
+        self._move_feet(now, command)
         step = self.lockstep
         if step is not None:
             step.feet_stamp_ns, step.feet_expected = command.stamp_ns, True  # one comes every tick
             if step.answered:
                 self._run_lockstep()
 
-    # ---------------------------------------------------------- wall clock
-    def on_integration_tick(self) -> None:
-        now = clock_seconds(self.get_clock())
-        if now is not None:
-            self._advance(now)
+    def _move_feet(self, t: float, command: FeetCommand) -> None:
+        """The feet along ``command`` from ``t`` on (the first command puts them down)."""
+        known = self.sim.feet.known
+        self.sim.command_feet(t, command.times, command.poses, command.velocities, command.accelerations,
+                              issued=command.stamp)
+        if not known:
+            left, right = self.sim.feet.poses[:, :2].round(3).tolist()
+            self.get_logger().info(f"feet put down where the first walking_trajectory says: left {left},"
+                                   f" right {right}")
 
+    # ---------------------------------------------------------- wall clock
     def on_state_tick(self) -> None:
-        now = clock_seconds(self.get_clock())
+        now = self._now()
         if now is not None:
             self._advance(now)
             self._publish(now)
 
     def _advance(self, t: float) -> None:
+        """Simulate up to ``t``, applying the commands due on the way (wall clock) at their instants."""
+        commands = self._commands
+        while commands and commands[0][0] <= t:
+            when, _, apply, topic = heapq.heappop(commands)
+            self._integrate(when)
+            try:
+                apply(when)
+            except ValueError as error:
+                self.incidents.reject(topic, str(error))
+        self._integrate(t)
+
+    def _integrate(self, t: float) -> None:
         if not self.sim.advance(t):
             self.get_logger().warning(f"clock jumped to {t:.3f} s: time base restarted")
+            self._commands.clear()
+        if self.sim.incidents > self._incidents_logged:  # each fall once, with what the robot was doing
+            self._incidents_logged = self.sim.incidents
+            self.get_logger().error(self.sim.last_incident.describe())
 
     # ------------------------------------------------------------ lockstep
     def _paused(self) -> bool:
@@ -930,7 +1091,11 @@ class FakeRobotNode(GuardedNode):
         """Conditions and values of the ``<node>: balance`` status (since the previous report)."""
         sim, step = self.sim, self.lockstep
         worst = sim.balance.worst_since_last_call()
-        if not sim.feet.known:
+        if sim.fallen_at is not None:
+            condition = Condition(ERROR, f"fallen at {sim.fallen_at:.3f} s: the DCM went more than fall_distance ="
+                                         f" {self.parameters.value.fall_distance} m outside the soles on the ground;"
+                                         " lying still (restart the node)")
+        elif not sim.feet.known:
             condition = Condition(OK, "feet unknown: no walking_trajectory yet")
         elif worst == math.inf:
             condition = Condition(ERROR, "fell: no foot on the ground")
@@ -956,6 +1121,9 @@ class FakeRobotNode(GuardedNode):
                   "clock": "node" if step is None else ("lockstep paused" if self._paused() else "lockstep")}
         if step is not None:
             values.update({"sim_time_s": f"{step.time:.6f}", "lockstep_timeouts": step.timeouts})
+        else:
+            values.update({"simulation_delay_s": self.parameters.value.simulation_delay,
+                           "late_commands": self.late_commands, "stale_commands": self.stale_commands})
         fall = condition if condition.level == ERROR else None
         return [fall, self._feet_condition(), no_command, timeouts, condition], values
 

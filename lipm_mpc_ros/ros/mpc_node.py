@@ -158,7 +158,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -244,6 +244,16 @@ class DeadReckoningSettings:
         "(estimate, plan, solver warm start, feet); 0: never. A CoM moves millimetres between two states 10 ms "
         "apart, centimetres from the prediction through max_open_loop of dead reckoning",
         "m", 0.0, 100.0)
+    max_tick_gap: float = setting(
+        0.1, "Longest time between two of the node's own ticks: after a longer gap (its process stalled, its "
+        "executor held up) the robot went without commands (its own balance took over, its feet stayed down), so "
+        "the walk is handled as after a deactivation: cut after the footstep in progress at the last tick, then "
+        "re-checked against the robot at the first fresh state (continued, or stopped and the rest taken up); 0: "
+        "never", "s", 0.0, 10.0)
+    release_after: float = setting(
+        1.0, "Once the walk stopped for a lost state (max_open_loop) and its last touchdown is this far past (at "
+        "once without a plan), the node stops commanding on dead reckoning: no jerk_command until a state comes "
+        "back, so that the robot's own balance holds it; 0: command on dead reckoning forever", "s", 0.0, 100.0)
 
 
 @dataclass(frozen=True)
@@ -334,6 +344,8 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._lifecycle = "active"
         now = clock_seconds(self.get_clock())
         self.get_logger().info("active: commanding from now")
+        if self.controller is not None:
+            self._last_tick, self._stall = -math.inf, None  # an inactive time is no stall
         if now is not None and self.controller is not None:
             try:
                 self._reactivate(now)
@@ -391,7 +403,10 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._zmp_arrival = -math.inf  # node clock, s
         self._zmp_aligned = False  # the last ZMP paired with a state: states wait for theirs
         self._waiting = False  # the newest state waits for its ZMP to tick
-        self._control = "none"  # closed loop | open loop | stopping | none (no state: zero jerk)
+        self._control = "none"  # closed loop | open loop | stopping | released | none (no state: zero jerk)
+        self._last_tick = -math.inf  # node time of the last tick (a longer gap than max_tick_gap: a stall)
+        self._tick_stalls = 0
+        self._stall: tuple[float, float] | None = None  # (last tick before it, end) of a stall not yet re-checked
         self._state_age = math.nan
         self._solution: Solution | None = None  # of the last tick; None when it did not solve
         self._plan_event: tuple[float, Condition, str] | None = None  # (node time, condition, plan_status)
@@ -478,7 +493,8 @@ class MpcNode(GuardedNode, LifecycleNode):
         if now - t > s.state_timeout:
             raise ValueError(f"stamp is {now - t:.3f} s old, older than state_timeout = {s.state_timeout} s")
         self._reinitialize_if_the_clock_went_back(now)
-        self._reinitialize_if_far(now, t, position)
+        if not self._stalled(now):  # after a stall the robot moved on its own: a state far from the prediction
+            self._reinitialize_if_far(now, t, position)
         if not self.estimator.measure_state(t, position, velocity):
             return  # out of order or a duplicate: it cannot make the estimate fresher
         self._stamp = msg.header.stamp if msg.header.stamp.sec or msg.header.stamp.nanosec else seconds_to_stamp(t)
@@ -560,6 +576,7 @@ class MpcNode(GuardedNode, LifecycleNode):
         self.estimator.reset()
         self.feet = FeetTrajectory.from_settings(self.controller.settings)
         self._stamp, self._solution, self._control = None, None, "none"
+        self._last_tick, self._stall = -math.inf, None
         self._zmp_arrival, self._zmp_aligned, self._waiting = -math.inf, False, False
         self._first_plan = self._suspension = self._take_up = None
         self._held_plan = self._stopped = self._cancelled = None
@@ -718,7 +735,7 @@ class MpcNode(GuardedNode, LifecycleNode):
         self.get_logger().warning(f"plan cancelled: {self._cancelled}")
 
     # ------------------------------------------------- inactive mid-walk
-    def _suspend(self, now: float) -> None:
+    def _suspend(self, now: float, why: str = "while inactive") -> None:
         """Deactivated (or a plan admitted while inactive) at ``now``: cut the walk after the footstep in progress,
         as the robot's own balance does without commands; :meth:`_reactivate` re-checks it."""
         plan = self.walked_plan()
@@ -729,18 +746,20 @@ class MpcNode(GuardedNode, LifecycleNode):
         stopped, resume_before = cut
         self._walk(stopped)
         self._suspension, self._take_up = _Suspension(plan, stopped, resume_before, now), None
-        self.get_logger().info(f"walk cut while inactive: standing after footstep {len(stopped) - 1}"
+        self.get_logger().info(f"walk cut {why}: standing after footstep {len(stopped) - 1}"
                                f" (touchdown {stopped.last_touchdown:.3f} s)")
 
-    def _reactivate(self, now: float) -> None:
+    def _reactivate(self, now: float, after: str | None = None) -> None:
         """Activated at ``now`` after a walk was cut: the plan is checked against the robot now as a plan arriving
         now would be (standing: :func:`~lipm_mpc_ros.plan_checks.admit_plan` against the CoM) — walked on if the
         robot still walks it (continued; or shifted if it still stands in the initial stance), else the robot
-        stands on the feet that are down and the rest of the walk is taken up, shifted, once both are down."""
+        stands on the feet that are down and the rest of the walk is taken up, shifted, once both are down.
+        ``after``: what cut the walk when it was not a deactivation (e.g. ``a stall of 0.3 s``), for the status."""
         suspension, self._suspension = self._suspension, None
         if suspension is None:
             return
         inactive = now - suspension.since
+        what = f"activated after {inactive:.3f} s inactive" if after is None else f"after {after}"
         reason = "no state to check it against"
         if self.estimator.has_state and now < suspension.resume_before:
             s, com = self.controller.settings, self.estimator.predict(now)[:2]
@@ -755,15 +774,15 @@ class MpcNode(GuardedNode, LifecycleNode):
                           f" {s.max_stance_offset} m" if offset > s.max_stance_offset else str(error))
             else:
                 how = "walk continued" if admission.shift == 0.0 else f"walk shifted by {admission.shift:.3f} s"
-                self._activation_event(now, f"activated after {inactive:.3f} s inactive: {how}")
+                self._activation_event(now, f"{what}: {how}")
                 return
         elif self.estimator.has_state:
             reason = f"a footstep it dropped lifted off at {suspension.resume_before:.3f} s"
         stopped = suspension.stopped
         rest = FootstepPlan(stopped.steps[-2:] + suspension.plan.steps[len(stopped):])
         self._take_up = (rest, stopped.last_touchdown)
-        self._stopped = f"inactive for {inactive:.3f} s mid-walk"
-        self._activation_event(now, f"activated after {inactive:.3f} s inactive: walk stopped ({reason}); standing"
+        self._stopped = f"inactive for {inactive:.3f} s mid-walk" if after is None else after
+        self._activation_event(now, f"{what}: walk stopped ({reason}); standing"
                                     f" after footstep {len(stopped) - 1} (touchdown {stopped.last_touchdown:.3f} s),"
                                     " the rest of the walk taken up once both feet are down")
 
@@ -772,15 +791,15 @@ class MpcNode(GuardedNode, LifecycleNode):
         rest, _ = self._take_up
         self._take_up = None
         try:
-            shift = self._admit(rest, t, late="rest of the walk after the deactivation")
+            shift = self._admit(rest, t, late="rest of the walk after the cut")
         except PlanError as error:
             self._plan_event = (t, Condition(WARN, f"rest of the walk rejected: {error}"), f"rejected: {error}")
-            self.get_logger().warning(f"the rest of the walk cut by the deactivation cannot be taken up: {error};"
+            self.get_logger().warning(f"the rest of the walk cut ({self._stopped}) cannot be taken up: {error};"
                                       " standing, waiting for a new plan")
             return
         self._stopped = None
         if shift == 0.0:
-            self._activation_event(t, "rest of the walk after the deactivation taken up as planned")
+            self._activation_event(t, "rest of the cut walk taken up as planned")
 
     def _activation_event(self, now: float, note: str) -> None:
         self._plan_event = (now, Condition(WARN, note), "walking")
@@ -803,12 +822,15 @@ class MpcNode(GuardedNode, LifecycleNode):
         if self._lifecycle != "active":
             return
         self._reinitialize_if_the_clock_went_back(t)
+        self._stalled(t)
+        self._last_tick = t
         if self._waiting:  # its ZMP did not come in time: the next states tick on arrival until one pairs again
             self._waiting = self._zmp_aligned = False
         try:
             self._apply_pending_settings(t)
             if self._take_up is not None and t >= self._take_up[1] - TIME_TOLERANCE and self.estimator.has_state:
                 self._take_up_rest(t)
+            self._recheck_after_stall(t)
             solution = self._solve(t)
         except Exception as error:
             self.incidents.fail("controller", error)
@@ -816,6 +838,8 @@ class MpcNode(GuardedNode, LifecycleNode):
             self.estimator.reset()
             self._control, solution = "none", None
         self._solution = solution
+        if self._control == "released":
+            return  # the robot's own balance holds it: no command on dead reckoning any more
         frame = self.frames.value.world_frame
         jerk = _ZERO if solution is None else solution.jerk
         stamp = seconds_to_stamp(t) if self._stamp is None or solution is None else self._stamp
@@ -827,6 +851,37 @@ class MpcNode(GuardedNode, LifecycleNode):
         if solution is not None:
             self._publish_references(t, seconds_to_stamp(t), solution, frame)
             self._publish_markers(t, solution)
+
+    def _stalled(self, now: float) -> bool:
+        """Whether the node went more than ``max_tick_gap`` without a tick before ``now`` (a stall it has not
+        handled yet): the walk is then cut after the footstep in progress at the last tick (:meth:`_suspend`, what
+        the robot's own balance walked meanwhile), and re-checked at the first fresh state
+        (:meth:`_recheck_after_stall`)."""
+        limit, last = self.dead_reckoning.value.max_tick_gap, self._last_tick
+        if self._lifecycle != "active" or limit <= 0.0 or not math.isfinite(last) or now - last <= limit:
+            return False
+        self._last_tick = now
+        self._stall = (last, now)
+        self._tick_stalls += 1
+        self.get_logger().warning(f"no control tick for {now - last:.3f} s (the process stalled or its executor was"
+                                  " held up): the robot went without commands; walk cut after the footstep in"
+                                  " progress, re-checked at the next state")
+        if self.estimator.has_state and self.estimator.latest <= last:
+            self.estimator.command(last, _ZERO)  # not driven by this node since: no jerk of ours to predict with
+        self._suspend(last, "by the stall")
+        return True
+
+    def _recheck_after_stall(self, t: float) -> None:
+        """The first state measured after a stall: the cut walk re-checked against the robot (:meth:`_reactivate`:
+        continued, or stopped and the rest taken up once both feet are down)."""
+        if self._stall is None or not self.estimator.has_state or self.estimator.measured_at < self._stall[1] - (
+                self.controller.settings.state_timeout):
+            return
+        since, end = self._stall
+        self._stall = None
+        if self._suspension is not None:
+            self._suspension = replace(self._suspension, since=since)
+            self._reactivate(t, after=f"a stall of {end - since:.3f} s")
 
     def _apply_pending_settings(self, t: float | None) -> None:
         """The settings accepted since the last tick, applied at ``t`` without forgetting the walk: the controller
@@ -866,6 +921,11 @@ class MpcNode(GuardedNode, LifecycleNode):
         else:
             self._control = "stopping"
             self._stop(t, age)
+            release = self.dead_reckoning.value.release_after
+            plan = self.controller.plan
+            if release > 0.0 and (plan is None or t > plan.last_touchdown + release):
+                self._control = "released"  # standing on dead reckoning long enough: the robot's own balance
+                return None
         solution = self.controller.solve(t, estimator.predict(t))
         if not (np.all(np.isfinite(solution.jerk)) and np.all(np.isfinite(solution.states))
                 and np.all(np.isfinite(solution.zmp))):
@@ -1028,6 +1088,9 @@ class MpcNode(GuardedNode, LifecycleNode):
         if self._control == "open loop":
             return Condition(ERROR, f"stale state: {age:.2f} s old, open loop on the prediction"
                                     f" (walk stops past {limit:.2f} s)")
+        if self._control == "released":
+            return Condition(ERROR, f"stale state: {age:.2f} s old, no jerk_command: the robot's own balance holds"
+                                    " it (release_after)")
         return Condition(ERROR, f"stale state: {age:.2f} s old, open loop past max_open_loop: "
                                 f"{'walk stopped, ' if self._stopped else ''}standing on the prediction")
 
@@ -1101,7 +1164,8 @@ class MpcNode(GuardedNode, LifecycleNode):
             "state_age_s": self._state_age,
             "control": self._control,
             "open_loop_s": max(0.0, self._state_age - s.state_timeout) if self._control in (
-                "open loop", "stopping") else 0.0,
+                "open loop", "stopping", "released") else 0.0,
+            "tick_stalls": self._tick_stalls,
             "acceleration_source": estimator.acceleration_source,
             "zmp_age_s": math.nan if now is None or not math.isfinite(self._zmp_arrival) else now - self._zmp_arrival,
             "dropped_states": estimator.dropped_states,

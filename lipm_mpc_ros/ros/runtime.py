@@ -4,7 +4,10 @@
 that request a clean shutdown, builds the node, drives an
 ``rclpy.experimental.EventsExecutor`` with ``spin_once(timeout_sec=0.1)``
 (its ``spin()`` cannot be stopped by signals, and it holds a 500 Hz timer
-where the SingleThreadedExecutor misses ticks), and returns the exit code:
+where the SingleThreadedExecutor misses ticks; a node that sets
+``needs_message_info`` gets the SingleThreadedExecutor, the one that passes a
+message's info, its DDS source timestamp, to a callback), and returns the
+exit code:
 
 * 0 after SIGINT, SIGTERM or an external shutdown;
 * 2 when the configuration is invalid (a rejected parameter or plan file):
@@ -34,7 +37,7 @@ from collections.abc import Callable
 import rclpy
 import rclpy.logging
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -68,7 +71,8 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
             rclpy.logging.get_logger(name).error(f"invalid configuration: {error}")
             return EXIT_CONFIGURATION_ERROR
         load_compiled_kernels(node.get_logger())
-        executor = EventsExecutor()
+        # The EventsExecutor is the fast one; it cannot pass a message's info (source timestamp) to a callback.
+        executor = SingleThreadedExecutor() if getattr(node, "needs_message_info", False) else EventsExecutor()
         executor.add_node(node)
         # What exists now (imports, the node, its solver) lives as long as the
         # process: freezing it out of the garbage collector's reach keeps a full

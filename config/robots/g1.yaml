@@ -1,0 +1,53 @@
+# Robot preset of the Unitree G1 (29 DoF, 33.3 kg) for `simulate --robot g1` (lipm_mpc_ros.body).
+# The model: example-robot-data's URDF, read from the installed wheel (no network); the free joint, the
+# servos, the box soles and the floor are added at load time (lipm_mpc_ros/body/model.py).
+# Lengths in m, angles in rad, gains in N·m/rad and N·m·s/rad, armature in kg·m².
+name: g1
+model:
+  urdf: g1_description/urdf/g1_29dof_rev_1_0.urdf   # in example-robot-data's robots/ folder
+  base: pelvis
+  torso: torso_link
+  feet: {left: left_ankle_roll_link, right: right_ankle_roll_link}
+sole:
+  # The footprint of the foot's mesh (left_ankle_roll_link.STL: x -0.066..0.142, y ±0.038, bottom at
+  # z = -0.0354 in the ankle-roll link's frame), as one box per foot.
+  length: 0.208
+  width: 0.075
+  thickness: 0.01
+  center: [0.038, 0.0, -0.0354]
+  friction: 1.0
+stance:
+  com_height: 0.66       # CoM above the floor (straight legs: 0.70); the knees stay bent
+  foot_spacing: 0.2      # between the sole centres (the hips are 0.237 m apart)
+  posture:               # the IK's posture target (joints not named: 0)
+    left_hip_pitch_joint: -0.25
+    right_hip_pitch_joint: -0.25
+    left_knee_joint: 0.5
+    right_knee_joint: 0.5
+    left_ankle_pitch_joint: -0.25
+    right_ankle_pitch_joint: -0.25
+    left_shoulder_roll_joint: 0.2
+    right_shoulder_roll_joint: -0.2
+    left_elbow_joint: 0.9
+    right_elbow_joint: 0.9
+servos:
+  # First match wins. The IK's joint references are tracked stiffly: under the body's weight the legs deflect
+  # a few mrad (kp 2000 gave 8 mrad at the stance hip, a 1 cm CoM error, and the walk fell); the torque is
+  # clipped to each joint's URDF effort limit (hips 88/139, knees 139, ankles 35, waist 88/35, shoulders and
+  # elbows 25, wrists 25/5 N·m). kd damps the body's modes (the references carry their velocities, so it
+  # adds no lag). Armature: the reflected rotor inertia's order of magnitude for these actuators; it also
+  # keeps the light links' servo modes slow enough for the 1 ms time step.
+  - {joints: "hip_(pitch|yaw)_joint", kp: 5000.0, kd: 80.0, armature: 0.01}
+  - {joints: "hip_roll_joint|knee_joint", kp: 5000.0, kd: 80.0, armature: 0.025}
+  - {joints: "ankle_(pitch|roll)_joint", kp: 8000.0, kd: 80.0, armature: 0.0072}
+  - {joints: "waist_", kp: 2000.0, kd: 50.0, armature: 0.0072}
+  - {joints: "shoulder_|elbow_", kp: 300.0, kd: 10.0, armature: 0.0036}
+  - {joints: "wrist_", kp: 50.0, kd: 2.0, armature: 0.0036}
+simulation:
+  timestep: 0.001        # MuJoCo's step; the controller ticks every control_period (10 ms)
+  contact_time_constant: 0.002   # the soles' contact softness (MuJoCo solref, s); at least 2 time steps
+controller:              # ControllerSettings of a robot this size (foot size and com_height come from above)
+  swing_height: 0.04
+  zmp_margin: 0.015
+stabilizer: {}           # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py): the defaults are G1's
+whole_body: {}           # WholeBodySettings (lipm_mpc_ros/body/whole_body.py)

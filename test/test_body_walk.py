@@ -1,0 +1,97 @@
+"""G1 walks closed loop in MuJoCo on the controller (lipm_mpc_ros.body.walk), offline, deterministically.
+
+A 4-step walk (0.15 m steps, 0.8 s each): every footstep lands within 2 cm, the stance soles stay flat, the
+CoP stays inside the soles; what each part of the stabilizer does is measured against the walk without it;
+a push at mid single support is caught by reactive stepping only when the measured body feeds the MPC.
+Each walk takes a few seconds; the controller's time budget is large, so no verdict depends on the machine.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+pytest.importorskip("mink")
+
+from lipm_mpc_ros.body.preset import load_preset  # noqa: E402
+from lipm_mpc_ros.body.stabilizer import stabilizer_settings  # noqa: E402
+from lipm_mpc_ros.body.walk import main, walk_body  # noqa: E402
+from lipm_mpc_ros.footsteps import plan_to_dict, walking_plan  # noqa: E402
+from lipm_mpc_ros.simulation import Push  # noqa: E402
+
+PLAN = walking_plan(steps=4, step_length=0.15, step_width=0.2)
+DURATION = PLAN.last_touchdown - PLAN.steps[0].t + 0.6
+#: The stabilizer off: the MPC open loop on its own pendulum, no feedback at all (swing-foot tracking kept).
+OPEN_LOOP = {"dcm_gain": 0.0, "ankle_admittance": 0.0, "force_difference_gain": 0.0, "reference_blend": 0.0}
+
+
+@pytest.fixture(scope="module")
+def g1():
+    return load_preset("g1")
+
+
+def walk(preset, stabilizer=None, step_adjustment=False, pushes=(), duration=DURATION):
+    settings = preset.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": step_adjustment})
+    return walk_body(PLAN, preset, settings, stabilizer_settings(stabilizer or {}), pushes=pushes,
+                     duration=duration)
+
+
+@pytest.fixture(scope="module")
+def closed_loop(g1):
+    return walk(g1)
+
+
+def test_g1_walks_closed_loop_every_footstep_landed_within_2_cm_feet_flat(closed_loop):
+    result = closed_loop
+    assert not result.fell and result.completed and result.steps_walked == 4
+    assert result.max_landing_error < 0.02
+    assert all(abs(landing.yaw_error) < 0.02 for landing in result.landings)
+    assert np.degrees(result.stance_tilt.max()) < 2.0
+    assert np.nanmin(result.cop_margin) > 0.0
+    assert np.linalg.norm(result.com[-1, :2] - PLAN.final_stance_center) < 0.02
+    summary = result.summary()
+    assert summary["fell"] is False and summary["steps_walked"] == 4 and summary["max_stance_tilt_deg"] < 2.0
+
+
+def test_the_stabilizer_keeps_the_cop_off_the_sole_edges(g1, closed_loop):
+    open_loop = walk(g1, OPEN_LOOP)
+    assert not open_loop.fell  # it walks, on the edges of its soles
+    assert np.nanmin(open_loop.cop_margin) < 0.001 < 0.003 < np.nanmin(closed_loop.cop_margin)
+    assert closed_loop.summary()["cop_minus_zmp_reference_rms_m"] < 0.5 * open_loop.summary()[
+        "cop_minus_zmp_reference_rms_m"]
+    assert np.degrees(closed_loop.stance_tilt.max()) < 0.5 * np.degrees(open_loop.stance_tilt.max())
+
+
+def test_swing_foot_tracking_lands_the_footsteps_where_planned(g1, closed_loop):
+    untracked = walk(g1, {"swing_tracking": 0.0})
+    assert closed_loop.max_landing_error < 0.003 < 0.005 < untracked.max_landing_error
+
+
+def test_a_push_at_mid_single_support_is_caught_by_stepping_on_the_measured_body(g1):
+    push = [Push(2.25, 0.0, -0.15)]  # towards the swing side, mid single support of footstep 3
+    caught = walk(g1, step_adjustment=True, pushes=push)
+    assert not caught.fell and caught.steps_walked == 4 and caught.max_landing_error < 0.02
+    moved = max(np.linalg.norm(a.position - p.position) for a, p in zip(caught.adapted_plan.steps, PLAN.steps))
+    assert moved > 0.02  # the MPC moved a footstep
+    blind = walk(g1, {"reference_blend": 0.0}, step_adjustment=True, pushes=push)
+    assert blind.fell  # the MPC on its own pendulum never sees the push
+
+
+def test_the_walk_is_deterministic(g1, closed_loop):
+    again = walk(g1, duration=1.5)
+    n = len(again.time)
+    assert np.array_equal(again.com, closed_loop.com[:n]) and np.array_equal(again.cop, closed_loop.cop[:n],
+                                                                             equal_nan=True)
+
+
+def test_the_walk_command_prints_the_summary_and_rejects_bad_input(tmp_path, capsys):
+    plan = tmp_path / "plan.yaml"
+    plan.write_text(json.dumps(plan_to_dict(PLAN)))
+    assert main(["--robot", "g1", "--plan", str(plan), "--duration", "1.2", "--set", "solver_time_budget=10.0"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["robot"] == "g1" and summary["fell"] is False and summary["ticks"] == 121
+    assert main(["--robot", "no_such_robot", "--plan", str(plan)]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.startswith("walk: error: unknown robot 'no_such_robot'") and "\n" not in error
