@@ -66,6 +66,9 @@ test: $(VENV)/.installed
 demo: export ROS_DOMAIN_ID := $(ROS_DOMAIN_ID)
 demo: $(VENV)/.installed
 	$(VENV_PY) -m lipm_mpc_ros.ros.demo
+	@echo "G1 humanoid in MuJoCo (offline, closed loop): out/demo_g1.mp4, figures in out/demo_g1.json"
+	MUJOCO_GL=egl $(VENV_PY) -m lipm_mpc_ros.cli.simulate --robot g1 --plan config/plans/g1/straight.yaml \
+	    --video out/demo_g1.mp4 --json > out/demo_g1.json
 
 # Installs colcon + ament_package into a throwaway venv, copies the package into
 # a temporary workspace, runs `colcon build` and checks the install tree.

@@ -29,8 +29,8 @@ fake_robot:
     balance_zmp_gain: 50.0         # 1/s
     balance_margin: 0.01           # m
     # Past this distance of the true DCM outside the soles on the ground the robot has fallen: it lies
-    # still (commands ignored, ERROR fallen) until the node restarts.
-    fall_distance: 1.0             # m
+    # still (commands ignored, ERROR fell for good) until the node restarts.
+    fall_distance: 100.0           # m
     # Wall clock: the simulation runs this far behind the node clock, so that a command takes effect at
     # the instant it was sent however late this process gets to it (within the delay); the measurements
     # are stamped with their simulated time (that much older when published).

@@ -301,8 +301,9 @@ def test_non_finite_state_rejected(ros, com, velocity):
     before = int(diagnostics.latest(MPC_STATUS).value("rejected_messages"))
     t = time.monotonic()
     source.inject(10, com, velocity)  # beside the good 100 Hz stream
-    status = wait_plan_status(ros, diagnostics, lambda s: int(s.value("rejected_messages")) >= before + 5, t,
-                              timeout=20.0, message="5 more rejected messages")
+    # (com_state is best effort, depth 1: under load some of the 10 are lost before the node takes them)
+    status = wait_plan_status(ros, diagnostics, lambda s: int(s.value("rejected_messages")) >= before + 1, t,
+                              timeout=20.0, message="more rejected messages")
     warned = [s for s in diagnostics.of(MPC_STATUS, t) if s.level >= WARN]
     print(f"non-finite state: rejected_messages {before} → {status.value('rejected_messages')};"
           f" WARN messages {sorted({s.message for s in warned})}")

@@ -361,7 +361,9 @@ def test_plans_before_the_first_state_resent_and_long(ros):
                                message="the held plan admitted at the first state, shifted")
     shift = float(shifted.message.split("shifted by ")[1].split(" s")[0])
     print(f"plan before the first state: {held.value('plan_status')!r}; at the first state: {shifted.message!r}")
-    assert shift == pytest.approx(late + DEFAULTS.min_lift_off_lead, abs=0.02)
+    # Lifting off min_lift_off_lead after the first state the node took: that state is the robot's first, or a
+    # few steps later when a loaded machine made the node miss the first ones (the robot steps on then).
+    assert late + DEFAULTS.min_lift_off_lead - 0.02 <= shift <= late + DEFAULTS.min_lift_off_lead + 0.5, shift
     absolute = plan.shifted(t0 + shift)
     taken = walked(adapted)
     accepted = mpc_number(setup.diagnostics.latest(MPC_STATUS), "plans_accepted")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import os
 import re
-from collections import defaultdict
+from collections import defaultdict, deque
 from collections.abc import Iterator
 
 import numpy as np
@@ -491,6 +491,7 @@ class ClosedLoop:
         self.robot.advance(self.t0)
         self.timeline = Timeline.from_plan(self.plan, FootGeometry(), self.model.omega)
         self.balance = BalanceMonitor()
+        self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=50)  # (t, true state) for delays
         self.statuses: list[tuple[float, object]] = []
         self._k = 0  # control periods run
 
@@ -501,25 +502,29 @@ class ClosedLoop:
     def now(self) -> float:
         return time_to_seconds(self.clock.now())
 
-    def run(self, until: float, gap: tuple[float, float] = (math.inf, math.inf)) -> None:
+    def run(self, until: float, gap: tuple[float, float] = (math.inf, math.inf), delay_ticks: int = 0,
+            stamped: bool = True) -> None:
+        """Walk until plan time ``until``; ``delay_ticks``: each measurement delivered that many periods late,
+        stamped with its time (``stamped``) or not at all (a zero stamp: a robot without measurement stamps)."""
         start = self.plan.steps[0].t
         while (t := self.t0 + self._k * self.PERIOD) < start + until:
             self._k += 1
             k = self._k
             self.robot.advance(t)
-            state = self.robot.state.copy()
+            self._history.append((t, self.robot.state.copy()))
+            measured_at, state = self._history[max(0, len(self._history) - 1 - delay_ticks)]
+            stamp = seconds_to_stamp(measured_at) if stamped else seconds_to_stamp(0.0)
             plan = self.node.controller.plan  # None until the first state admits the plan
             if plan is not None and plan is not self.timeline.plan:  # the feet do what the node's plan says
                 self.timeline = Timeline.from_plan(plan, FootGeometry(), self.model.omega)
-            self.balance.check(self.timeline.support_polygon(t), self.model.zmp(state))
+            self.balance.check(self.timeline.support_polygon(t), self.model.zmp(self.robot.state))
             sent = len(self.jerks)
             self.set_time(t + 0.0003)
             if gap[0] <= t - start < gap[1]:
                 self.node.tick(t + 0.0003)  # what the watchdog does
             else:
-                callback(self.node, "com_state")(odometry_msg(state[0], state[1], 0.8, "odom", "com",
-                                                              seconds_to_stamp(t)))
-                callback(self.node, "zmp_measured")(point_msg(self.model.zmp(state), "odom", seconds_to_stamp(t)))
+                callback(self.node, "com_state")(odometry_msg(state[0], state[1], 0.8, "odom", "com", stamp))
+                callback(self.node, "zmp_measured")(point_msg(self.model.zmp(state), "odom", stamp))
             assert len(self.jerks) == sent + 1, f"no tick at {t - start:.3f} s"
             self.robot.command(self.jerks[-1][0], self.jerks[-1][1])  # from when the node says it sent it
             if k % 10 == 0:
@@ -545,6 +550,25 @@ class ClosedLoop:
 
     def close(self) -> None:
         self.node.destroy_node()
+
+
+@pytest.mark.parametrize("identify", [True, False])
+def test_unstamped_measurements_50_ms_late_are_walked_on_the_latency_identified(identify: bool) -> None:
+    """A robot without measurement stamps whose states arrive 50 ms late (the zero-stamp path): the node
+    identifies the latency from how the velocities follow its jerks (issue 20) and walks the plan; without the
+    identification (the old path: measured at arrival) the same walk falls."""
+    loop = ClosedLoop([Parameter("estimate_measurement_delay", value=identify)])
+    try:
+        if identify:
+            loop.run(6.5, delay_ticks=5, stamped=False)
+            assert loop.node.controller.latency.delay == pytest.approx(0.05, abs=0.01)
+            assert loop.balance.max_violation <= 1e-3
+            assert np.linalg.norm(loop.robot.state[0] - loop.plan.final_stance_center) < 0.02
+        else:
+            loop.run(1.5, delay_ticks=5, stamped=False)  # (past it the node re-initializes on a far state)
+            assert loop.balance.max_violation > 1e-3
+    finally:
+        loop.close()
 
 
 def test_a_stall_of_the_node_cuts_the_walk_after_the_footstep_in_progress() -> None:
@@ -853,7 +877,7 @@ def test_a_robot_whose_dcm_leaves_far_outside_its_soles_has_fallen_and_lies_stil
     integrated on would), and it reports it."""
     from lipm_mpc_ros.ros.fake_robot_node import FakeRobotSettings, RobotSimulation
 
-    sim = RobotSimulation(FakeRobotSettings(command_timeout=0.0))
+    sim = RobotSimulation(FakeRobotSettings(command_timeout=0.0, fall_distance=1.0))
     sim.advance(10.0)
     poses = np.array([[[0.0, 0.1, 0.0, 0.0]], [[0.0, -0.1, 0.0, 0.0]]])
     sim.command_feet(10.0, np.array([10.5]), poses, np.zeros_like(poses))

@@ -44,7 +44,9 @@ except ImportError:  # pragma: no cover
 
 PLANS = Path(__file__).resolve().parents[1] / "config" / "plans"
 STRAIGHT = load_plan(PLANS / "straight.yaml")
-DEFAULTS = ControllerSettings()
+#: The defaults but for the solver's time budget: wall-clock time, which would make the walks depend on the
+#: machine's load (a stepping solve past 5 ms falls back); 1 s never runs out here.
+DEFAULTS = ControllerSettings(solver_time_budget=1.0)
 STEPPING = dataclasses.replace(DEFAULTS, step_adjustment=True)
 #: A sole at most this high is on the ground, in m (as the physical feet have it).
 CONTACT_HEIGHT = 1e-5
@@ -303,11 +305,12 @@ CHANGES = {
     "weight_com_velocity": 2e-3, "weight_com_position": 1e-3, "weight_jerk": 2e-6, "weight_terminal_dcm": 200.0,
     "weight_zmp_slack": 2e6, "jerk_limit": 50.0, "com_velocity_limit": 2.0, "com_acceleration_limit": 20.0,
     "method": "riccati", "solver": "daqp", "solver_max_iterations": 300, "solver_eps_abs": 1e-8,
-    "solver_time_budget": 0.01, "preview_weight_error": 2.0, "preview_weight_input": 2e-6, "state_timeout": 0.2,
+    "solver_time_budget": 2.0, "preview_weight_error": 2.0, "preview_weight_input": 2e-6, "state_timeout": 0.2,
     "zmp_timeout": 0.1, "zmp_pairing_tolerance": 0.004, "acceleration_time_constant": 0.1,
     "max_stance_offset": 0.08, "late_plan": "reject", "min_lift_off_lead": 0.4, "swing_height": 0.07,
     "swing_max_speed": 1.5, "step_adjustment": None, "step_adjustment_lock": 0.15, "step_reach_length": 0.45,
     "min_step_width": 0.1, "max_step_width": 0.5, "step_adjustment_range": 0.35, "weight_footstep": 30.0,
+    "measurement_delay": 0.01, "estimate_measurement_delay": False, "max_measurement_delay": 0.09,
 }
 #: Settings that cannot change while a plan is walked (rejected with the reason).
 FIXED_WHILE_WALKING = {"double_support_duration", "method"}

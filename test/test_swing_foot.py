@@ -36,7 +36,7 @@ from lipm_mpc_ros.swing_foot import FeetTrajectory
 from lipm_mpc_ros.timeline import FootGeometry
 
 PLANS = sorted((Path(__file__).resolve().parents[1] / "config" / "plans").glob("*.yaml"))
-DEFAULTS = ControllerSettings()
+DEFAULTS = ControllerSettings(solver_time_budget=1.0)  # a wall-clock budget would make the walks depend on the load
 DT = DEFAULTS.control_period
 DS = DEFAULTS.double_support_duration
 H = DEFAULTS.swing_height

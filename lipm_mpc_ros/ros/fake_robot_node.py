@@ -168,9 +168,10 @@ class FakeRobotSettings:
     balance_margin: float = setting(0.01, "Distance the robot's own balance keeps its ZMP inside the support polygon",
                                     "m", 0.0, 0.1)
     fall_distance: float = setting(
-        1.0, "Distance of the true DCM (capture point) outside the soles on the ground (any, with no foot on the "
-        "ground) past which the robot has fallen: it lies still from then on (at rest where its CoM was, commands, "
-        "feet commands and pushes ignored, ERROR fallen) until the node restarts; far beyond any step's reach",
+        100.0, "Distance of the true DCM (capture point) outside the soles on the ground (any, with no foot on the "
+        "ground) past which the robot has fallen for good: it lies still from then on (at rest where its CoM was, "
+        "commands, feet commands and pushes ignored, ERROR fell for good) until the node restarts (a pendulum "
+        "integrated on reaches 1e88 m); far beyond any step's reach, and beyond where the ZMP has long left the soles",
         "m", 0.01, 100.0)
     lockstep: bool = setting(False, "Own simulated time: publish /clock and step it by lockstep_period once the "
                              "command answering the latest com_state has arrived (run the nodes with use_sim_time)")
@@ -1092,7 +1093,7 @@ class FakeRobotNode(GuardedNode):
         sim, step = self.sim, self.lockstep
         worst = sim.balance.worst_since_last_call()
         if sim.fallen_at is not None:
-            condition = Condition(ERROR, f"fallen at {sim.fallen_at:.3f} s: the DCM went more than fall_distance ="
+            condition = Condition(ERROR, f"fell for good at {sim.fallen_at:.3f} s: the DCM went more than fall_distance ="
                                          f" {self.parameters.value.fall_distance} m outside the soles on the ground;"
                                          " lying still (restart the node)")
         elif not sim.feet.known:

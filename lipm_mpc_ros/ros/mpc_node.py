@@ -490,6 +490,8 @@ class MpcNode(GuardedNode, LifecycleNode):
         check_frame(msg.header, self.frames.value.world_frame, "com_state")
         position, velocity = odometry_to_state(msg)
         t = min(measurement_time(msg.header.stamp, now, s.state_timeout), now)
+        if not (msg.header.stamp.sec or msg.header.stamp.nanosec):  # unstamped: as old as the latency identified
+            t = min(self.controller.latency.observe(now, velocity), now)
         if now - t > s.state_timeout:
             raise ValueError(f"stamp is {now - t:.3f} s old, older than state_timeout = {s.state_timeout} s")
         self._reinitialize_if_the_clock_went_back(now)
@@ -515,6 +517,8 @@ class MpcNode(GuardedNode, LifecycleNode):
         check_frame(msg.header, self.frames.value.world_frame, "zmp_measured")
         zmp = point_to_array(msg, "ZMP")
         t = min(measurement_time(msg.header.stamp, now, self.controller.settings.state_timeout), now)
+        if not (msg.header.stamp.sec or msg.header.stamp.nanosec):  # unstamped: as old as the latency identified
+            t = now - self.controller.latency.delay
         self._reinitialize_if_the_clock_went_back(now)
         if not self.estimator.measure_zmp(t, zmp):
             return
@@ -846,6 +850,7 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._jerk_pub.publish(vector_msg(jerk, frame, stamp, out=self._jerk_msg))
         sent = clock_seconds(self.get_clock())  # the jerk applies from about now (after the solve), not from t
         self.estimator.command(t if sent is None else max(t, sent), jerk)
+        self.controller.latency.command(t if sent is None else max(t, sent), jerk)  # what identifies a latency
         if self.controller.plan is not None:
             self._publish_adapted(only_if_changed=True)
         if solution is not None:
