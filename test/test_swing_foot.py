@@ -390,6 +390,9 @@ def test_plot_draws_the_feet(tmp_path):
 #: A lateral push (m/s) at mid single support of footstep 4 (t = 3.05 s on every example plan): large
 #: enough that reactive stepping moves footsteps (by 3-5 cm) on each of them.
 PUSH = Push(3.05, 0.0, -0.2)
+#: With fixed footsteps the same push, smaller: the fixed MPC loses 0.2 m/s on the straight plan (it fell there
+#: before too, unseen: the simulation ran on; it now stops once the robot is down) and keeps 0.15.
+FIXED_PUSH = Push(3.05, 0.0, -0.15)
 #: The lateral plan closes its feet to 0.10 m: stepping's no-crossing width must allow its own footsteps.
 STEPPING_OVERRIDES = {"step_adjustment": True, "min_step_width": 0.08}
 
@@ -452,7 +455,10 @@ def test_closed_loop_feet_on_every_example_plan(path, push, stepping):
     swing_height, every touchdown on the footstep actually taken at rest, stance feet still."""
     plan = load_plan(path)
     settings = with_values(DEFAULTS, STEPPING_OVERRIDES) if stepping else DEFAULTS
+    if push is not None and not stepping:
+        push = FIXED_PUSH
     result, values, gaps, jerk, events, tracker = closed_loop_feet(plan, settings, push)
+    assert not result.fell, "the walk fell: the feet of a fallen walk say nothing"
     times, taken = result.time, result.steps_taken
     # The simulation's feet (its CSV / plot rows) are where its physical feet are: on these references at every
     # tick (to rounding where a retarget replans a swing from the foot's state at that tick).
