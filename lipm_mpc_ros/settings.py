@@ -165,11 +165,12 @@ def validate(settings: ControllerSettings) -> None:
         raise SettingsError("horizon_steps", f"horizon of {s.horizon_duration:.1f} s exceeds 20 s")
 
 
-def with_values(settings: ControllerSettings, values: Mapping[str, Any]) -> ControllerSettings:
-    """A copy of ``settings`` with ``values`` applied, validated.
+def checked_replace(settings, values: Mapping[str, Any]):
+    """A copy of a settings dataclass (fields declared with :func:`setting`) with ``values``, each checked for
+    its type and range (the whole, not: :func:`with_values` validates controller settings).
 
     Raises:
-        SettingsError: on an unknown name, a wrong type or a rejected value.
+        SettingsError: on an unknown name or a rejected value.
     """
     fields = {f.name: f for f in describe(type(settings))}
     changes = {}
@@ -177,7 +178,16 @@ def with_values(settings: ControllerSettings, values: Mapping[str, Any]) -> Cont
         if name not in fields:
             raise SettingsError(name, "unknown parameter")
         changes[name] = _check_value(fields[name], value)
-    new = dataclasses.replace(settings, **changes)
+    return dataclasses.replace(settings, **changes)
+
+
+def with_values(settings: ControllerSettings, values: Mapping[str, Any]) -> ControllerSettings:
+    """A copy of ``settings`` with ``values`` applied, validated.
+
+    Raises:
+        SettingsError: on an unknown name, a wrong type or a rejected value.
+    """
+    new = checked_replace(settings, values)
     validate(new)
     return new
 

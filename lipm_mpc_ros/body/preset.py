@@ -23,16 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import dataclasses
-from typing import TypeVar
-
 import yaml
 
-from ..exceptions import LipmMpcError, SettingsError
-from ..settings import ControllerSettings, _check_value, describe, with_values
-
-S = TypeVar("S")
-
+from ..exceptions import LipmMpcError
+from ..settings import ControllerSettings, with_values
 
 
 def _config_dir() -> Path:
@@ -132,22 +126,6 @@ class RobotPreset:
             if re.search(group.pattern, joint):
                 return group
         raise PresetError(f"{self.source}: servos: no pattern matches joint {joint!r}")
-
-
-def checked_replace(settings: S, values: Mapping[str, Any]) -> S:
-    """A copy of a settings dataclass (fields declared with :func:`~lipm_mpc_ros.settings.setting`) with
-    ``values``, each checked for its type and range.
-
-    Raises:
-        SettingsError: on an unknown name or a rejected value.
-    """
-    fields = {f.name: f for f in describe(type(settings))}
-    changes = {}
-    for name, value in values.items():
-        if name not in fields:
-            raise SettingsError(name, "unknown parameter")
-        changes[name] = _check_value(fields[name], value)
-    return dataclasses.replace(settings, **changes)
 
 
 def available() -> list[str]:

@@ -59,9 +59,8 @@ from typing import Any
 
 import numpy as np
 
-from ..settings import setting
+from ..settings import checked_replace, setting
 from ..support_polygon import SupportPolygon
-from .preset import checked_replace
 
 
 @dataclass(frozen=True)

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import mink
 import numpy as np
 
-from ..settings import setting
+from ..settings import checked_replace, setting
 from .model import SIDES, Body
-from .preset import PresetError, RobotPreset, checked_replace
+from .preset import PresetError, RobotPreset
 
 
 @dataclass(frozen=True)
