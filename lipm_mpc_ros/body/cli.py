@@ -49,7 +49,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..cli.simulate import InputError, _finite_or_none, apply_set_values, load_pushes
+from ..cli import simulate as lipm_simulate
+from ..cli.simulate import InputError, _finite_or_none, _one_line, apply_set_values, load_pushes
 from ..exceptions import LipmMpcError
 from ..footsteps import Footstep, FootstepPlan, load_plan, plan_to_dict
 from ..settings import ControllerSettings, load_settings, with_values
@@ -75,10 +76,6 @@ UNSUPPORTED: tuple[tuple[str, str, object, str], ...] = (
 def robot_name(args: argparse.Namespace) -> str:
     """``--robot``, or the LIPM robot when ``simulate`` has no such option."""
     return getattr(args, "robot", None) or LIPM_ROBOT
-
-
-def _one_line(text: object) -> str:
-    return " ".join(str(text).split())
 
 
 def _option(args: argparse.Namespace, name: str, default=None):
@@ -288,18 +285,7 @@ def write_outputs(result, args: argparse.Namespace) -> tuple[int, list[str]]:
                    f"# Footsteps where the soles of {result.preset} landed (simulate --robot {result.preset}"
                    " --steps-taken); same format as a plan file.\n"
                    + yaml.safe_dump(plan_to_dict(steps_taken(result)), sort_keys=False))))
-    status, written = 0, []
-    for option, path, write in outputs:
-        if path is None:
-            continue
-        try:
-            write(path)
-            written.append(path)
-        except OSError as error:
-            print(f"simulate: error: {option}: cannot write {path}: {_one_line(error.strerror or error)}",
-                  file=sys.stderr)
-            status = 1
-    return status, written
+    return lipm_simulate.write_outputs(outputs)
 
 
 def run_body(args: argparse.Namespace) -> int:

@@ -474,7 +474,21 @@ def run(args: argparse.Namespace) -> int:
     outputs = (("--trajectory", args.trajectory, lambda p: write_trajectory(p, result)),
                ("--plot", args.plot, lambda p: write_plot(p, result, controller, data)),
                ("--steps-taken", args.steps_taken, lambda p: write_steps_taken(p, result)))
-    status, written = 0, [] if bag is None else [args.bag]
+    status, written = write_outputs(outputs)
+    written = ([] if bag is None else [args.bag]) + written
+    if args.json:
+        print(json.dumps(data, allow_nan=False))
+    else:
+        print(human_summary(data, plan))
+        for path in written:
+            print(f"wrote {path}")
+    return status
+
+
+def write_outputs(outputs) -> tuple[int, list[str]]:
+    """Write each of ``outputs`` — (option, path or None, write(path)) — whose path is given; (exit status: 1 if
+    one could not be written, said on stderr with its option; the paths written)."""
+    status, written = 0, []
     for option, path, write in outputs:
         if path is None:
             continue
@@ -485,13 +499,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{PROG}: error: {option}: cannot write {path}: {_one_line(error.strerror or error)}",
                   file=sys.stderr)
             status = 1
-    if args.json:
-        print(json.dumps(data, allow_nan=False))
-    else:
-        print(human_summary(data, plan))
-        for path in written:
-            print(f"wrote {path}")
-    return status
+    return status, written
 
 
 def main(argv: Sequence[str] | None = None) -> int:
