@@ -1,7 +1,8 @@
 # lipm_mpc_ros developer entry points.
 #
 #   make demo    start the nodes on a private ROS domain and walk a plan
-#   make test    run the test suite (creates .venv on first use)
+#   make test    run the test suite on every core (pytest-xdist; creates .venv on first use)
+#   make docs    build the manual (Sphinx, MyST pages in docs/) into out/docs/, warnings as errors
 #   make colcon-check   build the package with colcon in a temporary workspace
 #   make bench   the performance benchmarks (issue 5): table on stdout, JSON in out/bench.json
 #
@@ -15,6 +16,9 @@ VENV        := .venv
 VENV_PY     := $(VENV)/bin/python
 ROS_PKGS    := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces
 PYTEST_ARGS ?=
+# pytest-xdist workers of `make test` (0: one process). Whole files go to a worker (--dist loadfile), so a
+# module's fixtures (a build, a simulated walk) run once; the serial tests run alone (test/conftest.py).
+PYTEST_WORKERS ?= 2
 ROS_DOMAIN_ID ?= 42
 
 # Keep DDS discovery on loopback for everything started from here.
@@ -36,7 +40,7 @@ done; \
 echo "error: no Python 3.12 found (tried python3.12, PYENV_VERSION=3.12.1 python3.12, pyenv's 3.12.1)" >&2; exit 1
 endef
 
-.PHONY: venv test demo colcon-check bench clean distclean
+.PHONY: venv test docs demo colcon-check bench clean distclean
 
 venv: $(VENV)/.installed
 
@@ -61,14 +65,26 @@ $(VENV)/.installed: setup.py
 	@touch $@
 
 test: $(VENV)/.installed
-	$(VENV_PY) -m pytest -q test $(PYTEST_ARGS)
+	$(VENV_PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile test $(PYTEST_ARGS)
 
+# The parameter, topic and API reference are generated from the code at each build (docs/_ext/).
+docs: $(VENV)/.installed
+	$(VENV_PY) -m sphinx -W --keep-going -q -b html docs out/docs
+	@echo "manual: out/docs/index.html"
+
+# ROBOT=g1 (or talos): the humanoid body in MuJoCo walks through the nodes instead (humanoid_sim_node, lockstep):
+# out/demo_walk.mcap with joint_states, out/demo_$(ROBOT).mp4 and the summary.
+ROBOT ?=
 demo: export ROS_DOMAIN_ID := $(ROS_DOMAIN_ID)
 demo: $(VENV)/.installed
+ifeq ($(ROBOT),)
 	$(VENV_PY) -m lipm_mpc_ros.ros.demo
 	@echo "G1 humanoid in MuJoCo (offline, closed loop): out/demo_g1.mp4, figures in out/demo_g1.json"
 	MUJOCO_GL=egl $(VENV_PY) -m lipm_mpc_ros.cli.simulate --robot g1 --plan config/plans/g1/straight.yaml \
 	    --video out/demo_g1.mp4 --json > out/demo_g1.json
+else
+	MUJOCO_GL=egl $(VENV_PY) -m lipm_mpc_ros.ros.demo --robot $(ROBOT)
+endif
 
 # Installs colcon + ament_package into a throwaway venv, copies the package into
 # a temporary workspace, runs `colcon build` and checks the install tree.

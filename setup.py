@@ -48,6 +48,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.rviz')),
         ('share/' + package_name + '/config/plans', glob('config/plans/*.yaml')),
         ('share/' + package_name + '/config/plans/g1', glob('config/plans/g1/*.yaml')),
+        ('share/' + package_name + '/config/plans/talos', glob('config/plans/talos/*.yaml')),
         ('share/' + package_name + '/config/robots', glob('config/robots/*.yaml')),
     ],
     install_requires=[
@@ -60,12 +61,15 @@ setup(
         'proxsuite',
         'matplotlib',
         'mcap',  # ROS 2 bags in MCAP (simulate --bag, the demo's recording): no rosdep key, a pip install
+        'daqp',  # the QP ticks' hot-started dual active set (qp_solvers.HotDaqp): no rosdep key, a pip install
     ],
     extras_require={
         # The peers of `bench` (issue 5) are in the test extra too: test/test_bench.py
         # runs them (they install in a few seconds: 1.7 s measured with uv, wheels cached).
         # rosbags and mcap-ros2-support read the bags back (test/test_bag.py), independently of the writer.
-        'test': ['pytest', 'hypothesis', 'daqp', 'quadprog', 'rosbags', 'mcap-ros2-support'] + BENCH_PEERS + HUMANOID,
+        # sphinx and myst-parser build the manual (make docs, test/test_docs.py); pytest-xdist runs make test on every core.
+        'test': ['pytest', 'pytest-xdist', 'hypothesis', 'daqp', 'quadprog', 'rosbags', 'mcap-ros2-support',
+                 'sphinx', 'myst-parser'] + BENCH_PEERS + HUMANOID,
         'bench': BENCH_PEERS,
         'humanoid': HUMANOID,
     },
@@ -83,6 +87,7 @@ setup(
         'console_scripts': [
             'mpc_node = lipm_mpc_ros.ros.mpc_node:main',
             'fake_robot_node = lipm_mpc_ros.ros.fake_robot_node:main',
+            'humanoid_sim_node = lipm_mpc_ros.ros.humanoid_sim_node:main',
             'footstep_plan_publisher = lipm_mpc_ros.ros.footstep_plan_publisher:main',
             'simulate = lipm_mpc_ros.cli.simulate:main',
             'bench = lipm_mpc_ros.cli.bench:main',

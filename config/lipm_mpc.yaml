@@ -88,6 +88,8 @@
     max_tick_gap: 0.1
     # [s] Once the walk stopped for a lost state (max_open_loop) and its last touchdown is this far past (at once without a plan), the node stops commanding on dead reckoning: no jerk_command until a state comes back, so that the robot's own balance holds it; 0: command on dead reckoning forever. Range [0, 100].
     release_after: 1.0
+    # SCHED_FIFO priority of the node's process (every thread); 0: the normal scheduler. Needs root, CAP_SYS_NICE or an rtprio limit; refused: a warning and the normal scheduler. Range [0, 98].
+    realtime_priority: 0
     # [s] Age past which a measured ZMP is no longer used to estimate the CoM acceleration. Range [0, 10].
     zmp_timeout: 0.05
     # [s] Largest stamp difference at which a measured ZMP counts as measured with a CoM state (the same instant); farther apart it is brought to the state's time through the commanded jerks. Range [0, 1].
@@ -127,3 +129,30 @@
     step_adjustment_range: 0.3
     # [1/m^2] Weight of an adjusted footstep's squared distance to its planned position. Range [1e-06, 1e+12].
     weight_footstep: 20.0
+    # --- Walking on a velocity command (lipm_mpc_ros.velocity_command).
+    # [m/s] Largest forward velocity command (linear x > 0, heading frame); beyond: clamped and counted. Range [0, 2].
+    cmd_vel_max_forward: 0.35
+    # [m/s] Largest backward velocity command (linear x < 0, heading frame); beyond: clamped and counted. Range [0, 2].
+    cmd_vel_max_backward: 0.15
+    # [m/s] Largest sideways velocity command (|linear y|, heading frame); beyond: clamped and counted. Range [0, 2].
+    cmd_vel_max_lateral: 0.12
+    # [rad/s] Largest turning command (|angular z|); beyond: clamped and counted. Range [0, 5].
+    cmd_vel_max_yaw_rate: 0.5
+    # [m/s^2] Rate limit of the forward command walked. Range [0.01, 100].
+    cmd_vel_acceleration_x: 0.5
+    # [m/s^2] Rate limit of the sideways command walked. Range [0.01, 100].
+    cmd_vel_acceleration_y: 0.5
+    # [rad/s^2] Rate limit of the turning command walked. Range [0.01, 100].
+    cmd_vel_acceleration_yaw: 1.0
+    # [s] Age past which the latest velocity command counts as zero (the robot stops on two feet). Range [0.01, 100].
+    cmd_vel_timeout: 0.5
+    # [s] Nominal step duration of a velocity walk: touchdown to touchdown (single support + double_support_duration; at least double_support_duration + 0.1 s is used). Range [0.2, 5].
+    cmd_vel_step_duration: 0.8
+    # [m] Nominal sideways distance between the soles' centres of a velocity walk (within [min_step_width, max_step_width] is used). Range [0.05, 2].
+    cmd_vel_step_width: 0.2
+    # [m] Largest forward/backward distance of a generated footstep from the previous one, in its yaw frame (and at most step_reach_length with step_adjustment). Range [0.01, 2].
+    cmd_vel_max_step_length: 0.35
+    # [rad] Largest turn of a generated footstep from the previous one. Range [0, 1.5].
+    cmd_vel_max_step_yaw: 0.4
+    # The mpc node's cmd_vel carries geometry_msgs/TwistStamped instead of geometry_msgs/Twist (as Nav2's enable_stamped_cmd_vel); read when the node is configured.
+    cmd_vel_stamped: false

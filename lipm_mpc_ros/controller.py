@@ -34,7 +34,10 @@ from .timeline import FootGeometry, Timeline
 _NON_STRUCTURAL = {"state_timeout", "zmp_timeout", "max_plan_steps", "max_step_length", "zmp_pairing_tolerance",
                    "acceleration_time_constant", "max_stance_offset", "late_plan", "min_lift_off_lead",
                    "swing_height", "swing_max_speed", "measurement_delay", "estimate_measurement_delay",
-                   "max_measurement_delay"}
+                   "max_measurement_delay", "cmd_vel_max_forward", "cmd_vel_max_backward", "cmd_vel_max_lateral",
+                   "cmd_vel_max_yaw_rate", "cmd_vel_acceleration_x", "cmd_vel_acceleration_y", "cmd_vel_acceleration_yaw",
+                   "cmd_vel_timeout", "cmd_vel_step_duration", "cmd_vel_step_width", "cmd_vel_max_step_length",
+                   "cmd_vel_max_step_yaw", "cmd_vel_stamped"}
 #: Settings that cannot change while a plan is walked, and why.
 _FIXED_WHILE_WALKING = {
     "double_support_duration": "it would move the lift-off or the touchdown phase in progress",

@@ -50,6 +50,8 @@ Each tick:
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -59,7 +61,8 @@ import numpy as np
 
 from .horizon import Horizon, References, sample_references, walking_horizon
 from .model import LipmModel, transition
-from .qp_solvers import INFINITY, DaqpSolver, JerkBox, SoftRows, WorkingSetProxQp, single_threaded_linear_algebra
+from .qp_solvers import (HOT_SOLVED, INFINITY, DaqpSolver, HotDaqp, JerkBox, SoftRows, WorkingSetProxQp,
+                         daqp_available, single_threaded_linear_algebra)
 from .settings import ControllerSettings
 from .solution import Solution
 from .support_polygon import MAX_EDGES
@@ -220,9 +223,13 @@ class WalkingMpc:
             bounds and solver fields.
         clock: The clock ``solver_time_budget`` is measured on, in s (default
             :func:`time.perf_counter`, looked up at each reading; tests inject one).
+        hot_daqp: With ``solver: proxqp``, try each QP first with daqp hot-started on the whole QP
+            (:class:`~lipm_mpc_ros.qp_solvers.HotDaqp`, certified by its duality gap) where daqp is
+            installed; the ProxQP working sets solve what it does not certify (False: those alone).
     """
 
-    def __init__(self, settings: ControllerSettings, clock: Callable[[], float] | None = None) -> None:
+    def __init__(self, settings: ControllerSettings, clock: Callable[[], float] | None = None,
+                 hot_daqp: bool = True) -> None:
         s = self.settings = settings
         self.clock = clock or _perf_counter
         single_threaded_linear_algebra()
@@ -281,6 +288,13 @@ class WalkingMpc:
         else:
             self._solver = WorkingSetProxQp(s.solver_eps_abs, s.solver_max_iterations, s.solver_time_budget,
                                             clock=self.clock)
+        #: daqp hot-started on the whole QP, tried before the working sets (``solver: proxqp`` with daqp
+        #: installed; None: the working sets alone). One for both margins: a tick's relieved solve has the
+        #: full-margin probe's rows (only their bounds move) and starts from its working set.
+        self._hot: HotDaqp | None = None
+        self._grid_rows: SoftRows | None = None  # :meth:`_soft_rows` of a tick without phase changes inside
+        if s.solver == "proxqp" and hot_daqp and daqp_available():
+            self._hot = HotDaqp()
         self._previous: tuple[float, np.ndarray] | None = None
         self._relieved_until = -np.inf  # time until which the margin stays relieved, s
         #: The tick of the solver's last active set: (t, point times, polygon rows), or None.
@@ -419,6 +433,8 @@ class WalkingMpc:
         self._warm = {}
         if isinstance(self._solver, WorkingSetProxQp):
             self._solver.restore(None)
+        if self._hot is not None:
+            self._hot.reset()
 
     def constraint_points(self, t: float, timeline: Timeline) -> ConstraintPoints:
         """The ZMP constraint points of the tick at ``t``: every interval end, and every phase
@@ -607,9 +623,19 @@ class WalkingMpc:
         self._jerk_box = JerkBox(len(extra) - 4 * N, self._unwhiten, self.basis) if s.jerk_limit > 0 else None
 
     def _soft_rows(self, points: ConstraintPoints) -> SoftRows:
-        """The constraint rows of this tick in the whitened variables (polygon rows first)."""
-        return SoftRows(points.normals, points.basis, *self._limit_rows, self.slack_weights * SLACK_SCALE**2,
-                        points.slack, self._jerk_box)
+        """The constraint rows of this tick in the whitened variables (polygon rows first).
+
+        Without phase changes inside an interval (most ticks) only the normals change from tick to tick: a
+        copy of the rows built once, with this tick's normals."""
+        if points.slack is not self._point_slack:
+            return SoftRows(points.normals, points.basis, *self._limit_rows, self.slack_weights * SLACK_SCALE**2,
+                            points.slack, self._jerk_box)
+        if self._grid_rows is None or self._grid_rows.normals.shape != points.normals.shape:
+            self._grid_rows = SoftRows(points.normals, points.basis, *self._limit_rows,
+                                       self.slack_weights * SLACK_SCALE**2, points.slack, self._jerk_box)
+        rows = copy.copy(self._grid_rows)
+        rows.normals = points.normals
+        return rows
 
     def _row_bounds(self, state: np.ndarray, bounds: np.ndarray) -> np.ndarray:
         """Right-hand sides ``b`` of the rows of :meth:`_soft_rows` (``bounds``: the polygon's, (P, E))."""
@@ -683,14 +709,26 @@ class WalkingMpc:
         b = self._row_bounds(state, bounds)
         qp_start = self.clock()
         g_w = whitened_gradient.T.reshape(-1)  # [g_x; g_y] in the whitened variables
+        hot = None  # daqp's hot-started answer, if tried
         if isinstance(self._solver, WorkingSetProxQp):
-            # Every row the unconstrained optimum (w = -g, no slack) violates: polygon and bounds.
-            start_rows = np.flatnonzero(rows.product(-g_w) - b > 0.0)
             if relieved in self._warm:
                 self._active_points, warm = self._warm[relieved]
                 self._solver.restore(warm)
-            result = self._solver.solve(rows, g_w, b, start_rows, qp_start + s.solver_time_budget,
-                                        self._warm_start(t, points, rows), probe=probe)
+            deadline = qp_start + s.solver_time_budget
+            if self._hot is not None:
+                # daqp from its last working set, certified; the working sets where it is not.
+                hot, multipliers = self._hot.solve(rows, g_w, b, deadline, self.clock, s.solver_max_iterations)
+                if hot.solved:
+                    self._solver.adopt(hot.x[:2 * N], multipliers)
+            # daqp's steps are active-set steps, as the working sets' own (:meth:`WorkingSetProxQp._active_set`):
+            # capped by solver_max_iterations, not counted as (ProxQP) iterations; the message gives them.
+            if hot is not None and (hot.solved or hot.status.endswith("TIME_BUDGET")):
+                result = dataclasses.replace(hot, iterations=0)
+            else:
+                # Every row the unconstrained optimum (w = -g, no slack) violates: polygon and bounds.
+                start_rows = np.flatnonzero(rows.product(-g_w) - b > 0.0)
+                result = self._solver.solve(rows, g_w, b, start_rows, deadline, self._warm_start(t, points, rows),
+                                            probe=probe)
             self._active_points = (t, points.times, rows.n_polygon_rows)
             self._warm[relieved] = (self._active_points, self._solver.warm_state)
         else:
@@ -703,19 +741,26 @@ class WalkingMpc:
         if np.all(np.isfinite(x)):
             qp_jerks = np.column_stack([self.basis @ x[:N], self.basis @ x[N:2 * N]])
             candidates.append((name if result.solved else f"fallback:{name}_iterate", qp_jerks))
-        shifted = self._shifted_previous(t)
-        if shifted is not None:
-            candidates.append(("fallback:shifted", shifted))
-        candidates.append(("fallback:unconstrained", unconstrained))
-        candidates += list(others)
-        plans = np.stack([j for _, j in candidates])  # (K, n, 2), checked together
-        if s.jerk_limit > 0:
-            np.clip(plans, -s.jerk_limit, s.jerk_limit, out=plans)
-        candidates = [(n, plan) for (n, _), plan in zip(candidates, plans)]
-        needs = self._zmp_needs(plans, points, bounds)
-        merits = self._whitened_merits(plans, whitened_gradient, needs)
-        excess = self._bound_excesses(plans, state) if self._has_bounds else np.full(len(plans), -np.inf)
-        feasible = excess <= BOUND_TOLERANCE
+        # A certified optimum (daqp's, its duality gap checked) is checked alone first: no other plan can cost
+        # less; the other candidates only where it breaks a bound after all.
+        alone = bool(candidates) and result.solved and result.status == HOT_SOLVED
+        for rest in ((False, True) if alone else (True,)):
+            if rest:
+                shifted = self._shifted_previous(t)
+                if shifted is not None:
+                    candidates.append(("fallback:shifted", shifted))
+                candidates.append(("fallback:unconstrained", unconstrained))
+                candidates += list(others)
+            plans = np.stack([j for _, j in candidates])  # (K, n, 2), checked together
+            if s.jerk_limit > 0:
+                np.clip(plans, -s.jerk_limit, s.jerk_limit, out=plans)
+            candidates = [(n, plan) for (n, _), plan in zip(candidates, plans)]
+            needs = self._zmp_needs(plans, points, bounds)
+            merits = self._whitened_merits(plans, whitened_gradient, needs)
+            excess = self._bound_excesses(plans, state) if self._has_bounds else np.full(len(plans), -np.inf)
+            feasible = excess <= BOUND_TOLERANCE
+            if feasible[0]:
+                break
         if feasible.any():
             best = int(np.argmin(np.where(feasible, merits, np.inf)))
             if result.solved and feasible[0] and merits[0] <= merits[best] + SAME_COST * abs(merits[best]):
@@ -724,6 +769,8 @@ class WalkingMpc:
             best = int(np.argmin(excess))
         source, jerks = candidates[best]
         message = f"{result.status}, {result.iterations} iterations, {qp_time * 1e3:.2f} ms"
+        if hot is not None:
+            message += f", {hot.iterations} daqp steps"
         if not feasible.any():
             message += f"; bounds infeasible from this state (best plan {excess[best] * 100:.3g} % over)"
         if source != name:

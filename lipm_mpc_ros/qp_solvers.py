@@ -273,6 +273,13 @@ class WorkingSetProxQp:
             state = ((np.zeros(0, dtype=int), np.zeros(0)), None, False)
         self.active, self._last_w, self.prefer_primal = state
 
+    def adopt(self, w: np.ndarray, multipliers: np.ndarray) -> None:
+        """Start the next call from an exact answer found by another solver (:class:`HotDaqp`): whitened
+        ``w`` (n,) and the rows' multipliers (m,)."""
+        keep = multipliers > 0.0
+        self.active = (np.flatnonzero(keep), multipliers[keep])
+        self._last_w, self.prefer_primal = w, False
+
     def solve(self, rows: SoftRows, gradient: np.ndarray, bound: np.ndarray, initial_rows: np.ndarray,
               deadline: float | None = None,
               warm_start: tuple[np.ndarray, np.ndarray] | None = None, probe: bool = False) -> QpResult:
@@ -866,6 +873,183 @@ def _solve_consistent(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(matrix, rhs, rcond=1e-13)[0]
 
 
+#: What daqp takes as an infinite bound.
+DAQP_INFINITY: float = 1e30
+#: The status of a :class:`HotDaqp` answer certified optimal.
+HOT_SOLVED: str = "DAQP_SOLVED"
+#: :class:`HotDaqp` keeps daqp's row count a multiple of this (zero padding rows at +∞), so that the few
+#: constraint points that come and go (phase changes inside an interval) do not set daqp up again.
+ROW_BLOCK: int = 32
+#: Duality gap, relative to ``max(1, ½‖g‖²)`` (the unconstrained optimum's cost), under which a
+#: :class:`HotDaqp` answer is certified optimal; daqp's own exit flag is not trusted.
+CERTIFIED_GAP: float = 1e-10
+
+
+def daqp_available() -> bool:
+    """Whether the daqp solver can be used."""
+    try:
+        import daqp  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class HotDaqp:
+    """daqp's dual active set (C) on the whole soft QP of a :class:`SoftRows`, hot-started, and certified.
+
+    The first try of the MPCs' QP solves where daqp is installed (the ProxQP working sets,
+    :class:`WorkingSetProxQp`, solve what it does not certify). Variables ``[s (S), w (2n)]``
+    (slacks first: daqp's simple bounds ``s >= 0``), Hessian ``diag(W, I)``; every row of
+    ``rows`` (padding rows at +∞). One ``daqp.Model`` is kept while the QP's dimensions and
+    slack weights stay, updated each call (``f``, ``A``, bounds), so that each solve starts
+    from the last one's working set: a few iterations a tick (13 at most on the pushed walk of
+    ``bench tick``, 30 with ``jerk_limit: 10``).
+
+    daqp's exit flag is not trusted: the answer is *certified* by the duality gap between the
+    primal point (its slacks raised to what the rows need, the hard rows checked) and the
+    Lagrange dual of daqp's multipliers (clipped to ``λ >= 0``), below :data:`CERTIFIED_GAP`.
+    A solve runs only if ``deadline`` (on ``clock``) is ahead, with daqp's time limit the time
+    left; an answer that comes back past it is not solved (``DAQP_TIME_BUDGET``).
+
+    Args:
+        feasibility_tolerance: daqp's primal tolerance, in the rows' units (m for the ZMP rows).
+    """
+
+    name = "daqp_hot"
+
+    def __init__(self, feasibility_tolerance: float = 1e-9) -> None:
+        import daqp
+
+        self._daqp = daqp
+        self.tolerance = feasibility_tolerance
+        self._model = None
+        self._key: tuple | None = None
+        self._settings: tuple[int, float] | None = None
+        self._rows_cache: list | None = None  # [structure, matrix, normals, point basis, extra rows]
+
+    def reset(self) -> None:
+        """Forget the working set (the next solve is cold)."""
+        self._model, self._key, self._settings, self._rows_cache = None, None, None, None
+
+    def __getstate__(self) -> dict:
+        """A copy (``copy.deepcopy``, pickling) starts cold: daqp's workspace is not copied."""
+        return {"tolerance": self.tolerance}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["tolerance"])
+
+    def solve(self, rows: SoftRows, gradient: np.ndarray, bound: np.ndarray, deadline: float,
+              clock: Callable[[], float], max_iterations: int) -> tuple[QpResult, np.ndarray]:
+        """Minimize ``½‖w‖² + gᵀw + ½ Σ W s²`` s.t. ``C w - s <= bound`` (see the class doc).
+
+        Returns the result (``x = [w, s]``, ``solved``: certified within the deadline) and the rows'
+        multipliers (m,) (zeros where nothing was solved).
+        """
+        m, S, n2 = rows.n_rows, rows.n_slacks, len(gradient)
+        multipliers = np.zeros(m)
+        now = clock()
+        if now >= deadline:
+            return QpResult(np.concatenate([-gradient, np.zeros(S)]), False, "DAQP_TIME_BUDGET", 0), multipliers
+        A, changed = self._matrix(rows, S, n2)
+        finite = bound < INFINITY / 2
+        rows_kept = len(A)  # m and the padding rows (zero, at +∞) that keep daqp's dimensions
+        upper = np.full(S + rows_kept, DAQP_INFINITY)
+        upper[S:S + m] = np.where(finite, bound, DAQP_INFINITY)
+        lower = np.full(S + rows_kept, -DAQP_INFINITY)
+        lower[:S] = 0.0
+        f = np.concatenate([np.zeros(S), gradient])
+        W = rows.slack_weight
+        key = (rows_kept, S, n2, W.tobytes())
+        if self._model is None or self._key != key:
+            model = self._daqp.Model()
+            flag, _ = model.setup(np.diag(np.concatenate([W, np.ones(n2)])), f, A, upper, lower)
+            if flag < 0:
+                self.reset()
+                return QpResult(np.concatenate([-gradient, np.zeros(S)]), False, f"DAQP_SETUP_{flag}", 0), multipliers
+            self._model, self._key, self._settings = model, key, None
+        elif changed:
+            self._model.update(f=f, A=A, bupper=upper, blower=lower)
+        else:  # the same rows as the last call: daqp keeps their factorization
+            self._model.update(f=f, bupper=upper, blower=lower)
+        # daqp's time limit (s, its own wall clock; 0 means none): what is left of the deadline.
+        limits = (int(max_iterations), max(float(deadline - now), 1e-7))
+        if self._settings is None or self._settings[0] != limits[0] or abs(self._settings[1] - limits[1]) > 1e-4:
+            settings = self._model.settings
+            settings.update(iter_limit=limits[0], time_limit=limits[1], primal_tol=self.tolerance)
+            self._model.settings = settings
+            self._settings = limits
+        x, _, flag, info = self._model.solve()
+        iterations = int(info.get("iterations", 0))
+        x = np.asarray(x, dtype=float)
+        late = clock() >= deadline
+        if not np.all(np.isfinite(x)):
+            self.reset()
+            return QpResult(np.concatenate([-gradient, np.zeros(S)]), False, f"DAQP_EXITFLAG_{flag}",
+                            iterations), multipliers
+        w = x[S:].copy()
+        lam = np.where(finite, np.maximum(np.asarray(info["lam"], dtype=float)[S:S + m], 0.0), 0.0)
+        slacks, certified = self._certify(rows, A[:m, S:], gradient, bound, finite, w, lam)
+        if late:
+            status = "DAQP_TIME_BUDGET"
+        elif certified:
+            status = HOT_SOLVED
+        else:
+            status = f"DAQP_EXITFLAG_{flag}" if flag < 1 else "DAQP_UNCERTIFIED"
+        solved = certified and not late
+        if solved:
+            multipliers = lam
+        return QpResult(np.concatenate([w, slacks]), solved, status, iterations), multipliers
+
+    def _matrix(self, rows: SoftRows, S: int, n2: int) -> tuple[np.ndarray, bool]:
+        """daqp's constraint matrix (m, S + 2n) of ``rows`` (kept between calls: the bound rows and the slack
+        columns are written once while the rows' structure stays; the polygon rows when their normals or
+        point basis change), and whether it changed since the last call."""
+        m, n = rows.n_rows, n2 // 2
+        normals, basis = rows.normals, rows.point_basis
+        cache = self._rows_cache
+        structure = (m, S, n2, id(rows.extra), rows.slack.tobytes())
+        if cache is None or cache[0] != structure:
+            A = np.zeros((-(-m // ROW_BLOCK) * ROW_BLOCK, S + n2))
+            A[rows.soft, rows.soft_slack] = -1.0
+            if rows.extra is not None:
+                A[rows.n_polygon_rows:m, S:] = rows.extra
+            cache = self._rows_cache = [structure, A, None, None, rows.extra]
+        elif cache[3] is basis and np.array_equal(cache[2], normals):
+            return cache[1], False
+        A, P = cache[1], rows.n_polygon_rows
+        polygon = A[:P].reshape(len(normals), rows.edges, S + n2)
+        np.multiply(normals[:, :, 0, None], basis[:, None, :], out=polygon[:, :, S:S + n])
+        np.multiply(normals[:, :, 1, None], basis[:, None, :], out=polygon[:, :, S + n:])
+        cache[2], cache[3] = normals.copy(), basis
+        return A, True
+
+    @staticmethod
+    def _certify(rows: SoftRows, C: np.ndarray, gradient: np.ndarray, bound: np.ndarray, finite: np.ndarray,
+                 w: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The least slacks (S,) the rows need at ``w``, and whether ``(w, those slacks)`` is optimal within
+        :data:`CERTIFIED_GAP`: the hard rows met (to :data:`INFEASIBILITY_RATIO` of their bound) and the
+        primal cost within the gap of the Lagrange dual at ``lam`` (λ >= 0: a lower bound on the optimum)."""
+        W = rows.slack_weight
+        excess = C @ w - bound  # rows at +∞ (padding): -∞ in effect
+        P = rows.n_polygon_rows
+        if P and rows.n_slacks * rows.edges == P and len(rows.soft) == P:  # one point per slack, in order
+            slacks = np.maximum(excess[:P].reshape(-1, rows.edges).max(axis=1), 0.0)
+        else:
+            slacks = np.zeros(rows.n_slacks)
+            np.maximum.at(slacks, rows.soft_slack, excess[rows.soft])
+        if rows.has_hard:
+            hard = rows.slack < 0
+            if np.any(excess[hard] > INFEASIBILITY_RATIO * np.maximum(np.abs(bound[hard]), 1.0)):
+                return slacks, False
+        primal = 0.5 * float(w @ w) + float(gradient @ w) + 0.5 * float(W @ (slacks * slacks))
+        residual = gradient + lam @ C
+        pushed = np.bincount(rows.soft_slack, lam[rows.soft], minlength=rows.n_slacks)  # Eᵀλ per slack
+        dual = (-0.5 * float(residual @ residual) - 0.5 * float(pushed @ (pushed / W))
+                - float(lam @ np.where(finite, bound, 0.0)))
+        scale = max(1.0, 0.5 * float(gradient @ gradient))
+        return slacks, bool(primal - dual <= CERTIFIED_GAP * scale)
+
+
 class DaqpSolver:
     """daqp's exact dual active-set method (optional dependency ``daqp``) on the whole primal QP, cold each tick.
 
@@ -911,12 +1095,4 @@ class DaqpSolver:
         iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         return QpResult(x, flag == 1 and bool(np.all(np.isfinite(x))), f"DAQP_EXITFLAG_{flag}", iterations)
 
-
-def daqp_available() -> bool:
-    """Whether the optional daqp solver can be used."""
-    try:
-        import daqp  # noqa: F401
-    except ImportError:
-        return False
-    return True
 

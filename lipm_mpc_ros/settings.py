@@ -92,6 +92,20 @@ class ControllerSettings:
     max_step_width: float = setting(0.45, "Largest sideways distance of an adjusted footstep from the previous one", "m", 0.0, 5.0)
     step_adjustment_range: float = setting(0.3, "Half-side of the box around its planned position (in its yaw frame) an adjusted footstep stays in", "m", 0.0, 5.0)
     weight_footstep: float = setting(20.0, "Weight of an adjusted footstep's squared distance to its planned position", "1/m^2", 1e-6, 1e12)
+    # Walking on a velocity command (lipm_mpc_ros.velocity_command).
+    cmd_vel_max_forward: float = setting(0.35, "Largest forward velocity command (linear x > 0, heading frame); beyond: clamped and counted", "m/s", 0.0, 2.0)
+    cmd_vel_max_backward: float = setting(0.15, "Largest backward velocity command (linear x < 0, heading frame); beyond: clamped and counted", "m/s", 0.0, 2.0)
+    cmd_vel_max_lateral: float = setting(0.12, "Largest sideways velocity command (|linear y|, heading frame); beyond: clamped and counted", "m/s", 0.0, 2.0)
+    cmd_vel_max_yaw_rate: float = setting(0.5, "Largest turning command (|angular z|); beyond: clamped and counted", "rad/s", 0.0, 5.0)
+    cmd_vel_acceleration_x: float = setting(0.5, "Rate limit of the forward command walked", "m/s^2", 0.01, 100.0)
+    cmd_vel_acceleration_y: float = setting(0.5, "Rate limit of the sideways command walked", "m/s^2", 0.01, 100.0)
+    cmd_vel_acceleration_yaw: float = setting(1.0, "Rate limit of the turning command walked", "rad/s^2", 0.01, 100.0)
+    cmd_vel_timeout: float = setting(0.5, "Age past which the latest velocity command counts as zero (the robot stops on two feet)", "s", 0.01, 100.0)
+    cmd_vel_step_duration: float = setting(0.8, "Nominal step duration of a velocity walk: touchdown to touchdown (single support + double_support_duration; at least double_support_duration + 0.1 s is used)", "s", 0.2, 5.0)
+    cmd_vel_step_width: float = setting(0.2, "Nominal sideways distance between the soles' centres of a velocity walk (within [min_step_width, max_step_width] is used)", "m", 0.05, 2.0)
+    cmd_vel_max_step_length: float = setting(0.35, "Largest forward/backward distance of a generated footstep from the previous one, in its yaw frame (and at most step_reach_length with step_adjustment)", "m", 0.01, 2.0)
+    cmd_vel_max_step_yaw: float = setting(0.4, "Largest turn of a generated footstep from the previous one", "rad", 0.0, 1.5)
+    cmd_vel_stamped: bool = setting(False, "The mpc node's cmd_vel carries geometry_msgs/TwistStamped instead of geometry_msgs/Twist (as Nav2's enable_stamped_cmd_vel); read when the node is configured")
 
     @property
     def horizon_duration(self) -> float:

@@ -330,6 +330,7 @@ def simulate_walk(
     controller: WalkingController | None = None,
     on_tick: Callable[[Tick], None] | None = None,
     events: Sequence[Replan | SettingChange] = (),
+    footsteps: Callable[[float, WalkingController], bool] | None = None,
 ) -> WalkResult:
     """Walk ``plan`` in closed loop, from rest with the CoM above the initial stance centre.
 
@@ -340,6 +341,9 @@ def simulate_walk(
         events: New plans and setting changes, each applied at its time (between the ticks around it, as the
             mpc node takes them; effective from the next tick); what became of each is in
             ``result.extra["events"]``.
+        footsteps: An online footstep source (a velocity walk, :meth:`~lipm_mpc_ros.velocity_command.VelocityWalk.update`):
+            called at each tick before the solve, returns whether it gave the controller a new plan (the true
+            support then follows it, as for a replan).
     """
     settings = settings or ControllerSettings()
     robot = robot or RobotOptions()
@@ -371,7 +375,10 @@ def simulate_walk(
     feet_reference, feet = FeetTrajectory.from_settings(settings), np.empty((n_ticks, 2, 4))
     queue = _Events(events)
     for i, t in enumerate(times):
-        if queue.due(t) and queue.apply(t, times[max(i - 1, 0)], controller, feet_reference):  # a new plan: the true support follows it
+        replanned = queue.due(t) and queue.apply(t, times[max(i - 1, 0)], controller, feet_reference)
+        if footsteps is not None and footsteps(t, controller):
+            replanned = True
+        if replanned:  # a new plan: the true support follows it
             taken = StepsTaken(controller.adapted_plan, FootGeometry(
                 settings.foot_length, settings.foot_width, controller.settings.double_support_duration),
                 controller.model.omega)

@@ -102,12 +102,14 @@ from .footstep_reach import StepReach, reach_rows
 from .footsteps import Footstep, FootstepPlan
 from .model import LipmModel
 from .mpc import BOUND_TOLERANCE, RELIEF_THRESHOLD, SAME_COST, WalkingMpc
-from .qp_solvers import SoftRows, WorkingSetProxQp
+from .qp_solvers import HotDaqp, SoftRows, WorkingSetProxQp, daqp_available
 from .settings import ControllerSettings
 from .solution import Solution
 from .support_polygon import sole
 from .timeline import FootGeometry, Timeline
 
+#: The statuses of a stepping solve whose answer is the QP's optimum (ProxQP's working sets, or daqp certified).
+SOLVED: tuple[str, ...] = ("PROXQP_SOLVED", "DAQP_SOLVED")
 #: A footstep moved by more than this counts as adjusted (reports, ``steps_adjusted``), in m.
 ADJUSTED_DISTANCE: float = 1e-3
 #: Stepping stays under way while a footstep of the horizon is this far from its plan, in m.
@@ -216,15 +218,17 @@ class SteppingMpc:
 
     Same interface as :class:`~lipm_mpc_ros.mpc.WalkingMpc` (``solve``,
     ``reset``, ``qp_phases``); :meth:`solve` returns a :class:`SteppingSolution`
-    and :attr:`adapted_plan` is the plan as it will now be walked.
+    and :attr:`adapted_plan` is the plan as it will now be walked. ``hot_daqp``: as the fixed MPC's (False:
+    the ProxQP working sets alone, in both MPCs).
     """
 
-    def __init__(self, settings: ControllerSettings, clock: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(self, settings: ControllerSettings, clock: Callable[[], float] = time.perf_counter,
+                 hot_daqp: bool = True) -> None:
         s = self.settings = settings
         #: The clock (s) that ``solver_time_budget`` is measured on: the deadline of each stepping solve is
         #: ``clock()`` at its start plus the budget (tests inject a fake one).
         self.clock = clock
-        self.fixed = WalkingMpc(settings)
+        self.fixed = WalkingMpc(settings, hot_daqp=hot_daqp)
         self.model = LipmModel(s.com_height, s.gravity)
         self.horizon = self.fixed.horizon
         self.cost = self.fixed.cost
@@ -254,12 +258,18 @@ class SteppingMpc:
         self.change_weight = FOOTSTEP_CHANGE_WEIGHT * s.weight_footstep
         self._solver = WorkingSetProxQp(s.solver_eps_abs, s.solver_max_iterations, s.solver_time_budget,
                                         active_set_steps=False)  # its reduced problems are too large for them
+        #: daqp hot-started on the whole stepping QP and certified (:class:`~lipm_mpc_ros.qp_solvers.HotDaqp`),
+        #: tried before the working sets where daqp is installed; the relieved solve of a tick starts from the
+        #: full-margin one's working set (same rows: only their bounds move), as the working sets do.
+        self._hot: HotDaqp | None = HotDaqp() if hot_daqp and daqp_available() else None
         self.reset()
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget the plan's adaptation and the warm starts."""
         self.fixed.reset()
+        if getattr(self, "_hot", None) is not None:
+            self._hot.reset()
         self._plan: FootstepPlan | None = None
         self._positions: np.ndarray | None = None      # (M, 2) adapted positions
         self._planned: np.ndarray | None = None
@@ -463,7 +473,7 @@ class SteppingMpc:
         phases = 1
         candidates: list[tuple[str, np.ndarray, np.ndarray]] = []   # (name, jerks (n, 2), d (m, 2))
         if (self.relief > 0
-                and (x is None or status != "PROXQP_SOLVED"
+                and (x is None or status not in SOLVED
                      or float(x[2 * n + 2 * m:].max(initial=0.0)) > RELIEF_THRESHOLD)):
             # No footstep move within reach keeps zmp_margin (the converged full-margin plan needs its slacks), or
             # the solve failed, for time too (a push on a loaded machine: the relieved problem, warm-started from the
@@ -477,7 +487,7 @@ class SteppingMpc:
             qp_time += seconds
             late = max(late, seconds - s.solver_time_budget)
             phases = 2
-        solved = status == "PROXQP_SOLVED"
+        solved = status in SOLVED
 
         # ---- candidates (name, jerks (n, 2), d (m, 2)), judged by their true cost with the least slacks
         if x is not None:
@@ -621,8 +631,10 @@ class SteppingMpc:
 
     def _run(self, problem: _SteppingQp, warm_start: tuple[np.ndarray, np.ndarray] | None = None,
              ) -> tuple[np.ndarray | None, str, int, float]:
-        """One solve of ``problem``: :class:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp` on it whitened
-        (:meth:`_SteppingQp.whitened`) until solved, ``solver_max_iterations`` or its deadline,
+        """One solve of ``problem``, whitened (:meth:`_SteppingQp.whitened`): daqp hot-started
+        (:class:`~lipm_mpc_ros.qp_solvers.HotDaqp`, certified; status ``DAQP_SOLVED``) where installed, else or
+        where it is not certified :class:`~lipm_mpc_ros.qp_solvers.WorkingSetProxQp`, until solved,
+        ``solver_max_iterations`` (each; daqp's steps are not counted in the iterations returned) or its deadline,
         ``solver_time_budget`` from now on :attr:`clock` (none of the solver's rounds or ProxQP calls starts past
         it; past it before the solver starts, it does not run).
 
@@ -636,13 +648,27 @@ class SteppingMpc:
         remaining = deadline - clock()
         if remaining <= 0.0:
             return None, "TIME_BUDGET", 0, clock() - start
+        core = len(gradient)
+        hot = None
+        if self._hot is not None:
+            # daqp from its last working set on this margin's QP, certified; the working sets where it is not.
+            hot, multipliers = self._hot.solve(rows, gradient, bound, deadline, clock,
+                                               self.settings.solver_max_iterations)
+            if hot.solved or hot.status.endswith("TIME_BUDGET"):
+                if hot.solved:
+                    self._solver.adopt(hot.x[:core], multipliers)
+                x = np.concatenate([transform @ hot.x[:core], hot.x[core:]])
+                # daqp's steps are active-set steps: capped by solver_max_iterations, not counted as iterations
+                # (the fixed MPC's convention).
+                return ((x if np.all(np.isfinite(x)) else None), "DAQP_SOLVED" if hot.solved else hot.status,
+                        0, clock() - start)
+            remaining = deadline - clock()
         start_rows = np.flatnonzero(rows.product(-gradient) - bound > 0.0)  # every row the unconstrained optimum breaks
         if not len(start_rows) and (warm_start is None or not len(warm_start[0])):
             # The unconstrained optimum (v = -gradient, no slack) meets every row: it is the QP's optimum.
             return np.concatenate([transform @ -gradient, np.zeros(rows.n_slacks)]), "PROXQP_SOLVED", 0, clock() - start
         # The solver reads the wall clock: the same deadline, as a time.perf_counter time.
         result = self._solver.solve(rows, gradient, bound, start_rows, time.perf_counter() + remaining, warm_start)
-        core = len(gradient)
         x = np.concatenate([transform @ result.x[:core], result.x[core:]])
         status = "PROXQP_SOLVED" if result.solved else result.status
         return (x if np.all(np.isfinite(x)) else None), status, result.iterations, clock() - start
@@ -725,6 +751,8 @@ class _SteppingQp:
     m: int
     basis: np.ndarray
     unwhiten: np.ndarray
+    #: What :meth:`whitened` computed, shared with :meth:`relieved` copies (the same rows and gradient).
+    cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def relieved(self, relief: float) -> _SteppingQp:
         """The same QP with the margin relieved by ``relief`` (m) at every constraint point."""
@@ -741,6 +769,9 @@ class _SteppingQp:
         ``weight_footstep > 0``), so ``T = L⁻ᵀ = [[I, -B Lₛ⁻ᵀ], [0, Lₛ⁻ᵀ]]``. Every row is dense in ``v`` (the ZMP
         rows soft, with their point's slack; the reach and bound rows hard).
         """
+        if "whitened" in self.cache:  # the same QP but for the relief: only the bounds differ
+            rows, gradient, transform = self.cache["whitened"]
+            return rows, gradient, self.upper, transform
         n2, core = 2 * self.n, len(self.g)
         B = self.H[:n2, n2:]
         inverse = np.linalg.inv(np.linalg.cholesky(self.H[n2:, n2:] - B.T @ B)).T  # Lₛ⁻ᵀ
@@ -751,7 +782,8 @@ class _SteppingQp:
         whitened[:, n2:] = self.rows[:, n2:] @ inverse + self.rows[:, :n2] @ transform[:n2, n2:]
         slack = np.concatenate([self.slack_index, np.full(len(self.upper) - self.n_zmp, -1)])
         rows = SoftRows(np.zeros((0, 1, 2)), np.zeros((0, core // 2)), whitened, slack, self.slack_weights)
-        return rows, transform.T @ self.g, self.upper, transform
+        self.cache["whitened"] = (rows, transform.T @ self.g, transform)
+        return rows, self.cache["whitened"][1], self.upper, transform
 
     def jerks(self, x: np.ndarray) -> np.ndarray:
         """Jerks (n, 2) of a point ``x`` of the QP."""

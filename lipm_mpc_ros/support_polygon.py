@@ -54,8 +54,17 @@ class SupportPolygon:
 
     @cached_property
     def centroid(self) -> np.ndarray:
-        """Mean of the vertices, in m."""
-        return _read_only(self.vertices.mean(axis=0))
+        """Centroid of the polygon's area, in m (of its vertices when it has none: a point or a segment).
+
+        Not the mean of the vertices: the hull of two soles side by side keeps, from a few µrad of yaw, extra
+        vertices on one edge, which pulled that mean 3.5 cm towards them (G1 soles)."""
+        v = self.vertices
+        following = np.roll(v, -1, axis=0)
+        cross = v[:, 0] * following[:, 1] - following[:, 0] * v[:, 1]
+        area = 0.5 * float(cross.sum())
+        if len(v) < 3 or abs(area) < 1e-12:
+            return _read_only(v.mean(axis=0))
+        return _read_only(((v + following) * cross[:, None]).sum(axis=0) / (6.0 * area))
 
     def signed_distance(self, point: np.ndarray) -> float:
         """Euclidean distance of ``point`` outside the polygon (m).

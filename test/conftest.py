@@ -1,13 +1,89 @@
-"""pytest setup shared by the tests: test/ on sys.path, the per-test ROS session fixture."""
+"""pytest setup shared by the tests: test/ on sys.path, the per-test ROS session fixture, serial tests.
+
+``make test`` runs the suite on every core (pytest-xdist, ``-n``). The ROS tests keep apart by their
+leased domains (:func:`ros_harness.allocate_domain`), and the topic-level tests that judge control run in
+lockstep, so their verdict does not depend on the load. The few tests that run on the wall clock and whose
+outcome a busy machine could change are **serial**: marked ``serial`` (explicitly, or listed in
+:data:`SERIAL_TESTS`), each runs alone: it takes an exclusive lock that every other test of the run holds
+shared while it runs (``fcntl.flock`` on one file per run, ``PYTEST_XDIST_TESTRUNUID``), so it starts once the
+other workers' tests in progress have finished and none starts until it has. Without xdist nothing changes.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+#: Tests on the wall clock whose verdict a loaded machine could change (node ids without parameters;
+#: a file name alone marks the whole file). Each runs alone under xdist.
+SERIAL_TESTS = (
+    "test/test_integration_wallclock.py",
+    "test/test_realtime.py::test_a_short_run_gives_every_figure",
+    "test/test_integration_bad_inputs.py::test_stale_state_goes_open_loop_then_resumes",
+    "test/test_integration_bad_inputs.py::test_no_state_at_start_is_stale",
+    "test/test_bag.py::test_recorder_bag_of_a_live_walk",
+    "test/test_bag.py::test_demo_records_the_walk_as_a_bag",
+)
+
+
+def _is_listed_serial(nodeid: str) -> bool:
+    base = nodeid.split("[", 1)[0]
+    return any(base == entry or base.startswith(entry + "::") for entry in SERIAL_TESTS)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if _is_listed_serial(item.nodeid):
+            item.add_marker(pytest.mark.serial)
+
+
+def serial_lock_paths() -> tuple[Path, Path] | None:
+    """The lock files shared by the workers of this xdist run: the turnstile and the test lock (None without xdist)."""
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if not run or not os.environ.get("PYTEST_XDIST_WORKER"):
+        return None
+    base = Path(tempfile.gettempdir()) / f"lipm_mpc_ros-serial-{run}"
+    return base.with_suffix(".turnstile"), base.with_suffix(".lock")
+
+
+@contextlib.contextmanager
+def serial_lock(exclusive: bool):
+    """Held around one test: exclusive for a serial test, shared for the others (nothing without xdist).
+
+    A serial test waiting for the lock holds the turnstile, which every test passes through before it takes
+    the lock shared: so the other workers start no new test meanwhile, and the serial one cannot starve.
+    """
+    paths = serial_lock_paths()
+    if paths is None:
+        yield
+        return
+    with open(paths[0], "a+") as turnstile, open(paths[1], "a+") as lock:
+        fcntl.flock(turnstile, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        finally:
+            if not exclusive:
+                fcntl.flock(turnstile, fcntl.LOCK_UN)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+            fcntl.flock(turnstile, fcntl.LOCK_UN)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Setup, call and teardown of every test under the serial lock (its fixtures included)."""
+    with serial_lock(item.get_closest_marker("serial") is not None):
+        yield
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)

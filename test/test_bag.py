@@ -376,8 +376,11 @@ def test_demo_records_the_walk_as_a_bag(request, tmp_path):
     matched = answered & state_stamps
     assert len(matched) > 100 and len(matched) >= 0.8 * len(answered), (len(matched), len(answered))
     final = re.search(r"final CoM: \(([-0-9.]+), ([-0-9.]+)\) m", result.stdout)
-    last = max((m for _, m in messages["/com_state"]), key=stamp_of).pose.pose.position
-    assert (round(last.x, 4), round(last.y, 4)) == (float(final[1]), float(final[2]))
+    # The summary's final CoM is a state the bag has (among its last ones: the summary's recorder and the bag
+    # are two subscriptions, and on the wall clock each may lose messages of its own, see above).
+    states = sorted((stamp_of(m), round(m.pose.pose.position.x, 4), round(m.pose.pose.position.y, 4))
+                    for _, m in messages["/com_state"])
+    assert (float(final[1]), float(final[2])) in {(x, y) for _, x, y in states[-100:]}, (final.group(0), states[-3:])
 
 
 def test_bag_writer_refuses_what_rosbag2_could_not_read(tmp_path):

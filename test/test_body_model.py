@@ -12,7 +12,7 @@ import yaml
 mujoco = pytest.importorskip("mujoco")
 pytest.importorskip("mink")
 
-from lipm_mpc_ros.body.model import Body  # noqa: E402
+from lipm_mpc_ros.body.model import Body, actuated_cop_region  # noqa: E402
 from lipm_mpc_ros.body.preset import PresetError, available, load_preset  # noqa: E402
 from lipm_mpc_ros.body.whole_body import stance_targets, standing_configuration, whole_body_settings  # noqa: E402
 
@@ -103,6 +103,9 @@ def test_a_preset_that_does_not_match_its_model_is_rejected(tmp_path, change, me
     (lambda d: d["sole"].update(width=-0.1), "sole.width: must be > 0"),
     (lambda d: d["servos"].pop(), "no pattern matches joint 'left_wrist"),
     (lambda d: d["controller"].update(zmp_margin=0.05), "zmp_margin"),
+    (lambda d: d["cop_region"].update(x=[-0.066, 0.15]), r"cop_region: .* is not on the sole"),
+    (lambda d: d["cop_region"].update(x=[-0.066, 0.142]), "is not what the model's ankle effort limits give"),
+    (lambda d: d["cop_region"].update(roll_joint="left_toe_joint"), "'left_toe_joint' is not an actuated joint"),
 ])
 def test_a_malformed_preset_is_one_line_naming_the_field(tmp_path, change, message):
     with pytest.raises(PresetError, match=message) as error:
@@ -121,3 +124,32 @@ def test_every_shipped_preset_stands_on_its_soles(name):
     assert left.force + right.force == pytest.approx(body.mass * 9.81, rel=0.01)
     assert np.linalg.norm(body.com()[:2]) < 0.005 and body.com()[2] == pytest.approx(preset.com_height, abs=0.01)
     assert np.degrees(max(body.sole_tilt(0), body.sole_tilt(1))) < 0.5
+
+
+def test_the_controller_plans_on_the_part_of_g1s_sole_its_ankles_can_hold(g1):
+    """35 N·m of ankle pitch hold the CoP at most 35 / (m g) ahead of the ankle under the body's weight, short of
+    the toe: the controller's sole is that box (the footstep at its centre), MuJoCo's contact box the whole sole."""
+    preset, body = g1
+    m = body.model
+    above = body.mass - float(m.body_subtreemass[m.body("left_ankle_pitch_link").id])
+    front = 35.0 / (above * 9.81)
+    back, ahead, right, left = actuated_cop_region(m, preset)
+    assert ahead == pytest.approx(front) and ahead < preset.sole.center[0] + preset.sole.length / 2 - 0.03
+    assert back == pytest.approx(preset.sole.center[0] - preset.sole.length / 2)  # the heel comes first
+    assert (right, left) == pytest.approx((-preset.sole.width / 2, preset.sole.width / 2))  # roll: the sole's edges
+    assert (*preset.cop_region.x, *preset.cop_region.y) == pytest.approx((back, ahead, right, left), abs=0.001)
+    settings = preset.controller_settings()
+    assert settings.foot_length == pytest.approx(ahead - back, abs=0.001) and settings.foot_width == preset.sole.width
+    assert m.geom("left_sole").size[0] == pytest.approx(preset.sole.length / 2)  # the real sole touches
+    assert m.site("left_sole").pos[:2] == pytest.approx([(back + ahead) / 2, 0.0], abs=0.001)  # the footstep's point
+    assert body.sole_offset == pytest.approx([preset.sole.center[0] - (back + ahead) / 2, 0.0], abs=0.001)
+
+
+def test_talos_ankles_hold_the_cop_anywhere_on_its_sole():
+    preset = load_preset("talos")
+    body = Body(preset)
+    sole = preset.sole
+    assert actuated_cop_region(body.model, preset) == pytest.approx(
+        (sole.center[0] - sole.length / 2, sole.center[0] + sole.length / 2, -sole.width / 2, sole.width / 2))
+    settings = preset.controller_settings()
+    assert (settings.foot_length, settings.foot_width) == (sole.length, sole.width)

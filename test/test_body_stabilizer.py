@@ -125,6 +125,15 @@ def test_swing_tracking_follows_the_swinging_foot_and_releases_it_once_landed():
     assert 0.0 < landed.foot_offsets[1, 0] < command.foot_offsets[1, 0]
 
 
+def test_a_descending_swing_foot_keeps_its_landing_clearance():
+    stab = stabilizer(landing_clearance=0.5, max_landing_clearance=0.03)
+    assert stab.landing_lift(0.005, -0.1, 0.04) == pytest.approx(0.5 * 0.04 - 0.005)  # 4 cm to go: 2 cm up
+    assert stab.landing_lift(0.001, -0.1, 0.5) == pytest.approx(0.03 - 0.001)  # far: at most 3 cm above the floor
+    assert stab.landing_lift(0.005, -0.1, 0.002) == 0.0  # as planned: the reference is higher already
+    assert stab.landing_lift(0.005, +0.1, 0.2) == 0.0  # rising (after lift-off): nothing
+    assert stabilizer(landing_clearance=0.0).landing_lift(0.0, -0.1, 0.2) == 0.0
+
+
 def test_the_mpc_state_is_pulled_towards_the_measured_body_at_the_blend_rate():
     reference = np.array([[0.0, 0.0], [0.1, 0.0], [0.5, 0.0]])
     measured = measurement(com=(0.01, 0.0), velocity=(0.2, 0.0))

@@ -7,6 +7,7 @@ Each walk takes a few seconds; the controller's time budget is large, so no verd
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -15,10 +16,10 @@ import pytest
 pytest.importorskip("mujoco")
 pytest.importorskip("mink")
 
-from lipm_mpc_ros.body.preset import load_preset  # noqa: E402
+from lipm_mpc_ros.body.preset import PLANS_DIR, load_preset  # noqa: E402
 from lipm_mpc_ros.body.stabilizer import stabilizer_settings  # noqa: E402
-from lipm_mpc_ros.body.walk import main, walk_body  # noqa: E402
-from lipm_mpc_ros.footsteps import plan_to_dict, walking_plan  # noqa: E402
+from lipm_mpc_ros.body.walk import BodyLoop, main, walk_body  # noqa: E402
+from lipm_mpc_ros.footsteps import load_plan, plan_to_dict, walking_plan  # noqa: E402
 from lipm_mpc_ros.simulation import Push  # noqa: E402
 
 PLAN = walking_plan(steps=4, step_length=0.15, step_width=0.2)
@@ -77,6 +78,56 @@ def test_a_push_at_mid_single_support_is_caught_by_stepping_on_the_measured_body
     assert moved > 0.02  # the MPC moved a footstep
     blind = walk(g1, {"reference_blend": 0.0}, step_adjustment=True, pushes=push)
     assert blind.fell  # the MPC on its own pendulum never sees the push
+
+
+def test_a_footstep_moved_late_by_a_push_is_reached_in_the_air(g1):
+    """Pushed sideways at mid single support towards the swinging foot, the MPC moves that footstep late (it
+    sees the push through reference_blend): with the landing clearance the foot is still in the air until it is
+    over the moved footstep, and the body walks on; without it the foot strikes the floor early, short of it."""
+    plan = load_plan(PLANS_DIR / "g1" / "walk_and_stop.yaml")
+    settings = g1.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True})
+    push = [Push(2.25, 0.0, 0.3)]  # the left foot swings from 1.9 s to 2.6 s
+
+    def pushed(stabilizer):
+        return walk_body(plan, g1, settings, stabilizer_settings(stabilizer), pushes=push)
+
+    cleared = pushed({"landing_clearance": 0.5})  # (off by default: see its setting)
+    assert cleared.completed and cleared.max_landing_error < 0.02
+    assert cleared.adapted_plan.steps[3].position[1] > 0.15  # the left footstep moved out by 5 cm or more
+    dragged = pushed({})
+    assert dragged.fell or dragged.max_landing_error > 0.02
+
+
+def test_planning_on_the_cop_region_its_ankles_can_hold_catches_a_forward_push(g1):
+    """Pushed forward at mid single support by 0.42 m/s with stepping, G1 walks on when its MPC plans the ZMP in
+    the preset's cop_region (35 N·m of ankle pitch hold the CoP 0.109 m ahead of the ankle, 34 mm short of the
+    toe); planning on the whole sole, the ankle saturates where the MPC puts the ZMP and the body falls."""
+    plan = load_plan(PLANS_DIR / "g1" / "walk_and_stop.yaml")
+    push = [Push(2.25, 0.42, 0.0)]
+
+    def pushed(preset):
+        settings = preset.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True})
+        return walk_body(plan, preset, settings, stabilizer_settings(preset.stabilizer), pushes=push)
+
+    region = pushed(g1)
+    assert region.settings.foot_length < g1.sole.length - 0.03
+    assert region.completed and region.max_landing_error < 0.02
+    whole = pushed(dataclasses.replace(g1, cop_region=None))
+    assert whole.settings.foot_length == g1.sole.length
+    assert not whole.completed
+
+
+def test_the_cop_margin_is_measured_on_the_real_sole_not_the_controllers(g1):
+    """The sole site (the footstep's point) is the cop_region's centre; the margin's polygon is the whole sole."""
+    loop = BodyLoop(PLAN, g1, g1.controller_settings(values={"solver_time_budget": 10.0}))
+    polygon = loop.real_support(np.array([[1.0, 0.5, 0.5 * np.pi], [0.0, -0.1, 0.0]]), np.array([100.0, 0.0]))
+    offset = g1.sole.center[0] - g1.cop_region.center[0]
+    toe = np.array([1.0, 0.5 + offset + g1.sole.length / 2 - 0.002])  # turned 90°: the toe points along +y
+    heel = np.array([1.0, 0.5 + offset - g1.sole.length / 2 + 0.002])
+    assert polygon.signed_distance(toe) == pytest.approx(-0.002)
+    assert polygon.signed_distance(heel) == pytest.approx(-0.002)
+    region_toe = 0.5 + g1.cop_region.length / 2  # the controller's sole ends 34 mm before the toe
+    assert toe[1] - region_toe > 0.03
 
 
 def test_the_walk_is_deterministic(g1, closed_loop):

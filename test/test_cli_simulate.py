@@ -88,7 +88,8 @@ def test_parameter_file_lists_every_setting_at_its_default():
     values = yaml.safe_load(path.read_text())["/**/lipm_mpc"]["ros__parameters"]
     names = [f.name for f in describe()]
     assert set(values) == set(names) | {"world_frame", "left_foot_id", "right_foot_id", "max_open_loop",
-                                        "max_prediction_error", "max_tick_gap", "release_after"}
+                                        "max_prediction_error", "max_tick_gap", "release_after",
+                                        "realtime_priority"}
     assert values["world_frame"] == "odom"
     assert values["left_foot_id"] == "left" and values["right_foot_id"] == "right"
     for f in describe():

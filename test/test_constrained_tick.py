@@ -219,14 +219,21 @@ def test_jerk_limit_5_is_reported_as_a_fall():
     assert daqp.fallbacks == 0
 
 
-def test_jerk_limit_5_is_solved_exactly_without_fallbacks():
+@pytest.mark.parametrize("hot_daqp", [False, True], ids=["working_sets", "hot_daqp"])
+def test_jerk_limit_5_is_solved_exactly_without_fallbacks(hot_daqp, monkeypatch):
     """With 40 jerk rows active the reduced dual is ill-posed (condition number 1e17): ProxQP fell back
     on 60-120 of the walk's QP ticks. The primal with the jerks as box constraints solves them all: every
-    QP tick at the exact optimum (1e-6 relative), the bound met at every instant."""
+    QP tick at the exact optimum (1e-6 relative), the bound met at every instant. The same with daqp
+    hot-started first (issue 20), where installed."""
+    if hot_daqp:
+        pytest.importorskip("daqp")
+    else:
+        monkeypatch.setattr("lipm_mpc_ros.mpc.daqp_available", lambda: False)  # the working sets alone
     s = ControllerSettings(**BOUND_CASES["jerk_limit 5"], **DETERMINISTIC)
     result, gaps = run_checked(s, walking_plan())
     assert len(gaps) > 500, "the walk should need the QP"
-    assert any("SOLVED_PRIMAL" in m for _, _, m in gaps), "the primal with jerk boxes should have been needed"
+    if not hot_daqp:
+        assert any("SOLVED_PRIMAL" in m for _, _, m in gaps), "the primal with jerk boxes should have been needed"
     assert result.fallbacks == 0, [m for src, _, m in gaps if src.startswith("fallback")][:3]
     assert max(g for _, g, _ in gaps) <= 1e-6, max(gaps, key=lambda g: g[1])
     assert bounds_met(result, s)["jerk"] <= 1e-9
@@ -297,18 +304,24 @@ def test_a_solve_cut_by_the_budget_gives_the_margin_up_from_the_next_tick():
     assert second.message.startswith("margin relieved")
 
 
+@pytest.mark.parametrize("hot_daqp", [False, True], ids=["working_sets", "hot_daqp"])
 @pytest.mark.parametrize("changes, pushes", [
     ({}, (Push(5.45, 0.0, -0.18),)),
     ({"jerk_limit": 10.0}, ()),
 ], ids=["pushed-0.18", "jerk_limit-10"])
-def test_a_starved_solver_still_walks(changes, pushes):
+def test_a_starved_solver_still_walks(changes, pushes, hot_daqp):
     """Issue 20 item 4, deterministic: the MPC's clock advances a sixth of ``solver_time_budget`` per reading
     (whatever the machine: a solver with a few steps per tick, as under load). The 0.18 m/s push of the
     issue (it fell at load ~6: 156 ``shifted`` fallbacks) and the jerk-bounded walk are walked with the true
-    ZMP inside the soles; the fallbacks are reported."""
+    ZMP inside the soles; the fallbacks are reported. With daqp hot-started first (one C call, read on the clock
+    before and after), half the budget per reading: every daqp answer comes back at the deadline, is not taken
+    as solved, and the walk is still safe."""
+    if hot_daqp:
+        pytest.importorskip("daqp")
     s = ControllerSettings(**changes)
     controller = WalkingController(s)
-    controller.solver = WalkingMpc(s, clock=FakeClock(s.solver_time_budget / 6.0))
+    controller.solver = WalkingMpc(s, clock=FakeClock(s.solver_time_budget / (2.0 if hot_daqp else 6.0)),
+                                   hot_daqp=hot_daqp)
     result = simulate_walk(walking_plan(), robot=RobotOptions(pushes=pushes), controller=controller,
                            duration=8.0 if pushes else None)
     assert result.fallbacks > 0  # the budget did run out

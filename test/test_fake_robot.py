@@ -435,7 +435,8 @@ def test_lockstep_steps_once_per_answer_and_times_out_otherwise(robot_node) -> N
     assert node.report(None)[1]["clock"] == "lockstep paused"
     assert node.set_parameters([Parameter("lockstep_pause_at", value=0.0)])[0].successful
     assert len(sent["/com_state"]) == 8 and node.robot.jerk.tolist() == [1.0, 0.0]
-    assert not node.set_parameters([Parameter("lockstep", value=False)])[0].successful
+    refused = node.set_parameters([Parameter("lockstep", value=False)])[0]
+    assert not refused.successful and refused.reason.startswith("lockstep: chosen at start"), refused.reason
 
 
 @pytest.mark.parametrize("robot_node", [LOCKSTEP], indirect=True)

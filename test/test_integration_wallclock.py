@@ -1,7 +1,8 @@
 """The plain walk through the nodes on the wall clock, as an integrator scripts it on day one (issue 19).
 
 No lockstep, no ``use_sim_time``: the fake robot and the mpc node start as
-processes with their defaults, and at once (no waiting for them) a 13-footstep
+processes with their defaults, but for ``realtime_priority`` 50 (SCHED_FIFO, as a robot's control computer runs
+its loops), and at once (no waiting for them) a 13-footstep
 turning plan is published on ``footstep_plan`` (latched) whose first touchdown
 is 1 s ahead; the test only listens. Whatever the machine's load makes of the
 nodes' start and of their timing, the verdict is on the outcome, never on
@@ -28,6 +29,8 @@ import math
 import os
 import re
 import signal
+import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -45,12 +48,21 @@ from ros_harness import (
     plan_message,
 )
 
-#: Not part of the default run: on this 2-core machine class under load the verdict is not yet deterministic
-#: (issue 19 stays open on it: 2 of 13 plain walks and 4 of 13 stalls passed at load 2-8; the causes, in the
-#: README's "On the wall clock"). Run with ``LIPM_MPC_WALLCLOCK=1``.
-pytestmark = pytest.mark.skipif(os.environ.get("LIPM_MPC_WALLCLOCK") != "1",
-                                reason="wall-clock walk: verdict not yet deterministic under load (issue 19 open); "
-                                       "LIPM_MPC_WALLCLOCK=1 runs it")
+#: The nodes run as a robot's control computer runs its loops: under SCHED_FIFO (``realtime_priority``), ahead of
+#: the machine's other load. Without it the verdict depends on the load, so where the machine refuses the policy
+#: the test is skipped (issue 19: under the normal scheduler at load 2-14 most walks and stalls fell, the mpc
+#: node starved for up to 1.6 s; the README's "On the wall clock").
+REALTIME: dict = {"realtime_priority": 50}
+
+
+def _realtime_allowed() -> bool:
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))"
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
+pytestmark = [pytest.mark.ros, pytest.mark.skipif(
+    not _realtime_allowed(), reason="wall-clock walk: needs SCHED_FIFO (root, CAP_SYS_NICE or an rtprio limit)"
+                                    " for a verdict that does not depend on the machine's load")]
 
 #: The plan: 2 footsteps of initial stance, then 11 steps turning 0.15 rad each (13 footsteps).
 PLAN: FootstepPlan = walking_plan(steps=11, turn_per_step=0.15)
@@ -121,8 +133,8 @@ def start_and_publish(ros: RosSession) -> tuple[WallClockWalk, object, object]:
     """Start both nodes with their defaults and publish the plan at once; the record and the processes."""
     node = ros.node
     com, diagnostics, jerk = node.record_com_state(), node.record_diagnostics(), node.record_jerk()
-    robot = ros.start_fake_robot()
-    mpc = ros.start_mpc()
+    robot = ros.start_fake_robot(REALTIME)
+    mpc = ros.start_mpc(REALTIME)
     plan = PLAN.shifted(node.now() + LEAD - PLAN.steps[0].t)
     node.publish_plan(plan_message(PLAN.shifted(-PLAN.steps[0].t), plan.steps[0].t))
     return WallClockWalk(plan, (com, diagnostics, jerk)), mpc, robot

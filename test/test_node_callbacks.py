@@ -180,7 +180,8 @@ def test_without_state_the_command_is_zero_and_the_state_stale(mpc) -> None:
         "open_loop_s", "plan_status", "plan_steps", "rejected_messages", "method", "horizon_steps",
         "acceleration_source", "zmp_age_s", "dropped_states", "dropped_zmps", "lifecycle", "swing_retargets",
         "swing_over_speed", "max_retarget_speed_mps", "max_step_adjustment_m", "plans_accepted", "plans_resent",
-        "footstep_plan_qos", "tick_stalls"}
+        "footstep_plan_qos", "tick_stalls", "cmd_vel_received", "cmd_vel_ignored", "cmd_vel_clamped",
+        "cmd_vel_while_plan", "cmd_vel_rejected_plans", "cmd_vel_plans", "cmd_vel_walked"}
     assert diagnostic_values(status)["control"] == "none"
     assert diagnostic_values(status)["lifecycle"] == "active"
 
@@ -535,8 +536,9 @@ class ClosedLoop:
         ``command_timeout`` s, then balances on its own (the fake robot's DCM feedback, every ms) over the feet
         that are down: the walk cut after the footstep in progress (no foot lifts off without commands)."""
         start, end = self.t0 + self._k * self.PERIOD, self.t0 + (self._k + round(duration / self.PERIOD)) * self.PERIOD
-        cut, _ = stopping_plan(self.node.controller.plan, start, ControllerSettings().double_support_duration)
-        self.timeline = Timeline.from_plan(cut, FootGeometry(), self.model.omega)
+        plan = self.node.controller.plan
+        cut = stopping_plan(plan, start, ControllerSettings().double_support_duration)
+        self.timeline = Timeline.from_plan(plan if cut is None else cut[0], FootGeometry(), self.model.omega)
         hold = self.robot.state[0].copy()
         t = start
         while t < end - 1e-9:
@@ -591,8 +593,64 @@ def test_a_stall_of_the_node_cuts_the_walk_after_the_footstep_in_progress() -> N
         assert np.all(np.isfinite([j for _, j in loop.jerks]))
         assert loop.balance.max_violation == 0.0  # up: its own balance through the stall, the node's after
         assert np.linalg.norm(loop.robot.state[1]) < 0.01
-        assert np.linalg.norm(loop.robot.state[0] - full.final_stance_center) < 0.02
+        assert np.linalg.norm(loop.robot.state[0] - full.final_stance_center) < 0.02, [(round(t, 2), s.message, diagnostic_values(s)["plan_status"]) for t, s in loop.statuses[-140::10]]
         assert diagnostic_values(loop.node.diagnostics.publish().status[0])["plan_status"] == "finished"
+    finally:
+        loop.close()
+
+
+def test_after_a_stall_the_node_commands_nothing_until_a_fresh_state() -> None:
+    """1.5 s stall mid-step, then (as on the wall clock, where the timer fires before the states queued meanwhile
+    are taken) a tick with only the state from before the stall: dead reckoning across the stall (the CoM
+    predicted metres away) is no ground to command from, so the node sends no jerk_command until a fresh state
+    comes; the robot's own balance holds it meanwhile, and the walk goes on from the fresh state."""
+    loop = ClosedLoop()
+    try:
+        loop.run(3.55)  # step 5 swinging
+        full = loop.node.controller.plan
+        loop.stall(1.5)
+        sent = len(loop.jerks)
+        for k in range(3):  # watchdog ticks before the backlog's states are taken
+            t = loop.t0 + loop._k * loop.PERIOD + 0.0003 + k * 0.001
+            loop.set_time(t)
+            loop.node.tick(t)
+        assert len(loop.jerks) == sent, f"commanded from a 1.5 s dead reckoning: {loop.jerks[sent:]}"
+        status = loop.node.diagnostics.publish().status[0]
+        assert diagnostic_values(status)["control"] == "stalled", diagnostic_values(status)["control"]
+        loop.stall(0.01, command_timeout=0.0)  # its own balance, still
+        loop.run(14.0)  # fresh states from now on (the rest of the walk shifted by the stall)
+        assert loop.balance.max_violation == 0.0
+        assert np.linalg.norm(loop.robot.state[1]) < 0.01
+        assert np.linalg.norm(loop.robot.state[0] - full.final_stance_center) < 0.02, [(round(t, 2), s.message, diagnostic_values(s)["plan_status"]) for t, s in loop.statuses[-140::10]]
+    finally:
+        loop.close()
+
+
+def test_a_stall_within_a_tick_sends_nothing_of_that_tick() -> None:
+    """The process stopped mid-solve for 1.5 s (a SIGSTOP between computing and sending): what the tick computed
+    is for a robot 1.5 s ago, so nothing of it is sent (no jerk_command, no walking_trajectory); the next tick
+    sees the stall and the walk goes on as after any stall."""
+    loop = ClosedLoop()
+    try:
+        loop.run(3.55)
+        trajectories: list = []
+        loop.node._trajectory_pub.publish = trajectories.append
+        loop.node._trajectory_pub.get_subscription_count = lambda: 1
+        sent, solve = len(loop.jerks), loop.node.controller.solve
+        t = loop.t0 + loop._k * loop.PERIOD + 0.0003
+
+        def stopped_mid_solve(*args, **kwargs):
+            loop.set_time(t + 1.5)
+            return solve(*args, **kwargs)
+
+        loop.node.controller.solve = stopped_mid_solve
+        loop.set_time(t)
+        loop.node.tick(t)
+        loop.node.controller.solve = solve
+        assert len(loop.jerks) == sent and not trajectories
+        loop.node.tick(t + 1.5)
+        assert diagnostic_values(loop.node.diagnostics.publish().status[0])["tick_stalls"] == "1"
+        assert len(loop.jerks) == sent  # no state since: nothing sent on the prediction across the stall
     finally:
         loop.close()
 
@@ -725,17 +783,21 @@ def test_balance_monitor_measures_outside_exactly() -> None:
     assert monitor.max_violation == pytest.approx(0.05)
 
 
-def standing_trajectory(node: Node) -> bytes:
-    """A serialized ``walking_trajectory``: both feet standing 0.2 m apart at the origin from now on."""
+def standing_trajectory(node: Node, left_x: float = 0.0, stamp: float | None = None, lead: float = 1.0) -> bytes:
+    """A serialized ``walking_trajectory``: both feet standing 0.2 m apart at the origin (the left one at
+    ``left_x``) ``lead`` s after its ``stamp`` (s; None: the node clock's now)."""
     from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
     from geometry_msgs.msg import Transform, Twist
 
-    msg = MultiDOFJointTrajectory(header=Header(frame_id="odom", stamp=node.get_clock().now().to_msg()))
+    header_stamp = node.get_clock().now().to_msg() if stamp is None else seconds_to_stamp(stamp)
+    msg = MultiDOFJointTrajectory(header=Header(frame_id="odom", stamp=header_stamp))
     msg.joint_names = ["com", "left", "right"]
     point = MultiDOFJointTrajectoryPoint(velocities=[Twist()] * 3, accelerations=[Twist()] * 3)
     point.transforms = [Transform() for _ in range(3)]
     point.transforms[1].translation.y, point.transforms[2].translation.y = 0.1, -0.1
-    point.time_from_start.sec = 1
+    point.transforms[1].translation.x = left_x
+    point.time_from_start.sec = int(lead)
+    point.time_from_start.nanosec = round((lead - int(lead)) * 1e9)
     msg.points = [point]
     return serialize_message(msg)
 
@@ -810,6 +872,47 @@ def test_on_the_wall_clock_a_command_takes_effect_at_the_instant_it_was_sent(rob
         clock[0] += 0.05
         node.on_state_tick()
     assert node.sim.incidents >= 1 and node.sim.last_incident.describe().startswith("fall at")
+
+
+def test_a_walking_trajectory_sent_long_after_it_was_computed_moves_no_foot(robot) -> None:
+    """A walking_trajectory stamped more than command_timeout before it was sent (its sender's process stopped
+    between computing and sending it: a SIGSTOP mid-tick, found on the wall clock) is stale: where it puts the
+    feet now is where the plan had gone meanwhile, not where the feet are (it moved a foot 369 mm). Dropped and
+    counted; the same step sent at once is walked."""
+    node, _ = robot
+    callback(node, "walking_trajectory")(standing_trajectory(node))
+    clock = [node.sim.robot.time]  # the simulation's time (the node clock less simulation_delay)
+    node._now = lambda: clock[0]
+    sent = clock[0] + 0.005  # handled before the simulation gets there
+    node.on_trajectory(left_step(sent - 1.5, 0.3), {"source_timestamp": round(sent * 1e9)})
+    clock[0] = sent + 0.6
+    node.on_state_tick()
+    assert node.stale_commands == 1
+    assert node.sim.feet.poses[0, :3].tolist() == [0.0, 0.1, 0.0] and node.sim.feet.fault_count == 0
+    sent = clock[0] + 0.005
+    node.on_trajectory(left_step(sent, 0.3), {"source_timestamp": round(sent * 1e9)})
+    clock[0] = sent + 0.6
+    node.on_state_tick()
+    assert node.stale_commands == 1 and node.sim.feet.fault_count == 0
+    np.testing.assert_allclose(node.sim.feet.poses[0, :3], [0.3, 0.1, 0.0], atol=1e-9)
+
+
+def left_step(stamp: float, length: float) -> bytes:
+    """A serialized ``walking_trajectory`` stamped ``stamp`` (s): the left foot steps ``length`` m forward (up
+    5 cm at 0.25 s, down at 0.5 s), the right one stands."""
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+    from geometry_msgs.msg import Transform, Twist
+
+    msg = MultiDOFJointTrajectory(header=Header(frame_id="odom", stamp=seconds_to_stamp(stamp)))
+    msg.joint_names = ["com", "left", "right"]
+    for lead, x, z in ((0.25, length / 2.0, 0.05), (0.5, length, 0.0)):
+        point = MultiDOFJointTrajectoryPoint(velocities=[Twist()] * 3, accelerations=[Twist()] * 3)
+        point.transforms = [Transform() for _ in range(3)]
+        point.transforms[1].translation.x, point.transforms[1].translation.z = x, z
+        point.transforms[1].translation.y, point.transforms[2].translation.y = 0.1, -0.1
+        point.time_from_start.nanosec = round(lead * 1e9)
+        msg.points.append(point)
+    return serialize_message(msg)
 
 
 @st.composite

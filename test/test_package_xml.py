@@ -40,6 +40,7 @@ CHECKED_KEYS: dict[str, str] = {
     "diagnostic_msgs": "jazzy/distribution.yaml: repository common_interfaces (release packages), 5.3.8-1",
     "trajectory_msgs": "jazzy/distribution.yaml: repository common_interfaces (release packages), 5.3.8-1",
     "visualization_msgs": "jazzy/distribution.yaml: repository common_interfaces (release packages), 5.3.8-1",
+    "sensor_msgs": "jazzy/distribution.yaml: repository common_interfaces (release packages), 5.3.8-1",
     "proxsuite": "jazzy/distribution.yaml: repository proxsuite, release 0.7.3-1",
     "python3-numpy": "rosdep/python.yaml: ubuntu: [python3-numpy]",
     "python3-numba": "rosdep/python.yaml: ubuntu: [python3-numba]",
@@ -54,7 +55,7 @@ NO_ROSDEP_KEY = frozenset({"python3-threadpoolctl", "threadpoolctl", "python3-mc
                            "rosbags"})
 
 EXEC_DEPENDS = {"rclpy", "ament_index_python", "builtin_interfaces", "rcl_interfaces", "rosgraph_msgs", "std_msgs",
-                "geometry_msgs", "nav_msgs", "diagnostic_msgs", "trajectory_msgs", "visualization_msgs",
+                "geometry_msgs", "nav_msgs", "diagnostic_msgs", "trajectory_msgs", "visualization_msgs", "sensor_msgs",
                 "lifecycle_msgs", "python3-numpy", "python3-numba", "python3-scipy", "python3-yaml", "python3-matplotlib",
                 "proxsuite"}
 TEST_DEPENDS = {"python3-pytest", "python3-hypothesis"}

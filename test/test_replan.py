@@ -311,6 +311,10 @@ CHANGES = {
     "swing_max_speed": 1.5, "step_adjustment": None, "step_adjustment_lock": 0.15, "step_reach_length": 0.45,
     "min_step_width": 0.1, "max_step_width": 0.5, "step_adjustment_range": 0.35, "weight_footstep": 30.0,
     "measurement_delay": 0.01, "estimate_measurement_delay": False, "max_measurement_delay": 0.09,
+    "cmd_vel_max_forward": 0.3, "cmd_vel_max_backward": 0.1, "cmd_vel_max_lateral": 0.1, "cmd_vel_max_yaw_rate": 0.4,
+    "cmd_vel_acceleration_x": 0.4, "cmd_vel_acceleration_y": 0.4, "cmd_vel_acceleration_yaw": 0.8,
+    "cmd_vel_timeout": 0.4, "cmd_vel_step_duration": 0.7, "cmd_vel_step_width": 0.22, "cmd_vel_max_step_length": 0.3,
+    "cmd_vel_max_step_yaw": 0.3, "cmd_vel_stamped": True,
 }
 #: Settings that cannot change while a plan is walked (rejected with the reason).
 FIXED_WHILE_WALKING = {"double_support_duration", "method"}

@@ -138,6 +138,7 @@ def test_qp_ticks_are_solved_by_active_sets_exactly(changes, robot):
     is still the exact optimum (against quadprog/daqp)."""
     settings = ControllerSettings(**changes, **DETERMINISTIC)
     controller = WalkingController(settings)
+    controller.solver = WalkingMpc(settings, hot_daqp=False)  # the working sets alone (daqp first: below)
     statuses, solve = [], controller.solver._solver.solve
 
     def recorded(*args, **kwargs):
@@ -203,3 +204,126 @@ def test_bench_tick_reports_ratios_to_the_law_product():
     for key in ("nominal_median", "qp_median", "qp_p99"):
         assert np.isfinite(result["ratios"][key]) and result["ratios"][key] > 0
     assert "nominal" in tick_cost.table({"nominal": result})
+
+
+def test_bench_tick_times_the_stepping_mpc_and_the_working_sets_alone():
+    """``bench tick``'s ``stepping`` case replays the stepping MPC (its QP ticks counted), and each case is also
+    replayed with the ProxQP working sets alone (the comparison in the same run): the same walk, the same
+    ticks, every field finite. No timing assert."""
+    from lipm_mpc_ros.benchmarks import tick_cost
+    from lipm_mpc_ros.stepping_mpc import SteppingMpc
+
+    changes, _ = tick_cost.CASES["stepping"]
+    settings = dataclasses.replace(ControllerSettings(), solver_time_budget=tick_cost.RECORD_BUDGET, **changes)
+    timeline, ticks = tick_cost.record(settings, (Push(1.25, 0.0, 0.3),), duration=2.0)
+    assert isinstance(WalkingController(settings).solver, SteppingMpc)
+    hot = tick_cost.replay(settings, timeline, ticks)
+    alone = tick_cost.replay(settings, timeline, ticks, hot_daqp=False)
+    assert hot["ticks"] == alone["ticks"] == len(ticks) and hot["qp_ticks"] == alone["qp_ticks"] > 0
+    assert hot["fallbacks"] == alone["fallbacks"] == 0
+    for result in (hot, alone):
+        assert all(np.isfinite(result["ratios"][key]) for key in ("nominal_median", "qp_median", "qp_p99"))
+
+
+def _walk_with_gaps(settings, robot, mpc):
+    """Walk 8 s with ``mpc``; per QP tick the solver status (from the message) and, for the first 60, the relative
+    gap of the applied plan's true cost to the exact solver's optimum."""
+    controller = WalkingController(settings)
+    controller.solver = mpc
+    statuses, gaps, mpc_solve = [], [], mpc.solve
+
+    def checked(t, state, timeline):
+        solution = mpc_solve(t, state, timeline)
+        if solution.source != "unconstrained":
+            statuses.append(solution.message.split("; ")[-1].split(",")[0])
+            if len(gaps) < 60:
+                qp = mpc.condensed_qp(t, state, timeline, solution.margin)
+                best = mpc.merit(qp.jerks(solve_exact(qp)), t, state, timeline, solution.margin)
+                gaps.append((solution.objective - best) / max(abs(best), 1e-9))
+        return solution
+
+    mpc.solve = checked
+    result = simulate_walk(walking_plan(), robot=robot, controller=controller, duration=8.0)
+    return statuses, gaps, result
+
+
+@pytest.mark.parametrize("changes, robot", [
+    ({}, RobotOptions(pushes=(Push(5.45, 0.0, -0.12),))),
+    ({"jerk_limit": 10.0}, None),
+    ({"com_acceleration_limit": 0.8}, None),
+], ids=["pushed", "jerk_limit-10", "com_acceleration_limit-0.8"])
+def test_qp_ticks_are_solved_by_hot_daqp_exactly(changes, robot):
+    """Issue 20: with daqp installed, each QP of the fixed MPC is first solved by daqp hot-started from its last
+    working set (its C active set: 5-10× cheaper than the Python working sets with ``jerk_limit: 10``), and its
+    answer is applied only when its duality gap certifies it. Nearly every QP tick is so solved, and every QP
+    tick is still the exact optimum (against quadprog/daqp cold)."""
+    pytest.importorskip("daqp")
+    settings = ControllerSettings(**changes, **DETERMINISTIC)
+    statuses, gaps, result = _walk_with_gaps(settings, robot, WalkingMpc(settings))
+    assert sum(status.endswith("DAQP_SOLVED") for status in statuses) >= 0.9 * len(statuses), sorted(set(statuses))
+    assert len(gaps) >= 20 and max(gaps) <= 1e-6
+    assert not result.fell and result.max_zmp_violation <= 1e-3
+
+
+class _LyingModel:
+    """A ``daqp.Model`` whose answers are off the optimum by ``error`` while it reports success (exit flag 1)."""
+
+    def __init__(self, error: float) -> None:
+        import daqp
+
+        self.model, self.error = daqp.Model(), error
+
+    def __getattr__(self, name):
+        return getattr(self.model, name)
+
+    @property
+    def settings(self):
+        return self.model.settings
+
+    @settings.setter
+    def settings(self, value):
+        self.model.settings = value
+
+    def solve(self):
+        x, value, _, info = self.model.solve()
+        return np.asarray(x) + self.error, value, 1, info
+
+
+def test_a_daqp_answer_is_applied_only_when_certified():
+    """A controller does not trust a solver's flag: a daqp that reports success on a point off the optimum (1 mm
+    of slack and whitened jerk more) is not applied; the ProxQP working sets solve those ticks, and every QP tick
+    is still the exact optimum (issue 20)."""
+    import types
+
+    pytest.importorskip("daqp")
+    settings = ControllerSettings(**DETERMINISTIC)
+    mpc = WalkingMpc(settings)
+    mpc._hot._daqp = types.SimpleNamespace(Model=lambda: _LyingModel(1e-3))
+    statuses, gaps, result = _walk_with_gaps(settings, RobotOptions(pushes=(Push(5.45, 0.0, -0.12),)), mpc)
+    assert statuses and not any(status.startswith("DAQP_SOLVED") for status in statuses), sorted(set(statuses))
+    assert len(gaps) >= 20 and max(gaps) <= 1e-6
+    assert not result.fell and result.max_zmp_violation <= 1e-3
+
+
+def test_the_daqp_certificate():
+    """:meth:`HotDaqp._certify` accepts daqp's optimum and rejects a point 1e-4 off it or multipliers that do not
+    close the duality gap (zero multipliers on an active row)."""
+    pytest.importorskip("daqp")
+    import time
+
+    from lipm_mpc_ros.qp_solvers import HotDaqp, SoftRows
+
+    rng = np.random.default_rng(3)
+    n, P, E = 6, 5, 4
+    normals = rng.standard_normal((P, E, 2))
+    rows = SoftRows(normals, rng.standard_normal((P, n)), None, None, 1e4)
+    gradient, bound = rng.standard_normal(2 * n), np.full(P * E, -0.5)
+    hot = HotDaqp()
+    result, multipliers = hot.solve(rows, gradient, bound, time.perf_counter() + 10.0, time.perf_counter, 1000)
+    assert result.solved and result.status == "DAQP_SOLVED" and multipliers.max() > 0
+    C, finite, w = rows.dense(), np.ones(P * E, dtype=bool), result.x[:2 * n]
+    assert hot._certify(rows, C, gradient, bound, finite, w, multipliers)[1]
+    assert not hot._certify(rows, C, gradient, bound, finite, w + 1e-4, multipliers)[1]
+    assert not hot._certify(rows, C, gradient, bound, finite, w, np.zeros_like(multipliers))[1]
+    late, _ = hot.solve(rows, gradient, bound, time.perf_counter() - 1.0, time.perf_counter, 1000)
+    assert not late.solved and late.status == "DAQP_TIME_BUDGET"

@@ -16,6 +16,18 @@ sole:
   thickness: 0.01
   center: [0.038, 0.0, -0.0354]
   friction: 1.0
+cop_region:
+  # Where the ankles can hold the CoP under the body's weight (lipm_mpc_ros/body/preset.py CopRegion; the
+  # model checks these edges, lipm_mpc_ros/body/model.py actuated_cop_region). A CoP d ahead of the ankle
+  # pitch axis (x = 0 here) needs m g d of torque; the URDF limits the ankle pitch to 35 N·m and 32.66 kg
+  # stand on it (33.34 kg less the ankle and foot links): d ≤ 35 / (32.66 · 9.81) = 0.1092 m, short of the
+  # toe (0.142). Behind, the heel (-0.066) comes first; sideways the roll limit (35 N·m, 0.109 m) exceeds the
+  # sole's half width. The controller plans its ZMP in this box (foot_length 0.1752, foot_width 0.075, the
+  # footstep at its centre, x = 0.0216); MuJoCo's contact box is the whole sole above.
+  pitch_joint: left_ankle_pitch_joint
+  roll_joint: left_ankle_roll_joint
+  x: [-0.066, 0.1092]
+  y: [-0.0375, 0.0375]
 stance:
   com_height: 0.66       # CoM above the floor (straight legs: 0.70); the knees stay bent
   foot_spacing: 0.2      # between the sole centres (the hips are 0.237 m apart)

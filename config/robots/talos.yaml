@@ -17,6 +17,15 @@ sole:
   thickness: 0.01
   center: [-0.005, 0.0, -0.1074]
   friction: 1.0
+cop_region:
+  # Where the ankles can hold the CoP under the body's weight (lipm_mpc_ros/body/preset.py CopRegion; the
+  # model checks these edges, lipm_mpc_ros/body/model.py actuated_cop_region): the ankle pitch (160 N·m) holds
+  # it within 160 / (87.42 kg · 9.81) = 0.187 m of its axis, the roll (100 N·m) within 0.115 m: both beyond
+  # the sole's edges, so the controller plans on the whole sole.
+  pitch_joint: leg_left_5_joint
+  roll_joint: leg_left_6_joint
+  x: [-0.11, 0.1]
+  y: [-0.062, 0.062]
 stance:
   com_height: 0.85       # CoM above the floor; the knees stay bent
   foot_spacing: 0.2      # between the sole centres (the hips are 0.17 m apart)

@@ -217,6 +217,7 @@ def report(result, args: argparse.Namespace, recorder=None) -> dict:
         "step_adjustment": settings.step_adjustment,
         "pushes": [{"t": p.t, "vx": p.vx, "vy": p.vy} for p in load_pushes(_option(args, "push", []) or [])],
         "real_time_factor": summary["real_time_factor"],
+        "real_time_factor_cpu": summary["real_time_factor_cpu"],
         "wall_time_s": summary["wall_time_s"],
     }
     from ..stepping_mpc import ADJUSTED_DISTANCE, adjustments
@@ -265,7 +266,8 @@ def human_summary(data: dict) -> str:
         f"landings within {mm(data['max_landing_error_m'])} of the plan; CoP at least {mm(data['cop_margin_min_m'])}"
         f" inside the soles (median {mm(data['cop_margin_median_m'])}); feet tilted at most"
         f" {data['max_foot_tilt_deg']:.2f} deg; CoM tracking RMS {mm(data['com_tracking_rms_m'])}",
-        "real-time factor " + ("n/a" if data["real_time_factor"] is None else f"{data['real_time_factor']:.2f}"),
+        "real-time factor " + ("n/a" if data["real_time_factor"] is None else f"{data['real_time_factor']:.2f}")
+        + ("" if data.get("real_time_factor_cpu") is None else f" (on CPU time {data['real_time_factor_cpu']:.2f})"),
     ]
     if data["pushes"]:
         lines.append("pushes: " + ", ".join(f"{p['vx']:+g},{p['vy']:+g} m/s at {p['t']:g} s" for p in data["pushes"]))

@@ -11,8 +11,10 @@ and adds what a walking body needs:
   servo modes slow enough for the time step);
 * one box per foot of the preset's sole size, the only geometry that touches
   anything: the URDF's own collision shapes are kept for the picture only;
-* a sole site per foot at the centre of the sole's bottom face (the point a
-  footstep of the plan places), a floor plane at z = 0, a light and a sky.
+* a sole site per foot on the sole's bottom face, at the centre of the box the
+  controller plans the ZMP in (:attr:`RobotPreset.support`: the preset's
+  ``cop_region``, where the ankles can hold the CoP, or the whole sole): the
+  point a footstep of the plan places; a floor plane at z = 0, a light and a sky.
 
 Geom groups (what a picture shows, :mod:`.video`): 0 the floor, 1 the URDF's
 shapes (the robot), 2 the contact soles. The URDF's shapes touch nothing and
@@ -37,7 +39,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .preset import PresetError, RobotPreset
+from .preset import COP_REGION_TOLERANCE, PresetError, RobotPreset
 
 #: Sides in the order of :attr:`RobotPreset.feet`.
 SIDES: tuple[str, str] = ("left", "right")
@@ -111,7 +113,7 @@ def build_spec(preset: RobotPreset, visual: bool = False) -> mujoco.MjSpec:
                       pos=center + [0.0, 0.0, sole.thickness / 2.0], contype=SOLE_CONTYPE,
                       conaffinity=FLOOR_CONTYPE, condim=3, friction=[sole.friction, 0.005, 0.0001],
                       solref=[preset.contact_time_constant, 1.0], rgba=[0.85, 0.45, 0.1, 1.0], group=SOLE_GROUP)
-        foot.add_site(name=f"{side}_sole", pos=center, size=[0.01, 0.01, 0.01])
+        foot.add_site(name=f"{side}_sole", pos=[*preset.support[:2], center[2]], size=[0.01, 0.01, 0.01])
     for joint in spec.joints:
         if joint.type != mujoco.mjtJoint.mjJNT_HINGE:
             continue
@@ -140,6 +142,43 @@ def build_spec(preset: RobotPreset, visual: bool = False) -> mujoco.MjSpec:
     spec.compiler.discardvisual = not visual  # the URDF's shapes (contype 0): dropped unless a picture needs them
     spec.visual.global_.offwidth, spec.visual.global_.offheight = 1280, 720
     return spec
+
+
+def actuated_cop_region(model: mujoco.MjModel, preset: RobotPreset) -> tuple[float, float, float, float]:
+    """Where the left ankle's joints can hold the CoP under the body's weight, on the sole: (back, front, right,
+    left) edges in the foot link's frame, m (see :class:`~.preset.CopRegion`).
+
+    At the model's reference configuration (legs straight, foot flat), a CoP at distance d from the
+    ``pitch_joint``'s (``roll_joint``'s) axis needs τ = m g d about it, with m the mass above that joint and τ at
+    most its actuator's force limit: the edges are the axis ± τ / (m g), clipped to the sole.
+
+    Raises:
+        PresetError: if the preset has no ``cop_region`` or names a joint without an actuator.
+    """
+    region = preset.cop_region
+    if region is None:
+        raise PresetError(f"{preset.source}: no cop_region")
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    foot = model.body(preset.feet[0]).id
+    rotation, origin = data.xmat[foot].reshape(3, 3), data.xpos[foot]
+    total = float(model.body_subtreemass[0])
+    reach = []
+    for name in (region.pitch_joint, region.roll_joint):
+        try:
+            joint, actuator = model.joint(name), model.actuator(name)
+        except KeyError:
+            raise PresetError(f"{preset.source}: cop_region: {name!r} is not an actuated joint"
+                              f" of {preset.urdf}") from None
+        anchor = rotation.T @ (data.xanchor[joint.id] - origin)
+        above = total - float(model.body_subtreemass[model.jnt_bodyid[joint.id]])
+        reach.append((anchor, float(actuator.forcerange[1]) / (above * float(np.linalg.norm(model.opt.gravity)))))
+    sole = preset.sole
+    (pitch, along), (roll, across) = reach
+    return (max(pitch[0] - along, sole.center[0] - sole.length / 2.0),
+            min(pitch[0] + along, sole.center[0] + sole.length / 2.0),
+            max(roll[1] - across, sole.center[1] - sole.width / 2.0),
+            min(roll[1] + across, sole.center[1] + sole.width / 2.0))
 
 
 @dataclass(frozen=True)
@@ -183,6 +222,16 @@ class Body:
         self.mass = float(m.body_subtreemass[self.base])
         self._force = np.zeros(6)
         self._sole_of_geom = {g: k for k, g in enumerate(self.sole_geoms)}
+        #: The real sole's centre relative to the sole site (the support box's centre), in the foot's frame, m.
+        self.sole_offset = np.array(preset.sole.center[:2]) - np.array(preset.support[:2])
+        region = preset.cop_region
+        if region is not None:
+            actual = actuated_cop_region(self.model, preset)
+            stated = (*region.x, *region.y)
+            if max(abs(a - b) for a, b in zip(actual, stated)) > COP_REGION_TOLERANCE:
+                raise PresetError(f"{preset.source}: cop_region: x {list(region.x)}, y {list(region.y)} is not what"
+                                  f" the model's ankle effort limits give (x [{actual[0]:.4f}, {actual[1]:.4f}],"
+                                  f" y [{actual[2]:.4f}, {actual[3]:.4f}])")
 
     # ------------------------------------------------------------ commands
     def command(self, q_ref: np.ndarray, v_ref: np.ndarray) -> None:

@@ -72,6 +72,47 @@ class Sole:
 
 
 @dataclass(frozen=True)
+class CopRegion:
+    """Where the foot's actuators can hold the CoP under the body's weight: a box in the foot link's frame.
+
+    A CoP a distance d from an ankle axis needs a torque ``F d`` about it (F the vertical force; the
+    horizontal forces' moment at the axis's height above the floor is left out), so with the joint's effort
+    limit τ and F = m g in single support (m: the mass above that joint) the CoP stays within ``τ / (m g)``
+    of the axis, and within the sole. The preset states the box; :func:`.model.actuated_cop_region` computes
+    it from the model, and :class:`.model.Body` refuses a preset whose box differs from it by more than
+    :data:`COP_REGION_TOLERANCE`. The controller plans its ZMP in this box (its ``foot_length`` and
+    ``foot_width``, centred on the footstep); MuJoCo keeps the whole sole.
+
+    Attributes:
+        pitch_joint, roll_joint: The left foot's ankle joints (the right foot mirrors them).
+        x: (back, front) edges along the foot's x, m. y: (right, left) edges along the foot's y, m.
+    """
+
+    pitch_joint: str
+    roll_joint: str
+    x: tuple[float, float]
+    y: tuple[float, float]
+
+    # Rounded to 1 nm: a box stated with the sole's edges gives the sole's size exactly, not 0.21000000000000002.
+    @property
+    def length(self) -> float:
+        return round(self.x[1] - self.x[0], 9)
+
+    @property
+    def width(self) -> float:
+        return round(self.y[1] - self.y[0], 9)
+
+    @property
+    def center(self) -> tuple[float, float]:
+        """The box's centre (x, y) in the foot link's frame, m: the point a footstep's position names."""
+        return (round((self.x[0] + self.x[1]) / 2.0, 9), round((self.y[0] + self.y[1]) / 2.0, 9))
+
+
+#: How far (m) a preset's stated ``cop_region`` may be from the one its model gives.
+COP_REGION_TOLERANCE: float = 0.001
+
+
+@dataclass(frozen=True)
 class ServoGroup:
     """Position servo gains of the joints whose name matches ``pattern`` (a regular expression, searched).
 
@@ -104,16 +145,27 @@ class RobotPreset:
     whole_body: Mapping[str, Any]
     stabilizer: Mapping[str, Any]
     source: Path
+    cop_region: CopRegion | None = None   # None: the whole sole
+
+    @property
+    def support(self) -> tuple[float, float, float, float]:
+        """The box the controller plans the ZMP in, in the foot link's frame: (centre x, centre y, length,
+        width), m (the ``cop_region``, or the whole sole without one)."""
+        if self.cop_region is None:
+            return (self.sole.center[0], self.sole.center[1], self.sole.length, self.sole.width)
+        return (*self.cop_region.center, self.cop_region.length, self.cop_region.width)
 
     def controller_settings(self, base: ControllerSettings | None = None,
                             values: Mapping[str, Any] | None = None) -> ControllerSettings:
         """The controller settings of this robot: ``base`` with the preset's sole, CoM height and
-        ``controller`` section, then ``values`` (e.g. ``--set``) over them.
+        ``controller`` section, then ``values`` (e.g. ``--set``) over them. The controller's sole is the
+        :attr:`support` box (the ``cop_region``: where the ankles can hold the CoP).
 
         Raises:
             SettingsError: on an unknown or rejected value.
         """
-        preset = {"foot_length": self.sole.length, "foot_width": self.sole.width, "com_height": self.com_height}
+        _, _, length, width = self.support
+        preset = {"foot_length": length, "foot_width": width, "com_height": self.com_height}
         return with_values(base or ControllerSettings(), {**preset, **self.controller, **(values or {})})
 
     def servo(self, joint: str) -> ServoGroup:
@@ -177,6 +229,35 @@ def _mapping(data: Mapping, key: str, where: str, required: bool = True) -> Mapp
     return value
 
 
+def _pair(data: Mapping, key: str, where: str) -> tuple[float, float]:
+    value = data.get(key)
+    if not (isinstance(value, list) and len(value) == 2):
+        raise PresetError(f"{where}.{key}: must be a list of 2 numbers (m, in the foot link's frame)")
+    low, high = (_number({"v": v}, "v", f"{where}.{key}") for v in value)
+    if not low < high:
+        raise PresetError(f"{where}.{key}: {value!r}: the first edge must be below the second")
+    return low, high
+
+
+def _cop_region(data: Mapping, w: str) -> CopRegion | None:
+    """The optional ``cop_region`` section, checked against the sole (it must lie on it)."""
+    if "cop_region" not in data:
+        return None
+    section = _mapping(data, "cop_region", w)
+    where = f"{w}: cop_region"
+    region = CopRegion(pitch_joint=_text(section, "pitch_joint", where), roll_joint=_text(section, "roll_joint", where),
+                       x=_pair(section, "x", where), y=_pair(section, "y", where))
+    sole = _mapping(data, "sole", w)
+    cx, cy = sole.get("center", [0.0, 0.0])[:2]
+    half_length, half_width = sole.get("length", 0.0) / 2.0, sole.get("width", 0.0) / 2.0
+    if (region.x[0] < cx - half_length - 1e-9 or region.x[1] > cx + half_length + 1e-9
+            or region.y[0] < cy - half_width - 1e-9 or region.y[1] > cy + half_width + 1e-9):
+        raise PresetError(f"{where}: x {list(region.x)}, y {list(region.y)} is not on the sole"
+                          f" (x {cx - half_length:.4f}..{cx + half_length:.4f},"
+                          f" y {cy - half_width:.4f}..{cy + half_width:.4f})")
+    return region
+
+
 def load_preset(name: str) -> RobotPreset:
     """Read and check a preset (a shipped name or a YAML path).
 
@@ -238,6 +319,7 @@ def load_preset(name: str) -> RobotPreset:
         whole_body=dict(_mapping(data, "whole_body", w, required=False)),
         stabilizer=dict(_mapping(data, "stabilizer", w, required=False)),
         source=path,
+        cop_region=_cop_region(data, w),
     )
     if preset.contact_time_constant < 2.0 * preset.timestep:
         raise PresetError(f"{w}: simulation.contact_time_constant: {preset.contact_time_constant} s is below twice"

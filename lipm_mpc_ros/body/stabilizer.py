@@ -34,6 +34,16 @@ loop is closed around it, each control tick:
    low-passed difference between where the IK puts it and where it really is
    (the stance leg's compliance lowers it by millimetres, and it would strike
    the floor early): G1's footsteps land within 1.5 mm instead of 14 mm.
+   **Landing clearance** (:meth:`DcmStabilizer.landing_lift`): while a swing
+   descends, its target stays ``landing_clearance`` × the horizontal distance
+   still to go above the floor. A footstep moved late by a push (the MPC sees
+   the push through ``reference_blend``) is otherwise reached sliding on the
+   floor after an early touchdown: G1 pushed sideways at 0.35 m/s with
+   stepping struck the floor 80 ms early and landed 90 mm short of the moved
+   footstep; with a clearance of 0.5 the largest push towards the swing foot
+   it survives with stepping goes from 0.188 to 0.338 m/s, but a 0.15 m/s
+   push the other way on a 4-step walk, walked without it, then falls on the
+   closing step: off by default until that is understood.
 6. **The MPC's state** (:meth:`DcmStabilizer.mpc_state`): the reference,
    pulled towards the measured CoM and velocity at ``reference_blend`` (1/s).
    That is how the measured body feeds the MPC (a push reaches it, and
@@ -100,6 +110,14 @@ class StabilizerSettings:
         " difference between the IK's foot and the real one (0: off)", "s", 0.0, 1.0)
     swing_release: float = setting(
         0.2, "Time constant with which a landed foot's swing offset returns to 0", "s", 0.01, 10.0)
+    landing_clearance: float = setting(
+        0.0, "While a swing foot descends, its IK target stays at least this many m above the floor per m of"
+        " horizontal distance still to go to its landing (a footstep moved late, by a push, is reached in the air,"
+        " not dragged along the floor after an early touchdown). Off by default: at 0.5, G1 pushed towards its"
+        " swing foot with stepping survives 0.338 m/s (0.188 without), but falls on the closing step of a 4-step"
+        " walk pushed 0.15 m/s the other way, which it walks without (0: off)", "", 0.0, 10.0)
+    max_landing_clearance: float = setting(
+        0.03, "The landing clearance's largest height above the floor", "m", 0.0, 0.2)
     reference_blend: float = setting(
         5.0, "Rate at which the MPC's state is pulled from its reference pendulum towards the measured CoM state"
         " (0: the MPC runs open loop on its reference; G1 walks with 0-20 and falls from 50 on)", "1/s", 0.0, 1000.0)
@@ -218,8 +236,9 @@ class DcmStabilizer:
         step = s.dcm_gain * error + s.dcm_integral_gain * self.integral
         if support is None:
             return reference_zmp + step
-        room = support.offsets - s.zmp_margin - support.normals @ reference_zmp  # >= 0 where z_r is inside
-        rate = support.normals @ step
+        normals = support.normals  # (a property computed on each access)
+        room = support.offsets - s.zmp_margin - normals @ reference_zmp  # >= 0 where z_r is inside
+        rate = normals @ step
         scale = 1.0
         for r, q in zip(room, rate):
             if q > 1e-12:
@@ -238,6 +257,16 @@ class DcmStabilizer:
         across = cops[0] - cops[1]
         share = float(np.clip((zmp - cops[1]) @ across / max(float(across @ across), 1e-12), 0.0, 1.0))
         return cops, share
+
+    def landing_lift(self, height: float, vertical_speed: float, distance: float) -> float:
+        """How much to raise a swinging foot's IK target above its reference, m: while the reference descends
+        (``vertical_speed`` < 0, m/s), to ``min(landing_clearance × distance, max_landing_clearance)`` above the
+        floor where the reference (at ``height``, m) is lower (``distance``: m horizontally from the reference to
+        the foot's landing); 0 otherwise."""
+        s = self.settings
+        if s.landing_clearance <= 0.0 or vertical_speed >= 0.0:
+            return 0.0
+        return float(max(min(s.landing_clearance * distance, s.max_landing_clearance) - height, 0.0))
 
     def mpc_state(self, reference: np.ndarray, measured: Measurement) -> np.ndarray:
         """The state (3, 2) the MPC plans from: the reference pulled towards the measured CoM and velocity by

@@ -13,7 +13,7 @@ Each control tick ``t`` (``control_period``, 10 ms) of :class:`BodyLoop`:
    adapted (:class:`~lipm_mpc_ros.swing_foot.FeetTrajectory`, sampled at the
    next tick, as ``walking_trajectory`` carries them).
 3. **Stabilizer**: DCM feedback → desired ZMP → each sole's desired CoP, tilt
-   and height offset, swing-foot tracking.
+   and height offset, swing-foot tracking, the landing clearance of a descending swing.
 4. **IK** (:class:`~lipm_mpc_ros.body.whole_body.WholeBodyIk`) towards the next
    tick's CoM (at the preset's height) and soles; the joint references go to
    the servos, interpolated linearly over the tick at each physics step (as a
@@ -23,7 +23,7 @@ Each control tick ``t`` (``control_period``, 10 ms) of :class:`BodyLoop`:
 The walk is judged on the body: it *fell* when its base dropped below
 :data:`FALL_HEIGHT` of its standing height or tilted past :data:`FALL_TILT`
 (the loop stops there); each footstep's landing is where the real sole is at
-the end of the double support after its touchdown, against the plan as adapted;
+the end of the double support after its touchdown (its sole site: the footstep's point), against the plan as adapted;
 the stance soles' tilt and the CoP's distance to the edge of the loaded soles
 are recorded every tick. Deterministic (MuJoCo is; give the controller a large
 ``solver_time_budget`` for a result that does not depend on the machine).
@@ -70,7 +70,7 @@ class Landing:
         step: Index in the plan.
         foot: ``left`` or ``right``.
         planned: (x, y) of the footstep as adapted, m.
-        landed: (x, y) of the real sole's centre, m.
+        landed: (x, y) of the real sole site (the centre of the preset's ``cop_region``, or of the sole), m.
         yaw_error: Real minus planned yaw, rad.
     """
 
@@ -98,13 +98,15 @@ class BodyWalk:
         forces: (n, 2) vertical force on the left and right sole, N.
         soles: (n, 2, 4) left and right sole x, y, z (m) and yaw (rad), measured.
         stance_tilt: (n,) largest tilt of a loaded sole that stands (not swinging), rad.
-        cop_margin: (n,) distance of the CoP inside the loaded soles' polygon, m (negative: outside; NaN: none).
+        cop_margin: (n,) distance of the CoP inside the loaded soles' polygon (the real soles, not the controller's
+            ``cop_region``), m (negative: outside; NaN: none).
         landings: One per footstep landed.
         fell_at: When it fell, s (None: it did not).
         steps_planned: Footsteps to land after the initial stance, as walked (landed or not; replans included).
         events: One mapping per ``--replan`` applied: ``t``, ``accepted``, ``admission`` and ``shift`` (s), or
             ``reason`` (rejected).
-        timing: Wall time spent per stage (``mpc``, ``stabilizer``, ``ik``, ``physics``, ``total``), s.
+        timing: Wall time spent per stage (``mpc``, ``stabilizer``, ``ik``, ``physics``, ``total``), s, and the
+            loop's CPU time (``cpu_total``, s).
     """
 
     preset: str
@@ -154,8 +156,17 @@ class BodyWalk:
     @property
     def real_time_factor(self) -> float:
         """Simulated time over the wall time of the loop (MPC + stabilizer + IK + MuJoCo)."""
-        total = self.timing.get("total", 0.0)
-        return float(len(self.time) * self.settings.control_period / total) if total > 0.0 else math.inf
+        return self._simulated_over(self.timing.get("total", 0.0))
+
+    @property
+    def real_time_factor_cpu(self) -> float:
+        """Simulated time over the CPU time of the loop's process: what the loop costs, without the time other
+        processes took from it on a loaded machine (for a single-threaded loop the wall-time factor is at most
+        this)."""
+        return self._simulated_over(self.timing.get("cpu_total", 0.0))
+
+    def _simulated_over(self, seconds: float) -> float:
+        return float(len(self.time) * self.settings.control_period / seconds) if seconds > 0.0 else math.inf
 
     def summary(self) -> dict:
         """The walk's figures as a JSON-ready mapping."""
@@ -177,7 +188,9 @@ class BodyWalk:
             "final_com_error_m": float(np.linalg.norm(self.com[-1, :2] - final)),
             "ticks": int(len(self.time)),
             "real_time_factor": self.real_time_factor,
-            "wall_time_s": {k: round(v, 4) for k, v in self.timing.items()},
+            "real_time_factor_cpu": self.real_time_factor_cpu,
+            "wall_time_s": {k: round(v, 4) for k, v in self.timing.items() if k != "cpu_total"},
+            "cpu_time_s": round(self.timing.get("cpu_total", 0.0), 4),
         }
 
 
@@ -250,6 +263,7 @@ class BodyLoop:
         self.timing = {"mpc": 0.0, "stabilizer": 0.0, "ik": 0.0, "physics": 0.0}
         self.fell_at: float | None = None
         self.last: dict = {}
+        self._sole_polygon: SupportPolygon | None = None  # the loaded real soles, set by measure()
 
     def measure(self) -> Measurement:
         """The body's measurement now."""
@@ -262,9 +276,23 @@ class BodyLoop:
                   for k in range(2) if forces[k] > LOADED_FORCE]
         support: SupportPolygon | None = (None if not loaded else loaded[0] if len(loaded) == 1
                                           else double_support(*loaded))
+        self._sole_polygon = self.real_support(soles, forces)
         com = body.com()
         return Measurement(com=com[:2], velocity=body.com_velocity()[:2], forces=forces,
                            cops=np.array([c.cop for c in contacts]), soles=soles, support=support)
+
+    def real_support(self, soles: np.ndarray, forces: np.ndarray) -> SupportPolygon | None:
+        """The loaded soles' polygon with their real size (the preset's sole, not the controller's
+        ``cop_region``), from the sole sites' poses (n, 3: x, y, yaw) and vertical forces (N)."""
+        sole_size, offset = self.preset.sole, self.body.sole_offset
+        loaded = []
+        for k in range(2):
+            if forces[k] > LOADED_FORCE:
+                x, y, yaw = soles[k]
+                c, s_ = math.cos(yaw), math.sin(yaw)
+                loaded.append(sole(x + c * offset[0] - s_ * offset[1], y + s_ * offset[0] + c * offset[1], yaw,
+                                   sole_size.length, sole_size.width))
+        return None if not loaded else loaded[0] if len(loaded) == 1 else double_support(*loaded)
 
     def tick(self) -> dict:
         """One control tick from ``self.t``; returns what was measured and commanded (also :attr:`last`)."""
@@ -287,18 +315,19 @@ class BodyLoop:
         solution = self.controller.solve(t, self.stabilizer.mpc_state(self.reference, measured))
         plan = self.controller.adapted_plan
         self.feet.update(t, plan)
-        feet_now = self.feet.sample(np.array([t]))
-        feet_next = self.feet.sample_values(np.array([t + dt]))[:, 0]
+        feet = self.feet.sample(np.array([t, t + dt]))  # now (which foot swings) and the next tick (the targets)
+        feet_next = feet.values[:, 1]
         self.timing["mpc"] += time.perf_counter() - clock
         clock = time.perf_counter()
-        swinging = np.array([feet_now.left.swinging[0], feet_now.right.swinging[0]])
+        swinging = np.array([feet.left.swinging[0], feet.right.swinging[0]])
         swing_errors = np.array([self.ik.sole_position(k) - body.sole_pose(k)[0] for k in range(2)])
         reference = self.reference
         command = self.stabilizer.update(reference, measured, double_support=not swinging.any(),
                                          swinging=swinging, swing_errors=swing_errors)
         self.reference = integrate(self.stabilizer.mpc_state(reference, measured), solution.jerk, dt)
-        targets = tuple(SoleTarget(feet_next[k, 0, :3] + command.foot_offsets[k], float(feet_next[k, 0, 3]),
-                                   *command.foot_tilts[k]) for k in range(2))
+        targets = tuple(SoleTarget(feet_next[k, 0, :3] + command.foot_offsets[k]
+                                   + [0.0, 0.0, self._landing_lift(k, swinging[k], feet_next[k], plan, t)],
+                                   float(feet_next[k, 0, 3]), *command.foot_tilts[k]) for k in range(2))
         self.timing["stabilizer"] += time.perf_counter() - clock
         clock = time.perf_counter()
         q_next, v_next = self.ik.solve(np.array([*self.reference[0], self.preset.com_height]), targets, dt)
@@ -316,13 +345,25 @@ class BodyLoop:
             "t": t, "measured": measured, "com": com, "velocity": velocity, "soles": soles_now,
             "command": command, "reference": reference,
             "zmp_reference": reference[0] - reference[2] / self.omega ** 2, "stance_tilt": stance_tilt,
-            "cop": cop, "margin": (-measured.support.signed_distance(cop)
-                                   if cop is not None and measured.support is not None else math.nan),
+            "cop": cop, "margin": (-self._sole_polygon.signed_distance(cop)
+                                   if cop is not None and self._sole_polygon is not None else math.nan),
         }
         if self.body.base_height() < FALL_HEIGHT * self.standing_height or self.body.base_tilt() > FALL_TILT:
             self.fell_at = t
         self.t = t + dt
         return self.last
+
+    def _landing_lift(self, side: int, swinging: bool, reference: np.ndarray, plan: FootstepPlan, t: float) -> float:
+        """The stabilizer's landing clearance of foot ``side`` (0 left, 1 right) for its reference (3, 4) at the
+        next tick, towards its next footstep in ``plan`` (as adapted), m."""
+        if not swinging:
+            return 0.0
+        foot = "left" if side == 0 else "right"
+        landing = next((step for step in plan.steps if step.foot == foot and step.t > t + 1e-9), None)
+        if landing is None:
+            return 0.0
+        return self.stabilizer.landing_lift(float(reference[0, 2]), float(reference[1, 2]),
+                                            float(np.linalg.norm(landing.position - reference[0, :2])))
 
     def _apply_replans(self, t: float) -> None:
         """Admit the replans due by ``t`` against the plan walked as adapted and the feet's swings."""
@@ -380,7 +421,7 @@ def walk_body(plan: FootstepPlan, preset: RobotPreset, settings: ControllerSetti
     n = int(math.floor((end - t0) / loop.dt + 1e-9)) + 1
     rows: dict[str, list] = {k: [] for k in ("time", "com", "vel", "ref", "zref", "zd", "cop", "forces", "soles",
                                               "tilt", "margin")}
-    clock = time.perf_counter()
+    clock, cpu = time.perf_counter(), time.process_time()
     for _ in range(n):
         last = loop.tick()
         m = last["measured"]
@@ -400,6 +441,7 @@ def walk_body(plan: FootstepPlan, preset: RobotPreset, settings: ControllerSetti
         if loop.fell_at is not None:
             break
     loop.timing["total"] = time.perf_counter() - clock
+    loop.timing["cpu_total"] = time.process_time() - cpu
     loop.timing["start_up"] = start_up
     a = {k: np.array(v, dtype=float) for k, v in rows.items()}
     return BodyWalk(preset=preset.name, plan=plan, adapted_plan=loop.controller.adapted_plan, settings=loop.settings,

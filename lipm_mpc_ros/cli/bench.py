@@ -12,6 +12,8 @@ Usage::
     bench [--json] [--quick] bounds
     bench [--json] [--quick] tick
     bench [--json] [--quick] long_plan [--steps N] [--window S] [--domain-id ID]
+    bench [--json] [--quick] humanoid [--robot R] [--plan STEM] [--tolerance MPS] [--no-pushes] [--stabilizer N=V]
+    bench [--json] [--quick] cmd_vel
 
 ``--json`` and ``--quick`` may come before or after the mode (``bench --json
 push`` and ``bench push --json`` are the same). ``--json`` prints one JSON
@@ -56,6 +58,14 @@ object on stdout; otherwise a table. Progress goes to stderr.
   after a 1000-pose plan sent mid-walk with a ``footstep_markers`` subscriber, beside
   the same walk with a short plan and none (percentiles and ratios;
   ``--quick``: a shorter window).
+* ``humanoid`` (:mod:`lipm_mpc_ros.benchmarks.humanoid`, issue 21; needs the ``humanoid`` extra): the G1
+  and TALOS bodies in MuJoCo on their example plans (falls, steps, landing error, CoM tracking, CoP margin,
+  tilt, real-time factor), the pushes they survive at mid single support beside the LIPM robot's, and the
+  peak memory (``--quick``: G1's straight plan, no pushes).
+* ``cmd_vel`` (:mod:`lipm_mpc_ros.benchmarks.cmd_vel`, issue 22): walking on a velocity command, offline:
+  tracking error per command step (forward, sideways, turn, forward + turn; steps to start and stop), a 120 s
+  random joystick profile with and without pushes (fixed and stepping MPC), the tick against the fixed-plan
+  tick in the same run (``--quick``: 6 s steps, a 30 s profile, one round of ticks).
 
 ``targets`` (scenarios) compares the figures with issue 5's targets; nothing
 here asserts on them. Exit status: 0 when the benchmark ran, 1 when a part
@@ -433,6 +443,13 @@ def build_parser() -> argparse.ArgumentParser:
                            help="seconds measured after the plan (default 4, quick 2)")
     long_plan.add_argument("--domain-id", type=int, default=None, metavar="ID",
                            help="ROS domain (default $ROS_DOMAIN_ID, else 150 + pid mod 50)")
+    humanoid = sub.add_parser("humanoid", parents=[_common(True)],
+                              help="G1/TALOS bodies in MuJoCo: walks, pushes vs the LIPM robot, real-time factor")
+    from ..benchmarks.humanoid import build_parser as humanoid_options  # no MuJoCo: the walks import it
+
+    humanoid_options(humanoid)
+    sub.add_parser("cmd_vel", parents=[_common(True)],
+                   help="walking on a velocity command: tracking, start/stop, random joystick walks, tick")
     return parser
 
 
@@ -482,6 +499,22 @@ def measure(options: argparse.Namespace) -> tuple[dict, str]:
         result["machine"] = {**info, "loadavg_end": list(os.getloadavg())}
         result["quick"] = bool(quick)
         return result, long_plan.table(result)
+    if mode == "humanoid":
+        from ..benchmarks import humanoid
+
+        single_thread()  # as the other CPU benchmarks: the real-time factor of one thread, BLAS included
+        info = machine()
+        result = humanoid.run(options, bool(quick))
+        result["machine"] = {**info, "loadavg_end": list(os.getloadavg())}
+        return result, humanoid.table(result)
+    if mode == "cmd_vel":
+        from ..benchmarks import cmd_vel
+
+        single_thread()
+        info = machine()
+        result = cmd_vel.measure(quick=bool(quick), progress=lambda line: _say(f"cmd_vel: {line}"))
+        result["machine"] = {**info, "loadavg_end": list(os.getloadavg())}
+        return result, cmd_vel.table(result)
     if mode == "tick":
         from ..benchmarks import tick_cost
 

@@ -87,7 +87,7 @@ PARAMS_FILE_NAME = "lipm_mpc.yaml"
 
 #: Parameters of the lipm_mpc node that are not controller settings (not used offline).
 NODE_PARAMETERS = frozenset({"world_frame", "left_foot_id", "right_foot_id", "use_sim_time", "max_open_loop",
-                             "max_prediction_error", "max_tick_gap", "release_after"})
+                             "max_prediction_error", "max_tick_gap", "release_after", "realtime_priority"})
 
 
 class InputError(Exception):
@@ -114,8 +114,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulate a footstep plan in closed loop (LIPM robot + walking MPC), without ROS.",
         epilog="Exit status: 0 simulation ran (see 'completed'), 2 bad input, 1 output not written.",
     )
-    parser.add_argument("--plan", required=True, metavar="PLAN.yaml",
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--plan", metavar="PLAN.yaml",
                         help="footstep plan: steps: [{foot, x, y, yaw, t}, ...], t in s from the plan's start")
+    source.add_argument("--cmd-vel", metavar="PROFILE.csv", dest="cmd_vel",
+                        help="walk on a velocity command instead: CSV rows t, vx, vy, wz (s, m/s, m/s, rad/s in the"
+                             " heading frame), each held from t on; footsteps placed online from standing at the"
+                             " origin (lipm_mpc_ros.velocity_command); default duration: 4 s after the last row")
     parser.add_argument("--robot", default="lipm", metavar="ROBOT",
                         help="lipm (the LIPM robot, default), or a humanoid body in MuJoCo: g1, talos (config/robots/)"
                              " or a preset YAML (needs the humanoid extra: mujoco, mink, daqp, example-robot-data)")
@@ -439,7 +444,62 @@ def open_bag(path: str, controller: WalkingController, plan: FootstepPlan, robot
         raise InputError(f"--bag: cannot write {path}: {error.strerror or error}") from None
 
 
+def run_cmd_vel(args: argparse.Namespace) -> int:
+    """``--cmd-vel PROFILE.csv``: the walk on a velocity command (:func:`~lipm_mpc_ros.velocity_command.simulate_profile`)."""
+    from ..velocity_command import load_profile, simulate_profile, standing_stance, step_width
+
+    for option in ("replan", "set_at"):
+        if getattr(args, option):
+            raise InputError(f"--{option.replace('_', '-')} needs --plan (a velocity walk places its own footsteps)")
+    if args.robot != "lipm" or args.video is not None or args.bag is not None:
+        raise InputError("--cmd-vel runs the LIPM robot only, without --video or --bag")
+    pushes = load_pushes(args.push)
+    settings, files = load_configuration(args)
+    try:
+        profile = load_profile(args.cmd_vel)
+    except PlanError as error:
+        raise InputError(_located(args.cmd_vel, error)) from None
+    check_outputs(args)
+    robot = RobotOptions(com_height=args.com_height_true, pushes=pushes, seed=args.seed, delay=args.delay,
+                         stamped=args.stamped, measure_zmp=not args.no_zmp)
+    controller = WalkingController(settings)
+    stance = standing_stance(width=step_width(settings))
+    try:
+        result, walk = simulate_profile(profile, settings, robot, duration=args.duration, stance=stance,
+                                        controller=controller)
+    except LipmMpcError as error:
+        raise InputError(_located(args.cmd_vel, error)) from None
+    args.plan = args.cmd_vel  # the run's input, as reported
+    data = report(result, args, files, robot, controller.latency.delay)
+    data["cmd_vel"] = result.extra["cmd_vel"]
+    data["steps_taken"] = len(result.steps_taken)
+    data["completed"] = bool(result.completed)
+    def plot(path: str) -> None:
+        from ..plotting import plot_walk  # matplotlib only when a plot is asked for
+
+        title = (f"{Path(args.cmd_vel).name}: {'FELL' if data['fell'] else 'did not fall'}, max ZMP violation"
+                 f" {_length(data['max_zmp_violation_m'])}, {data['steps_taken']} footsteps")
+        plot_walk(path, result.steps_taken, controller.geometry(), result.time, result.com, result.zmp, title=title,
+                  feet=result.feet)
+
+    status, written = write_outputs((("--trajectory", args.trajectory, lambda p: write_trajectory(p, result)),
+                                     ("--plot", args.plot, plot),
+                                     ("--steps-taken", args.steps_taken, lambda p: write_steps_taken(p, result))))
+    if args.json:
+        print(json.dumps(_finite_or_none(data), allow_nan=False))
+    else:
+        print(human_summary(data, result.steps_taken))
+        counts = data["cmd_vel"]
+        print(f"cmd_vel: {counts['received']} commands, {counts['clamped']} clamped, {counts['ignored']} ignored"
+              f" (non-finite); {counts['plans']} plans placed, {data['steps_taken']} footsteps taken")
+        for path in written:
+            print(f"wrote {path}")
+    return status
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.cmd_vel is not None:
+        return run_cmd_vel(args)
     if args.robot != "lipm":
         from ..body.cli import run_body  # MuJoCo, imported only for a body
 

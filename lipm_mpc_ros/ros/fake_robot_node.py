@@ -835,7 +835,7 @@ class FakeRobotNode(GuardedNode):
     def _check_settings(self, s: FakeRobotSettings) -> None:
         """Reject a lockstep switch (SettingsError)."""
         if s.lockstep != (self.lockstep is not None):
-            raise SettingsError("lockstep is chosen at start; it cannot change while the node runs")
+            raise SettingsError("lockstep", "chosen at start; it cannot change while the node runs")
 
     def _apply_settings(self, s: FakeRobotSettings) -> None:
         """Take new settings at once."""
@@ -872,15 +872,19 @@ class FakeRobotNode(GuardedNode):
             sent = sim_time
         return sent
 
-    def _take_effect(self, info: dict | None, now: float, apply: Callable[[float], None], topic: str) -> None:
+    def _take_effect(self, info: dict | None, now: float, apply: Callable[[float], None], topic: str,
+                     computed: float | None = None) -> None:
         """Wall clock: ``apply(t)`` at the instant the command was sent (:meth:`_when_sent`), once the
         simulation gets there (at once if it is there); one that raises ValueError then (a command checked on
         arrival, but that the state of the feet cannot take) is a rejected message of ``topic``. A command
         older than ``command_timeout`` when it would take effect (delivered late: e.g. resent by DDS after its
-        sender's process stalled) is dropped: the robot went on without it, a stale swing must not move a foot."""
+        sender's process stalled), or sent more than ``command_timeout`` after the instant it was ``computed``
+        for (its stamp, s: the sender's process stopped between computing and sending it), is dropped: the
+        robot went on without it, a stale swing must not move a foot."""
         when = self._when_sent(info, now)
         timeout, sent = self.parameters.value.command_timeout, self._sent
-        if timeout > 0.0 and sent is not None and when - sent > timeout:
+        if timeout > 0.0 and sent is not None and (
+                when - sent > timeout or (computed is not None and computed > 0.0 and sent - computed > timeout)):
             self.stale_commands += 1
             return
         heapq.heappush(self._commands, (when, next(self._order), apply, topic))
@@ -934,7 +938,7 @@ class FakeRobotNode(GuardedNode):
                              f"{f.world_frame!r}")
         if self.lockstep is None:
             PhysicalFeet.check_command(command.times, command.poses, command.velocities, command.accelerations)
-            self._take_effect(info, now, lambda t: self._move_feet(t, command), "walking_trajectory")
+            self._take_effect(info, now, lambda t: self._move_feet(t, command), "walking_trajectory", command.stamp)
             return
         self._advance(now)
         self._move_feet(now, command)

@@ -219,6 +219,7 @@ from .messages import (
 from .parameters import SettingsParameters
 from .runtime import TriggeredTick, run
 from .trajectory_messages import WalkingTrajectoryEncoder
+from .velocity_input import VelocityInput
 
 _ZERO = np.zeros(2)
 #: Errors of a configure that mean "bad parameters", not a bug: it fails with the reason.
@@ -403,7 +404,7 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._zmp_arrival = -math.inf  # node clock, s
         self._zmp_aligned = False  # the last ZMP paired with a state: states wait for theirs
         self._waiting = False  # the newest state waits for its ZMP to tick
-        self._control = "none"  # closed loop | open loop | stopping | released | none (no state: zero jerk)
+        self._control = "none"  # closed loop | open loop | stopping | released | stalled | none (no state: zero jerk)
         self._last_tick = -math.inf  # node time of the last tick (a longer gap than max_tick_gap: a stall)
         self._tick_stalls = 0
         self._stall: tuple[float, float] | None = None  # (last tick before it, end) of a stall not yet re-checked
@@ -448,6 +449,9 @@ class MpcNode(GuardedNode, LifecycleNode):
             self.guarded_subscription(Odometry, "com_state", self.on_com_state, STREAM_QOS),
             self.guarded_subscription(PointStamped, "zmp_measured", self.on_zmp, STREAM_QOS),
         ]
+        self.velocity = VelocityInput(self, settings, lambda: clock_seconds(self.get_clock()),
+                                      lambda callback, topic: guarded(callback, self.incidents, topic))
+        self._topics.append(self.velocity.subscription)
         self.ticks = TriggeredTick(self, settings.control_period, self.tick, lambda: clock_seconds(self.get_clock()))
         self._publish_adapted()
 
@@ -561,9 +565,11 @@ class MpcNode(GuardedNode, LifecycleNode):
             self._reinitialize(now, f"the clock went back {self.estimator.latest - now:.3f} s")
 
     def _reinitialize_if_far(self, now: float, t: float, position: np.ndarray) -> None:
-        """A state at ``t`` farther than ``max_prediction_error`` from the prediction: the robot is elsewhere."""
+        """A state at ``t`` farther than ``max_prediction_error`` from the prediction: the robot is elsewhere.
+        Not checked on the first state after a stall: the robot's own balance moved it meanwhile, not the jerk the
+        prediction holds (:meth:`_recheck_after_stall` checks the walk against that state instead)."""
         limit, estimator = self.dead_reckoning.value.max_prediction_error, self.estimator
-        if limit <= 0.0 or not estimator.has_state or t <= estimator.measured_at:
+        if limit <= 0.0 or not estimator.has_state or t <= estimator.measured_at or self._stall is not None:
             return
         error = float(np.linalg.norm(estimator.predict(t)[0] - position))
         if error > limit:
@@ -835,15 +841,24 @@ class MpcNode(GuardedNode, LifecycleNode):
             if self._take_up is not None and t >= self._take_up[1] - TIME_TOLERANCE and self.estimator.has_state:
                 self._take_up_rest(t)
             self._recheck_after_stall(t)
-            solution = self._solve(t)
+            if self._stall is not None and self.estimator.has_state:
+                # No state measured since the stall: its dead reckoning across the stall is no ground to command
+                # from (on the wall clock the timer fires before the states queued meanwhile are taken).
+                self._control, solution = "stalled", None
+            else:
+                self._walk_velocity(t)
+                solution = self._solve(t)
         except Exception as error:
             self.incidents.fail("controller", error)
             self.controller.forget_state()
             self.estimator.reset()
             self._control, solution = "none", None
         self._solution = solution
-        if self._control == "released":
-            return  # the robot's own balance holds it: no command on dead reckoning any more
+        if self._control in ("released", "stalled"):
+            return  # the robot's own balance holds it: no command on dead reckoning
+        done, limit = clock_seconds(self.get_clock()), self.dead_reckoning.value.max_tick_gap
+        if done is not None and limit > 0.0 and done - t > limit:
+            return  # the process stalled within this tick: its answer is stale, the next tick sees the stall
         frame = self.frames.value.world_frame
         jerk = _ZERO if solution is None else solution.jerk
         stamp = seconds_to_stamp(t) if self._stamp is None or solution is None else self._stamp
@@ -856,6 +871,18 @@ class MpcNode(GuardedNode, LifecycleNode):
         if solution is not None:
             self._publish_references(t, seconds_to_stamp(t), solution, frame)
             self._publish_markers(t, solution)
+
+    def _walk_velocity(self, t: float) -> None:
+        """The ``cmd_vel`` walk's footsteps ahead, re-placed if due (:mod:`.velocity_input`): in closed loop only,
+        never while a walk is stopped, cut or taken up (its plan is the node's then)."""
+        if (self._control != "closed loop" or self._stopped is not None or self._suspension is not None
+                or self._take_up is not None or self._first_plan is not None):
+            self.velocity.walk.filter.advance(t)
+            return
+        com = self.estimator.predict(t)[0] if self.estimator.has_state else None
+        feet = self.feet.poses(np.array([t]))[0] if self.feet.has_feet else None
+        if self.velocity.update(t, self.controller, com, feet, self._walk):
+            self._cancelled = None
 
     def _stalled(self, now: float) -> bool:
         """Whether the node went more than ``max_tick_gap`` without a tick before ``now`` (a stall it has not
@@ -898,6 +925,7 @@ class MpcNode(GuardedNode, LifecycleNode):
         old = self.controller.settings
         self.controller.update_settings(new)
         self.estimator.configure(new)
+        self.velocity.configure(new)
         if t is None or not self.feet.has_feet:
             self.feet = FeetTrajectory.from_settings(new)  # no feet yet: nothing to keep
         else:
@@ -1096,6 +1124,9 @@ class MpcNode(GuardedNode, LifecycleNode):
         if self._control == "released":
             return Condition(ERROR, f"stale state: {age:.2f} s old, no jerk_command: the robot's own balance holds"
                                     " it (release_after)")
+        if self._control == "stalled":
+            return Condition(ERROR, "no state measured since the node's stall: no jerk_command until one comes, the"
+                                    " robot's own balance holds it")
         return Condition(ERROR, f"stale state: {age:.2f} s old, open loop past max_open_loop: "
                                 f"{'walk stopped, ' if self._stopped else ''}standing on the prediction")
 
@@ -1186,6 +1217,7 @@ class MpcNode(GuardedNode, LifecycleNode):
             "max_retarget_speed_mps": feet.max_retarget_speed,
             "method": s.method,
             "horizon_steps": s.horizon_steps,
+            **self.velocity.values(),
         }
         return conditions, values
 

@@ -137,6 +137,11 @@ class SettingsParameters(Generic[S]):
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._commit)
 
+    @property
+    def fields(self) -> list[dataclasses.Field]:
+        """The settings fields declared as parameters, with their metadata (description, unit, range, choices)."""
+        return describe(type(self._defaults))
+
     def read(self) -> S:
         """Read and validate the node's current values into :attr:`value` (SettingsError: unchanged)."""
         self.value = read_settings(self._node, self._defaults)

@@ -13,6 +13,9 @@ exit code:
 * 2 when the configuration is invalid (a rejected parameter or plan file):
   one error line is logged, no traceback.
 
+Every node it runs has the parameter ``realtime_priority``
+(:mod:`~lipm_mpc_ros.ros.scheduling`: SCHED_FIFO for the whole process).
+
 The objects made before spinning are frozen out of the garbage collector
 (``gc.freeze``), so that its full collections stay short while the loop runs.
 With ``LIPM_MPC_NUMBA=1`` a node that samples feet loads numba's compiled
@@ -44,6 +47,8 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.timer import Timer
 
 from ..exceptions import LipmMpcError
+from .parameters import SettingsParameters
+from .scheduling import SchedulingSettings, set_realtime_priority
 
 #: Exit code of a node started with an invalid configuration.
 EXIT_CONFIGURATION_ERROR: int = 2
@@ -71,6 +76,9 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
             rclpy.logging.get_logger(name).error(f"invalid configuration: {error}")
             return EXIT_CONFIGURATION_ERROR
         load_compiled_kernels(node.get_logger())
+        scheduling = declare_process_parameters(node)
+        if scheduling.value.realtime_priority:
+            schedule(node, scheduling.value.realtime_priority)
         # The EventsExecutor is the fast one; it cannot pass a message's info (source timestamp) to a callback.
         executor = SingleThreadedExecutor() if getattr(node, "needs_message_info", False) else EventsExecutor()
         executor.add_node(node)
@@ -93,6 +101,28 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
     return 0
+
+
+def declare_process_parameters(node: Node) -> SettingsParameters[SchedulingSettings]:
+    """Declare on ``node`` the parameters :func:`run` gives every node (``realtime_priority``), applied on change;
+    kept as ``node.process_parameters``."""
+    node.process_parameters = SettingsParameters(
+        node, SchedulingSettings(), on_change=lambda value: schedule(node, value.realtime_priority))
+    return node.process_parameters
+
+
+def schedule(node: Node, priority: int) -> bool:
+    """Put the node's process under SCHED_FIFO at ``priority`` (0: the normal scheduler), saying what happened;
+    whether it was done (refused: a warning, the process keeps its scheduler)."""
+    try:
+        threads = set_realtime_priority(priority)
+    except OSError as error:
+        node.get_logger().warning(f"realtime_priority {priority} refused ({error.strerror or error}): the normal"
+                                  " scheduler (root, CAP_SYS_NICE or an rtprio limit allows it)")
+        return False
+    how = f"SCHED_FIFO priority {priority}" if priority else "the normal scheduler"
+    node.get_logger().info(f"realtime_priority {priority}: {how} for the {threads} threads of the process")
+    return True
 
 
 def load_compiled_kernels(logger=None) -> str | None:
