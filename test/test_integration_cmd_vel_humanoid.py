@@ -3,8 +3,9 @@
 ``humanoid_sim_node`` (the G1 in MuJoCo, its stabilizer, IK and servos) and the mpc node run as processes in
 lockstep (the humanoid node owns ``/clock``: what happens does not depend on the machine's load), started as in
 ``test_integration_humanoid.py``. The test gives the stance first (the start of the G1's straight plan alone:
-where the body stands), then at a pause publishes a forward ``Twist`` of :data:`FORWARD` m/s, and at a later pause
-a zero one: the mpc node places the footsteps online, three steps forward, then one closing beside the last.
+where the body stands), then at a pause publishes a forward ``Twist`` of :data:`FORWARD` m/s, at a later pause the
+same with a turn of :data:`TURN` rad/s, and at a last pause a zero one: the mpc node places the footsteps online,
+steps forward, steps turning left by yaw steps, then one closing beside the last.
 
 Judged from the body's truth: its status (never ``fell``, never ERROR), its ``true_feet`` (the real soles in
 MuJoCo) against every footstep of the ``adapted_footstep_plan`` the mpc node walked (within 2 cm, as the body's
@@ -31,22 +32,23 @@ from lipm_mpc_ros.settings import ControllerSettings
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 DEFAULTS = ControllerSettings()
-#: The forward command, m/s (0.12 m steps at the nominal 0.8 s: the G1's plans step 0.15 m).
-FORWARD = 0.15
-#: (s after the stance is confirmed): the forward command; the zero command (three footsteps have landed or are
-#: in the air by then: the walk ends at the next touchdown with one footstep closing beside the last).
-FORWARD_AT, ZERO_AT = 0.3, 2.9
+#: The forward command, m/s (0.12 m steps at the nominal 0.8 s: the G1's plans step 0.15 m); the turn, rad/s.
+FORWARD, TURN = 0.15, 0.25
+#: (s after the stance is confirmed): the forward command; the turning one; the zero command (footsteps have
+#: landed or are in the air by then: the walk ends at the next touchdown with one footstep closing beside the last).
+FORWARD_AT, TURN_AT, ZERO_AT = 0.3, 2.9, 5.3
 #: Simulated time watched after the last touchdown, s (the CoM settles over the stance).
 SETTLE = 1.5
 #: Largest distance of a real sole from its footstep at the end of its double support, m (the issue's).
 LANDING_TOLERANCE = 0.02
 
 
-def send(walk: HumanoidWalk, publisher, t: float, vx: float) -> None:
-    """Hold the simulation at ``t`` (s), publish ``Twist(linear.x = vx)`` (a few times: best effort), run on."""
+def send(walk: HumanoidWalk, publisher, t: float, vx: float, wz: float = 0.0) -> None:
+    """Hold the simulation at ``t`` (s), publish ``Twist(linear.x = vx, angular.z = wz)`` (a few times: best
+    effort), run on."""
     walk.pause_at(t)
     msg = Twist()
-    msg.linear.x = float(vx)
+    msg.linear.x, msg.angular.z = float(vx), float(wz)
     for _ in range(5):
         publisher.publish(msg)
         time.sleep(0.05)
@@ -82,6 +84,7 @@ def test_g1_walks_forward_on_cmd_vel_and_stops_on_two_feet(ros):
     ros.node.wait_for_subscribers(publisher, 1, 30.0, processes=ros.processes)
     t0 = ros.node.now()
     send(walk, publisher, t0 + FORWARD_AT, FORWARD)
+    send(walk, publisher, t0 + TURN_AT, FORWARD, TURN)
     send(walk, publisher, t0 + ZERO_AT, 0.0)
     # The walk's end: the last touchdown of the plan the node walks once the zero command took effect.
     wait_until_ros_time(ros, t0 + ZERO_AT + 1.0)  # past the next touchdown: the walk's end is placed
@@ -102,7 +105,7 @@ def test_g1_walks_forward_on_cmd_vel_and_stops_on_two_feet(ros):
     centre = (a.position + b.position) / 2.0
     com = walk.com.last()
     final = np.array([com.x, com.y])
-    print(f"[G1 on cmd_vel {FORWARD} m/s, then 0] footsteps {[(s.foot, round(s.x, 3), round(s.y, 3), round(s.t - t0, 2))
+    print(f"[G1 on cmd_vel {FORWARD} m/s, then turning {TURN} rad/s, then 0] footsteps {[(s.foot, round(s.x, 3), round(s.y, 3), round(s.t - t0, 2))
                                                           for s in walked.steps]}, landings"
           f" {np.round(errors, 4).tolist()} m, status {status.message!r}, steps_landed {status.value('steps_landed')},"
           f" max_landing_error_m {status.value('max_landing_error_m')}, min_cop_margin_m"
@@ -114,15 +117,23 @@ def test_g1_walks_forward_on_cmd_vel_and_stops_on_two_feet(ros):
     assert not walk.errors(), walk.errors()[:3]
     assert all(s.value("fell") == "false" for s in walk.statuses() if "fell" in s.values)
     assert int(mpc.value("cmd_vel_rejected_plans")) == 0 and int(mpc.value("cmd_vel_plans")) >= 2
-    # Forward a few steps (the command's 0.12 m steps), then one closing beside the last.
-    assert len(walked) >= 4, walked
-    assert walked.steps[-3].x > 0.15 and all(abs(s.yaw) < 1e-6 for s in walked.steps), walked
+    # Forward a few steps (the command's 0.12 m steps) straight, then turning left by yaw steps (never more
+    # than the yaw limit a step), then one closing beside the last.
+    assert len(walked) >= 6, walked
+    before_turn = [s for s in walked.steps if s.t < t0 + TURN_AT]
+    assert before_turn and all(abs(s.yaw) < 1e-6 for s in before_turn), walked
+    assert walked.steps[-1].yaw > 0.2 and walked.steps[-1].x > 0.3, walked
+    yaws = [s.yaw for s in walked.steps]
+    assert all(b - a >= -1e-9 and b - a <= DEFAULTS.cmd_vel_max_step_yaw + 1e-9 for a, b in zip(yaws, yaws[1:])), yaws
     # Every footstep landed within 2 cm of the adapted plan (the real soles, and the body's own verdict).
     assert max(errors) < LANDING_TOLERANCE, errors
     assert float(status.value("max_landing_error_m")) < LANDING_TOLERANCE
     # Stopped on two feet, side by side at the nominal width, the CoM at rest over them.
     assert mpc.value("plan_status") == "finished"
     assert status.value("feet_in_contact") == "left,right"
-    assert abs(a.x - b.x) < 1e-6 and abs(abs(a.y - b.y) - DEFAULTS.cmd_vel_step_width) < 1e-6, (a, b)
+    heading = np.array([math.cos(b.yaw), math.sin(b.yaw)])
+    apart = b.position - a.position
+    assert abs(a.yaw - b.yaw) < 1e-6 and abs(float(apart @ heading)) < 1e-6, (a, b)
+    assert abs(float(np.linalg.norm(apart)) - DEFAULTS.cmd_vel_step_width) < 1e-6, (a, b)
     assert np.linalg.norm(final - centre) < 0.02, final
     assert math.hypot(com.vx, com.vy) < 0.02
