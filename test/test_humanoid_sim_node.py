@@ -2,7 +2,8 @@
 
 The node runs as a process without an mpc node: its lockstep steps on ``lockstep_timeout`` (a few
 hundredths of a second of wall time each), the body balancing on its own. What the tests judge never
-depends on how many steps the machine's load lets pass.
+depends on how many steps the machine's load lets pass, nor on every message reaching the test (a
+publisher keeps only its last 10 for a reader that lags).
 """
 
 from __future__ import annotations
@@ -149,16 +150,21 @@ def test_alone_it_measures_with_noise_and_latency_and_rejects_bad_input_standing
     statuses = ros.node.record_diagnostics()
     state, truth = Rows(node, "com_state"), Rows(node, "whole_body_com")
     feet, clock = Rows(node, "true_feet", PoseArray), Rows(node, "/clock", ClockMsg)
-    latency = 0.03
-    proc = ros.start_node(MODULE, NAME, {"lockstep_timeout": 0.02, "latency": latency, "position_noise": 0.005,
+    latency, start, pause, period = 0.03, 100.0, 100.5, 0.01
+    proc = ros.start_node(MODULE, NAME, {"lockstep_timeout": 0.02, "lockstep_start": start,
+                                         "lockstep_pause_at": pause, "latency": latency, "position_noise": 0.005,
                                          "seed": 3})
-    ros.wait_for(lambda: len(state.rows) > 40 and len(truth.rows) > 40, 90.0, "40 states")
-    s, w = state.array(), truth.array()
-    # (two topics, no order between them: the clock of the last state may come after it)
-    ros.wait_for(lambda: clock.array()[:, 0].max() >= s[:, 0].max() + latency - 1e-6, 30.0, "the states' clock")
-    c = clock.array()
-    # Latency: each com_state is stamped with its measurement time, latency before the clock it came with.
-    assert set(np.round(s[:, 0], 6)) <= set(np.round(c[:, 0] - latency, 6)), "com_state stamps"
+    # At the pause the node sends its last clock and com_state again until answered: those two always come.
+    ros.wait_for(lambda: len(state.rows) and state.array()[:, 0].max() >= pause - latency - 1e-6
+                 and len(clock.rows) and clock.array()[:, 0].max() >= pause - 1e-6, 90.0, "the pause")
+    s, w, c = state.array(), truth.array(), clock.array()
+    # Latency: each com_state is stamped with its measurement time, a tick of the clock; the last one, sent
+    # with the clock at the pause, is latency older. (The first ones may go before the test is discovered.)
+    ticks = (s[:, 0] - start) / period
+    np.testing.assert_allclose(ticks, np.round(ticks), atol=1e-6)
+    assert s[:, 0].min() >= start - 1e-9
+    assert (s[:, 0].max(), c[:, 0].max()) == pytest.approx((pause - latency, pause))
+    assert len(s) > 40 and len(w) > 40, (len(s), len(w))
     # Noise: on com_state only (the body stands: its true CoM barely moves).
     assert np.std(s[-30:, 1]) > 0.002 and np.std(w[-30:, 1]) < 0.0005, (np.std(s[-30:, 1]), np.std(w[-30:, 1]))
 
@@ -189,6 +195,8 @@ def test_alone_it_measures_with_noise_and_latency_and_rejects_bad_input_standing
         publisher_.publish(msg)
         ros.wait_for(lambda: any(f"rejected {what}" in x.message for x in statuses.of(STATUS, since)), 30.0,
                      f"the status of a NaN {what}")
+    client = ros.node.parameter_client(NAME, timeout=30.0)
+    assert client.set("lockstep_pause_at", 0.0).successful
     count = len(feet.rows)
     ros.wait_for(lambda: len(feet.rows) > count + 20, 60.0, "20 more steps")
     last = statuses.of(STATUS)[-1]
@@ -197,7 +205,6 @@ def test_alone_it_measures_with_noise_and_latency_and_rejects_bad_input_standing
     assert last.value("fell") == "false" and last.value("feet_in_contact") == "left,right"
     assert int(last.value("rejected_messages")) >= 5
     np.testing.assert_allclose(feet.array()[-1, 1:], before, atol=0.002)  # the feet stayed where they were
-    client = ros.node.parameter_client(NAME, timeout=30.0)
     for name, value in (("robot", "talos"), ("lockstep_period", 0.005)):
         result = client.set(name, value)
         assert not result.successful and "chosen at start" in result.reason, (name, result.reason)

@@ -771,6 +771,13 @@ def test_delay_line_returns_the_newest_sample_old_enough() -> None:
     assert line.read(0.005)[0] == 0.0
     assert line.read(0.025)[0] == 0.02
     assert line.read(1.0)[0] == 0.03
+    # now - latency a rounding error short of the sample it names still reads that sample
+    line.clear()
+    for k in range(60):  # the lockstep's times: integer nanoseconds, in seconds
+        line.record((100_000_000_000 + k * 10_000_000) * 1e-9, np.array([k]))
+    now = 100_500_000_000 * 1e-9
+    assert now - 0.03 < 100_470_000_000 * 1e-9
+    assert line.read(now - 0.03)[1][0] == 47
 
 
 def test_balance_monitor_measures_outside_exactly() -> None:

@@ -256,8 +256,9 @@ class DelayLine:
         self._samples.append((t, sample))
 
     def read(self, t: float) -> tuple[float, np.ndarray] | None:
-        """The newest sample taken at or before ``t`` (dropping older ones), or None."""
-        samples = self._samples
+        """The newest sample taken at or before ``t`` (dropping older ones), or None. "At" is within 1 ns:
+        ``now - latency`` in floating point falls a rounding error short of the sample it names."""
+        samples, t = self._samples, t + 1e-9
         while len(samples) > 1 and samples[1][0] <= t:
             samples.popleft()
         return samples[0] if samples and samples[0][0] <= t else None
