@@ -50,7 +50,7 @@ import numpy as np
 import yaml
 
 from ..cli import simulate as lipm_simulate
-from ..cli.simulate import InputError, _finite_or_none, _one_line, apply_set_values, load_pushes
+from ..cli.simulate import InputError, _finite_or_none, _one_line, apply_set_values, check_output_path, load_pushes
 from ..exceptions import LipmMpcError
 from ..footsteps import Footstep, FootstepPlan, load_plan, plan_to_dict
 from ..settings import ControllerSettings, load_settings, with_values
@@ -89,14 +89,7 @@ def check_options(args: argparse.Namespace) -> None:
         if value is not None and value != unused:
             raise InputError(f"{option} with --robot {robot_name(args)}: {reason}")
     for option, name in (("--trajectory", "trajectory"), ("--steps-taken", "steps_taken"), ("--video", "video")):
-        path = _option(args, name)
-        if path is None:
-            continue
-        parent = Path(path).parent
-        if not parent.is_dir():
-            raise InputError(f"{option}: directory {str(parent)!r} does not exist")
-        if Path(path).is_dir():
-            raise InputError(f"{option}: {path!r} is a directory")
+        check_output_path(option, _option(args, name))
 
 
 def body_settings(args: argparse.Namespace, preset) -> ControllerSettings:

@@ -284,16 +284,21 @@ def load_walk(args: argparse.Namespace, settings: ControllerSettings) -> tuple[F
     return plan, controller
 
 
+def check_output_path(option: str, path: str | None) -> None:
+    """InputError unless ``path`` (given with ``option``; None: not asked for) can be written as a file."""
+    if path is None:
+        return
+    parent = Path(path).parent
+    if not parent.is_dir():
+        raise InputError(f"{option}: directory {str(parent)!r} does not exist")
+    if Path(path).is_dir():
+        raise InputError(f"{option}: {path!r} is a directory")
+
+
 def check_outputs(args: argparse.Namespace) -> None:
     for option, path in (("--trajectory", args.trajectory), ("--plot", args.plot), ("--bag", args.bag),
                          ("--steps-taken", args.steps_taken)):
-        if path is None:
-            continue
-        parent = Path(path).parent
-        if not parent.is_dir():
-            raise InputError(f"{option}: directory {str(parent)!r} does not exist")
-        if Path(path).is_dir():
-            raise InputError(f"{option}: {path!r} is a directory")
+        check_output_path(option, path)
 
 
 def _finite_or_none(value: Any) -> Any:
