@@ -17,7 +17,9 @@ VENV_PY     := $(VENV)/bin/python
 ROS_PKGS    := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces
 PYTEST_ARGS ?=
 # pytest-xdist workers of `make test` (0: one process). Whole files go to a worker (--dist loadfile), so a
-# module's fixtures (a build, a simulated walk) run once; the serial tests run alone (test/conftest.py).
+# module's fixtures (a build, a simulated walk) run once; the serial tests run alone, and the files whose tests
+# take seconds each are handed out first (--no-loadscope-reorder keeps test/conftest.py's order), so that both
+# workers finish together. --durations=25: the log ends with the slowest tests, files and each worker's seconds.
 PYTEST_WORKERS ?= 2
 ROS_DOMAIN_ID ?= 42
 
@@ -65,7 +67,7 @@ $(VENV)/.installed: setup.py
 	@touch $@
 
 test: $(VENV)/.installed
-	$(VENV_PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile test $(PYTEST_ARGS)
+	$(VENV_PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=25 test $(PYTEST_ARGS)
 
 # The parameter, topic and API reference are generated from the code at each build (docs/_ext/).
 docs: $(VENV)/.installed

@@ -43,4 +43,4 @@ fake_robot:
     lockstep_timeout: 1.0          # s of wall clock before a step goes on without its command
     lockstep_start: 100.0          # s, simulated time at start
     lockstep_pause_at: 0.0         # s, hold the simulation once its time reaches it (0: never)
-    realtime_priority: 0           # SCHED_FIFO priority of the process (every thread), 0: the normal scheduler
+    realtime_priority: 50          # SCHED_FIFO priority of the process (every thread) on the wall clock, 0: the normal scheduler

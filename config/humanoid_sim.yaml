@@ -9,7 +9,7 @@ humanoid_sim:
     robot: g1                      # config/robots/<name>.yaml (g1, talos) or a preset YAML; chosen at start
     initial_com_x: 0.0             # m, centre of the stance the body stands in at start
     initial_com_y: 0.0             # m
-    # Measurements on com_state / zmp_measured (the state the mpc node plans from).
+    # Measurements on com_state / zmp_measured: the whole-body CoM and velocity, the CoP of the contact forces.
     latency: 0.0                   # s, age of each measurement (stamped with its measurement time)
     position_noise: 0.0            # m
     velocity_noise: 0.0            # m/s
@@ -41,3 +41,8 @@ lipm_mpc:
     foot_width: 0.075
     zmp_margin: 0.015
     swing_height: 0.04
+    reference_blend: 5.0           # 1/s: the mpc node plans from its own reference pulled towards com_state
+    step_reach_length: 0.454       # m: where the legs can put a footstep (config/robots/g1.yaml step_reach)
+    max_step_width: 0.438          # m
+    com_reach_length: 0.216        # m
+    com_reach_width: 0.219         # m

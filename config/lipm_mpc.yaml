@@ -88,8 +88,8 @@
     max_tick_gap: 0.1
     # [s] Once the walk stopped for a lost state (max_open_loop) and its last touchdown is this far past (at once without a plan), the node stops commanding on dead reckoning: no jerk_command until a state comes back, so that the robot's own balance holds it; 0: command on dead reckoning forever. Range [0, 100].
     release_after: 1.0
-    # SCHED_FIFO priority of the node's process (every thread); 0: the normal scheduler. Needs root, CAP_SYS_NICE or an rtprio limit; refused: a warning and the normal scheduler. Range [0, 98].
-    realtime_priority: 0
+    # SCHED_FIFO priority of the node's process, every thread of it, so that its loop runs ahead of other load on the machine (a robot's control computer runs it so: ros2_control asks 50 by default); 0: the normal scheduler. On the wall clock only: under simulated time (use_sim_time, the fake robot's lockstep) the process keeps the normal scheduler, its loop waits on the simulator. Needs root, CAP_SYS_NICE or an rtprio limit; refused: a warning and the normal scheduler. Range [0, 98].
+    realtime_priority: 50
     # [s] Age past which a measured ZMP is no longer used to estimate the CoM acceleration. Range [0, 10].
     zmp_timeout: 0.05
     # [s] Largest stamp difference at which a measured ZMP counts as measured with a CoM state (the same instant); farther apart it is brought to the state's time through the commanded jerks. Range [0, 1].
@@ -102,6 +102,8 @@
     estimate_measurement_delay: true
     # [s] Largest latency estimate_measurement_delay identifies; from measurement_delay to below state_timeout. Range [0, 0.5].
     max_measurement_delay: 0.08
+    # [1/s] The MPC plans from its own reference pendulum (the state it planned from at the previous tick, advanced by its jerk), pulled towards the estimated CoM position and velocity by 1 - exp(-reference_blend dt) each tick, the acceleration staying the reference's (lipm_walking_controller's pattern generator; a body's stabilizer closes the fast loop on the measured DCM). 0: off, the MPC plans from the estimated state itself (the LIPM robot). A humanoid body: 5 (G1 walks from about 0, the MPC open loop on its reference, to 20, and falls from 50 on: the servos' lag closes through the MPC). Range [0, 1000].
+    reference_blend: 0.0
     # --- Plan checks.
     # [m] Largest distance accepted between a new plan's initial stance and the feet the robot stands on (standing without a plan: between the stance's midpoint and the CoM). Range [0, 100].
     max_stance_offset: 0.05
@@ -127,6 +129,10 @@
     max_step_width: 0.45
     # [m] Half-side of the box around its planned position (in its yaw frame) an adjusted footstep stays in. Range [0, 5].
     step_adjustment_range: 0.3
+    # [m] Largest forward/backward distance of an adjusted footstep from the CoM at its touchdown (as the last tick planned it), in the footstep's yaw frame: the leg's reach (0: no limit). Range [0, 5].
+    com_reach_length: 0.0
+    # [m] Largest sideways distance of an adjusted footstep from the CoM at its touchdown (as the last tick planned it), towards its own side: the leg's reach (0: no limit). Range [0, 5].
+    com_reach_width: 0.0
     # [1/m^2] Weight of an adjusted footstep's squared distance to its planned position. Range [1e-06, 1e+12].
     weight_footstep: 20.0
     # --- Walking on a velocity command (lipm_mpc_ros.velocity_command).

@@ -8,18 +8,31 @@ It does not estimate that state: :class:`~lipm_mpc_ros.state_estimation.CoMEstim
 does. :meth:`WalkingController.step` is the loop of the offline simulator and
 the benchmarks, measurements in and a solution out, through an estimator of
 its own (the mpc node keeps its estimator and calls :meth:`solve`).
+
+With ``reference_blend`` on, the state the MPC plans from is not the
+estimate itself but the controller's own *reference* pendulum (the state it
+planned from at the previous tick, advanced by the jerk it answered,
+:meth:`WalkingController.reference_at`) pulled towards the estimate by
+``1 - exp(-reference_blend dt)`` (:func:`pull_towards`), as
+lipm_walking_controller's pattern generator does (Caron et al.): a humanoid
+body's stabilizer closes the fast loop on the measured DCM around that
+reference (:mod:`lipm_mpc_ros.body.stabilizer`), while the measurement still
+reaches the MPC (a push, and reactive stepping with it) at the blend's rate.
+Closing the MPC directly on a body's measured state falls (issue 21: the
+servos' lag closes through it).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
 from .exceptions import SettingsError
 from .footstep_reach import check_reach
 from .footsteps import FootstepPlan
-from .model import LipmModel
+from .model import LipmModel, integrate
 from .mpc import WalkingMpc
 from .plan_checks import Admission, admit_plan
 from .preview import PreviewController
@@ -37,7 +50,7 @@ _NON_STRUCTURAL = {"state_timeout", "zmp_timeout", "max_plan_steps", "max_step_l
                    "max_measurement_delay", "cmd_vel_max_forward", "cmd_vel_max_backward", "cmd_vel_max_lateral",
                    "cmd_vel_max_yaw_rate", "cmd_vel_acceleration_x", "cmd_vel_acceleration_y", "cmd_vel_acceleration_yaw",
                    "cmd_vel_timeout", "cmd_vel_step_duration", "cmd_vel_step_width", "cmd_vel_max_step_length",
-                   "cmd_vel_max_step_yaw", "cmd_vel_stamped"}
+                   "cmd_vel_max_step_yaw", "cmd_vel_stamped", "reference_blend"}
 #: Settings that cannot change while a plan is walked, and why.
 _FIXED_WHILE_WALKING = {
     "double_support_duration": "it would move the lift-off or the touchdown phase in progress",
@@ -46,6 +59,21 @@ _FIXED_WHILE_WALKING = {
 }
 #: Settings of the reach of an adjusted footstep (checked against the plan walked when they change).
 _REACH = {"step_adjustment", "step_reach_length", "min_step_width", "max_step_width", "step_adjustment_range"}
+
+
+def pull_towards(reference: np.ndarray, measured: np.ndarray, pull: float) -> np.ndarray:
+    """``reference`` (3, 2: position m, velocity m/s, acceleration m/s² × x, y) with its position and velocity
+    moved the share ``pull`` (in [0, 1]) of the way to ``measured``'s (3, 2, or 2, 2); the acceleration stays the
+    reference's. A new array."""
+    state = np.array(reference, dtype=float)
+    state[:2] += pull * (np.asarray(measured, dtype=float)[:2] - state[:2])
+    return state
+
+
+def reference_pull(rate: float, elapsed: float) -> float:
+    """The share ``1 - exp(-rate elapsed)`` a reference is pulled at ``rate`` (1/s) over ``elapsed`` (s); 1 when
+    ``rate`` is 0 (``reference_blend`` off: the measurement itself)."""
+    return 1.0 - math.exp(-rate * max(elapsed, 0.0)) if rate > 0.0 else 1.0
 
 
 def make_solver(settings: ControllerSettings):
@@ -75,6 +103,9 @@ class WalkingController:
         self.latency = LatencyEstimator(*latency_settings(self._settings))  # of step()'s measurements
         #: Time of the latest tick (:meth:`solve`), in s; None before the first.
         self.time: float | None = None
+        #: The state (3, 2) the MPC planned from at :attr:`time` (None: none yet, or forgotten) and its jerk (2,).
+        self.planned: np.ndarray | None = None
+        self.planned_jerk = np.zeros(2)
 
     @property
     def settings(self) -> ControllerSettings:
@@ -104,6 +135,8 @@ class WalkingController:
         self.plan, self.timeline = plan, timeline
         self.estimator.configure(settings)
         self.latency.configure(*latency_settings(settings))
+        if settings.reference_blend <= 0.0:
+            self.planned = None  # off: from the next tick the MPC plans from the estimate
 
     def check_settings(self, settings: ControllerSettings) -> Timeline | None:
         """The timeline the plan walked (or standing point) would have under ``settings``.
@@ -214,14 +247,59 @@ class WalkingController:
     def solve(self, t: float, state: np.ndarray) -> Solution:
         """One control tick at ``t`` (s) from the CoM state (3, 2): position, velocity, acceleration × (x, y).
 
-        Without a plan the target is standing where the CoM is at the first
-        call (until a plan comes).
+        With ``reference_blend`` on, the MPC plans from its own reference at ``t`` pulled towards ``state``
+        (:meth:`planning_state`); else from ``state``. Without a plan the target is standing where the CoM is at
+        the first call (until a plan comes).
         """
-        state = np.asarray(state, dtype=float)
+        state = self.planning_state(t, state)
         self.time = float(t)
         if self.timeline is None:
             self.timeline = Timeline.standing(state[0].copy(), self.model.omega)
-        return self.solver.solve(t, state, self.timeline)
+        solution = self.solver.solve(t, state, self.timeline)
+        self.planned, self.planned_jerk = state.copy(), np.array(solution.jerk, dtype=float)
+        return solution
+
+    def planning_state(self, t: float, state: np.ndarray) -> np.ndarray:
+        """The state (3, 2) the MPC plans from at ``t`` (s) given the estimated ``state`` (3, 2).
+
+        ``reference_blend`` off: ``state``. On: the reference at ``t`` (:meth:`reference_at`) pulled towards
+        ``state`` by ``1 - exp(-reference_blend (t - time))`` in position and velocity, with the reference's
+        acceleration (:func:`pull_towards`). Without a reference (the first tick, after :meth:`forget_state`, a
+        gap beyond ``state_timeout`` or a clock gone back) the reference starts at the estimated position and
+        velocity with its ZMP under its CoM (zero acceleration): the estimate's acceleration never enters (a
+        body's, from the CoP of its contact forces, is no pendulum's: taken at the start it kicked G1's CoP to
+        its toe).
+        """
+        state = np.asarray(state, dtype=float)
+        rate = self._settings.reference_blend
+        if rate <= 0.0:
+            return state
+        reference = self.reference_at(t)
+        if reference is None:
+            start = state.copy()
+            start[2] = 0.0
+            return start
+        return pull_towards(reference, state, reference_pull(rate, float(t) - self.time))
+
+    def take_over(self, t: float, reference: np.ndarray) -> None:
+        """Start the reference at ``reference`` (3, 2) at ``t`` (s), at rest in jerk: the next tick plans from it
+        advanced to its time and pulled towards the estimate (``reference_blend`` on). For a whole-body controller
+        whose CoM target is ``reference`` when the MPC takes over: its target then moves to the measurement at the
+        blend's rate instead of jumping there (a jump of 1 mm of G1's IK target in one tick kicks its CoP to the
+        toe: the legs' deflection under the weight puts the measured CoM about 1 mm from the IK's)."""
+        self.planned, self.planned_jerk, self.time = np.array(reference, dtype=float), np.zeros(2), float(t)
+
+    def reference_at(self, t: float) -> np.ndarray | None:
+        """The MPC's reference pendulum at ``t`` (s): the state it planned from at its latest tick (:attr:`time`)
+        advanced by the jerk it answered, (3, 2); what a whole-body controller tracks (the CoM of
+        ``walking_trajectory``). None before a tick, after :meth:`forget_state`, before :attr:`time`, or more than
+        ``state_timeout`` after it (no reference is predicted across such a gap)."""
+        if self.planned is None or self.time is None:
+            return None
+        elapsed = float(t) - self.time
+        if elapsed < -1e-9 or elapsed > self._settings.state_timeout + 1e-9:
+            return None
+        return integrate(self.planned, self.planned_jerk, max(elapsed, 0.0))
 
     def step(self, t: float, com: np.ndarray, velocity: np.ndarray,
              zmp: np.ndarray | None = None, measured_at: float | None = None) -> Solution:
@@ -244,16 +322,16 @@ class WalkingController:
             estimator.reset()
             self.latency.reset()
         at = self.latency.observe(t, velocity) if measured_at is None else min(float(measured_at), t)
-        estimator.measure_state(at, com, velocity)
-        if zmp is not None:
-            estimator.measure_zmp(at, zmp)
+        estimator.measure(at, com, velocity, zmp)  # measure_state, then measure_zmp (one pass)
         solution = self.solve(t, estimator.predict(t))
         estimator.command(t, solution.jerk)
         self.latency.command(t, solution.jerk)
         return solution
 
     def forget_state(self) -> None:
-        """Forget the state estimate of :meth:`step` and the solver's warm start (after a gap or a failure)."""
+        """Forget the state estimate of :meth:`step`, the reference and the solver's warm start (after a gap or a
+        failure)."""
+        self.planned = None
         self.estimator.reset()
         self.latency.reset()
         self.solver.reset()

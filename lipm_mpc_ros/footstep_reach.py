@@ -13,6 +13,17 @@ a position is linear in the positions. For footstep ``j`` with the planned yaw
 Both :mod:`capturability` (the limit of stepping) and the MPC use these rows,
 so the limit and the controller reason about the same feet.
 
+A leg also reaches only so far from the body it carries: with ``ĉ_j`` the CoM
+at footstep ``j``'s touchdown (as the MPC last planned it: a known point, so the
+rows stay linear in the positions), :func:`com_reach_rows` keeps::
+
+    (ex, ey) = R(ψ_j)ᵀ (p_j - ĉ_j)                   (j from the CoM, in j's own yaw frame)
+    |ex| <= com_reach_length,  side_j · ey <= com_reach_width
+
+(the MPC applies them with ``com_reach_length`` / ``com_reach_width`` > 0; a
+robot preset derives them from its legs, :mod:`lipm_mpc_ros.body.reach`; the
+limit of :mod:`capturability` does not use them).
+
 Units: m; frames: the world frame, except where a yaw frame is named.
 """
 
@@ -106,6 +117,39 @@ def reach_rows(plan: FootstepPlan, adjustable: Sequence[int], reach: StepReach) 
             row[column[j]:column[j] + 2] = normal
             rows.append(row)
             bounds.append(reach.adjustment_range + normal @ planned)
+    return np.array(rows).reshape(-1, n), np.array(bounds, dtype=float)
+
+
+def com_reach_rows(plan: FootstepPlan, adjustable: Sequence[int], com: np.ndarray, reach_length: float,
+                   reach_width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``A p <= b`` keeping each adjustable footstep within its leg's reach of the CoM at its touchdown.
+
+    Args:
+        plan: The planned footsteps (their yaws and feet name the frames and sides).
+        adjustable: Indices of the footsteps whose positions are variables (as :func:`reach_rows`).
+        com: (len(adjustable), 2) the CoM (m, world frame) at each one's touchdown.
+        reach_length: Largest forward/backward distance from the CoM in the footstep's yaw frame, m (0: no rows).
+        reach_width: Largest sideways distance from the CoM towards the footstep's own side, m (0: no rows).
+
+    Returns:
+        ``(A, b)`` over the stacked positions ``[x_j, y_j]`` in the order of ``adjustable``: per footstep two rows
+        for the length and one for the width, each only with its limit > 0.
+    """
+    adjustable = list(adjustable)
+    n = 2 * len(adjustable)
+    rows, bounds = [], []
+    for k, j in enumerate(adjustable):
+        own = _rotation(plan.steps[j].yaw).T
+        limits = []
+        if reach_length > 0.0:
+            limits += [(own[0], reach_length), (-own[0], reach_length)]
+        if reach_width > 0.0:
+            limits.append((side(plan.steps[j].foot) * own[1], reach_width))
+        for normal, bound in limits:
+            row = np.zeros(n)
+            row[2 * k:2 * k + 2] = normal
+            rows.append(row)
+            bounds.append(bound + normal @ com[k])
     return np.array(rows).reshape(-1, n), np.array(bounds, dtype=float)
 
 

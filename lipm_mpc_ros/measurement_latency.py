@@ -61,6 +61,7 @@ axis of 2 (x, y).
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 
 import numpy as np
 
@@ -127,11 +128,13 @@ class LatencyEstimator:
 
     def reset(self) -> None:
         """Forget the velocities and commands (the estimate is kept: a robot's latency does not change)."""
-        self._times: list[float] = []            # command times, increasing
-        self._kinematics: list[np.ndarray] = []  # (3, 2) each: the commands' [W, A, jerk] from its time
-        self._arrivals: list[float] = []         # the window's arrival times, increasing
-        self._velocities: list[np.ndarray] = []  # and velocities (2,)
-        self._rows: list[np.ndarray | None] = []  # and residuals (candidates, 2) at the latencies around _centre
+        self._times: list[float] = []  # command times, increasing
+        self._kinematics: list[tuple[float, ...]] = []  # the commands' (W_x, W_y, A_x, A_y, jerk_x, jerk_y) from each
+        self._arrivals: list[float] = []  # the window's arrival times, increasing
+        self._velocities: list[tuple[float, float]] = []  # and velocities (x, y)
+        # and the residuals (k, candidates, 2) of the oldest k of them at the latencies around _centre (the newer
+        # ones' are computed at the next fit): one array, not a row per arrival to stack at every fit
+        self._residuals = _NO_RESIDUALS
         self._centre = math.nan
         self._target = self.delay  # what the estimate moves towards
         self._fitted = -math.inf   # arrival of the latest fit
@@ -141,18 +144,20 @@ class LatencyEstimator:
     # ----------------------------------------------------------------- inputs
     def command(self, t: float, jerk: np.ndarray) -> None:
         """Record that ``jerk`` (2,) m/s³ applies from ``t`` (s) on; an earlier ``t`` than the last is ignored."""
-        jerk = np.asarray(jerk, dtype=float)
+        jerk_x, jerk_y = _pair(jerk)
         times, kinematics = self._times, self._kinematics
         if times and t <= times[-1]:
             if t == times[-1]:
-                kinematics[-1] = np.vstack([kinematics[-1][:2], jerk])
+                kinematics[-1] = kinematics[-1][:4] + (jerk_x, jerk_y)
             return
-        if times:
-            w, a, u = kinematics[-1]
+        if times:  # (on floats: a tick's command costs the arithmetic, not numpy's calls)
+            wx, wy, ax, ay, ux, uy = kinematics[-1]
             h = t - times[-1]
-            kinematics.append(np.vstack([w + a * h + u * (h * h / 2.0), a + u * h, jerk]))
+            h2 = h * h / 2.0
+            kinematics.append((wx + ax * h + ux * h2, wy + ay * h + uy * h2, ax + ux * h, ay + uy * h,
+                               jerk_x, jerk_y))
         else:
-            kinematics.append(np.vstack([np.zeros((2, 2)), jerk]))
+            kinematics.append((0.0, 0.0, 0.0, 0.0, jerk_x, jerk_y))
         times.append(float(t))
         oldest = t - WINDOW - self._max - RESOLUTION  # the window's candidates reach back to the command in effect then
         drop = 0
@@ -175,13 +180,13 @@ class LatencyEstimator:
         if arrivals and arrival < arrivals[-1] + WINDOW / MAX_SAMPLES - 1e-9:
             return arrival - self.delay  # a fast stream: the window keeps MAX_SAMPLES of it
         arrivals.append(arrival)
-        self._velocities.append(np.asarray(velocity, dtype=float))
-        self._rows.append(None)
+        self._velocities.append(_pair(velocity))
         first = 0
         while arrivals[first] < arrival - WINDOW:
             first += 1
         if first:
-            del arrivals[:first], self._velocities[:first], self._rows[:first]
+            del arrivals[:first], self._velocities[:first]
+            self._residuals = self._residuals[first:]
         if len(arrivals) >= MIN_SAMPLES and (self._moving or arrival >= self._fitted + FIT_INTERVAL - 1e-9):
             self._fitted = arrival
             found = self._fit()
@@ -194,8 +199,11 @@ class LatencyEstimator:
     # ---------------------------------------------------------------- helpers
     def _commanded(self, s: np.ndarray) -> np.ndarray:
         """The commands' own velocity ``W`` (s.shape + (2,)) at the times ``s`` (zero jerk before the first kept)."""
-        times = np.asarray(self._times)
-        w, a, u = np.asarray(self._kinematics).transpose(1, 0, 2)  # (commands, 2) each
+        # Only the commands from the one in effect at min(s) on: the same k and h as over all of them.
+        first = max(bisect_right(self._times, float(s.min())) - 1, 0)
+        times = np.asarray(self._times[first:])
+        kinematics = np.asarray(self._kinematics[first:])
+        w, a, u = kinematics[:, 0:2], kinematics[:, 2:4], kinematics[:, 4:6]  # (commands, 2) each
         k = np.maximum(np.searchsorted(times, s, side="right") - 1, 0)
         h = np.maximum(s - times[k], 0.0)[..., None]
         return w[k] + h * (a[k] + (0.5 * h) * u[k])
@@ -207,38 +215,39 @@ class LatencyEstimator:
         The latencies tried are :data:`CANDIDATES` around the estimate, :data:`RESOLUTION` apart (within
         ``[0, max_measurement_delay]``): a latency farther off is reached over a few fits.
         """
-        arrivals, velocities = np.asarray(self._arrivals), np.asarray(self._velocities)
+        arrivals = np.asarray(self._arrivals)
         half = CANDIDATES // 2
         span = min(half * RESOLUTION, self._max / 2.0)
         spacing = span / half if span > 0.0 else RESOLUTION
         centre = min(max(self.delay, span), self._max - span)
-        candidates = centre + spacing * np.arange(-half, half + 1)
-        rows = self._rows
+        candidates = centre + spacing * _STEPS
         if centre != self._centre:  # other latencies: every residual anew (else only the new arrivals')
             self._centre = centre
-            rows[:] = [None] * len(rows)
-        new = [i for i, row in enumerate(rows) if row is None]
-        if new:
-            fresh = velocities[new, None, :] - self._commanded(arrivals[new, None] - candidates[None, :])
-            for i, row in zip(new, fresh):
-                rows[i] = row
-        residuals = np.asarray(rows)  # (n, c, 2)
+            self._residuals = _NO_RESIDUALS
+        known = len(self._residuals)
+        if known < len(arrivals):
+            velocities = np.asarray(self._velocities[known:])  # the new arrivals'
+            fresh = velocities[:, None, :] - self._commanded(arrivals[known:, None] - candidates[None, :])
+            self._residuals = np.concatenate([self._residuals, fresh]) if known else fresh
+        residuals = self._residuals  # (n, c, 2)
         at = (self.delay - candidates[0]) / spacing  # the estimate's fractional index
-        steps = np.diff(residuals[:, int(round(at))], axis=0)
+        column = residuals[:, int(round(at))]
+        steps = column[1:] - column[:-1]
         jumps = np.einsum("ij,ij->i", steps, steps)  # squared jumps of the residual at the estimate
         middle = len(jumps) // 2
         spikes = np.flatnonzero(jumps > max(SPIKE * SPIKE * float(np.partition(jumps, middle)[middle]),
                                             MIN_SPIKE * MIN_SPIKE))
         if len(spikes):  # a velocity step no command explains (a push): the window starts after it
             first = int(spikes[-1]) + 1
-            del self._arrivals[:first], self._velocities[:first], self._rows[:first]
+            del self._arrivals[:first], self._velocities[:first]
+            self._residuals = residuals = residuals[first:]
             if len(self._arrivals) < MIN_SAMPLES:
                 return None
-            arrivals, velocities, residuals = arrivals[first:], velocities[first:], residuals[first:]
+            arrivals = arrivals[first:]
         n = len(arrivals)
-        t = arrivals - arrivals.mean()
+        t = arrivals - _add(arrivals) / n  # (the means as ndarray.mean computes them, without its wrapper)
         t /= math.sqrt(float(t @ t))  # centred, unit norm: the direction of a slope
-        centred = (residuals - residuals.mean(axis=0)).reshape(n, -1)  # (n, 2c): x, y of each candidate
+        centred = (residuals - _add(residuals, axis=0) / n).reshape(n, -1)  # (n, 2c): x, y of each candidate
         slope = t @ centred
         ssr = (np.einsum("ij,ij->j", centred, centred) - slope * slope).reshape(-1, 2).sum(axis=1)
         current = _interpolated(ssr, at)
@@ -256,7 +265,7 @@ class LatencyEstimator:
         level = least * (1.0 + MIN_SCORE ** 2 / dof)  # latencies fitting no worse than this are not ruled out
         if current <= level:  # the estimate is not significantly worse than the best
             return None
-        if least > (1.0 - MIN_EXPLAINED) * _detrended_ssr(velocities, t):
+        if least > (1.0 - MIN_EXPLAINED) * _detrended_ssr(np.asarray(self._velocities), t):
             return None  # the commands do not explain the velocities (a robot not following them)
         # The latency not ruled out nearest the estimate: where the sum of squares falls to the level, on the
         # way from the estimate to the best (linear between candidates; the vertex if the level is not crossed
@@ -270,6 +279,19 @@ class LatencyEstimator:
                 return candidates[0] + spacing * (x + (k - x) * (value - level) / (value - ssr[k]))
             x, value = float(k), float(ssr[k])
         return candidates[0] + spacing * vertex
+
+
+_NO_RESIDUALS = np.empty((0, CANDIDATES, 2))
+_STEPS = np.arange(-(CANDIDATES // 2), CANDIDATES // 2 + 1)  # the candidates' offsets, in spacings
+_add = np.add.reduce
+
+
+def _pair(values) -> tuple[float, float]:
+    """``values`` (2,) as two floats (a float64 array read without building another)."""
+    if type(values) is not np.ndarray or values.dtype.char != "d":
+        values = np.asarray(values, dtype=float)
+    x, y = values.tolist()
+    return x, y
 
 
 def _detrended_ssr(values: np.ndarray, t: np.ndarray) -> float:

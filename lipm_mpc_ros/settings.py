@@ -77,6 +77,7 @@ class ControllerSettings:
     measurement_delay: float = setting(0.0, "Latency assumed at the start of a measurement stamped at its arrival (a zero stamp on com_state or zmp_measured; every measurement of simulate's robot): it is taken as measured this long before it arrived and predicted to the tick through the jerks commanded since. Below state_timeout", "s", 0.0, 0.5)
     estimate_measurement_delay: bool = setting(True, "Identify the latency of measurements stamped at their arrival online, from measurement_delay on, within [0, max_measurement_delay]: the latency at which the measured CoM velocities follow the commanded jerks (lipm_mpc_ros.measurement_latency)")
     max_measurement_delay: float = setting(0.08, "Largest latency estimate_measurement_delay identifies; from measurement_delay to below state_timeout", "s", 0.0, 0.5)
+    reference_blend: float = setting(0.0, "The MPC plans from its own reference pendulum (the state it planned from at the previous tick, advanced by its jerk), pulled towards the estimated CoM position and velocity by 1 - exp(-reference_blend dt) each tick, the acceleration staying the reference's (lipm_walking_controller's pattern generator; a body's stabilizer closes the fast loop on the measured DCM). 0: off, the MPC plans from the estimated state itself (the LIPM robot). A humanoid body: 5 (G1 walks from about 0, the MPC open loop on its reference, to 20, and falls from 50 on: the servos' lag closes through the MPC)", "1/s", 0.0, 1000.0)
     # Plan checks.
     max_stance_offset: float = setting(0.05, "Largest distance accepted between a new plan's initial stance and the feet the robot stands on (standing without a plan: between the stance's midpoint and the CoM)", "m", 0.0, 100.0)
     late_plan: str = setting("shift", "What to do with a plan whose first lift-off is less than min_lift_off_lead ahead: shift it in time (only while the robot stands in its initial stance) or reject it", choices=LATE_PLAN_ACTIONS)
@@ -91,6 +92,8 @@ class ControllerSettings:
     min_step_width: float = setting(0.12, "Smallest sideways distance of an adjusted footstep from the previous one, towards its own side (no crossing)", "m", 0.0, 5.0)
     max_step_width: float = setting(0.45, "Largest sideways distance of an adjusted footstep from the previous one", "m", 0.0, 5.0)
     step_adjustment_range: float = setting(0.3, "Half-side of the box around its planned position (in its yaw frame) an adjusted footstep stays in", "m", 0.0, 5.0)
+    com_reach_length: float = setting(0.0, "Largest forward/backward distance of an adjusted footstep from the CoM at its touchdown (as the last tick planned it), in the footstep's yaw frame: the leg's reach (0: no limit)", "m", 0.0, 5.0)
+    com_reach_width: float = setting(0.0, "Largest sideways distance of an adjusted footstep from the CoM at its touchdown (as the last tick planned it), towards its own side: the leg's reach (0: no limit)", "m", 0.0, 5.0)
     weight_footstep: float = setting(20.0, "Weight of an adjusted footstep's squared distance to its planned position", "1/m^2", 1e-6, 1e12)
     # Walking on a velocity command (lipm_mpc_ros.velocity_command).
     cmd_vel_max_forward: float = setting(0.35, "Largest forward velocity command (linear x > 0, heading frame); beyond: clamped and counted", "m/s", 0.0, 2.0)

@@ -63,7 +63,7 @@ import numpy as np
 
 from .model import LipmModel
 from .settings import ControllerSettings
-from .state_prediction import StatePredictor, _finite
+from .state_prediction import StatePredictor, finite_pair
 
 #: Shortest interval (s) between two states over which a first acceleration is observed (deadbeat):
 #: shorter ones would divide velocity noise by almost nothing.
@@ -71,7 +71,6 @@ MIN_OBSERVATION_INTERVAL: float = 1e-3
 #: Acceleration sources, as :attr:`CoMEstimator.acceleration_source` reports them.
 SOURCES: tuple[str, ...] = ("none", "observer", "zmp")
 
-_ZERO = np.zeros(2)
 
 
 class CoMEstimator:
@@ -103,6 +102,8 @@ class CoMEstimator:
     def configure(self, settings: ControllerSettings) -> None:
         """Take new settings (the estimate is kept)."""
         self._model = LipmModel(settings.com_height, settings.gravity)
+        self._zmp_gain = self._model.gravity / self._model.com_height  # 1/s²: c'' = (g/h)(c - z), as the model's
+        self._omega2 = self._model.omega ** 2
         self._time_constant = settings.acceleration_time_constant
         self._tolerance = settings.zmp_pairing_tolerance
         self._zmp_timeout = settings.zmp_timeout
@@ -111,20 +112,48 @@ class CoMEstimator:
     def reset(self) -> None:
         """Forget everything measured and commanded (counters are kept): nothing to predict from."""
         self.predictor.reset()
-        self._state: tuple[float, np.ndarray, np.ndarray] | None = None  # newest (t, position, velocity)
+        # newest (t, position, velocity), the pairs as floats (x, y)
+        self._state: tuple[float, tuple[float, float], tuple[float, float]] | None = None
         self._previous_time = -math.inf  # of the state before the newest
-        self._zmp: tuple[float, np.ndarray] | None = None  # newest (t, ZMP)
+        self._zmp: tuple[float, tuple[float, float]] | None = None  # newest (t, ZMP (x, y))
         self.acceleration_source = "none"
 
     # ----------------------------------------------------------------- inputs
+    def measure(self, t: float, position: np.ndarray, velocity: np.ndarray, zmp: np.ndarray | None = None) -> bool:
+        """:meth:`measure_state` then, with a ``zmp`` (2,) m, :meth:`measure_zmp`, all measured at ``t``: the same
+        estimate, counters and source, in one pass (the older ZMP's acceleration, which this ZMP replaces, is not
+        computed). False if the state is dropped.
+
+        Raises:
+            ValueError: if a value is not finite or not (2,); a bad ZMP before anything is taken.
+        """
+        if zmp is None:
+            return self.measure_state(t, position, velocity)
+        zmp = finite_pair(zmp, "ZMP")
+        t = float(t)
+        if self._zmp is not None and not t > self._zmp[0]:  # the ZMP is dropped (or t is not finite: raises)
+            taken = self.measure_state(t, position, velocity)
+            self.measure_zmp(t, zmp)
+            return taken
+        if self._take_state(t, position, velocity, zmp):
+            return True
+        self.measure_zmp(t, zmp)  # the state dropped: the ZMP goes with the newest state
+        return False
+
     def measure_state(self, t: float, position: np.ndarray, velocity: np.ndarray) -> bool:
         """Take the CoM position (2,) m and velocity (2,) m/s measured at ``t``; False if dropped (not newer).
 
         Raises:
             ValueError: if a value is not finite or not (2,).
         """
+        return self._take_state(t, position, velocity)
+
+    def _take_state(self, t: float, position: np.ndarray, velocity: np.ndarray,
+                    zmp: tuple[float, float] | None = None) -> bool:
+        """:meth:`measure_state`; with ``zmp`` (x, y), checked finite and newer than the newest ZMP, also
+        :meth:`measure_zmp` of it at ``t`` (paired with this state: its acceleration is the state's)."""
         t = float(t)
-        position, velocity = _finite(position, "position").copy(), _finite(velocity, "velocity").copy()
+        position, velocity = finite_pair(position, "position"), finite_pair(velocity, "velocity")
         if not math.isfinite(t):
             raise ValueError(f"measurement time must be finite, got {t!r}")
         if self._state is not None and t <= self._state[0]:
@@ -134,11 +163,17 @@ class CoMEstimator:
         if self._state is not None:
             self._previous_time = self._state[0]
         self._state = (t, position, velocity)
-        from_zmp = self._zmp_acceleration()
-        if from_zmp is not None:
-            acceleration = from_zmp
+        if zmp is not None:  # paired with this state (same time, nearest): _zmp_acceleration's first case
+            self._zmp = (t, zmp)
+            gain = self._zmp_gain
+            acceleration = gain * (position[0] - zmp[0]), gain * (position[1] - zmp[1])
             self.acceleration_source = "zmp"
-        self.predictor.take(t, np.array([position, velocity, acceleration]))
+        else:
+            from_zmp = self._zmp_acceleration()
+            if from_zmp is not None:
+                acceleration = from_zmp
+                self.acceleration_source = "zmp"
+        self.predictor.take_six(t, position + velocity + acceleration)
         return True
 
     def measure_zmp(self, t: float, zmp: np.ndarray) -> bool:
@@ -148,7 +183,7 @@ class CoMEstimator:
             ValueError: if a value is not finite or not (2,).
         """
         t = float(t)
-        zmp = _finite(zmp, "ZMP").copy()
+        zmp = finite_pair(zmp, "ZMP")
         if not math.isfinite(t):
             raise ValueError(f"ZMP time must be finite, got {t!r}")
         if self._zmp is not None and t <= self._zmp[0]:
@@ -158,7 +193,7 @@ class CoMEstimator:
         acceleration = self._zmp_acceleration()
         if acceleration is not None:
             t_state, position, velocity = self._state
-            self.predictor.take(t_state, np.array([position, velocity, acceleration]))
+            self.predictor.take_six(t_state, position + velocity + acceleration)
             self.acceleration_source = "zmp"
         return True
 
@@ -214,39 +249,43 @@ class CoMEstimator:
         return self._zmp[0] >= (self._previous_time + self._state[0]) / 2.0
 
     # ---------------------------------------------------------------- helpers
-    def _observed_acceleration(self, t: float, velocity: np.ndarray) -> np.ndarray:
-        """The acceleration at ``t`` from the prediction of the previous state, corrected by the velocity error."""
+    def _observed_acceleration(self, t: float, velocity: tuple[float, float]) -> tuple[float, float]:
+        """The acceleration (x, y) at ``t`` from the prediction of the previous state, corrected by the velocity
+        error (``velocity`` (x, y) measured at ``t``)."""
         if self._state is None or not self.predictor.has_measurement:
-            return _ZERO
-        prior = self.predictor.predict(t)
+            return 0.0, 0.0
+        _, _, prior_vx, prior_vy, prior_ax, prior_ay = self.predictor.predict_six(t)
+        error_x, error_y = velocity[0] - prior_vx, velocity[1] - prior_vy
         dt = t - self._state[0]
         if self.acceleration_source == "none":
             if dt < MIN_OBSERVATION_INTERVAL:
-                return prior[2]
+                return prior_ax, prior_ay
             gain = 1.0  # nothing observed yet: deadbeat
         else:
             gain = -math.expm1(-dt / self._time_constant)
-            if np.abs(velocity - prior[1]).max() > self._largest_error * dt:
+            if max(abs(error_x), abs(error_y)) > self._largest_error * dt:
                 self.acceleration_source = "observer"
                 self.velocity_steps += 1
-                return prior[2]  # a velocity step (a push): the velocity is taken as measured, not as an acceleration
+                return prior_ax, prior_ay  # a velocity step (a push): the velocity is taken as measured
         self.acceleration_source = "observer"
-        return prior[2] + gain * (velocity - prior[1]) / dt
+        return prior_ax + gain * error_x / dt, prior_ay + gain * error_y / dt
 
-    def _zmp_acceleration(self) -> np.ndarray | None:
-        """The newest state's acceleration from the newest ZMP; None if there are not both within ``zmp_timeout``."""
+    def _zmp_acceleration(self) -> tuple[float, float] | None:
+        """The newest state's acceleration (x, y) from the newest ZMP; None if there are not both within
+        ``zmp_timeout``."""
         if self._state is None or self._zmp is None:
             return None
         (t, position, velocity), (t_zmp, zmp) = self._state, self._zmp
         offset = t_zmp - t
-        if self.zmp_paired():
-            return self._model.acceleration_from_zmp(position, zmp)
+        if self.zmp_paired():  # the model's acceleration_from_zmp, (g/h)(c - z), on floats
+            gain = self._zmp_gain
+            return gain * (position[0] - zmp[0]), gain * (position[1] - zmp[1])
         if abs(offset) > self._zmp_timeout:
             return None
         # c''(t_z) = ω² (c(t_z) - z), with c(t_z) = free_c + c''(t) offset²/2 and c''(t_z) = free_a + c''(t).
-        w2 = self._model.omega ** 2
+        w2 = self._omega2
         denominator = 1.0 - w2 * offset * offset / 2.0
         if denominator < 0.5:  # over 0.28 s apart: not worth it
             return None
-        free = self.predictor.carry(np.vstack([position, velocity, _ZERO]), t, t_zmp)
-        return (w2 * (free[0] - zmp) - free[2]) / denominator
+        free = self.predictor.carry_six(position + velocity + (0.0, 0.0), t, t_zmp)
+        return (w2 * (free[0] - zmp[0]) - free[4]) / denominator, (w2 * (free[1] - zmp[1]) - free[5]) / denominator

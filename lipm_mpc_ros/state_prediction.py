@@ -52,15 +52,42 @@ from bisect import bisect_left, bisect_right
 import numpy as np
 
 from .footsteps import FootstepPlan
-from .model import integrate
 
 #: Commands kept, at most (at 500 Hz: 2 s of them); past it the oldest are folded into the state they start from.
 DEFAULT_CAPACITY: int = 1000
 #: How far before the latest measurement commands are kept, in s (for an estimate stamped a little earlier).
 DEFAULT_LOOKBACK: float = 0.2
 
-_ZERO_STATE = np.zeros((3, 2))
-_NO_JERK = np.zeros(2)
+#: A CoM state as six floats ``(c_x, c_y, c'_x, c'_y, c''_x, c''_y)``: the (3, 2) state array in row order.
+Six = tuple[float, float, float, float, float, float]
+
+_ZERO_SIX: Six = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+_NO_JERK: tuple[float, float] = (0.0, 0.0)
+
+
+def advance(state: Six, jerk_x: float, jerk_y: float, dt: float) -> Six:
+    """``state`` (six floats, :data:`Six`) advanced by ``dt`` s (either sign) under a constant jerk (m/s³).
+
+    :func:`lipm_mpc_ros.model.integrate` written out on floats (``c + dt c' + dt²/2 c'' + dt³/6 u``, ...): the
+    estimator and the predictor run it several times a tick, where numpy's call overhead on a (3, 2) array made
+    it ten times dearer than the arithmetic. Equal to ``integrate`` to rounding (a few ulp: its matrix product
+    may fuse multiply-adds; ``test_state_prediction`` checks it).
+    """
+    px, py, vx, vy, ax, ay = state
+    h2 = dt * dt / 2.0
+    h3 = dt ** 3 / 6.0
+    return (px + dt * vx + h2 * ax + h3 * jerk_x, py + dt * vy + h2 * ay + h3 * jerk_y,
+            vx + dt * ax + h2 * jerk_x, vy + dt * ay + h2 * jerk_y, ax + dt * jerk_x, ay + dt * jerk_y)
+
+
+def six(state: np.ndarray) -> Six:
+    """The (3, 2) state array as six floats (row order)."""
+    return tuple(np.asarray(state, dtype=float).ravel().tolist())
+
+
+def as_array(state: Six) -> np.ndarray:
+    """Six floats as the (3, 2) state array: position, velocity, acceleration × (x, y)."""
+    return np.array(state).reshape(3, 2)
 
 
 def _finite(values: np.ndarray, what: str, shape: tuple[int, ...] = (2,)) -> np.ndarray:
@@ -70,6 +97,19 @@ def _finite(values: np.ndarray, what: str, shape: tuple[int, ...] = (2,)) -> np.
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{what} must be finite, got {array.tolist()}")
     return array
+
+
+def finite_pair(values: np.ndarray, what: str) -> tuple[float, float]:
+    """``values`` (2,) as two floats; ValueError (as :func:`_finite`) if not (2,) or not finite.
+
+    The usual input, a float array of shape (2,), is read without building another array.
+    """
+    if type(values) is np.ndarray and values.shape == (2,):
+        x, y = values.tolist()
+        if type(x) is float and type(y) is float and math.isfinite(x) and math.isfinite(y):
+            return x, y
+    x, y = _finite(values, what).tolist()  # (raises if not finite)
+    return x, y
 
 
 def _finite_time(t: float, what: str) -> float:
@@ -84,7 +124,9 @@ class StatePredictor:
 
     The jerk is piecewise constant: each command holds from its time to the
     next command's; before the oldest command kept, zero (what a robot at
-    rest holds). Predictions integrate it exactly, forwards or backwards.
+    rest holds). Predictions integrate it exactly, forwards or backwards
+    (:func:`advance`, on floats: the per-tick cost is the arithmetic, not
+    numpy's calls).
 
     Args:
         capacity: Most commands kept. Past it the oldest is dropped if it
@@ -104,11 +146,11 @@ class StatePredictor:
             raise ValueError(f"capacity must be at least 2, got {capacity}")
         self._capacity, self._lookback = capacity, float(lookback)
         self._times: list[float] = []  # command times, non-decreasing
-        self._jerks: list[np.ndarray] = []
+        self._jerks: list[tuple[float, float]] = []
         self.measured_at: float | None = None
         self._anchor_time = math.nan  # the anchor: the measurement, or a later state it was integrated to
-        self._anchor = _ZERO_STATE
-        self._cursor: tuple[float, np.ndarray] | None = None  # prediction at the latest command, if after the anchor
+        self._anchor: Six = _ZERO_SIX
+        self._cursor: tuple[float, Six] | None = None  # prediction at the latest command, if after the anchor
 
     # ----------------------------------------------------------------- inputs
     def reset(self) -> None:
@@ -130,20 +172,25 @@ class StatePredictor:
             ValueError: if a value is not finite or not (2,), or ``t`` is older than the latest measurement.
         """
         t = _finite_time(t, "measurement time")
-        state = np.vstack([_finite(position, "position"), _finite(velocity, "velocity"),
-                           _finite(acceleration, "acceleration")])
+        state = (finite_pair(position, "position") + finite_pair(velocity, "velocity")
+                 + finite_pair(acceleration, "acceleration"))
         if self.measured_at is not None and t < self.measured_at:
             raise ValueError(f"measurement at {t:.6f} s is older than the latest one ({self.measured_at:.6f} s)")
-        self.take(t, state)
+        self.take_six(t, state)
 
     def take(self, t: float, state: np.ndarray) -> None:
         """:meth:`measure` for a caller that checked its inputs: ``state`` (3, 2) finite, ``t`` not older."""
+        self.take_six(t, six(state))
+
+    def take_six(self, t: float, state: Six) -> None:
+        """:meth:`take` with the state as six floats (:data:`Six`)."""
         self.measured_at, self._anchor_time, self._anchor = t, t, state
         times = self._times
         drop = 0
         while drop + 1 < len(times) and times[drop + 1] <= t - self._lookback:
             drop += 1
-        del times[:drop], self._jerks[:drop]
+        if drop:
+            del times[:drop], self._jerks[:drop]
         self._update_cursor()
 
     def set_acceleration(self, t: float, acceleration: np.ndarray) -> None:
@@ -157,12 +204,11 @@ class StatePredictor:
             ValueError: if a value is not finite.
         """
         t = _finite_time(t, "acceleration time")
-        acceleration = _finite(acceleration, "acceleration")
+        ax, ay = finite_pair(acceleration, "acceleration")
         if self.measured_at is None:
             return
-        anchor = self._anchor.copy()
-        anchor[2] = acceleration + self._between(_ZERO_STATE, t, self._anchor_time)[2]
-        self._anchor = anchor
+        free = self._between(_ZERO_SIX, t, self._anchor_time)
+        self._anchor = self._anchor[:4] + (ax + free[4], ay + free[5])
         self._update_cursor()
 
     def command(self, t: float, jerk: np.ndarray) -> None:
@@ -174,11 +220,11 @@ class StatePredictor:
             ValueError: if a value is not finite or ``t`` is before the previous command.
         """
         t = _finite_time(t, "command time")
-        jerk = _finite(jerk, "jerk").copy()
+        jerk = finite_pair(jerk, "jerk")
         times = self._times
         if times and t < times[-1]:
             raise ValueError(f"command at {t:.6f} s is before the previous one ({times[-1]:.6f} s)")
-        start = self.predict(t) if self.measured_at is not None and t >= self._anchor_time else None
+        start = self.predict_six(t) if self.measured_at is not None and t >= self._anchor_time else None
         if times and times[-1] == t:
             self._jerks[-1] = jerk
         else:
@@ -205,12 +251,18 @@ class StatePredictor:
         Raises:
             ValueError: without a measurement, or for a non-finite ``t``.
         """
-        t = _finite_time(t, "prediction time")
+        return as_array(self.predict_six(_finite_time(t, "prediction time")))
+
+    def predict_six(self, t: float) -> Six:
+        """:meth:`predict` as six floats (:data:`Six`), for a finite ``t`` (ValueError without a measurement)."""
         if self.measured_at is None:
             raise ValueError("no measurement to predict from")
         cursor = self._cursor
         if cursor is not None and t >= cursor[0]:
-            return integrate(cursor[1], self._jerks[-1], t - cursor[0])
+            jerk_x, jerk_y = self._jerks[-1]
+            return advance(cursor[1], jerk_x, jerk_y, t - cursor[0])
+        if t == self._anchor_time:  # (what _between gives: the anchor)
+            return self._anchor
         return self._between(self._anchor, self._anchor_time, t)
 
     @property
@@ -229,10 +281,14 @@ class StatePredictor:
 
     def carry(self, state: np.ndarray, t_from: float, t_to: float) -> np.ndarray:
         """Any ``state`` (3, 2) at ``t_from`` integrated to ``t_to`` (either direction) under the commanded jerks."""
-        return self._between(np.asarray(state, dtype=float), _finite_time(t_from, "time"), _finite_time(t_to, "time"))
+        return as_array(self.carry_six(six(state), _finite_time(t_from, "time"), _finite_time(t_to, "time")))
+
+    def carry_six(self, state: Six, t_from: float, t_to: float) -> Six:
+        """:meth:`carry` on six floats (:data:`Six`), for finite times."""
+        return self._between(state, t_from, t_to)
 
     # ---------------------------------------------------------------- helpers
-    def _between(self, state: np.ndarray, t_from: float, t_to: float) -> np.ndarray:
+    def _between(self, state: Six, t_from: float, t_to: float) -> Six:
         """``state`` at ``t_from`` integrated to ``t_to`` (either direction) under the commanded jerks."""
         times, jerks = self._times, self._jerks
         if t_to >= t_from:
@@ -241,15 +297,15 @@ class StatePredictor:
             for m in range(k + 1, len(times)):
                 if times[m] >= t_to:
                     break
-                state = integrate(state, jerks[k] if k >= 0 else _NO_JERK, times[m] - a)
+                state = advance(state, *(jerks[k] if k >= 0 else _NO_JERK), times[m] - a)
                 a, k = times[m], m
-            return integrate(state, jerks[k] if k >= 0 else _NO_JERK, t_to - a) if t_to > a else state
+            return advance(state, *(jerks[k] if k >= 0 else _NO_JERK), t_to - a) if t_to > a else state
         k = bisect_left(times, t_from) - 1  # the command in effect just before t_from
         b = t_from
         while k >= 0 and times[k] > t_to:
-            state = integrate(state, jerks[k], times[k] - b)
+            state = advance(state, *jerks[k], times[k] - b)
             b, k = times[k], k - 1
-        return integrate(state, jerks[k] if k >= 0 else _NO_JERK, t_to - b)
+        return advance(state, *(jerks[k] if k >= 0 else _NO_JERK), t_to - b)
 
     def _update_cursor(self) -> None:
         if self._times and self._times[-1] > self._anchor_time:

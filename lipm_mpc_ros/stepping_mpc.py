@@ -37,6 +37,9 @@ MPC's hard rows on the jerks, checked where their extremes are):
   (all the weight on the landed sole at touchdown) gave larger LP limits but
   needs a ZMP jump at touchdown, which the jerk-driven ZMP of this model
   (continuous) cannot make: ``ramp`` is the one the MPC can follow;
+* with ``com_reach_length`` or ``com_reach_width``, hard rows keeping each adjustable footstep within its leg's
+  reach of the CoM at its touchdown (:func:`~lipm_mpc_ros.footstep_reach.com_reach_rows`; the CoM the last tick's
+  jerks, shifted to now, bring the current state to: a known point, so the rows are on the positions only);
 * double supports whose soles are both fixed keep the exact hull (the timeline's rows).
   A footstep stops being a variable ``step_adjustment_lock`` before it lands, so
   the double support that follows its touchdown is planned on the exact hull
@@ -98,7 +101,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .footstep_reach import StepReach, reach_rows
+from .footstep_reach import StepReach, com_reach_rows, reach_rows
 from .footsteps import Footstep, FootstepPlan
 from .model import LipmModel
 from .mpc import BOUND_TOLERANCE, RELIEF_THRESHOLD, SAME_COST, WalkingMpc
@@ -361,7 +364,7 @@ class SteppingMpc:
                          and fixed_solution.margin >= s.zmp_margin - 1e-12))
             if keeps and adjustable and base_timeline is not timeline:
                 # A footstep landed away from its plan: the planned next ones may be out of its reach.
-                A_reach, b_reach = self._reach_rows(adjustable)
+                A_reach, b_reach = self._reach_rows(adjustable, t, state)
                 keeps = float((A_reach @ base[adjustable].reshape(-1) - b_reach).max()) <= REACH_TOLERANCE
             if keeps or not adjustable:
                 if not np.array_equal(self._positions[adjustable], self._planned[adjustable]):
@@ -372,12 +375,29 @@ class SteppingMpc:
         solution = self._solve_stepping(t, state, base_timeline, base, adjustable, fixed_solution, start)
         return solution
 
-    def _reach_rows(self, adjustable: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """:func:`~lipm_mpc_ros.footstep_reach.reach_rows` of the base plan (kept while it and ``adjustable`` stay)."""
+    def _reach_rows(self, adjustable: list[int], t: float, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`~lipm_mpc_ros.footstep_reach.reach_rows` of the base plan (kept while it and ``adjustable`` stay),
+        then, with ``com_reach_length`` or ``com_reach_width``, the
+        :func:`~lipm_mpc_ros.footstep_reach.com_reach_rows` around the CoM at each touchdown (:meth:`_com_at`)."""
         key = tuple(adjustable)
         if self._reach is None or self._reach[0] is not self._base_plan or self._reach[1] != key:
             self._reach = (self._base_plan, key, reach_rows(self._base_plan, adjustable, self.reach))
-        return self._reach[2]
+        s = self.settings
+        if not adjustable or not (s.com_reach_length > 0.0 or s.com_reach_width > 0.0):
+            return self._reach[2]
+        com = self._com_at(t, state, self._touchdowns[adjustable])
+        A_com, b_com = com_reach_rows(self._base_plan, adjustable, com, s.com_reach_length, s.com_reach_width)
+        A, b = self._reach[2]
+        return np.vstack([A, A_com]), np.concatenate([b, b_com])
+
+    def _com_at(self, t: float, state: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """The CoM (len(times), 2), m, at ``times`` (s, within the horizon) from ``state`` at ``t`` under the last
+        tick's jerks, shifted to now (none yet: no jerk); linear between the horizon's interval ends."""
+        jerks = self._shift(t) if self._previous is not None else np.zeros((self.n, 2))
+        ends = self.horizon.states(state, jerks)[:, 0, :]
+        clock = np.concatenate([[t], t + self.horizon.offsets])
+        com = np.vstack([state[0], ends])
+        return np.column_stack([np.interp(times, clock, com[:, axis]) for axis in range(2)])
 
     def _wrap(self, solution: Solution, adjusted: tuple[int, ...]) -> SteppingSolution:
         fields = {name: getattr(solution, name) for name in Solution.__slots__}
@@ -596,7 +616,7 @@ class SteppingMpc:
         g = np.empty(core)
         g[:n], g[n:2 * n] = g_w[:, 0], g_w[:, 1]
         g[dx], g[dy] = g_p[:, 0] - self.change_weight * held[:, 0], g_p[:, 1] - self.change_weight * held[:, 1]
-        A_reach, b_reach = self._reach_rows(adjustable)
+        A_reach, b_reach = self._reach_rows(adjustable, t, state)
         b_reach = b_reach - A_reach @ base[adjustable].reshape(-1)
         limit_rows, limit_bounds = self._limit_rows(state)
         n_zmp, n_reach = len(zmp_rows), len(A_reach)

@@ -7,6 +7,8 @@ outcome a busy machine could change are **serial**: marked ``serial`` (explicitl
 :data:`SERIAL_TESTS`), each runs alone: it takes an exclusive lock that every other test of the run holds
 shared while it runs (``fcntl.flock`` on one file per run, ``PYTEST_XDIST_TESTRUNUID``), so it starts once the
 other workers' tests in progress have finished and none starts until it has. Without xdist nothing changes.
+Under xdist the files whose tests take seconds each are handed out first (:func:`long_files_first`), and with
+``--durations`` the summary adds the slowest files and each worker's seconds.
 """
 
 from __future__ import annotations
@@ -39,10 +41,38 @@ def _is_listed_serial(nodeid: str) -> bool:
     return any(base == entry or base.startswith(entry + "::") for entry in SERIAL_TESTS)
 
 
+#: Test files scheduled first under xdist besides those with tests marked ``ros`` or ``slow`` or using the ``ros``
+#: fixture: the body's MuJoCo walks (seconds a test, unmarked) and the benchmarks' command lines (test_bench: the
+#: longest file, about 140 s of CPU).
+LONG_FILE_PREFIXES = ("test/test_body_", "test/test_bench.py", "test/test_startup.py")
+
+
+def long_files_first(items: list) -> None:
+    """Order the files (whole, each keeping its tests' order) as xdist hands them out (``make test`` passes
+    ``--no-loadscope-reorder``): the files whose tests take seconds each (node processes: ``ros``; ``slow``;
+    :data:`LONG_FILE_PREFIXES`) first, then the others, each group by number of tests, most first (xdist's own
+    order). The run then ends on files of quick tests and both workers finish together (by number of tests
+    alone, the files of one to three topic-level walks came last, one worker walking them while the other had
+    nothing left)."""
+    files: dict[str, list] = {}
+    for item in items:
+        files.setdefault(item.nodeid.split("::", 1)[0], []).append(item)
+
+    def long(path: str, tests: list) -> bool:
+        return path.startswith(LONG_FILE_PREFIXES) or any(
+            t.get_closest_marker("ros") is not None or t.get_closest_marker("slow") is not None
+            or "ros" in getattr(t, "fixturenames", ()) for t in tests)
+
+    order = sorted(files.items(), key=lambda entry: (not long(*entry), -len(entry[1])))
+    items[:] = [item for _, tests in order for item in tests]
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if _is_listed_serial(item.nodeid):
             item.add_marker(pytest.mark.serial)
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        long_files_first(items)
 
 
 def serial_lock_paths() -> tuple[Path, Path] | None:
@@ -84,6 +114,33 @@ def pytest_runtest_protocol(item, nextitem):
     """Setup, call and teardown of every test under the serial lock (its fixtures included)."""
     with serial_lock(item.get_closest_marker("serial") is not None):
         yield
+
+
+#: Seconds of setup, call and teardown per test file, and per xdist worker (for the summary of ``--durations``).
+_FILE_SECONDS: dict[str, float] = {}
+_WORKER_SECONDS: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report):
+    path = report.nodeid.split("::", 1)[0]
+    _FILE_SECONDS[path] = _FILE_SECONDS.get(path, 0.0) + report.duration
+    worker = getattr(getattr(getattr(report, "node", None), "gateway", None), "id", None)
+    if worker is not None:
+        _WORKER_SECONDS[worker] = _WORKER_SECONDS.get(worker, 0.0) + report.duration
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """With ``--durations``: the slowest test files (their tests' seconds summed) and each worker's seconds, to
+    see where the suite's time goes and whether the workers finished together (``make test`` prints them)."""
+    if config.getoption("durations", None) is None or not _FILE_SECONDS:
+        return
+    write = terminalreporter.write_line
+    terminalreporter.section("slowest test files (setup + call + teardown of their tests)")
+    for path, seconds in sorted(_FILE_SECONDS.items(), key=lambda item: -item[1])[:20]:
+        write(f"{seconds:8.1f}s  {path}")
+    write(f"{sum(_FILE_SECONDS.values()):8.1f}s  in all ({len(_FILE_SECONDS)} files)")
+    if _WORKER_SECONDS:
+        write("per worker: " + ", ".join(f"{w} {s:.1f}s" for w, s in sorted(_WORKER_SECONDS.items())))
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)

@@ -20,11 +20,16 @@
 * ``bench --json --quick long_plan`` (issue 19) with a 300-pose plan: both
   walks' ``jerk_command`` gaps, the plan's fate, the markers, the ratios.
 
-The three command-line runs are started together (they take 30-60 s each).
+The two command-line runs (``--json --quick`` and ``push --json --quick``) are started together (they take
+30-60 s each); the other order of the push options, ``--json push --quick``, runs in-process on the push
+measurement of that run: the same call (the same options reach :func:`~lipm_mpc_ros.benchmarks.push.measure`),
+the same JSON printed, without measuring the same pushes twice.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import os
@@ -46,11 +51,12 @@ PEERS = ("qpmpc_proxqp", "qpmpc_daqp", "daqp_model", "cvxpy")
 TIMED = ("ours", "closed_form", "preview") + PEERS
 TIME_KEYS = ("median_us", "p99_us", "max_us")
 REALTIME_KEYS = ("rate_hz", "miss_pct", "latency_median_us", "latency_p99_us")
+#: The command lines run as processes; and those run in-process on the measurement of another (same mode).
 COMMANDS = {
     "quick": ["--json", "--quick"],
-    "json_push": ["--json", "push", "--quick"],
     "push_json": ["push", "--json", "--quick"],
 }
+SAME_MEASUREMENT = {"json_push": (["--json", "push", "--quick"], "push_json")}
 
 
 def _env() -> dict[str, str]:
@@ -62,7 +68,7 @@ def _env() -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def outputs() -> dict[str, dict]:
-    """The JSON object of each command of :data:`COMMANDS`, run concurrently."""
+    """The JSON object of each command of :data:`COMMANDS`, run concurrently, and of :data:`SAME_MEASUREMENT`."""
     running = {
         key: subprocess.Popen([sys.executable, "-m", "lipm_mpc_ros.cli.bench", *args], cwd=REPO, env=_env(),
                               stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -80,7 +86,37 @@ def outputs() -> dict[str, dict]:
         lines = [line for line in out.splitlines() if line.strip()]
         assert len(lines) == 1, f"expected one JSON line on stdout, got {len(lines)}:\n{out[-2000:]}"
         results[key] = json.loads(lines[0])
+    for key, (args, measured) in SAME_MEASUREMENT.items():
+        status, options, printed = _in_process(args, results[measured])
+        _, reference, _ = _in_process(COMMANDS[measured], results[measured])
+        assert status == 0, f"bench {' '.join(args)} exited {status}"
+        # The same options reach the measurement (``progress`` is a new closure per run: the same function).
+        assert set(options) == set(reference) and options.get("quick") is True, (options, reference)
+        assert {k: v for k, v in options.items() if k != "progress"} == {
+            k: v for k, v in reference.items() if k != "progress"}, (options, reference)
+        lines = [line for line in printed.splitlines() if line.strip()]
+        assert len(lines) == 1, f"expected one JSON line on stdout, got {len(lines)}:\n{printed[-2000:]}"
+        results[key] = json.loads(lines[0])
+        assert results[key] == results[measured]
     return results
+
+
+def _in_process(command: list[str], result: dict) -> tuple[int, dict, str]:
+    """``bench command`` in-process with :func:`push.measure` replaced by one returning ``result``: the exit
+    status, the options the measurement was called with, stdout."""
+    calls = []
+
+    def measure(**options):
+        calls.append(options)
+        return json.loads(json.dumps(result))
+
+    out = io.StringIO()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(push, "measure", measure)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+            status = bench.main(command)
+    (options,) = calls
+    return status, options, out.getvalue()
 
 
 def _positive(value, where: str) -> None:

@@ -84,3 +84,30 @@ def test_a_bad_tolerance_is_refused_with_exit_2(value, capsys):
     with pytest.raises(SystemExit) as exit_:
         bench.build_parser().parse_args(["humanoid", "--tolerance", value])
     assert exit_.value.code == 2 and "--tolerance" in capsys.readouterr().err
+
+
+def test_one_direction_and_footstep_mode_at_a_time_with_settings_for_both_robots(monkeypatch):
+    """``--direction``, ``--footsteps`` and ``--set`` (a controller setting for the body and the LIPM robot alike):
+    only the push asked for is bisected, on both robots with the setting."""
+    options = bench.build_parser().parse_args(["humanoid", "--robot", "g1", "--direction", "lateral",
+                                               "--footsteps", "stepping", "--set", "com_reach_width=0.2"])
+    assert (options.direction, options.footsteps, options.values) == (["lateral"], ["stepping"],
+                                                                      [("com_reach_width", 0.2)])
+    seen = []
+    monkeypatch.setattr(humanoid, "lipm_limit", lambda plan, s, t, d, tol: seen.append(("lipm", s, tuple(d))) or 0.4)
+    monkeypatch.setattr(humanoid, "body_limit", lambda preset, plan, s, t, d, **kw: seen.append(("body", s, tuple(d)))
+                        or 0.3)
+    preset = humanoid.load_preset("g1")
+    plan = humanoid.load_plan(humanoid.PLANS_DIR / "g1" / humanoid.PUSHED_PLAN)
+    out = humanoid.pushes(preset, plan, directions=["lateral"], footsteps=["stepping"],
+                          values={"com_reach_width": 0.2})
+    assert set(out) == {"t_push_s", "lateral_stepping"} and out["lateral_stepping"]["ratio"] == 0.75
+    assert [robot for robot, _, _ in seen] == ["lipm", "body"]
+    assert all(s.step_adjustment and s.com_reach_width == 0.2 and d == (0.0, 1.0) for _, s, d in seen)
+
+
+def test_an_unknown_controller_setting_is_one_line_and_exit_2(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        bench.main(["humanoid", "--robot", "g1", "--no-pushes", "--set", "no_such_setting=1"])
+    error = capsys.readouterr().err.strip()
+    assert exit_.value.code == 2 and error.startswith("bench humanoid: error: --set:") and "\n" not in error

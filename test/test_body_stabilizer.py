@@ -134,18 +134,8 @@ def test_a_descending_swing_foot_keeps_its_landing_clearance():
     assert stabilizer(landing_clearance=0.0).landing_lift(0.0, -0.1, 0.2) == 0.0
 
 
-def test_the_mpc_state_is_pulled_towards_the_measured_body_at_the_blend_rate():
-    reference = np.array([[0.0, 0.0], [0.1, 0.0], [0.5, 0.0]])
-    measured = measurement(com=(0.01, 0.0), velocity=(0.2, 0.0))
-    assert stabilizer(reference_blend=0.0).mpc_state(reference, measured) is reference
-    state = stabilizer(reference_blend=5.0).mpc_state(reference, measured)
-    pull = 1.0 - math.exp(-5.0 * DT)
-    assert state[0, 0] == pytest.approx(0.01 * pull) and state[1, 0] == pytest.approx(0.1 + 0.1 * pull)
-    assert state[2, 0] == 0.5  # the acceleration stays the reference's
-
-
-@pytest.mark.parametrize("values, name", [({"dcm_gain": -1.0}, "dcm_gain"), ({"reference_blend": "fast"},
-                                          "reference_blend"), ({"no_such_gain": 1.0}, "no_such_gain")])
+@pytest.mark.parametrize("values, name", [({"dcm_gain": -1.0}, "dcm_gain"), ({"dcm_filter": "fast"},
+                                          "dcm_filter"), ({"no_such_gain": 1.0}, "no_such_gain")])
 def test_settings_are_checked(values, name):
     with pytest.raises(SettingsError, match=name):
         stabilizer_settings(values)

@@ -24,8 +24,10 @@ from lipm_mpc_ros.simulation import Push  # noqa: E402
 
 PLAN = walking_plan(steps=4, step_length=0.15, step_width=0.2)
 DURATION = PLAN.last_touchdown - PLAN.steps[0].t + 0.6
-#: The stabilizer off: the MPC open loop on its own pendulum, no feedback at all (swing-foot tracking kept).
-OPEN_LOOP = {"dcm_gain": 0.0, "ankle_admittance": 0.0, "force_difference_gain": 0.0, "reference_blend": 0.0}
+#: The stabilizer off: no feedback at all (swing-foot tracking kept); with BLIND, the MPC open loop on its own pendulum.
+OPEN_LOOP = {"dcm_gain": 0.0, "ankle_admittance": 0.0, "force_difference_gain": 0.0}
+#: The controller's reference_blend so slow that the MPC never sees the measured body (0 would be the raw body).
+BLIND = 1e-9
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +35,9 @@ def g1():
     return load_preset("g1")
 
 
-def walk(preset, stabilizer=None, step_adjustment=False, pushes=(), duration=DURATION):
-    settings = preset.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": step_adjustment})
+def walk(preset, stabilizer=None, step_adjustment=False, pushes=(), duration=DURATION, **values):
+    settings = preset.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": step_adjustment,
+                                                  **values})
     return walk_body(PLAN, preset, settings, stabilizer_settings(stabilizer or {}), pushes=pushes,
                      duration=duration)
 
@@ -57,7 +60,7 @@ def test_g1_walks_closed_loop_every_footstep_landed_within_2_cm_feet_flat(closed
 
 
 def test_the_stabilizer_keeps_the_cop_off_the_sole_edges(g1, closed_loop):
-    open_loop = walk(g1, OPEN_LOOP)
+    open_loop = walk(g1, OPEN_LOOP, reference_blend=BLIND)
     assert not open_loop.fell  # it walks, on the edges of its soles
     assert np.nanmin(open_loop.cop_margin) < 0.001 < 0.003 < np.nanmin(closed_loop.cop_margin)
     assert closed_loop.summary()["cop_minus_zmp_reference_rms_m"] < 0.5 * open_loop.summary()[
@@ -76,7 +79,7 @@ def test_a_push_at_mid_single_support_is_caught_by_stepping_on_the_measured_body
     assert not caught.fell and caught.steps_walked == 4 and caught.max_landing_error < 0.02
     moved = max(np.linalg.norm(a.position - p.position) for a, p in zip(caught.adapted_plan.steps, PLAN.steps))
     assert moved > 0.02  # the MPC moved a footstep
-    blind = walk(g1, {"reference_blend": 0.0}, step_adjustment=True, pushes=push)
+    blind = walk(g1, step_adjustment=True, pushes=push, reference_blend=BLIND)
     assert blind.fell  # the MPC on its own pendulum never sees the push
 
 

@@ -6,6 +6,7 @@ and, to check the real entry point, as ``python -m lipm_mpc_ros.cli.simulate``.
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
@@ -63,6 +64,18 @@ def run_json(capsys, *args: str) -> dict:
     return json.loads(out)  # the whole stdout is one JSON object
 
 
+#: The JSON summaries of the walks that several tests read (arguments naming no output file), by arguments.
+_WALKS: dict[tuple[str, ...], dict] = {}
+
+
+def walk_json(capsys, *args: str) -> dict:
+    """:func:`run_json` of a walk that writes no file, run once per module (a copy of its summary)."""
+    key = tuple(str(a) for a in args)
+    if key not in _WALKS:
+        _WALKS[key] = run_json(capsys, *args)
+    return copy.deepcopy(_WALKS[key])
+
+
 def read_csv(path: Path) -> tuple[list[str], np.ndarray]:
     with open(path, newline="") as handle:
         rows = list(csv.reader(handle))
@@ -106,7 +119,7 @@ def test_parameter_file_lists_every_setting_at_its_default():
 # ------------------------------------------------------------ complete walks
 @pytest.mark.parametrize("plan", ["straight", "turning", "lateral", "walk_and_stop"])
 def test_shipped_plans_complete_with_the_default_method(capsys, plan):
-    data = run_json(capsys, "--plan", PLANS / f"{plan}.yaml")
+    data = walk_json(capsys, "--plan", PLANS / f"{plan}.yaml")
     assert data["method"] == "proxqp"
     assert data["completed"] is True, data
     assert data["max_zmp_violation_m"] <= 0.001, data
@@ -377,7 +390,7 @@ def test_replan_mid_swing_offline(capsys, tmp_path):
     assert data["completed"] and not data["fell"] and data["foot_jumps"] == 0
     assert data["replans"] == [{"t": 2.2, "plan": rest, "accepted": True, "admission": "continued", "shift_s": 0.0}]
     assert data["rejections"] == 0 and data["parameter_changes"] == []
-    plain = run_json(capsys, "--plan", STRAIGHT)
+    plain = walk_json(capsys, "--plan", STRAIGHT)  # the walk of test_shipped_plans_complete_with_the_default_method
     assert data["final_com_error_m"] < 0.02 and data["ticks"] == plain["ticks"]
     turning = write_steps(tmp_path, "turn.yaml", turned(straight.steps[2:], 1, 0.25))
     data = run_json(capsys, "--plan", STRAIGHT, "--replan", f"2.2:{turning}", "--steps-taken", tmp_path / "taken.yaml")
@@ -404,7 +417,7 @@ def test_parameter_change_after_a_push_offline(capsys, change):
     changes at 6.1 s: the moved footstep stays, nothing jumps, the walk completes."""
     args = ("--plan", STRAIGHT, "--set", "step_adjustment=true", "--push", "5.45:0:0.35",
             "--set", "solver_time_budget=1.0")  # no load can reach it: the verdict does not depend on the machine
-    plain = run_json(capsys, *args)
+    plain = walk_json(capsys, *args)  # the same for both changes
     assert plain["completed"] and plain["max_step_adjustment_m"] > 0.2
     data = run_json(capsys, *args, "--set-at", f"6.1:{change}")
     assert data["completed"] and not data["fell"] and data["foot_jumps"] == 0

@@ -15,14 +15,14 @@ import time
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
-from geometry_msgs.msg import PoseArray, Transform, Twist, Vector3Stamped
+from geometry_msgs.msg import PointStamped, PoseArray, Transform, Twist, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock as ClockMsg
 from ros_harness import RECORD_QOS, WARN, set_stamp, stamp_seconds
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from lipm_mpc_ros.ros.fake_robot_node import FeetCommand
-from lipm_mpc_ros.ros.humanoid_sim_node import HumanoidSimSettings, TopicFeet, mpc_parameters
+from lipm_mpc_ros.ros.humanoid_sim_node import HumanoidSimSettings, TopicFeet, TopicMpc, mpc_parameters
 from lipm_mpc_ros.support_polygon import double_support, sole
 
 MODULE = "lipm_mpc_ros.ros.humanoid_sim_node"
@@ -32,8 +32,10 @@ STATUS = "/humanoid_sim: balance"
 
 # ------------------------------------------------------------------ no ROS
 def test_the_mpc_node_parameters_of_a_robot_come_from_its_preset():
-    assert mpc_parameters("g1") == {"com_height": 0.66, "foot_length": 0.1752, "foot_width": 0.075,
-                                    "zmp_margin": 0.015, "swing_height": 0.04}
+    """The mpc node plans from its own reference pulled towards the body's com_state (reference_blend)."""
+    assert {"com_height": 0.66, "foot_length": 0.1752, "foot_width": 0.075, "zmp_margin": 0.015,
+            "swing_height": 0.04, "reference_blend": 5.0}.items() <= mpc_parameters("g1").items()
+    assert mpc_parameters("talos")["reference_blend"] == 5.0
     assert HumanoidSimSettings().robot == "g1"
 
 
@@ -46,6 +48,45 @@ def test_the_own_balance_targets_the_middle_of_the_soles_not_a_vertex_mean_pulle
     assert abs(hull.vertices.mean(axis=0)[0]) > 0.03
     np.testing.assert_allclose(hull.centroid, [0.0, 0.0], atol=1e-4)
     np.testing.assert_allclose(left.centroid, [0.0, 0.1], atol=1e-9)
+
+
+def test_topic_mpc_tracks_the_trajectory_reference_and_eases_a_takeover_in_at_the_blend_rate():
+    """The stabilizer's reference is the walking_trajectory's CoM at the next tick (the mpc node's own reference);
+    when it takes over from the body's own (1 mm away here) the difference fades at reference_blend, no jump; alone,
+    the own reference is pulled towards the measured CoM at that rate (the core's pull)."""
+    from lipm_mpc_ros.footsteps import Footstep, FootstepPlan
+    from lipm_mpc_ros.model import LipmModel
+
+    dt, rate = 0.01, 5.0
+    stance = FootstepPlan((Footstep("right", 0.0, -0.1, 0.0, 0.0), Footstep("left", 0.0, 0.1, 0.0, 0.0)))
+    mpc = TopicMpc(stance, LipmModel(0.66), HumanoidSimSettings(), np.zeros((3, 2)), rate, dt)
+    measured = np.array([0.001, 0.0])
+    # Alone (no command yet): the own reference is pulled 1 - exp(-rate dt) of the way to the measured CoM.
+    mpc.step(0.0, measured, np.zeros(2))
+    assert mpc.balancing
+    first = mpc.reference_at(dt)
+    assert first[0, 0] == pytest.approx(0.001 * (1.0 - math.exp(-rate * dt)), rel=0.05)
+    # Commanded: the trajectory's CoM sample at the next tick, plus the takeover's difference easing out.
+    references = []
+    for k in range(1, 40):
+        t = k * dt
+        mpc.command(t, np.zeros(2))
+        trajectory = np.zeros((2, 3, 2))
+        trajectory[:, 0, 0] = 0.001  # the mpc node's reference: at the measured CoM
+        mpc.take_com(t, np.array([t + dt, t + 0.1]), trajectory)
+        mpc.step(t, measured, np.zeros(2))
+        assert not mpc.balancing
+        references.append(mpc.reference_at(t + dt)[0, 0])
+    steps = np.diff(np.concatenate([[first[0, 0]], references]))
+    assert np.max(np.abs(steps)) < 0.1 * 0.001  # no jump of the IK's target
+    assert references[-1] == pytest.approx(0.001, abs=0.001 * math.exp(-rate * 0.3))
+    gaps = 0.001 - np.array(references)
+    np.testing.assert_allclose(gaps[1:] / gaps[:-1], math.exp(-rate * dt), rtol=1e-6)
+    # A tick without its trajectory: the reference goes on from its own state with the command's jerk.
+    t = 40 * dt
+    mpc.command(t, np.array([1.0, 0.0]))
+    mpc.step(t, measured, np.zeros(2))
+    np.testing.assert_allclose(mpc.reference_at(t + dt)[0, 0], references[-1] + dt ** 3 / 6.0, rtol=1e-9)
 
 
 def feet_command(times, left_x, left_z) -> FeetCommand:
@@ -98,7 +139,7 @@ def test_an_unknown_robot_is_one_line_at_start_and_exit_2(ros):
 
 
 class Rows:
-    """(stamp, x, y) of an Odometry topic, and the clock."""
+    """(stamp, x, y, z, vx, vy) of an Odometry topic, (stamp, x, y) of a PointStamped one, the feet, the clock."""
 
     def __init__(self, node, topic: str, msg_type=Odometry) -> None:
         self.rows: list[tuple] = []
@@ -110,9 +151,11 @@ class Rows:
             row = (stamp_seconds(msg.clock),)
         elif isinstance(msg, PoseArray):
             row = (stamp_seconds(msg.header.stamp), *[v for p in msg.poses for v in (p.position.x, p.position.y)])
+        elif isinstance(msg, PointStamped):
+            row = (stamp_seconds(msg.header.stamp), msg.point.x, msg.point.y)
         else:
-            p = msg.pose.pose.position
-            row = (stamp_seconds(msg.header.stamp), p.x, p.y)
+            p, v = msg.pose.pose.position, msg.twist.twist.linear
+            row = (stamp_seconds(msg.header.stamp), p.x, p.y, p.z, v.x, v.y)
         with self._lock:
             self.rows.append(row)
 
@@ -145,10 +188,13 @@ def trajectory(names=("com", "left", "right"), points: int = 3, value: float = 0
 
 def test_alone_it_measures_with_noise_and_latency_and_rejects_bad_input_standing(ros):
     """Noise and latency on com_state (the whole-body truth without), then bad walking_trajectory, jerk_command
-    and push messages: each rejected with its reason on the status, the body standing where it was."""
+    and push messages: each rejected with its reason on the status, the body standing where it was. Then pushed:
+    com_state and zmp_measured are what a robot's estimator gives, the whole-body CoM and velocity and the CoP of
+    the contact forces (whole_body_com and true_zmp at their stamp), not a reference pendulum."""
     node = ros.node.node
     statuses = ros.node.record_diagnostics()
     state, truth = Rows(node, "com_state"), Rows(node, "whole_body_com")
+    zmp, cop = Rows(node, "zmp_measured", PointStamped), Rows(node, "true_zmp", PointStamped)
     feet, clock = Rows(node, "true_feet", PoseArray), Rows(node, "/clock", ClockMsg)
     latency, start, pause, period = 0.03, 100.0, 100.5, 0.01
     proc = ros.start_node(MODULE, NAME, {"lockstep_timeout": 0.02, "lockstep_start": start,
@@ -209,6 +255,25 @@ def test_alone_it_measures_with_noise_and_latency_and_rejects_bad_input_standing
         result = client.set(name, value)
         assert not result.successful and "chosen at start" in result.reason, (name, result.reason)
     assert client.set("latency", 0.0).successful
+    # Pushed sideways (the body balancing on its own): com_state is the whole-body CoM, its velocity (no velocity
+    # noise here) and its height exactly, the position within its noise; zmp_measured the contact forces' CoP.
+    pushed_at = feet.array()[-1, 0]
+    msg = Vector3Stamped()
+    msg.header.frame_id = "odom"
+    msg.vector.y = 0.1
+    push.publish(msg)
+    ros.wait_for(lambda: len(truth.rows) and truth.array()[-1, 0] > pushed_at + 0.3, 60.0, "0.3 s after the push")
+    s, w = state.array(), truth.array()
+    truth_at = {round(row[0], 6): row for row in w}
+    pairs = np.array([(row, truth_at[round(row[0], 6)]) for row in s if round(row[0], 6) in truth_at])
+    moving = pairs[np.abs(pairs[:, 1, 5]) > 0.02]  # after the push
+    assert len(moving) > 5, len(moving)
+    np.testing.assert_array_equal(moving[:, 0, 3:], moving[:, 1, 3:])  # height, velocity
+    assert np.max(np.abs(moving[:, 0, 1:3] - moving[:, 1, 1:3])) < 5 * 0.005
+    z, c = zmp.array(), {round(row[0], 6): row for row in cop.array()}
+    zmp_pairs = np.array([(row, c[round(row[0], 6)]) for row in z if round(row[0], 6) in c])
+    assert len(zmp_pairs) > 20
+    np.testing.assert_array_equal(zmp_pairs[:, 0, 1:], zmp_pairs[:, 1, 1:])
 
 
 def test_rviz_config_draws_the_bodys_feet_support_and_com():
@@ -235,14 +300,20 @@ def test_the_demo_walks_the_g1_through_the_nodes_into_a_bag_and_a_video(request,
     from ros_harness import REPO, allocate_domain, child_env
     from test_integration_humanoid import short_plan
 
+    steps = short_plan()
     plan = tmp_path / "plan.yaml"
     plan.write_text(yaml.safe_dump({"steps": [{"foot": s.foot, "x": s.x, "y": s.y, "yaw": s.yaw, "t": s.t}
-                                              for s in short_plan().steps]}))
+                                              for s in steps.steps]}))
+    # Recorded until 2 s after the last touchdown (the demo's default settles 3 s, 35 % of this walk's simulated
+    # time): the G1 stands within the demo's 2 cm of its final stance centre by then (1.5 s through the nodes in
+    # test_integration_humanoid's test_g1_walks_three_steps_through_the_nodes).
+    duration = steps.last_touchdown - steps.steps[0].t + 2.0
     lease = allocate_domain(request.node.nodeid)
     try:
         env = {**child_env(lease.domain_id, tmp_path / "ros_log"), "MUJOCO_GL": "egl"}
         result = subprocess.run([sys.executable, "-m", "lipm_mpc_ros.ros.demo", "--robot", "g1", "--out",
-                                 str(tmp_path), "--plan", str(plan), "--start-delay", "2.0", "--no-plot"],
+                                 str(tmp_path), "--plan", str(plan), "--start-delay", "2.0", "--no-plot",
+                                 "--duration", f"{duration:g}"],
                                 env=env, capture_output=True, text=True, timeout=900, cwd=REPO)
     finally:
         lease.release()
@@ -254,7 +325,7 @@ def test_the_demo_walks_the_g1_through_the_nodes_into_a_bag_and_a_video(request,
     with open(tmp_path / "demo_walk.mcap", "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(topics=["/joint_states"]):
             joints.append(message)
-    assert len(joints) > 500, len(joints)  # 2 + 4.2 + 3 s of walk at 100 Hz, and the stand before
+    assert len(joints) > 500, len(joints)  # 2 + 3.4 + 2 s of walk at 100 Hz, and the stand before
     import imageio.v2 as imageio
 
     reader = imageio.get_reader(str(tmp_path / "demo_g1.mp4"))

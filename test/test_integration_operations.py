@@ -191,7 +191,7 @@ def inactive_between(ros, setup: WalkSetup, lifecycle: Lifecycle, t_from: float,
     assert client.set("lockstep_timeout", LOCKSTEP_TIMEOUT).successful
     wall = time.monotonic()
     assert lifecycle.set(Transition.TRANSITION_ACTIVATE)
-    return wait_plan_status(ros, setup.diagnostics, lambda s: "activated" in s.message, wall, timeout=30.0,
+    return wait_plan_status(ros, setup.diagnostics, lambda s: "activated after" in s.message, wall, timeout=30.0,
                             message="the mpc node says what its activation did")
 
 

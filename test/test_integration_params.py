@@ -35,7 +35,7 @@ pytestmark = pytest.mark.ros
 
 DEFAULTS = ControllerSettings()
 NODE_ONLY = {"world_frame": "odom", "left_foot_id": "left", "right_foot_id": "right", "max_open_loop": 1.0,
-             "max_prediction_error": 0.1, "max_tick_gap": 0.1, "release_after": 1.0, "realtime_priority": 0}
+             "max_prediction_error": 0.1, "max_tick_gap": 0.1, "release_after": 1.0, "realtime_priority": 50}
 
 #: Values the node must refuse: (name, value, why).
 INVALID = [

@@ -1,8 +1,8 @@
 """The plain walk through the nodes on the wall clock, as an integrator scripts it on day one (issue 19).
 
 No lockstep, no ``use_sim_time``: the fake robot and the mpc node start as
-processes with their defaults, but for ``realtime_priority`` 50 (SCHED_FIFO, as a robot's control computer runs
-its loops), and at once (no waiting for them) a 13-footstep
+processes with their defaults (so ``realtime_priority`` 50: SCHED_FIFO on the wall clock, as a robot's control
+computer runs its loops), and at once (no waiting for them) a 13-footstep
 turning plan is published on ``footstep_plan`` (latched) whose first touchdown
 is 1 s ahead; the test only listens. Whatever the machine's load makes of the
 nodes' start and of their timing, the verdict is on the outcome, never on
@@ -48,13 +48,11 @@ from ros_harness import (
     plan_message,
 )
 
-#: The nodes run as a robot's control computer runs its loops: under SCHED_FIFO (``realtime_priority``), ahead of
-#: the machine's other load (under the normal scheduler at load 5-14 every walk and stall fell, the mpc node
-#: starved for up to 1.6 s). Even so the verdict is not yet deterministic: 1 fall in a fresh-clone run (a 0.3 s
-#: gap in the messages between the nodes, then a swing retargeted 179 mm), beside 40 of 40 runs passed; so the
-#: test stays out of the default run (issue 19 open; the manual's "On the wall clock"). ``LIPM_MPC_WALLCLOCK=1``
-#: runs it, where the machine allows SCHED_FIFO.
-REALTIME: dict = {"realtime_priority": 50}
+# The nodes run as a robot's control computer runs its loops: under SCHED_FIFO (``realtime_priority``'s default
+# on the wall clock), ahead of the machine's other load (under the normal scheduler at load 5-14 every walk and
+# stall fell, the mpc node starved for up to 1.6 s). Where the machine refuses that policy the test is skipped.
+# Its one fall in session 7's fresh-clone runs was the fake robot's own process held up 0.3 s, simulated as a
+# robot without commands: fixed in the fake robot (the manual's "On the wall clock").
 
 
 def _realtime_allowed() -> bool:
@@ -64,9 +62,6 @@ def _realtime_allowed() -> bool:
 
 pytestmark = [
     pytest.mark.ros,
-    pytest.mark.skipif(os.environ.get("LIPM_MPC_WALLCLOCK") != "1",
-                       reason="wall-clock walk: verdict not yet deterministic (issue 19 open); LIPM_MPC_WALLCLOCK=1"
-                              " runs it"),
     pytest.mark.skipif(not _realtime_allowed(), reason="wall-clock walk: needs SCHED_FIFO (root, CAP_SYS_NICE or an"
                                                       " rtprio limit)"),
 ]
@@ -140,8 +135,8 @@ def start_and_publish(ros: RosSession) -> tuple[WallClockWalk, object, object]:
     """Start both nodes with their defaults and publish the plan at once; the record and the processes."""
     node = ros.node
     com, diagnostics, jerk = node.record_com_state(), node.record_diagnostics(), node.record_jerk()
-    robot = ros.start_fake_robot(REALTIME)
-    mpc = ros.start_mpc(REALTIME)
+    robot = ros.start_fake_robot()
+    mpc = ros.start_mpc()
     plan = PLAN.shifted(node.now() + LEAD - PLAN.steps[0].t)
     node.publish_plan(plan_message(PLAN.shifted(-PLAN.steps[0].t), plan.steps[0].t))
     return WallClockWalk(plan, (com, diagnostics, jerk)), mpc, robot

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import time
 from collections import defaultdict, deque
 from collections.abc import Iterator
 
@@ -25,7 +26,7 @@ from hypothesis import strategies as st
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
 
 from lipm_mpc_ros.exceptions import PlanError
@@ -151,9 +152,22 @@ def state(position=(0.0, 0.0), velocity=(0.0, 0.0), stamp: Time | None = None) -
     return odometry_msg(np.array(position), np.array(velocity), 0.8, "odom", "com", stamp or Time())
 
 
+#: The mpc node of these tests runs on a clock the test sets (:func:`frozen_clock`: it moves only when told): on a
+#: loaded machine two lines of a test can be 0.2 s of wall time apart, which a wall-clock node would take for a
+#: stale state or a stall of its own. Stalls are tested in :class:`ClosedLoop`.
+FROZEN_CLOCK_MPC: list[Parameter] = [Parameter("use_sim_time", value=True)]
+
+
+def frozen_clock(node: Node, t: float = 100.0) -> None:
+    """Set ``node``'s (simulated) clock to ``t`` s."""
+    clock = node.get_clock()
+    clock.set_ros_time_override(rclpy.time.Time(nanoseconds=round(t * 1e9), clock_type=clock.clock_type))
+
+
 @pytest.fixture
 def mpc(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[MpcNode, Published]]:
-    node = MpcNode()
+    node = MpcNode(parameter_overrides=FROZEN_CLOCK_MPC)
+    frozen_clock(node)
     yield node, Published(node, monkeypatch)
     node.destroy_node()
 
@@ -252,7 +266,8 @@ def test_empty_plan_cancels_with_a_warning(mpc) -> None:
     assert published.last_status().level == WARN
     assert published.last_status().message.startswith("plan cancelled: standing after footstep 1")
     assert len(published.messages["/support_polygon"][-1].polygon.points) >= 4  # both soles, not nothing
-    node2 = MpcNode()  # without a walk: standing where the CoM is
+    node2 = MpcNode(parameter_overrides=FROZEN_CLOCK_MPC)  # without a walk: standing where the CoM is
+    frozen_clock(node2, now(node))
     try:
         send_plan(node2, Path())
         assert node2.controller.plan is None and node2.plan_status(now(node2)) == "cancelled: standing where the CoM is"
@@ -902,6 +917,58 @@ def test_a_walking_trajectory_sent_long_after_it_was_computed_moves_no_foot(robo
     node.on_state_tick()
     assert node.stale_commands == 1 and node.sim.feet.fault_count == 0
     np.testing.assert_allclose(node.sim.feet.poses[0, :3], [0.3, 0.1, 0.0], atol=1e-9)
+
+
+def test_commands_queued_while_the_robot_process_was_held_up_take_effect_when_they_were_sent(robot) -> None:
+    """The fake robot's own process held up 0.3 s on the wall clock (found there: one state 0.37 s late, "no
+    command for 0.30 s: balancing on its own", 25 late and 14 stale commands, a foot held then retargeted 179
+    mm). The mpc node's commands were sent on time and wait in this process's readers: a real robot got them.
+    The first callback after the hold-up takes them before simulating the hold-up, each at the instant it was
+    sent: no late or stale command, the robot never on its own balance, the left foot stepped as commanded."""
+    from rclpy.executors import SingleThreadedExecutor
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from lipm_mpc_ros.ros.fake_robot_node import COMMAND_QOS
+    from lipm_mpc_ros.ros.messages import RELIABLE_QOS
+
+    node, _ = robot
+    assert node.needs_message_info  # wall clock with a simulation delay: commands take effect when sent
+    client = rclpy.create_node("held_up_robot_client")
+    try:
+        jerk_pub = client.create_publisher(Vector3Stamped, "jerk_command", COMMAND_QOS)
+        feet_pub = client.create_publisher(MultiDOFJointTrajectory, "walking_trajectory", RELIABLE_QOS)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        deadline = time.monotonic() + 10.0
+        while (jerk_pub.get_subscription_count() < 1 or feet_pub.get_subscription_count() < 1) and (
+                time.monotonic() < deadline):
+            executor.spin_once(timeout_sec=0.01)
+        callback(node, "walking_trajectory")(standing_trajectory(node))
+        node.on_state_tick()
+        start = now(node)
+        # Held up (nobody spins the node): 0.3 s of commands arrive, a jerk every 10 ms and the left foot's step.
+        feet_pub.publish(deserialize_message(left_step(start, 0.3), MultiDOFJointTrajectory))
+        sent = 0
+        while now(node) < start + 0.3:
+            msg = Vector3Stamped(header=Header(frame_id="odom", stamp=seconds_to_stamp(now(node))))
+            msg.vector.x = 2.0
+            jerk_pub.publish(msg)
+            sent += 1
+            time.sleep(0.01)
+        time.sleep(0.05)  # the last ones delivered
+        node.on_state_tick()  # the first callback after the hold-up
+        for _ in range(50):
+            executor.spin_once(timeout_sec=0.0)  # the readers' queues, if anything is left there
+        node.on_state_tick()
+        assert (node.late_commands, node.stale_commands) == (0, 0)
+        assert node.sim.last_command > start + 0.25  # the last jerk of the hold-up taken
+        time.sleep(max(0.0, start + 0.6 - now(node) + node.parameters.value.simulation_delay))
+        node.on_state_tick()  # past the landing
+        assert node.sim.feet.fault_count == 0
+        np.testing.assert_allclose(node.sim.feet.poses[0, :3], [0.3, 0.1, 0.0], atol=1e-6)
+        executor.remove_node(node)
+    finally:
+        client.destroy_node()
 
 
 def left_step(stamp: float, length: float) -> bytes:

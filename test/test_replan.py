@@ -15,10 +15,15 @@ every tick must lie within :data:`FALL` of the hull of the soles on the ground; 
 :mod:`lipm_mpc_ros.physical_feet` exists, the feet are also driven through it as the fake robot drives them
 (commanded like ``walking_trajectory``: the next tick and the horizon's samples) and the true ZMP is checked
 against its support at five instants per tick, and its jumps and slides counted.
+
+Most walks here are the same walk until their operation (the straight plan from rest, pushed or not): :func:`walk`
+resumes a copy of that walk stored before the operation (:func:`from_rest`) instead of walking it again, to the bit
+the walk from rest (:func:`test_a_walk_from_a_snapshot_is_the_walk_from_rest`).
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import math
@@ -73,30 +78,59 @@ class Walk:
     feet_reference: FeetTrajectory | None = None
 
 
-def walk(plan: FootstepPlan, settings: ControllerSettings = DEFAULTS, replans=(), changes=(), pushes=(),
-         until: float | None = None) -> Walk:
-    """Walk ``plan`` from rest; ``replans`` (t, plan) and ``changes`` (t, {name: value}) are applied at their
-    time (between the ticks around it, as the node takes them: effective from the next tick), ``pushes``
-    (t, vx, vy) at the first tick at or after their time."""
-    controller = WalkingController(settings)
-    controller.set_plan(plan)
-    feet = FeetTrajectory.from_settings(settings)
-    events = sorted([(t, 0, p) for t, p in replans] + [(t, 1, c) for t, c in changes], key=lambda e: (e[0], e[1]))
-    pushes = sorted(pushes)
-    state = np.zeros((3, 2))
-    state[0] = (plan.steps[0].position + plan.steps[1].position) / 2.0
-    t, end = plan.steps[0].t, (until if until is not None else plan.last_touchdown + 2.0)
-    physical = None
-    record: dict[str, list] = {k: [] for k in ("t", "zmp", "com", "feet", "speeds", "plans")}
-    result = Walk(settings, *(np.zeros(0) for _ in range(5)))
-    worst_physical = -np.inf
-    while t <= end + 1e-9:
-        while pushes and pushes[0][0] <= t + 1e-12:
-            _, vx, vy = pushes.pop(0)
+class ClosedLoop:
+    """The closed loop of :func:`walk`, one tick at a time, that can be copied mid-walk (:meth:`fork`).
+
+    The walk is deterministic: the loop copied before a tick goes on exactly as the original would (the
+    controller, its solvers, the feet and the robot's state are copied whole, see
+    :func:`test_a_walk_from_a_snapshot_is_the_walk_from_rest`).
+    """
+
+    def __init__(self, plan: FootstepPlan, settings: ControllerSettings) -> None:
+        self.plan = plan
+        self.controller = WalkingController(settings)
+        self.controller.set_plan(plan)
+        self.feet = FeetTrajectory.from_settings(settings)
+        self.events: list = []  # (t, 0, plan) or (t, 1, {name: value}), in time order
+        self.pushes: list = []  # (t, vx, vy), in time order
+        self.state = np.zeros((3, 2))
+        self.state[0] = (plan.steps[0].position + plan.steps[1].position) / 2.0
+        self.t = plan.steps[0].t
+        self.physical = None
+        self.worst_physical = -np.inf
+        self.record: dict[str, list] = {k: [] for k in ("t", "zmp", "com", "feet", "speeds", "plans")}
+        self.result = Walk(settings, *(np.zeros(0) for _ in range(5)))
+
+    def add(self, replans=(), changes=(), pushes=()) -> None:
+        """Operations applied at their time (from the tick at or after it), pushes at the first tick at or after."""
+        self.events = sorted(self.events + [(t, 0, p) for t, p in replans] + [(t, 1, c) for t, c in changes],
+                             key=lambda e: (e[0], e[1]))
+        self.pushes = sorted(self.pushes + list(pushes))
+
+    def fork(self) -> ClosedLoop:
+        """A copy that goes on on its own; the plan and settings walked from rest are immutable: shared (the
+        controller's plan stays the very plan it was given)."""
+        shared = (self.plan, self.result.settings)
+        return copy.deepcopy(self, memo={id(value): value for value in shared})
+
+    def run(self, until: float) -> None:
+        """Every tick up to ``until`` (included)."""
+        while self.t <= until + 1e-9:
+            self.tick()
+
+    def run_before(self, at: float) -> None:
+        """Every tick before the one an operation at ``at`` is applied at."""
+        while self.t + 1e-12 < at:
+            self.tick()
+
+    def tick(self) -> None:
+        controller, feet, state, t, result = self.controller, self.feet, self.state, self.t, self.result
+        while self.pushes and self.pushes[0][0] <= t + 1e-12:
+            _, vx, vy = self.pushes.pop(0)
             state[1] += (vx, vy)
-        while events and events[0][0] <= t + 1e-12:
-            at, kind, value = events.pop(0)
-            at = max(at, plan.steps[0].t)
+        while self.events and self.events[0][0] <= t + 1e-12:
+            at, kind, value = self.events.pop(0)
+            at = max(at, self.plan.steps[0].t)
             try:
                 if kind == 0:
                     com = controller.estimator.predict(at)[:2] if controller.estimator.has_state else None
@@ -109,7 +143,7 @@ def walk(plan: FootstepPlan, settings: ControllerSettings = DEFAULTS, replans=()
                     if hasattr(feet, "reconfigure"):
                         feet.reconfigure(at, new)
                     else:  # before issue 19: the node rebuilt them
-                        feet = FeetTrajectory.from_settings(new)
+                        feet = self.feet = FeetTrajectory.from_settings(new)
                     result.admissions.append((at, value))
             except LipmMpcError as error:
                 result.rejections.append((at, str(error)))
@@ -120,6 +154,7 @@ def walk(plan: FootstepPlan, settings: ControllerSettings = DEFAULTS, replans=()
         solution = controller.step(t, state[0], state[1], zmp)
         feet.update(t, controller.adapted_plan)
         samples = feet.sample_values(np.array([t]))[:, 0]  # (2, 3, 4)
+        record = self.record
         record["t"].append(t)
         record["zmp"].append(zmp)
         record["com"].append(state[0].copy())
@@ -128,29 +163,79 @@ def walk(plan: FootstepPlan, settings: ControllerSettings = DEFAULTS, replans=()
         record["plans"].append(controller.adapted_plan)
         jerk = np.asarray(solution.jerk, dtype=float)
         if PhysicalFeet is not None:
-            if physical is None:
-                physical = PhysicalFeet(s.foot_length, s.foot_width, max_speed=s.swing_max_speed * 1.001)
+            if self.physical is None:
+                self.physical = PhysicalFeet(s.foot_length, s.foot_width, max_speed=s.swing_max_speed * 1.001)
             times = np.concatenate([[t + dt], solution.times])
             keep = np.concatenate([[True], np.diff(times) > 1e-9])
             times = times[keep]
             values = feet.sample_values(times)
-            physical.command(t, times, values[:, :, 0], values[:, :, 1])
-            for piece in physical.advance(t + dt, pieces=True):
+            self.physical.command(t, times, values[:, :, 0], values[:, :, 1])
+            for piece in self.physical.advance(t + dt, pieces=True):
                 for tau in np.linspace(piece.start, piece.end, 5) - t:
                     point = integrate(state, jerk, tau)
                     z = point[0] - h_over_g * point[2]
                     outside = math.inf if piece.polygon is None else piece.polygon.signed_distance(z)
-                    worst_physical = max(worst_physical, outside)
-        state = integrate(state, jerk, dt)
-        t += dt
-    result.times = np.array(record["t"])
-    result.zmp, result.com = np.array(record["zmp"]), np.array(record["com"])
-    result.feet, result.speeds = np.array(record["feet"]), np.array(record["speeds"])
-    result.plans = record["plans"]
-    result.controller, result.feet_reference = controller, feet
-    if physical is not None:
-        result.physical_violation, result.physical_faults = worst_physical, physical.fault_count
-    return result
+                    self.worst_physical = max(self.worst_physical, outside)
+        self.state = integrate(state, jerk, dt)
+        self.t = t + dt
+
+    def finish(self) -> Walk:
+        """The walk so far (the loop is not ticked after this)."""
+        result, record = self.result, self.record
+        result.times = np.array(record["t"])
+        result.zmp, result.com = np.array(record["zmp"]), np.array(record["com"])
+        result.feet, result.speeds = np.array(record["feet"]), np.array(record["speeds"])
+        result.plans = record["plans"]
+        result.controller, result.feet_reference = self.controller, self.feet
+        if self.physical is not None:
+            result.physical_violation, result.physical_faults = self.worst_physical, self.physical.fault_count
+        return result
+
+
+#: Loops walked from rest, stopped before an operation: (plan, settings, pushes) → [(at, loop)], kept for the
+#: walks that share them (most walks of this file are the same walk until their operation).
+_SNAPSHOTS: dict[tuple, list[tuple[float, ClosedLoop]]] = {}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _forget_the_snapshots():
+    """The snapshots serve this module's walks only (the worker goes on with other files)."""
+    yield
+    _SNAPSHOTS.clear()
+
+
+def from_rest(plan: FootstepPlan, settings: ControllerSettings, pushes: tuple, at: float) -> ClosedLoop:
+    """A copy of the loop walked from rest with ``pushes``, stopped before the tick an operation at ``at`` is
+    applied at: resumed from the latest stored snapshot not past ``at`` (the walk from rest if none)."""
+    kept = _SNAPSHOTS.setdefault((plan, settings, pushes), [])
+    earlier = [(t, loop) for t, loop in kept if t <= at]
+    if earlier:
+        stop, loop = max(earlier, key=lambda item: item[0])
+        if stop == at:
+            return loop.fork()
+        loop = loop.fork()
+    else:
+        loop = ClosedLoop(plan, settings)
+        loop.add(pushes=pushes)
+    loop.run_before(at)
+    kept.append((at, loop))
+    return loop.fork()
+
+
+def walk(plan: FootstepPlan, settings: ControllerSettings = DEFAULTS, replans=(), changes=(), pushes=(),
+         until: float | None = None) -> Walk:
+    """Walk ``plan`` from rest; ``replans`` (t, plan) and ``changes`` (t, {name: value}) are applied at their
+    time (between the ticks around it, as the node takes them: effective from the next tick), ``pushes``
+    (t, vx, vy) at the first tick at or after their time.
+
+    The walk until the first operation is the stored one of the same plan, settings and pushes (:func:`from_rest`).
+    """
+    end = until if until is not None else plan.last_touchdown + 2.0
+    first = min([t for t, _ in replans] + [t for t, _ in changes] + [end])
+    loop = from_rest(plan, settings, tuple(sorted(pushes)), first)
+    loop.add(replans, changes)
+    loop.run(end)
+    return loop.finish()
 
 
 @dataclass(frozen=True)
@@ -310,6 +395,7 @@ CHANGES = {
     "max_stance_offset": 0.08, "late_plan": "reject", "min_lift_off_lead": 0.4, "swing_height": 0.07,
     "swing_max_speed": 1.5, "step_adjustment": None, "step_adjustment_lock": 0.15, "step_reach_length": 0.45,
     "min_step_width": 0.1, "max_step_width": 0.5, "step_adjustment_range": 0.35, "weight_footstep": 30.0,
+    "com_reach_length": 1.0, "com_reach_width": 1.0, "reference_blend": 5.0,
     "measurement_delay": 0.01, "estimate_measurement_delay": False, "max_measurement_delay": 0.09,
     "cmd_vel_max_forward": 0.3, "cmd_vel_max_backward": 0.1, "cmd_vel_max_lateral": 0.1, "cmd_vel_max_yaw_rate": 0.4,
     "cmd_vel_acceleration_x": 0.4, "cmd_vel_acceleration_y": 0.4, "cmd_vel_acceleration_yaw": 0.8,
@@ -324,6 +410,31 @@ FIXED_WHILE_WALKING = {"double_support_duration", "method"}
 def plain_walk(stepping: bool) -> Walk:
     """The walk of :func:`test_every_parameter_changed_mid_walk_keeps_the_robot_up` without the change."""
     return walk(STRAIGHT, STEPPING if stepping else DEFAULTS, pushes=[PUSH] if stepping else [], until=7.5)
+
+
+def test_a_walk_from_a_snapshot_is_the_walk_from_rest():
+    """:func:`walk` resumes a copy of the stored walk of the same plan, settings and pushes, stopped before its
+    first operation (:func:`from_rest`): to the bit the walk from rest with the same operations, whether the
+    snapshot is resumed up to the operation (from an earlier one) or taken as stored."""
+    # A change accepted, a plan rejected (it starts with the foot in the air).
+    operations = {"changes": [(6.1, {"zmp_margin": 0.011})], "replans": [(6.5, rest_of(STRAIGHT, 8))]}
+    reference = ClosedLoop(STRAIGHT, STEPPING)
+    reference.add(pushes=[PUSH], **operations)
+    reference.run(7.5)
+    expected = reference.finish()
+    from_rest(STRAIGHT, STEPPING, (PUSH,), 5.0)  # an earlier snapshot: the first walk resumes it up to 6.1
+    for _ in range(2):  # then the one stored at 6.1
+        result = walk(STRAIGHT, STEPPING, pushes=[PUSH], until=7.5, **operations)
+        for name in ("times", "zmp", "com", "feet", "speeds"):
+            assert np.array_equal(getattr(result, name), getattr(expected, name)), name
+        assert result.plans == expected.plans and result.rejections == expected.rejections
+        assert [t for t, _ in expected.rejections] == [6.5]
+        assert [(t, getattr(a, "kind", a)) for t, a in result.admissions] == [
+            (t, getattr(a, "kind", a)) for t, a in expected.admissions]
+        assert (result.physical_violation, result.physical_faults) == (expected.physical_violation,
+                                                                      expected.physical_faults)
+        assert result.controller.settings == expected.controller.settings
+    assert any(at == 6.1 for at, _ in _SNAPSHOTS[(STRAIGHT, STEPPING, (PUSH,))])
 
 
 def test_every_setting_has_a_change():

@@ -53,3 +53,23 @@ def test_a_node_started_with_realtime_priority_runs_every_thread_under_sched_fif
     ros.wait_for(lambda: set(thread_policies(robot.pid).values()) == {(os.SCHED_OTHER, 0)}, 10.0,
                  "every thread back under the normal scheduler")
     assert not client.set("realtime_priority", 99).successful  # beyond the range: refused by its descriptor
+
+
+def test_by_default_a_wall_clock_node_runs_at_priority_50_and_a_simulated_time_one_under_the_normal_scheduler(
+        ros) -> None:
+    """The default (50, ros2_control's) on the wall clock; a node on simulated time (the fake robot's lockstep, an
+    mpc node with use_sim_time) keeps the normal scheduler: its loop waits on the simulator."""
+    wall = ros.start_fake_robot({"lockstep": False})
+    ros.wait_for(lambda: "realtime_priority 50" in wall.output(), 15.0, "the wall-clock robot's policy said")
+    if realtime_allowed():
+        assert "SCHED_FIFO priority 50" in wall.output()
+        assert set(thread_policies(wall.pid).values()) == {(os.SCHED_FIFO, 50)}
+    else:
+        assert "realtime_priority 50 refused" in wall.output()
+    wall.stop()
+    simulated = ros.start_fake_robot({"lockstep": True})
+    mpc = ros.start_mpc({"use_sim_time": True})
+    for proc in (simulated, mpc):
+        ros.wait_for(lambda: "realtime_priority 50 not applied: on simulated time" in proc.output(), 15.0,
+                     f"{proc.name}: the priority not applied")
+        assert set(thread_policies(proc.pid).values()) == {(os.SCHED_OTHER, 0)}, proc.name

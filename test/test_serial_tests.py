@@ -14,7 +14,7 @@ import uuid
 from pathlib import Path
 
 import pytest
-from conftest import SERIAL_TESTS, _is_listed_serial, serial_lock, serial_lock_paths
+from conftest import SERIAL_TESTS, _is_listed_serial, long_files_first, serial_lock, serial_lock_paths
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -115,4 +115,30 @@ def test_make_test_runs_the_suite_on_two_workers_by_file() -> None:
     dry = subprocess.run(["make", "-n", "test"], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert dry.returncode == 0, dry.stderr
     pytest_line = next(line for line in dry.stdout.splitlines() if " -m pytest " in line)
-    assert " -n 2 --dist loadfile test" in pytest_line, pytest_line
+    assert " -n 2 --dist loadfile " in pytest_line and pytest_line.rstrip().endswith(" test"), pytest_line
+    assert " --durations=25 " in pytest_line, pytest_line  # CI's log names the slowest tests and files
+    assert " --no-loadscope-reorder " in pytest_line, pytest_line  # the files in conftest's order
+
+
+class _Item:
+    """What :func:`conftest.long_files_first` reads of a collected test: its id and markers."""
+
+    def __init__(self, nodeid: str, *markers: str) -> None:
+        self.nodeid, self.markers = nodeid, markers
+
+    def get_closest_marker(self, name: str):
+        return name if name in self.markers else None
+
+
+def test_files_whose_tests_take_seconds_each_are_handed_out_first() -> None:
+    """Node processes (``ros``), ``slow`` tests and the body's walks first, then the quick files; each group by
+    number of tests, most first, every file whole with its tests in their order."""
+    items = [_Item("test/test_a.py::x"), _Item("test/test_a.py::y"), _Item("test/test_a.py::z"),
+             _Item("test/test_integration_b.py::x", "ros"), _Item("test/test_c.py::x"),
+             _Item("test/test_body_d.py::x"), _Item("test/test_body_d.py::y"),
+             _Item("test/test_e.py::x"), _Item("test/test_e.py::y", "slow")]
+    long_files_first(items)
+    assert [item.nodeid for item in items] == [
+        "test/test_body_d.py::x", "test/test_body_d.py::y", "test/test_e.py::x", "test/test_e.py::y",
+        "test/test_integration_b.py::x", "test/test_a.py::x", "test/test_a.py::y", "test/test_a.py::z",
+        "test/test_c.py::x"]

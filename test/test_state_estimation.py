@@ -15,6 +15,7 @@ from lipm_mpc_ros.model import LipmModel, integrate
 from lipm_mpc_ros.settings import ControllerSettings
 from lipm_mpc_ros.simulation import Push, RobotOptions, simulate_walk
 from lipm_mpc_ros.state_estimation import CoMEstimator
+from lipm_mpc_ros.state_prediction import advance, as_array
 
 MODEL = LipmModel()
 DT = 0.01
@@ -194,3 +195,74 @@ def test_the_controller_takes_the_full_state() -> None:
     assert np.allclose(a.solve(t, state).jerk, b.step(t, state[0], state[1], MODEL.zmp(state)).jerk, atol=1e-9)
     assert np.allclose(b.estimator.predict(t), state, atol=1e-12)
     assert not hasattr(a, "predicted_acceleration")
+
+
+# ------------------------------------------------------------------ the cheap tick (issue 20)
+@settings(max_examples=200, deadline=None)
+@given(state=st.lists(st.floats(-50.0, 50.0), min_size=6, max_size=6), jerk=st.tuples(st.floats(-500.0, 500.0),
+       st.floats(-500.0, 500.0)), dt=st.floats(-0.3, 0.3))
+def test_the_float_integration_is_the_models_to_rounding(state, jerk, dt: float) -> None:
+    """advance (six floats, what the estimator and predictor run every tick) is model.integrate written out:
+    equal to a few ulp of the terms (integrate's matrix product may fuse multiply-adds)."""
+    array = np.array(state).reshape(3, 2)
+    expected = integrate(array, np.array(jerk), dt)
+    got = as_array(advance(tuple(state), jerk[0], jerk[1], dt))
+    scale = np.abs(array).max() + abs(dt) * max(map(abs, jerk)) + 1.0
+    np.testing.assert_allclose(got, expected, rtol=0.0, atol=8 * np.finfo(float).eps * scale)
+
+
+def _two_calls(estimator: CoMEstimator, t: float, com, velocity, zmp) -> bool:
+    taken = estimator.measure_state(t, com, velocity)
+    if zmp is not None:
+        estimator.measure_zmp(t, zmp)
+    return taken
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_measure_is_measure_state_then_measure_zmp_to_the_bit(seed: int) -> None:
+    """The controller's one pass (the older ZMP's acceleration, which the new one replaces, not computed) gives
+    the estimate, counters and source of the two calls: ZMPs with and without a state, repeated and older stamps,
+    pushes, ZMPs that stop and come back."""
+    rng = np.random.default_rng(seed)
+    truth = Trajectory(seed=seed)
+    one, two = CoMEstimator(), CoMEstimator()
+    t = truth.time(0)
+    for k in range(300):
+        t += DT if rng.random() > 0.1 else 0.0  # a repeated stamp now and then: the state is dropped
+        state = truth.states[k] + (np.array([[0.0, 0.0], [0.3, -0.2], [0.0, 0.0]]) if k > 150 else 0.0)
+        zmp = None if 60 <= k < 90 or rng.random() < 0.1 else MODEL.zmp(state) + rng.normal(0.0, 1e-3, 2)
+        if zmp is not None and rng.random() < 0.1:
+            two.measure_zmp(t + 0.003, zmp)  # a ZMP ahead of the state: the next one is older, dropped
+            one.measure_zmp(t + 0.003, zmp)
+        assert one.measure(t, state[0], state[1], zmp) == _two_calls(two, t, state[0], state[1], zmp)
+        assert np.array_equal(one.predict(t), two.predict(t)), k
+        assert (one.acceleration_source, one.velocity_steps, one.dropped_states, one.dropped_zmps,
+                one.measured_at, one.zmp_measured_at, one.zmp_paired()) == (
+            two.acceleration_source, two.velocity_steps, two.dropped_states, two.dropped_zmps,
+            two.measured_at, two.zmp_measured_at, two.zmp_paired()), k
+        one.command(t, truth.jerks[k])
+        two.command(t, truth.jerks[k])
+    assert one.dropped_states > 0 and one.dropped_zmps > 0 and one.velocity_steps > 0
+
+
+def test_measure_with_a_bad_zmp_takes_nothing() -> None:
+    estimator = CoMEstimator()
+    estimator.measure(1.0, np.zeros(2), np.zeros(2), np.zeros(2))
+    before = estimator.predict(1.0)
+    with pytest.raises(ValueError, match="ZMP"):
+        estimator.measure(1.01, np.ones(2), np.ones(2), np.array([math.nan, 0.0]))
+    assert estimator.measured_at == 1.0 and np.array_equal(estimator.predict(1.0), before)
+
+
+def test_measurements_of_any_real_dtype_are_taken_and_bad_ones_refused() -> None:
+    """Lists, integer and float32 arrays read as float64 did; a wrong shape or a NaN is refused as before."""
+    a, b = CoMEstimator(), CoMEstimator()
+    a.measure_state(1.0, [1, 2], np.array([0.5, -0.25], dtype=np.float32))
+    b.measure_state(1.0, np.array([1.0, 2.0]), np.array([0.5, -0.25]))
+    assert np.array_equal(a.predict(1.0), b.predict(1.0))
+    with pytest.raises(ValueError, match="shape"):
+        a.measure_state(2.0, np.zeros(3), np.zeros(2))
+    with pytest.raises(ValueError, match="velocity must be finite"):
+        a.measure_state(2.0, np.zeros(2), np.array([0.0, math.inf]))
+    with pytest.raises(ValueError, match="jerk"):
+        a.command(2.0, np.array([math.nan, 0.0]))

@@ -28,6 +28,16 @@ cop_region:
   roll_joint: left_ankle_roll_joint
   x: [-0.066, 0.1092]
   y: [-0.0375, 0.0375]
+step_reach:
+  # Where the stepping MPC may put a footstep: from the previous one (StepReach) and from the CoM at its touchdown
+  # (com_reach_rows). What the legs reach (lipm_mpc_ros/body/reach.py leg_reach, checked by the model): the
+  # hip-to-sole chain within its URDF joint limits less 0.1 rad each (the stabilizer's max_foot_tilt), the pelvis
+  # upright at the walk's CoM height, both soles flat: 0.4546 m forward or back, 0.4380 m between the soles,
+  # 0.2165 m forward or back of the CoM and 0.2190 m out to the side (the ankle roll's 0.262 - 0.1 rad limits it).
+  step_reach_length: 0.454
+  max_step_width: 0.438
+  com_reach_length: 0.216
+  com_reach_width: 0.219
 stance:
   com_height: 0.66       # CoM above the floor (straight legs: 0.70); the knees stay bent
   foot_spacing: 0.2      # between the sole centres (the hips are 0.237 m apart)
@@ -61,5 +71,10 @@ simulation:
 controller:              # ControllerSettings of a robot this size (foot size and com_height come from above)
   swing_height: 0.04
   zmp_margin: 0.015
-stabilizer: {}           # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py): the defaults are G1's
+  reference_blend: 5.0   # 1/s: the MPC plans from its own reference pulled towards the measured body (issue 23)
+stabilizer:              # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py): the defaults are G1's, and
+  # a descending swing foot stays clear of the floor until it is over its footstep, moved or not (a footstep moved
+  # late by a push is reached in the air: 0.19 -> 0.33 m/s lateral with stepping). It used to make the outward push
+  # of test/test_body_walk.py fall, on a closing step beyond the leg's reach: step_reach's com_reach keeps it in.
+  landing_clearance: 0.5
 whole_body: {}           # WholeBodySettings (lipm_mpc_ros/body/whole_body.py)

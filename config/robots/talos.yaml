@@ -26,6 +26,14 @@ cop_region:
   roll_joint: leg_left_6_joint
   x: [-0.11, 0.1]
   y: [-0.062, 0.062]
+step_reach:
+  # Where the stepping MPC may put a footstep (as config/robots/g1.yaml; lipm_mpc_ros/body/reach.py, checked by the
+  # model): 0.6870 m forward or back, 0.7252 m between the soles, 0.3118 m forward or back of the CoM and 0.3626 m
+  # out to the side, with 0.1 rad of each leg joint's range kept for the stabilizer's foot tilt.
+  step_reach_length: 0.687
+  max_step_width: 0.725
+  com_reach_length: 0.311
+  com_reach_width: 0.362
 stance:
   com_height: 0.85       # CoM above the floor; the knees stay bent
   foot_spacing: 0.2      # between the sole centres (the hips are 0.17 m apart)
@@ -57,6 +65,7 @@ simulation:
 controller:              # ControllerSettings of a robot this size (foot size and com_height come from above)
   swing_height: 0.05
   zmp_margin: 0.015
+  reference_blend: 5.0   # 1/s: the MPC plans from its own reference pulled towards the measured body (issue 23)
 stabilizer:              # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py), for TALOS's stiffer servos:
   ankle_admittance: 0.001        # x the ankles' 30000 N·m/rad: 30 rad/s (G1's 0.002 made 60: the CoP rang to the edge)
   force_difference_gain: 3.0e-5  # the legs are stiffer than G1's: fewer mm per N

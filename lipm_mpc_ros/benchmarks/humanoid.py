@@ -14,7 +14,7 @@ then bisected to ``--tolerance``; the body's bracket starts at the LIPM robot's 
 process's peak memory.
 
 Run: ``bench humanoid [--quick] [--robot g1] [--plan STEM] [--tolerance MPS] [--no-pushes] [--stabilizer N=V]
-[--json]`` (or
+[--set N=V] [--direction lateral|forward] [--footsteps fixed|stepping] [--json]`` (or
 ``python -m lipm_mpc_ros.benchmarks.humanoid`` with the same options; ``--quick``: G1 only, its straight plan,
 no pushes). Nothing here asserts; the figures go in the README.
 """
@@ -27,6 +27,7 @@ import resource
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -55,8 +56,10 @@ def plans_of(preset: RobotPreset) -> list[Path]:
     return own or sorted(PLANS_DIR.glob("*.yaml"))
 
 
-def settings_of(preset: RobotPreset, step_adjustment: bool = False) -> ControllerSettings:
-    settings = preset.controller_settings(values={"solver_time_budget": TIME_BUDGET})
+def settings_of(preset: RobotPreset, step_adjustment: bool = False,
+                values: Mapping[str, Any] | None = None) -> ControllerSettings:
+    """The controller settings of ``preset`` (``values`` over them, e.g. ``--set``), the time budget large."""
+    settings = preset.controller_settings(values={**(values or {}), "solver_time_budget": TIME_BUDGET})
     return stepping_settings(settings) if step_adjustment else settings
 
 
@@ -67,11 +70,12 @@ def stabilizer_of(preset: RobotPreset, values: Mapping[str, Any] | None = None):
     return stabilizer_settings({**preset.stabilizer, **(values or {})})
 
 
-def nominal(preset: RobotPreset, plan: FootstepPlan, stabilizer: Mapping[str, Any] | None = None) -> dict:
+def nominal(preset: RobotPreset, plan: FootstepPlan, stabilizer: Mapping[str, Any] | None = None,
+            values: Mapping[str, Any] | None = None) -> dict:
     """One walk's figures (:meth:`~lipm_mpc_ros.body.walk.BodyWalk.summary`)."""
     from ..body.walk import walk_body
 
-    summary = walk_body(plan, preset, settings_of(preset), stabilizer_of(preset, stabilizer)).summary()
+    summary = walk_body(plan, preset, settings_of(preset, values=values), stabilizer_of(preset, stabilizer)).summary()
     return {k: summary[k] for k in ("fell", "steps_walked", "steps_planned", "max_landing_error_m",
                                     "com_tracking_rms_m", "cop_margin_min_m", "cop_margin_median_m",
                                     "max_stance_tilt_deg", "real_time_factor", "real_time_factor_cpu")}
@@ -112,7 +116,9 @@ def bracketed_limit(survived: Callable[[float], bool], start: float, tolerance: 
 def lipm_limit(plan: FootstepPlan, settings: ControllerSettings, t_push: float, direction: np.ndarray,
                tolerance: float = TOLERANCE) -> float:
     """Largest push (m/s) along ``direction`` the LIPM robot survives
-    (:func:`lipm_mpc_ros.benchmarks.push.survives`)."""
+    (:func:`lipm_mpc_ros.benchmarks.push.survives`), its controller closed on its exact state as the fake robot's
+    is (``reference_blend`` is the body's: off)."""
+    settings = replace(settings, reference_blend=0.0)
     scenario = Scenario(plan, t_push, settings)
     return bracketed_limit(lambda speed: survives(scenario, settings, speed * direction), START, tolerance)
 
@@ -126,18 +132,27 @@ def body_limit(preset: RobotPreset, plan: FootstepPlan, settings: ControllerSett
         start, tolerance)
 
 
+#: The push directions (``--direction``) and footstep modes (``--footsteps``) of :func:`pushes`.
+DIRECTIONS, FOOTSTEPS = ("lateral", "forward"), ("fixed", "stepping")
+
+
 def pushes(preset: RobotPreset, plan: FootstepPlan, tolerance: float = TOLERANCE,
-           stabilizer: Mapping[str, Any] | None = None) -> dict:
+           stabilizer: Mapping[str, Any] | None = None, directions: Sequence[str] = DIRECTIONS,
+           footsteps: Sequence[str] = FOOTSTEPS, values: Mapping[str, Any] | None = None) -> dict:
     """Body and LIPM limits on ``plan``, lateral (towards the swing foot's side) and forward, with and without
-    stepping."""
-    settings = settings_of(preset)
+    stepping (only ``directions`` and ``footsteps``), with the controller settings ``values`` over the preset's."""
+    settings = settings_of(preset, values=values)
     t_push = push_time(plan, settings.double_support_duration, step=1)
     swing = plan.steps[3]  # the foot in the air at t_push
     lateral = np.array([0.0, 1.0 if swing.foot == "left" else -1.0])
     out: dict = {"t_push_s": t_push}
     for name, direction in (("lateral", lateral), ("forward", np.array([1.0, 0.0]))):
+        if name not in directions:
+            continue
         for stepping in (False, True):
-            s = settings_of(preset, stepping)
+            if FOOTSTEPS[stepping] not in footsteps:
+                continue
+            s = settings_of(preset, stepping, values)
             key = f"{name}_{'stepping' if stepping else 'fixed'}"
             lipm = lipm_limit(plan, s, t_push, direction, tolerance)
             body = body_limit(preset, plan, s, t_push, direction, start=lipm or START, tolerance=tolerance,
@@ -149,10 +164,12 @@ def pushes(preset: RobotPreset, plan: FootstepPlan, tolerance: float = TOLERANCE
 
 def measure(quick: bool = False, robots: Sequence[str] | None = None, tolerance: float = TOLERANCE,
             plans: Sequence[str] | None = None, with_pushes: bool = True,
-            stabilizer: Mapping[str, Any] | None = None) -> dict:
+            stabilizer: Mapping[str, Any] | None = None, directions: Sequence[str] = DIRECTIONS,
+            footsteps: Sequence[str] = FOOTSTEPS, values: Mapping[str, Any] | None = None) -> dict:
     """The figures of ``robots`` (default: every preset; ``quick``: G1's straight plan, no pushes) on their example
     plans (``plans``: only those stems), then the pushes (unless ``with_pushes`` is off), bisected to ``tolerance``
-    m/s, with ``stabilizer`` gains over each preset's; ``max_rss_mib``: the process's peak memory so far."""
+    m/s (only ``directions`` and ``footsteps``), with ``stabilizer`` gains and controller settings ``values``
+    over each preset's; ``max_rss_mib``: the process's peak memory so far."""
     result: dict = {}
     for name in robots or (["g1"] if quick else available()):
         preset = load_preset(name)
@@ -164,12 +181,12 @@ def measure(quick: bool = False, robots: Sequence[str] | None = None, tolerance:
             if plans and path.stem not in plans:
                 continue
             clock = time.perf_counter()
-            entry["plans"][path.stem] = nominal(preset, load_plan(path), stabilizer)
+            entry["plans"][path.stem] = nominal(preset, load_plan(path), stabilizer, values)
             print(f"humanoid: {name} {path.stem} in {time.perf_counter() - clock:.1f} s", file=sys.stderr)
         pushed = next((p for p in paths if p.name == PUSHED_PLAN), None)
         if with_pushes and not quick and pushed is not None:
             clock = time.perf_counter()
-            entry["pushes"] = pushes(preset, load_plan(pushed), tolerance, stabilizer)
+            entry["pushes"] = pushes(preset, load_plan(pushed), tolerance, stabilizer, directions, footsteps, values)
             print(f"humanoid: {name} pushes in {time.perf_counter() - clock:.1f} s", file=sys.stderr)
         result[name] = entry
     result["max_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
@@ -221,18 +238,28 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--no-pushes", dest="pushes", action="store_false", help="skip the push bisections")
     parser.add_argument("--stabilizer", action="append", default=[], type=_gain, metavar="NAME=VALUE",
                         help="a stabilizer gain over the presets' (repeatable; e.g. landing_clearance=0.5)")
+    parser.add_argument("--set", dest="values", action="append", default=[], type=_gain, metavar="NAME=VALUE",
+                        help="a controller setting over the presets', body and LIPM robot alike (repeatable;"
+                             " e.g. com_reach_width=0)")
+    parser.add_argument("--direction", action="append", choices=DIRECTIONS, default=None,
+                        help="only pushes in this direction (repeatable; default both)")
+    parser.add_argument("--footsteps", action="append", choices=FOOTSTEPS, default=None,
+                        help="only pushes with fixed footsteps or with stepping (repeatable; default both)")
     return parser
 
 
 def run(options: argparse.Namespace, quick: bool = False) -> dict:
     """:func:`measure` with the options of :func:`build_parser`."""
-    if options.stabilizer:
+    preset = load_preset(options.robot[0] if options.robot else "g1")
+    for option, check in (("--stabilizer", lambda: stabilizer_of(preset, dict(options.stabilizer))),
+                          ("--set", lambda: settings_of(preset, values=dict(options.values)))):
         try:
-            stabilizer_of(load_preset(options.robot[0] if options.robot else "g1"), dict(options.stabilizer))
+            check()
         except LipmMpcError as error:
-            print(f"bench humanoid: error: --stabilizer: {error}", file=sys.stderr)
+            print(f"bench humanoid: error: {option}: {error}", file=sys.stderr)
             raise SystemExit(2) from None
-    return measure(quick, options.robot, options.tolerance, options.plan, options.pushes, dict(options.stabilizer))
+    return measure(quick, options.robot, options.tolerance, options.plan, options.pushes, dict(options.stabilizer),
+                   options.direction or DIRECTIONS, options.footsteps or FOOTSTEPS, dict(options.values))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

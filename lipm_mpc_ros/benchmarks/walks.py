@@ -26,7 +26,10 @@ What is inside each timing:
   the ticks where it violates a constraint the warm-started ProxQP solve and
   the candidate comparison; then the predicted states and ZMP over the
   horizon and the :class:`~lipm_mpc_ros.solution.Solution`. (Not inside: ROS
-  message conversion, publishing.)
+  message conversion, publishing.) Its part in
+  :meth:`WalkingController.solve <lipm_mpc_ros.controller.WalkingController.solve>`
+  (the MPC on the estimated state) is timed too (``ours.solve_only``): the
+  rest of ``ours`` is the state estimate and the latency identification.
 * ``closed_form``: :class:`ClosedFormLaw`, the unconstrained optimum's first
   jerk as one precomputed gain, ``jerk = K_x X0 + K_z z* + K_v c'* + K_c c* +
   K_ξ ξ*_N``: the same state estimate, the same reference sampling
@@ -145,6 +148,7 @@ class WalkTimes:
     plan: FootstepPlan
     timeline: Timeline
     ours: list[float] = field(default_factory=list)
+    ours_solve: list[float] = field(default_factory=list)  # the part of ours in WalkingController.solve
     closed_form: list[float] = field(default_factory=list)
     preview: list[float] = field(default_factory=list)
     ticks: list[Tick] = field(default_factory=list)
@@ -166,6 +170,12 @@ class WalkTimes:
         ours["qp_ticks_only"] = time_stats(np.asarray(self.ours)[qp]) if qp.any() else None
         ours["unconstrained_ticks_only"] = time_stats(np.asarray(self.ours)[~qp])
         closed = time_stats(self.closed_form)
+        # The MPC's own part of ours (WalkingController.solve: the solver on the estimated state), the rest being
+        # the state estimate and the latency identification: both against the closed form of the same run.
+        solve = ours["solve_only"] = time_stats(self.ours_solve)
+        if solve["ticks"] and closed["median_us"]:
+            solve["over_closed_form"] = round(solve["median_us"] / closed["median_us"], 3)
+            solve["rest_over_closed_form"] = round((ours["median_us"] - solve["median_us"]) / closed["median_us"], 3)
         closed["max_jerk_mismatch_vs_ours"] = float(self.closed_form_mismatch)
         s = self.settings
         walk = {"T_s": s.sampling_period, "N": s.horizon_steps, "control_period_s": s.control_period,
@@ -195,6 +205,12 @@ class _TimedController(WalkingController):
         self._extra = extra
         for name in extra:
             record.extra[name], record.extra_sources[name] = [], []
+
+    def solve(self, t: float, state: np.ndarray) -> Solution:
+        start = time.perf_counter()  # (inside ours' timing: two clock reads and an append, about 0.3 µs)
+        solution = super().solve(t, state)
+        self._record.ours_solve.append(time.perf_counter() - start)
+        return solution
 
     def step(self, t: float, com: np.ndarray, velocity: np.ndarray, zmp: np.ndarray | None = None,
              **stamps) -> Solution:

@@ -232,6 +232,10 @@ class Body:
                 raise PresetError(f"{preset.source}: cop_region: x {list(region.x)}, y {list(region.y)} is not what"
                                   f" the model's ankle effort limits give (x [{actual[0]:.4f}, {actual[1]:.4f}],"
                                   f" y [{actual[2]:.4f}, {actual[3]:.4f}])")
+        from .reach import check_step_reach  # (reach imports this module's PresetError through .preset)
+
+        #: The legs' reach (:func:`.reach.leg_reach`), computed when the preset states a ``step_reach``.
+        self.leg_reach = check_step_reach(self.model, preset)
 
     # ------------------------------------------------------------ commands
     def command(self, q_ref: np.ndarray, v_ref: np.ndarray) -> None:

@@ -113,6 +113,33 @@ COP_REGION_TOLERANCE: float = 0.001
 
 
 @dataclass(frozen=True)
+class StepReachLimits:
+    """Where an adjusted footstep may go relative to the previous one and to the CoM, as the legs allow: the
+    stepping MPC's ``step_reach_length``, ``max_step_width`` (:class:`~lipm_mpc_ros.footstep_reach.StepReach`),
+    ``com_reach_length`` and ``com_reach_width`` (:func:`~lipm_mpc_ros.footstep_reach.com_reach_rows`), m; the
+    last two are optional (0: no limit).
+
+    The preset states them (``step_reach:``); :func:`.reach.leg_reach` computes what the legs reach from the
+    model (the leg joints' limits less the stabilizer's ``max_foot_tilt``, at the walk's CoM height) and
+    :class:`.model.Body` refuses a preset that states more
+    than :data:`.reach.STEP_REACH_TOLERANCE` beyond it. :meth:`RobotPreset.controller_settings` sets them.
+    """
+
+    step_reach_length: float
+    max_step_width: float
+    com_reach_length: float = 0.0
+    com_reach_width: float = 0.0
+
+    def settings(self) -> dict[str, float]:
+        """The controller settings these set."""
+        return {name: getattr(self, name) for name in REACH_SETTINGS}
+
+
+#: The controller settings a preset's ``step_reach`` section sets.
+REACH_SETTINGS: tuple[str, ...] = ("step_reach_length", "max_step_width", "com_reach_length", "com_reach_width")
+
+
+@dataclass(frozen=True)
 class ServoGroup:
     """Position servo gains of the joints whose name matches ``pattern`` (a regular expression, searched).
 
@@ -146,6 +173,7 @@ class RobotPreset:
     stabilizer: Mapping[str, Any]
     source: Path
     cop_region: CopRegion | None = None   # None: the whole sole
+    step_reach: StepReachLimits | None = None   # None: the controller section's (or the defaults')
 
     @property
     def support(self) -> tuple[float, float, float, float]:
@@ -166,6 +194,8 @@ class RobotPreset:
         """
         _, _, length, width = self.support
         preset = {"foot_length": length, "foot_width": width, "com_height": self.com_height}
+        if self.step_reach is not None:
+            preset.update(self.step_reach.settings())
         return with_values(base or ControllerSettings(), {**preset, **self.controller, **(values or {})})
 
     def servo(self, joint: str) -> ServoGroup:
@@ -258,6 +288,23 @@ def _cop_region(data: Mapping, w: str) -> CopRegion | None:
     return region
 
 
+def _step_reach(data: Mapping, w: str) -> StepReachLimits | None:
+    """The optional ``step_reach`` section (the controller section must not set the same settings)."""
+    if "step_reach" not in data:
+        return None
+    section = _mapping(data, "step_reach", w)
+    where = f"{w}: step_reach"
+    unknown = set(section) - set(REACH_SETTINGS)
+    if unknown:
+        raise PresetError(f"{where}: unknown field {sorted(unknown)[0]!r} (expected {', '.join(REACH_SETTINGS)})")
+    twice = set(REACH_SETTINGS) & set(data.get("controller") or {})
+    if twice:
+        raise PresetError(f"{w}: controller.{sorted(twice)[0]}: set by step_reach (the legs' reach), not here")
+    optional = {name: _number(section, name, where, low=0.0) for name in REACH_SETTINGS[2:] if name in section}
+    return StepReachLimits(step_reach_length=_number(section, "step_reach_length", where, positive=True),
+                           max_step_width=_number(section, "max_step_width", where, positive=True), **optional)
+
+
 def load_preset(name: str) -> RobotPreset:
     """Read and check a preset (a shipped name or a YAML path).
 
@@ -320,6 +367,7 @@ def load_preset(name: str) -> RobotPreset:
         stabilizer=dict(_mapping(data, "stabilizer", w, required=False)),
         source=path,
         cop_region=_cop_region(data, w),
+        step_reach=_step_reach(data, w),
     )
     if preset.contact_time_constant < 2.0 * preset.timestep:
         raise PresetError(f"{w}: simulation.contact_time_constant: {preset.contact_time_constant} s is below twice"

@@ -4,9 +4,9 @@ The MPC plans for a pendulum whose ZMP is whatever it commands. A body's is
 not: its servos lag, its legs have mass, its soles carry forces the pendulum
 does not know. Feeding the measured body straight into the MPC makes a loop
 the body's lag destabilizes (issue 21's trial fell within 2 s every way; here
-G1 falls at 2.7-2.8 s on config/plans/g1/straight.yaml with
-:attr:`~StabilizerSettings.reference_blend` at 50-1000 1/s, 1000 being the
-measured state itself). As the controllers of real robots do (Caron et al.'s
+G1 falls at 2.7-2.8 s on config/plans/g1/straight.yaml with the controller's
+``reference_blend`` at 50-1000 1/s, 1000 being the measured state itself).
+As the controllers of real robots do (Caron et al.'s
 lipm_walking_controller on HRP-4, after Kajita et al. 2010 and Morisawa et al.
 2014; IHMC's ICP feedback), the MPC's pendulum stays a *reference* and the
 loop is closed around it, each control tick:
@@ -44,10 +44,13 @@ loop is closed around it, each control tick:
    it survives with stepping goes from 0.188 to 0.338 m/s, but a 0.15 m/s
    push the other way on a 4-step walk, walked without it, then falls on the
    closing step: off by default until that is understood.
-6. **The MPC's state** (:meth:`DcmStabilizer.mpc_state`): the reference,
-   pulled towards the measured CoM and velocity at ``reference_blend`` (1/s).
-   That is how the measured body feeds the MPC (a push reaches it, and
-   reactive stepping with it) without closing the fast loop through it.
+6. **The MPC's state** is not the stabilizer's: the controller plans from its
+   own reference, pulled towards the measured CoM and velocity at its
+   ``reference_blend`` (1/s, :meth:`~lipm_mpc_ros.controller.WalkingController.planning_state`;
+   a body's preset sets it in its ``controller`` section), and the stabilizer
+   tracks that reference (the CoM of ``walking_trajectory``). That is how the
+   measured body feeds the MPC (a push reaches it, and reactive stepping with
+   it) without closing the fast loop through it.
 
 Measured on G1, config/plans/g1/straight.yaml (10 steps of 0.15 m): with the
 defaults the CoP stays at least 4.9 mm inside the loaded soles (0 without
@@ -118,9 +121,6 @@ class StabilizerSettings:
         " walk pushed 0.15 m/s the other way, which it walks without (0: off)", "", 0.0, 10.0)
     max_landing_clearance: float = setting(
         0.03, "The landing clearance's largest height above the floor", "m", 0.0, 0.2)
-    reference_blend: float = setting(
-        5.0, "Rate at which the MPC's state is pulled from its reference pendulum towards the measured CoM state"
-        " (0: the MPC runs open loop on its reference; G1 walks with 0-20 and falls from 50 on)", "1/s", 0.0, 1000.0)
 
 
 def stabilizer_settings(values: Mapping[str, Any]) -> StabilizerSettings:
@@ -267,18 +267,6 @@ class DcmStabilizer:
         if s.landing_clearance <= 0.0 or vertical_speed >= 0.0:
             return 0.0
         return float(max(min(s.landing_clearance * distance, s.max_landing_clearance) - height, 0.0))
-
-    def mpc_state(self, reference: np.ndarray, measured: Measurement) -> np.ndarray:
-        """The state (3, 2) the MPC plans from: the reference pulled towards the measured CoM and velocity by
-        ``1 - exp(-reference_blend dt)`` (the acceleration stays the reference's)."""
-        rate = self.settings.reference_blend
-        if rate <= 0.0:
-            return reference
-        pull = 1.0 - math.exp(-rate * self.dt)
-        state = reference.copy()
-        state[0] += pull * (measured.com - reference[0])
-        state[1] += pull * (measured.velocity - reference[1])
-        return state
 
     def _force_difference(self, measured: Measurement, share: float, active: bool) -> None:
         """``δ̇ = k_f ((F_l - F_r) - (F_l - F_r)_d) - δ/τ_f`` while both soles bear weight in double support."""

@@ -5,12 +5,16 @@ Each control tick ``t`` (``control_period``, 10 ms) of :class:`BodyLoop`:
 1. **Measure** the body (MuJoCo's state at ``t``): the whole-body CoM and its
    velocity, each sole's vertical force, CoP and pose, the support polygon of
    the loaded soles.
-2. **MPC**: :meth:`~lipm_mpc_ros.controller.WalkingController.solve` from the
-   stabilizer's MPC state (its reference pendulum pulled towards the measured
-   CoM, :meth:`~lipm_mpc_ros.body.stabilizer.DcmStabilizer.mpc_state`); the
-   reference pendulum advances by the jerk (``state_next``, the CoM the mpc
-   node would publish in ``walking_trajectory``). The feet follow the plan as
-   adapted (:class:`~lipm_mpc_ros.swing_foot.FeetTrajectory`, sampled at the
+2. **MPC**: :meth:`~lipm_mpc_ros.controller.WalkingController.step` on the
+   measurement as a robot's estimator gives it (the whole-body CoM and its
+   velocity, the CoP of the contact forces), the mpc node's path: the
+   controller plans from its own reference pendulum pulled towards it at the
+   preset's ``reference_blend``
+   (:meth:`~lipm_mpc_ros.controller.WalkingController.planning_state`); the
+   reference of the next tick is that state advanced by the jerk
+   (:meth:`~lipm_mpc_ros.controller.WalkingController.reference_at`: the CoM
+   the mpc node publishes in ``walking_trajectory``). The feet follow the plan
+   as adapted (:class:`~lipm_mpc_ros.swing_foot.FeetTrajectory`, sampled at the
    next tick, as ``walking_trajectory`` carries them).
 3. **Stabilizer**: DCM feedback → desired ZMP → each sole's desired CoP, tilt
    and height offset, swing-foot tracking, the landing clearance of a descending swing.
@@ -42,7 +46,6 @@ import numpy as np
 from ..controller import WalkingController
 from ..exceptions import LipmMpcError
 from ..footsteps import FootstepPlan
-from ..model import integrate
 from ..settings import ControllerSettings
 from ..simulation import Push, Replan
 from ..support_polygon import SupportPolygon, double_support, sole
@@ -250,11 +253,14 @@ class BodyLoop:
         for _ in range(int(round(SETTLE / model.opt.timestep))):
             mujoco.mj_step(model, data)
         self.standing_height = self.body.base_height()
-        self.reference = np.zeros((3, 2))
+        self.reference = np.zeros((3, 2))  # the MPC's reference pendulum now: what the stabilizer tracks
         self.reference[0] = (plan.steps[0].position + plan.steps[1].position) / 2.0
+        #: The latest CoP of the contact forces (the stance centre before any; kept while in the air), m.
+        self.last_cop = self.reference[0].copy()
         self.pushes = sorted(pushes, key=lambda p: p.t)
         self._next_push = 0
         self.t = plan.steps[0].t
+        self.controller.take_over(self.t - self.dt, self.reference)  # the MPC's reference starts at the IK's CoM
         self.landings: list[Landing] = []
         self._landed_until = plan.steps[1].t  # touchdown time of the last footstep landed (the initial stance)
         self._replans = sorted(replans, key=lambda r: r.t)  # stable: same time, order given
@@ -278,6 +284,9 @@ class BodyLoop:
                                           else double_support(*loaded))
         self._sole_polygon = self.real_support(soles, forces)
         com = body.com()
+        cop = body.cop(contacts)
+        if cop is not None:
+            self.last_cop = cop
         return Measurement(com=com[:2], velocity=body.com_velocity()[:2], forces=forces,
                            cops=np.array([c.cop for c in contacts]), soles=soles, support=support)
 
@@ -312,7 +321,7 @@ class BodyLoop:
             if loaded.any() else None
         tilts = [body.sole_tilt(k) for k in range(2)]
         clock = time.perf_counter()
-        solution = self.controller.solve(t, self.stabilizer.mpc_state(self.reference, measured))
+        solution = self.controller.step(t, measured.com, measured.velocity, self.last_cop, measured_at=t)
         plan = self.controller.adapted_plan
         self.feet.update(t, plan)
         feet = self.feet.sample(np.array([t, t + dt]))  # now (which foot swings) and the next tick (the targets)
@@ -324,7 +333,7 @@ class BodyLoop:
         reference = self.reference
         command = self.stabilizer.update(reference, measured, double_support=not swinging.any(),
                                          swinging=swinging, swing_errors=swing_errors)
-        self.reference = integrate(self.stabilizer.mpc_state(reference, measured), solution.jerk, dt)
+        self.reference = self.controller.reference_at(t + dt)
         targets = tuple(SoleTarget(feet_next[k, 0, :3] + command.foot_offsets[k]
                                    + [0.0, 0.0, self._landing_lift(k, swinging[k], feet_next[k], plan, t)],
                                    float(feet_next[k, 0, 3]), *command.foot_tilts[k]) for k in range(2))

@@ -129,7 +129,10 @@ LOCKSTEP_RESEND: float = 0.1
 #: Lockstep: period of the wall-clock timer that checks the timeout and the pause, in s.
 LOCKSTEP_POLL: float = 0.02
 #: jerk_command: best effort (matches any publisher), but queued: on the wall clock each takes effect at its instant.
-COMMAND_QOS = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
+#: Commands (jerk_command, walking_trajectory) a reader of the fake robot keeps while its process is held up:
+#: 1 s at 100 Hz, taken before the hold-up is simulated (:meth:`FakeRobotNode._take_queued_commands`).
+COMMAND_QUEUE: int = 100
+COMMAND_QOS = QoSProfile(depth=COMMAND_QUEUE, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
 
 
@@ -796,11 +799,15 @@ class FakeRobotNode(GuardedNode):
             on_jerk = lambda msg, info: self.on_jerk(msg, info)  # noqa: E731 (two parameters: info wanted)
             on_trajectory = lambda data, info: self.on_trajectory(data, info)  # noqa: E731
         # Every command matters on the wall clock (each takes effect at its own instant): a queue, not the newest.
-        self.guarded_subscription(Vector3Stamped, "jerk_command", on_jerk, COMMAND_QOS)
+        jerk_sub = self.guarded_subscription(Vector3Stamped, "jerk_command", on_jerk, COMMAND_QOS)
         # Reliable as the mpc node publishes it: every tick's feet arrive (raw: decoded with numpy, not rclpy).
         self._trajectory_reader = WalkingTrajectoryReader()
-        self.guarded_subscription(MultiDOFJointTrajectory, "walking_trajectory", on_trajectory, RELIABLE_QOS,
-                                  raw=True)
+        trajectory_sub = self.guarded_subscription(MultiDOFJointTrajectory, "walking_trajectory", on_trajectory,
+                                                   QoSProfile(depth=COMMAND_QUEUE, history=HistoryPolicy.KEEP_LAST,
+                                                              reliability=ReliabilityPolicy.RELIABLE,
+                                                              durability=DurabilityPolicy.VOLATILE), raw=True)
+        self._command_subscriptions = (jerk_sub, trajectory_sub) if self.needs_message_info else ()
+        self._taking_queued = False
         self.guarded_subscription(Vector3Stamped, "push", self.on_push, RELIABLE_QOS)
         self.lockstep: Lockstep | None = None
         self._timeouts_reported = 0
@@ -889,7 +896,8 @@ class FakeRobotNode(GuardedNode):
             self.stale_commands += 1
             return
         heapq.heappush(self._commands, (when, next(self._order), apply, topic))
-        self._advance(now)
+        if not self._taking_queued:
+            self._advance(now)
 
     def on_jerk(self, msg: Vector3Stamped, info: dict | None = None) -> None:
         """Hold the commanded jerk from the instant it was sent on (wall clock, :meth:`_take_effect`; in lockstep:
@@ -966,8 +974,30 @@ class FakeRobotNode(GuardedNode):
             self._advance(now)
             self._publish(now)
 
+    def _take_queued_commands(self) -> None:
+        """Wall clock: take the commands already in this process's readers but not yet handled (queued while the
+        process was held up: a garbage collection, the machine's load), so that the simulation applies each at
+        the instant it was sent before simulating past it. A real robot got them on time; without this, the
+        hold-up was simulated as the robot going without commands (its own balance, its feet held) and the
+        commands then came late, or stale."""
+        if self._taking_queued:
+            return
+        self._taking_queued = True
+        try:
+            for subscription in self._command_subscriptions:
+                while True:
+                    with subscription.handle:
+                        taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+                    if taken is None:
+                        break
+                    subscription.callback(*taken)  # (message, info): the guarded callback, as the executor calls
+        finally:
+            self._taking_queued = False
+
     def _advance(self, t: float) -> None:
-        """Simulate up to ``t``, applying the commands due on the way (wall clock) at their instants."""
+        """Simulate up to ``t``, applying the commands due on the way (wall clock) at their instants (those
+        waiting in the readers taken first)."""
+        self._take_queued_commands()
         commands = self._commands
         while commands and commands[0][0] <= t:
             when, _, apply, topic = heapq.heappop(commands)

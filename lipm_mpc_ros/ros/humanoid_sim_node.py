@@ -16,21 +16,22 @@ fake robot's lockstep clock (:class:`~lipm_mpc_ros.ros.fake_robot_node.Lockstep`
 answering the latest ``com_state`` and that tick's ``walking_trajectory`` have
 arrived, or after ``lockstep_timeout`` s of wall time without them):
 
-* the reference pendulum advances by the commanded jerk
-  (``integrate(mpc_state, jerk, dt)``: the CoM the mpc node sends as the
-  trajectory's first point), the feet's IK targets are the trajectory's
-  samples at the next tick, the stabilizer turns the DCM error into ankle,
-  force-difference and swing offsets, the IK into joint references, MuJoCo
-  steps ``dt / timestep`` times;
-* it publishes ``com_state`` (``nav_msgs/Odometry``) and ``zmp_measured``: the
-  state the pattern generator plans from, the stabilizer's reference
-  pendulum pulled towards the measured whole-body CoM and velocity at
-  ``reference_blend`` (:meth:`~lipm_mpc_ros.body.stabilizer.DcmStabilizer.mpc_state`)
-  and its ZMP, with ``latency`` (stamped with their measurement time) and
-  Gaussian noise (``position_noise``, ``velocity_noise``, ``zmp_noise``,
-  ``seed``); ``whole_body_com`` (``Odometry``: MuJoCo's subtree CoM of the base
-  and its velocity, z the real height) and ``true_zmp`` (the CoP of the foot
-  contact forces; NaN-free: the last one while in the air), the body's truth;
+* the reference pendulum the stabilizer tracks is the CoM of the tick's
+  ``walking_trajectory`` at the next tick (its first point: the mpc node's
+  own reference, what it planned from advanced by its jerk; the mpc node
+  pulls that reference towards ``com_state`` at the preset's
+  ``reference_blend``, :meth:`~lipm_mpc_ros.controller.WalkingController.planning_state`),
+  the feet's IK targets are the trajectory's samples at the next tick, the
+  stabilizer turns the DCM error into ankle, force-difference and swing
+  offsets, the IK into joint references, MuJoCo steps ``dt / timestep`` times;
+* it publishes what a robot's estimator gives: ``com_state``
+  (``nav_msgs/Odometry``: the whole-body CoM, MuJoCo's subtree CoM of the
+  base, and its velocity, z its real height) and ``zmp_measured`` (the CoP
+  of the foot contact forces; the last one while in the air), with
+  ``latency`` (stamped with their measurement time) and Gaussian noise
+  (``position_noise``, ``velocity_noise``, ``zmp_noise``, ``seed``); the same
+  without noise nor latency, the body's truth: ``whole_body_com`` and
+  ``true_zmp``;
   ``joint_states`` (``sensor_msgs/JointState``: every actuated joint's angle,
   velocity and servo torque); the feet: ``true_feet`` (``PoseArray`` [left,
   right], the real soles' centres, z = sole height, yaw), ``left_foot_wrench``
@@ -49,11 +50,12 @@ arrived, or after ``lockstep_timeout`` s of wall time without them):
   ``lockstep_timeouts``, ``robot``.
 
 No command. Past ``command_timeout`` s of simulated time without a fresh
-``jerk_command`` the body balances on its own: the reference pendulum is
-driven by the fake robot's own balance law
-(:func:`~lipm_mpc_ros.ros.fake_robot_node.balance_jerk`: its DCM brought over
-the soles that carry weight) and the stabilizer, IK and servos go on around
-it; past ``command_timeout`` without a fresh ``walking_trajectory`` a foot on
+``jerk_command`` the body balances on its own: the reference pendulum,
+pulled towards the measured CoM and velocity at the preset's
+``reference_blend`` as the mpc node's is, is driven by the fake robot's own
+balance law (:func:`~lipm_mpc_ros.ros.fake_robot_node.balance_jerk`: its DCM
+brought over the soles that carry weight) and the stabilizer, IK and servos
+go on around it; past ``command_timeout`` without a fresh ``walking_trajectory`` a foot on
 the ground stays where it is and a foot in the air follows the last
 trajectory until it touches down (WARN ``no command``). Before the first
 command it stands where it started (``initial_com_x``, ``initial_com_y``: the
@@ -62,8 +64,8 @@ centre of its stance, feet ``foot_spacing`` apart, as the preset says).
 Bad input. An unknown ``robot`` or a model the preset does not match ends the
 node at start with one line naming it (exit 2, as every node's invalid
 configuration). A ``walking_trajectory`` that is malformed, has NaN or
-infinite values, lacks a foot (``left_foot_id``, ``right_foot_id``) or has no
-point is rejected with the reason (WARN on the status, a log line a second at
+infinite values, lacks a foot (``left_foot_id``, ``right_foot_id``) or the CoM
+(``com``) or has no point is rejected with the reason (WARN on the status, a log line a second at
 most); so is a non-finite ``jerk_command`` or ``push``. The body then goes on
 with what it had, then holds its posture (``command_timeout``). It never
 crashes: every callback is guarded (:class:`~lipm_mpc_ros.ros.diagnostics.GuardedNode`).
@@ -100,7 +102,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..exceptions import SettingsError
 from ..footsteps import Footstep, FootstepPlan
-from ..model import LipmModel
+from ..controller import pull_towards, reference_pull
+from ..model import LipmModel, integrate
 from ..physical_feet import PhysicalFeet
 from ..settings import ControllerSettings, setting
 from ..simulation import Push
@@ -134,6 +137,7 @@ from .messages import (
     vector_to_array,
 )
 from .parameters import SettingsParameters
+from .trajectory_messages import COM_JOINT
 from .runtime import run
 
 #: The body's topics a bag of its walk records besides the walk's (:data:`~lipm_mpc_ros.ros.recorder.WALK_TOPICS`).
@@ -183,7 +187,9 @@ class HumanoidSimSettings:
 
 def mpc_parameters(robot: str) -> dict[str, Any]:
     """The mpc node's parameters for ``robot``'s body: the preset's controller settings that differ from the
-    defaults (sole, CoM height, its ``controller`` section).
+    defaults (sole, CoM height, its ``controller`` section: ``reference_blend`` among them, with which the mpc node
+    plans from its own reference pulled towards this node's raw ``com_state``; without it the MPC would close the
+    loop on the body's measured state, which falls: issue 21).
 
     Raises:
         PresetError: if the preset cannot be loaded.
@@ -211,23 +217,49 @@ class _Answer:
 
 class TopicMpc:
     """Stands in for :attr:`BodyLoop.controller <lipm_mpc_ros.body.walk.BodyLoop>`: the MPC's answer as it came
-    over the topics, or the body's own balance without a fresh one.
+    over the topics (the tick's ``jerk_command`` and the reference CoM of its ``walking_trajectory``: the mpc node
+    plans from its own reference pulled towards this node's ``com_state``, ``reference_blend``), or the body's own
+    balance without a fresh one.
+
+    Without a fresh command the reference pendulum balances on the fake robot's law (:func:`balance_jerk`), pulled
+    towards the measured CoM and velocity at the preset's ``reference_blend`` as the mpc node's would be (the core's
+    :func:`~lipm_mpc_ros.controller.pull_towards`).
+
+    Args:
+        plan: The initial stance (landings are judged against it while no plan is walked).
+        model: The pendulum.
+        settings: The node's parameters.
+        reference: The reference pendulum's state (3, 2) now (the body standing: the loop's).
+        blend: The pull rate towards the measurement while balancing alone, 1/s.
+        dt: The tick, s.
 
     Attributes:
         walked: The latest ``adapted_footstep_plan`` (None: none, or an empty one: no plan).
         jerk: The latest commanded jerk (2,) m/s³; ``jerk_time``: the simulated time it came (None: none yet).
-        balancing: Whether the last :meth:`solve` balanced on its own.
+        com_times, com_states: The reference CoM of the latest ``walking_trajectory`` ((n,) s, (n, 3, 2)); ``com_time``:
+            its stamp, the tick it was computed at (None: none yet).
+        balancing: Whether the last :meth:`step` balanced on its own.
     """
 
-    def __init__(self, plan: FootstepPlan, model: LipmModel, settings: HumanoidSimSettings) -> None:
+    def __init__(self, plan: FootstepPlan, model: LipmModel, settings: HumanoidSimSettings, reference: np.ndarray,
+                 blend: float, dt: float) -> None:
         self.walked: FootstepPlan | None = None
         self._standing = plan
         self.model, self.settings = model, settings
+        self.blend, self.dt = float(blend), float(dt)
         self.jerk = np.zeros(2)
         self.jerk_time: float | None = None
+        self.com_times, self.com_states = np.zeros(0), np.zeros((0, 3, 2))
+        self.com_time: float | None = None
         self.balancing = False
         self.support = None  # the loaded soles' polygon, set by the node before each tick
         self._hold: np.ndarray | None = None
+        self._reference = np.array(reference, dtype=float)  # the reference at the tick (the loop's)
+        self._time: float | None = None  # the latest tick, its reference (or balanced state) and jerk
+        self._planned, self._planned_jerk = self._reference.copy(), np.zeros(2)
+        #: The body's own reference minus the trajectory's when the latter took over, easing out (None: not
+        #: following a trajectory), (3, 2).
+        self.takeover: np.ndarray | None = None
 
     @property
     def adapted_plan(self) -> FootstepPlan:
@@ -238,21 +270,65 @@ class TopicMpc:
     def command(self, t: float, jerk: np.ndarray) -> None:
         self.jerk, self.jerk_time = np.asarray(jerk, dtype=float), t
 
+    def take_com(self, t: float, times: np.ndarray, states: np.ndarray) -> None:
+        """The reference CoM ``states`` (n, 3, 2) at ``times`` (n,) s of a ``walking_trajectory`` stamped ``t``
+        (s): only the one of the tick itself is followed (one that comes late, after a step taken without it, is
+        not)."""
+        self.com_times, self.com_states, self.com_time = np.asarray(times, dtype=float), states, t
+
     def fresh(self, t: float) -> bool:
         timeout = self.settings.command_timeout
         return self.jerk_time is not None and (timeout <= 0.0 or t - self.jerk_time < timeout - 1e-9)
 
-    def solve(self, t: float, state: np.ndarray) -> _Answer:
-        """The jerk for the tick at ``t`` from the MPC state (3, 2): the command if fresh, else the own balance."""
+    def step(self, t: float, com: np.ndarray, velocity: np.ndarray, zmp: np.ndarray | None = None,
+             measured_at: float | None = None) -> _Answer:
+        """The jerk for the tick at ``t`` (s) from the body's measured CoM (2,) and velocity (2,), as
+        :meth:`WalkingController.step <lipm_mpc_ros.controller.WalkingController.step>`: the command if fresh (the
+        mpc node had the measurement), else the own balance of the reference pulled towards the measurement."""
+        reference = self._reference
         if self.fresh(t):
             self.balancing, self._hold = False, None
-            return _Answer(self.jerk)
-        if not self.balancing or self._hold is None:
-            self._hold = state[0].copy()
-        self.balancing = True
-        s = self.settings
-        return _Answer(balance_jerk(state, self.model, self.support, self._hold, s.balance_dcm_gain,
-                                    s.balance_zmp_gain, s.balance_margin))
+            jerk, planned = self.jerk, reference
+        else:
+            elapsed = self.dt if self._time is None else t - self._time
+            planned = pull_towards(reference, np.array([com, velocity]), reference_pull(self.blend, elapsed))
+            if not self.balancing or self._hold is None:
+                self._hold = planned[0].copy()
+            self.balancing = True
+            s = self.settings
+            jerk = balance_jerk(planned, self.model, self.support, self._hold, s.balance_dcm_gain,
+                                s.balance_zmp_gain, s.balance_margin)
+        self._time, self._planned, self._planned_jerk = t, planned, np.asarray(jerk, dtype=float)
+        return _Answer(jerk)
+
+    def reference_at(self, t: float) -> np.ndarray:
+        """The reference pendulum (3, 2) at ``t`` (the next tick): the CoM sample at ``t`` of the tick's
+        ``walking_trajectory`` (stamped with the tick) while commanded, else the tick's state advanced by its jerk
+        (the own balance's, or a command that came without its trajectory).
+
+        Taking over: when the trajectory's reference replaces the body's own (the first command, a restarted mpc
+        node, a trajectory back after a tick without), the difference between them is eased out at
+        ``reference_blend`` (:attr:`takeover`), as the offline loop starts the MPC's reference where the IK's CoM
+        is (:meth:`~lipm_mpc_ros.controller.WalkingController.take_over`): the mpc node starts its reference at
+        the measured CoM, about 1 mm from the IK's on G1, and a jump of that much of the IK's target in one tick
+        kicks the CoP to the toe.
+        """
+        elapsed = 0.0 if self._time is None else t - self._time
+        own = integrate(self._planned, self._planned_jerk, elapsed)
+        k = int(np.searchsorted(self.com_times, t - 1e-6))
+        if (not self.balancing and self.com_time is not None and self._time is not None
+                and abs(self.com_time - self._time) <= 1e-6 and k < len(self.com_times)
+                and abs(self.com_times[k] - t) <= 1e-6):
+            sample = self.com_states[k]
+            if self.takeover is None:
+                self.takeover = own - sample
+            else:
+                self.takeover = self.takeover * (1.0 - reference_pull(self.blend, elapsed))
+            self._reference = sample + self.takeover
+        else:
+            self.takeover = None
+            self._reference = own
+        return self._reference
 
 
 class TopicFeet:
@@ -377,7 +453,7 @@ class HumanoidSimNode(GuardedNode):
         loop = self.loop
         loop.t = t0
         self.dt = loop.dt
-        self.mpc = TopicMpc(plan, loop.controller.model, s)
+        self.mpc = TopicMpc(plan, loop.controller.model, s, loop.reference, settings.reference_blend, self.dt)
         loop.controller = self.mpc  # the MPC's answer comes over the topics
         soles = np.array([[*loop.body.sole_pose(k)[0][:2], 0.0, 0.0] for k in range(2)])
         self.feet = TopicFeet(soles, self.dt)
@@ -399,7 +475,6 @@ class HumanoidSimNode(GuardedNode):
         self._feet_msg, self._support_msg = PoseArray(), PolygonStamped()
         self._feet_msg.poses = [Pose(), Pose()]
         self._wrench_msgs = (WrenchStamped(), WrenchStamped())
-        self._last_cop = np.mean(soles[:, :2], axis=0)
         self._state_pub = self.create_publisher(Odometry, "com_state", RELIABLE_QOS)
         self._zmp_pub = self.create_publisher(PointStamped, "zmp_measured", RELIABLE_QOS)
         self._com_pub = self.create_publisher(Odometry, "whole_body_com", RELIABLE_QOS)
@@ -411,6 +486,7 @@ class HumanoidSimNode(GuardedNode):
                                   for side in ("left", "right"))
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", RELIABLE_QOS)
         self._reader = WalkingTrajectoryReader()
+        self._com_reader = WalkingTrajectoryReader()  # the same reader, of the CoM joint (and a foot)
         self.guarded_subscription(Vector3Stamped, "jerk_command", self.on_jerk, COMMAND_QOS)
         self.guarded_subscription(MultiDOFJointTrajectory, "walking_trajectory", self.on_trajectory, RELIABLE_QOS,
                                   raw=True)
@@ -460,8 +536,13 @@ class HumanoidSimNode(GuardedNode):
             raise ValueError(f"walking_trajectory: frame_id {command.frame!r} is not the world frame"
                              f" {f.world_frame!r}")
         PhysicalFeet.check_command(command.times, command.poses, command.velocities, command.accelerations)
+        com = self._com_reader.read(data, COM_JOINT, f.left_foot_id)
+        states = np.stack([com.poses[0, :, :2], com.velocities[0, :, :2], com.accelerations[0, :, :2]], axis=1)
+        if not np.all(np.isfinite(states)):
+            raise ValueError("walking_trajectory: the CoM is not finite")
         step = self.lockstep
         self.feet.take(step.time, command)
+        self.mpc.take_com(com.stamp, com.times, states)
         step.feet_stamp_ns, step.feet_expected = command.stamp_ns, True
         if step.answered:
             self._run_lockstep()
@@ -556,27 +637,22 @@ class HumanoidSimNode(GuardedNode):
             clock.set_ros_time_override(Time(nanoseconds=self.lockstep.time_ns, clock_type=clock.clock_type))
         body = loop.body
         self._apply_pushes(now)
-        measured = loop.measure()
-        state = loop.stabilizer.mpc_state(loop.reference, measured)
-        self.history.record(now, state.copy())
+        measured = loop.measure()  # (and the CoP of the contact forces: loop.last_cop, the last one in the air)
         com, velocity = body.com(), body.com_velocity()
+        self.history.record(now, np.array([com, [*velocity[:2], 0.0], [*loop.last_cop, 0.0]]))
         self._com_pub.publish(odometry_msg(com[:2], velocity[:2], float(com[2]), frame, "com", stamp_now,
                                            out=self._com_msg))
-        cop = body.cop()
-        if cop is not None:
-            self._last_cop = cop
-        self._true_zmp_pub.publish(point_msg(self._last_cop, frame, stamp_now, out=self._true_zmp_msg))
+        self._true_zmp_pub.publish(point_msg(loop.last_cop, frame, stamp_now, out=self._true_zmp_msg))
         self._publish_body(measured, frame, stamp_now)
         sample = self.history.read(now - s.latency)
         if sample is None:
             return False
-        t, state = sample
-        stamp, rng, omega = seconds_to_stamp(t), self._rng, loop.omega
+        t, (com, velocity, cop) = sample
+        stamp, rng = seconds_to_stamp(t), self._rng
         self._state_pub.publish(odometry_msg(
-            state[0] + rng.normal(0.0, s.position_noise, 2), state[1] + rng.normal(0.0, s.velocity_noise, 2),
-            self.preset.com_height, frame, "com", stamp, out=self._state_msg))
-        self._zmp_pub.publish(point_msg(state[0] - state[2] / omega ** 2 + rng.normal(0.0, s.zmp_noise, 2), frame,
-                                        stamp, out=self._zmp_msg))
+            com[:2] + rng.normal(0.0, s.position_noise, 2), velocity[:2] + rng.normal(0.0, s.velocity_noise, 2),
+            float(com[2]), frame, "com", stamp, out=self._state_msg))
+        self._zmp_pub.publish(point_msg(cop[:2] + rng.normal(0.0, s.zmp_noise, 2), frame, stamp, out=self._zmp_msg))
         self.lockstep.awaited = (stamp.sec, stamp.nanosec)
         return True
 

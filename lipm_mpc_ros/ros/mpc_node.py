@@ -1014,9 +1014,10 @@ class MpcNode(GuardedNode, LifecycleNode):
             self._follow_feet(t, walked)
         following: list[np.ndarray] = []
 
-        def next_state() -> np.ndarray:  # the command is recorded already: the state it leads to
-            if not following:
-                following.append(self.estimator.predict(following_time))
+        def next_state() -> np.ndarray:  # the command is recorded already: the state it leads to (with
+            if not following:  # reference_blend, the MPC's own reference: what it planned from, advanced by its jerk)
+                planned = controller.reference_at(following_time) if s.reference_blend > 0.0 else None
+                following.append(self.estimator.predict(following_time) if planned is None else planned)
             return following[0]
 
         outputs = (

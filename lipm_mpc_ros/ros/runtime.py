@@ -14,7 +14,8 @@ exit code:
   one error line is logged, no traceback.
 
 Every node it runs has the parameter ``realtime_priority``
-(:mod:`~lipm_mpc_ros.ros.scheduling`: SCHED_FIFO for the whole process).
+(:mod:`~lipm_mpc_ros.ros.scheduling`: SCHED_FIFO for the whole process, 50
+by default, on the wall clock only).
 
 The objects made before spinning are frozen out of the garbage collector
 (``gc.freeze``), so that its full collections stay short while the loop runs.
@@ -78,7 +79,7 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
         load_compiled_kernels(node.get_logger())
         scheduling = declare_process_parameters(node)
         if scheduling.value.realtime_priority:
-            schedule(node, scheduling.value.realtime_priority)
+            schedule(node, scheduling.value.realtime_priority, at_start=True)
         # The EventsExecutor is the fast one; it cannot pass a message's info (source timestamp) to a callback.
         executor = SingleThreadedExecutor() if getattr(node, "needs_message_info", False) else EventsExecutor()
         executor.add_node(node)
@@ -111,9 +112,21 @@ def declare_process_parameters(node: Node) -> SettingsParameters[SchedulingSetti
     return node.process_parameters
 
 
-def schedule(node: Node, priority: int) -> bool:
+def on_simulated_time(node: Node) -> bool:
+    """Whether ``node`` runs on simulated time: ``use_sim_time``, or it owns a simulated clock (a lockstep)."""
+    use_sim_time = node.get_parameter("use_sim_time").value if node.has_parameter("use_sim_time") else False
+    return bool(use_sim_time) or getattr(node, "lockstep", None) is not None
+
+
+def schedule(node: Node, priority: int, at_start: bool = False) -> bool:
     """Put the node's process under SCHED_FIFO at ``priority`` (0: the normal scheduler), saying what happened;
-    whether it was done (refused: a warning, the process keeps its scheduler)."""
+    whether it was done (refused: a warning, the process keeps its scheduler). On simulated time
+    (:func:`on_simulated_time`) the process stays under the normal scheduler (said at start)."""
+    if priority and on_simulated_time(node):
+        if at_start:
+            node.get_logger().info(f"realtime_priority {priority} not applied: on simulated time, the normal"
+                                   " scheduler")
+        return False
     try:
         threads = set_realtime_priority(priority)
     except OSError as error:

@@ -11,6 +11,12 @@ process: every thread of it (the executor's, the DDS middleware's), set when
 the node starts and whenever the parameter changes; threads created later
 inherit the policy of the thread that creates them.
 
+It applies on the wall clock only (by default 50, as ros2_control's default):
+a node on simulated time (``use_sim_time``, or a simulator owning the clock:
+the fake robot's lockstep, the humanoid node) waits on the simulator's clock,
+and a real-time priority would only take the cores from the simulator and
+the test harness.
+
 It needs the right to: root, ``CAP_SYS_NICE``, or an ``rtprio`` limit
 (``ulimit -r``, ``/etc/security/limits.conf``). Refused, the node warns once
 and runs under the normal scheduler. The kernel's real-time throttling
@@ -34,9 +40,11 @@ class SchedulingSettings:
     """How the node's process is scheduled (names are the ROS parameter names)."""
 
     realtime_priority: int = setting(
-        0, "SCHED_FIFO priority of the node's process, every thread of it, so that its loop runs ahead of other "
-        "load on the machine (a robot's control computer runs it so: ros2_control asks 50); 0: the normal scheduler. "
-        "Needs root, CAP_SYS_NICE or an rtprio limit; refused: a warning and the normal scheduler", "", 0, MAX_PRIORITY)
+        50, "SCHED_FIFO priority of the node's process, every thread of it, so that its loop runs ahead of other "
+        "load on the machine (a robot's control computer runs it so: ros2_control asks 50 by default); 0: the "
+        "normal scheduler. On the wall clock only: under simulated time (use_sim_time, the fake robot's lockstep) "
+        "the process keeps the normal scheduler, its loop waits on the simulator. Needs root, CAP_SYS_NICE or an "
+        "rtprio limit; refused: a warning and the normal scheduler", "", 0, MAX_PRIORITY)
 
 
 def set_realtime_priority(priority: int) -> int:
