@@ -44,7 +44,7 @@ def test_the_lipm_robots_forward_stepping_limit_is_not_capped():
     0.65 m/s), survives a forward push above the old 0.6 m/s cap."""
     preset = dataclasses.replace(humanoid.load_preset("g1"), cop_region=None)
     plan = humanoid.load_plan(humanoid.PLANS_DIR / "g1" / humanoid.PUSHED_PLAN)
-    settings = humanoid.settings_of(preset, step_adjustment=True)
+    settings = humanoid.lipm_robot_settings(humanoid.settings_of(preset, step_adjustment=True))
     t_push = humanoid.push_time(plan, settings.double_support_duration, step=1)
     scenario = humanoid.Scenario(plan, t_push, settings)
     assert humanoid.survives(scenario, settings, np.array([0.62, 0.0]))

@@ -113,12 +113,18 @@ def bracketed_limit(survived: Callable[[float], bool], start: float, tolerance: 
     return low
 
 
+def lipm_robot_settings(settings: ControllerSettings) -> ControllerSettings:
+    """A body's controller settings as the LIPM robot runs them: its controller closed on its exact state, as the
+    fake robot's is (``reference_blend``, the body's, off)."""
+    return replace(settings, reference_blend=0.0)
+
+
 def lipm_limit(plan: FootstepPlan, settings: ControllerSettings, t_push: float, direction: np.ndarray,
                tolerance: float = TOLERANCE) -> float:
     """Largest push (m/s) along ``direction`` the LIPM robot survives
-    (:func:`lipm_mpc_ros.benchmarks.push.survives`), its controller closed on its exact state as the fake robot's
-    is (``reference_blend`` is the body's: off)."""
-    settings = replace(settings, reference_blend=0.0)
+    (:func:`lipm_mpc_ros.benchmarks.push.survives`) with ``settings`` as it runs them
+    (:func:`lipm_robot_settings`)."""
+    settings = lipm_robot_settings(settings)
     scenario = Scenario(plan, t_push, settings)
     return bracketed_limit(lambda speed: survives(scenario, settings, speed * direction), START, tolerance)
 
