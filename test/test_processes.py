@@ -6,6 +6,7 @@ No ROS: the children here are plain Python scripts.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -89,3 +90,51 @@ def test_demo_node_process_reports_its_exit_code(tmp_path):
     assert not proc.alive() and proc.returncode == 3
     assert proc.stop() == 3
     assert Path(proc.log).exists()
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists and has not ended (a zombie has)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_a_node_ends_with_the_process_that_started_it(tmp_path, request):
+    """A node started with :func:`processes.child_env` gets SIGTERM when its parent dies (a test run, demo or
+    benchmark killed), instead of running on as an orphan on a ROS domain the next run leases (found: an mpc
+    node and a fake robot kept publishing for 50 min and failed another suite's test)."""
+    import signal
+    import time
+
+    from ros_harness import allocate_domain
+
+    lease = allocate_domain(request.node.nodeid)
+    log = tmp_path / "node.log"
+    parent_code = (
+        "import time\n"
+        "from pathlib import Path\n"
+        "from lipm_mpc_ros.ros import processes\n"
+        f"env = processes.child_env({lease.domain_id}, {str(tmp_path / 'ros')!r})\n"
+        f"child = processes.start_node('lipm_mpc_ros.ros.footstep_plan_publisher', env, Path({str(log)!r}))\n"
+        "print(child.pid, flush=True)\n"
+        "time.sleep(120)\n")
+    parent = subprocess.Popen([sys.executable, "-c", parent_code], stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    child = int(parent.stdout.readline())
+    try:
+        deadline = time.monotonic() + 60.0
+        while not log.read_bytes().strip() and time.monotonic() < deadline:  # the node runs (it logged)
+            time.sleep(0.1)
+        parent.kill()
+        parent.wait(10.0)
+        deadline = time.monotonic() + 30.0
+        while _running(child) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _running(child), f"the node outlived its parent: {log.read_text(errors='replace')[-2000:]}"
+    finally:
+        if _running(child):
+            os.kill(child, signal.SIGKILL)
+        if parent.poll() is None:
+            parent.kill()
+        lease.release()

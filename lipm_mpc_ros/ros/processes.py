@@ -21,6 +21,28 @@ from pathlib import Path
 from typing import Any
 
 
+#: Environment variable of a node process started by :func:`child_env`'s caller: that caller's pid.
+PARENT_ENV: str = "LIPM_MPC_PARENT_PID"
+
+
+def die_with_parent() -> bool:
+    """In a child started with :func:`child_env`'s environment: ask Linux to send SIGTERM (a clean shutdown)
+    when the parent that started it dies (``prctl(PR_SET_PDEATHSIG)``), so that a killed test run, demo or
+    benchmark leaves no node behind on its (released) ROS domain; a parent already gone: SIGTERM now.
+    Whether it was asked (False without the variable, or off Linux)."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    if ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0) != 0:
+        return False
+    if os.getppid() != int(parent):  # the parent died before the request: nobody would send it
+        os.kill(os.getpid(), signal.SIGTERM)
+    return True
+
+
 def default_domain() -> int:
     """The ROS domain of a benchmark run without one: $ROS_DOMAIN_ID, else 150 + pid mod 50."""
     value = os.environ.get("ROS_DOMAIN_ID")
@@ -48,6 +70,7 @@ def child_env(domain: int | None, log_dir: str | os.PathLike[str], *, force_loca
     else:
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["ROS_LOG_DIR"] = str(log_dir)
+    env[PARENT_ENV] = str(os.getpid())  # the child ends with this process (:func:`die_with_parent`)
     if unbuffered:
         env["PYTHONUNBUFFERED"] = "1"
         env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"

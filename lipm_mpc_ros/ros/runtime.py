@@ -49,6 +49,7 @@ from rclpy.timer import Timer
 
 from ..exceptions import LipmMpcError
 from .parameters import SettingsParameters
+from .processes import die_with_parent
 from .scheduling import SchedulingSettings, set_realtime_priority
 
 #: Exit code of a node started with an invalid configuration.
@@ -67,6 +68,7 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
     """
     stop = threading.Event()
     handlers = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    die_with_parent()  # started by a harness, demo or benchmark: SIGTERM when it dies
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: Node | None = None
     executor = None
