@@ -104,10 +104,8 @@ from ..settings import setting
 from ..support_polygon import SupportPolygon
 from .diagnostics import INCIDENT_HOLD, Condition, DiagnosticsReporter, GuardedNode, Report
 from .messages import (
-    COMMAND_HISTORY,
     ERROR,
     OK,
-    RELIABLE_COMMAND_QOS,
     RELIABLE_QOS,
     STREAM_QOS,
     WARN,
@@ -132,9 +130,8 @@ LOCKSTEP_RESEND: float = 0.1
 LOCKSTEP_POLL: float = 0.02
 #: jerk_command: best effort (matches any publisher), but queued: on the wall clock each takes effect at its instant.
 #: Commands (jerk_command, walking_trajectory) a reader of the fake robot keeps while its process is held up:
-#: 1 s at 100 Hz (the mpc node's writers keep as many), taken before the hold-up is simulated
-#: (:meth:`FakeRobotNode._take_queued_commands`).
-COMMAND_QUEUE: int = COMMAND_HISTORY
+#: 1 s at 100 Hz, taken before the hold-up is simulated (:meth:`FakeRobotNode._take_queued_commands`).
+COMMAND_QUEUE: int = 100
 COMMAND_QOS = QoSProfile(depth=COMMAND_QUEUE, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
 
@@ -806,7 +803,9 @@ class FakeRobotNode(GuardedNode):
         # Reliable as the mpc node publishes it: every tick's feet arrive (raw: decoded with numpy, not rclpy).
         self._trajectory_reader = WalkingTrajectoryReader()
         trajectory_sub = self.guarded_subscription(MultiDOFJointTrajectory, "walking_trajectory", on_trajectory,
-                                                   RELIABLE_COMMAND_QOS, raw=True)
+                                                   QoSProfile(depth=COMMAND_QUEUE, history=HistoryPolicy.KEEP_LAST,
+                                                              reliability=ReliabilityPolicy.RELIABLE,
+                                                              durability=DurabilityPolicy.VOLATILE), raw=True)
         self._command_subscriptions = (jerk_sub, trajectory_sub) if self.needs_message_info else ()
         self._taking_queued = False
         self.guarded_subscription(Vector3Stamped, "push", self.on_push, RELIABLE_QOS)

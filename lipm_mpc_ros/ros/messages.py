@@ -58,12 +58,6 @@ STREAM_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=Re
 #: Everything the nodes publish, and event topics (``push``): reliable, so any subscriber matches.
 RELIABLE_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
-#: Commands of a control loop that are consumed in order (``jerk_command``, ``walking_trajectory``): 1 s of
-#: them at 100 Hz kept for a reader that lags (a robot whose process was held up takes them all, each at the
-#: instant it was sent; a reader 10 behind would lose them with :data:`RELIABLE_QOS`).
-COMMAND_HISTORY: int = 100
-RELIABLE_COMMAND_QOS = QoSProfile(depth=COMMAND_HISTORY, history=HistoryPolicy.KEEP_LAST,
-                                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 #: Largest magnitude accepted in an incoming position (m), velocity (m/s), jerk
 #: (m/s³) or velocity change: anything beyond is a broken producer, like NaN.

@@ -196,7 +196,6 @@ from .markers import SoleMarkers, horizon_markers
 from .messages import (
     ERROR,
     PLAN_QOS,
-    RELIABLE_COMMAND_QOS,
     RELIABLE_QOS,
     STREAM_QOS,
     WARN,
@@ -432,13 +431,13 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._predicted_com_msg, self._predicted_zmp_msg = Path(), Path()
         self._polygon_msg = PolygonStamped()
         publisher = self._publisher
-        self._jerk_pub = publisher(Vector3Stamped, "jerk_command", RELIABLE_COMMAND_QOS)
+        self._jerk_pub = publisher(Vector3Stamped, "jerk_command", RELIABLE_QOS)
         self._zmp_pub = publisher(PointStamped, "zmp_reference", RELIABLE_QOS)
         self._com_pub = publisher(Odometry, "com_reference", RELIABLE_QOS)
         self._predicted_com_pub = publisher(Path, "predicted_com", RELIABLE_QOS)
         self._predicted_zmp_pub = publisher(Path, "predicted_zmp", RELIABLE_QOS)
         self._polygon_pub = publisher(PolygonStamped, "support_polygon", RELIABLE_QOS)
-        self._trajectory_pub = publisher(MultiDOFJointTrajectory, "walking_trajectory", RELIABLE_COMMAND_QOS)
+        self._trajectory_pub = publisher(MultiDOFJointTrajectory, "walking_trajectory", RELIABLE_QOS)
         self._adapted_pub = publisher(Path, "adapted_footstep_plan", PLAN_QOS)
         self._markers_pub = publisher(MarkerArray, "footstep_markers", PLAN_QOS)
         self._horizon_markers_pub = publisher(MarkerArray, "horizon_markers", PLAN_QOS)
