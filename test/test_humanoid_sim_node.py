@@ -144,7 +144,7 @@ class Rows:
     def __init__(self, node, topic: str, msg_type=Odometry) -> None:
         self.rows: list[tuple] = []
         self._lock = threading.Lock()
-        node.create_subscription(msg_type, topic, self.callback, RECORD_QOS)
+        self.subscription = node.create_subscription(msg_type, topic, self.callback, RECORD_QOS)
 
     def callback(self, msg) -> None:
         if isinstance(msg, ClockMsg):
@@ -197,19 +197,24 @@ def test_alone_it_measures_with_noise_and_latency_and_rejects_bad_input_standing
     zmp, cop = Rows(node, "zmp_measured", PointStamped), Rows(node, "true_zmp", PointStamped)
     feet, clock = Rows(node, "true_feet", PoseArray), Rows(node, "/clock", ClockMsg)
     latency, start, pause, period = 0.03, 100.0, 100.5, 0.01
+    # Held at its start until every topic read here is matched (else the first ticks go before the test is
+    # discovered: how many depends on the machine's load), then run to the pause at 100.5 s.
     proc = ros.start_node(MODULE, NAME, {"lockstep_timeout": 0.02, "lockstep_start": start,
-                                         "lockstep_pause_at": pause, "latency": latency, "position_noise": 0.005,
+                                         "lockstep_pause_at": start, "latency": latency, "position_noise": 0.005,
                                          "seed": 3})
+    rows = (state, truth, zmp, cop, feet, clock)
+    ros.wait_for(lambda: all(r.subscription.get_publisher_count() >= 1 for r in rows), 90.0,
+                 "the node's topics matched")
+    assert ros.node.parameter_client(NAME, timeout=30.0).set("lockstep_pause_at", pause).successful
     # At the pause the node sends its last clock and com_state again until answered: those two always come.
     ros.wait_for(lambda: len(state.rows) and state.array()[:, 0].max() >= pause - latency - 1e-6
                  and len(clock.rows) and clock.array()[:, 0].max() >= pause - 1e-6, 90.0, "the pause")
     s, w, c = state.array(), truth.array(), clock.array()
-    # Latency: each com_state is stamped with its measurement time, a tick of the clock; the last one, sent
-    # with the clock at the pause, is latency older. (The first ones may go before the test is discovered.)
+    # Latency: each com_state is stamped with its measurement time, a tick of the clock; the first is the start's,
+    # the last one, sent with the clock at the pause, is latency older.
     ticks = (s[:, 0] - start) / period
     np.testing.assert_allclose(ticks, np.round(ticks), atol=1e-6)
-    assert s[:, 0].min() >= start - 1e-9
-    assert (s[:, 0].max(), c[:, 0].max()) == pytest.approx((pause - latency, pause))
+    assert (s[:, 0].min(), s[:, 0].max(), c[:, 0].max()) == pytest.approx((start, pause - latency, pause))
     assert len(s) > 40 and len(w) > 40, (len(s), len(w))
     # Noise: on com_state only (the body stands: its true CoM barely moves).
     assert np.std(s[-30:, 1]) > 0.002 and np.std(w[-30:, 1]) < 0.0005, (np.std(s[-30:, 1]), np.std(w[-30:, 1]))
