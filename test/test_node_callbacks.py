@@ -512,8 +512,7 @@ class ClosedLoop:
         self._k = 0  # control periods run
 
     def set_time(self, t: float) -> None:
-        self.clock.set_ros_time_override(rclpy.time.Time(nanoseconds=round(t * 1e9),
-                                                         clock_type=self.clock.clock_type))
+        frozen_clock(self.node, t)
 
     def now(self) -> float:
         return time_to_seconds(self.clock.now())
