@@ -402,8 +402,13 @@ def main(argv: list[str] | None = None) -> int:
                 reference = _resample(recorder.zmp_reference, times)
                 geometry = FootGeometry(settings.foot_length, settings.foot_width, settings.double_support_duration)
                 path = args.out / "demo_walk.png"
-                title = (f"lipm_mpc_ros demo: {touchdowns} steps, final CoM error {final_error * 100:.1f} cm, "
-                         f"worst ZMP margin {np.max(margins) * 1000 if len(margins) else float('nan'):+.1f} mm")
+                if args.robot and recorder.robot:  # the body reports the CoP's margin on its soles, not a ZMP's
+                    margin = (f"CoP at least {float(recorder.robot[-1].get('min_cop_margin_m', 'nan')) * 1e3:.1f}"
+                              " mm inside the loaded soles")
+                else:
+                    margin = f"worst ZMP margin {np.max(margins) * 1000 if len(margins) else float('nan'):+.1f} mm"
+                title = (f"lipm_mpc_ros demo{f' ({args.robot})' if args.robot else ''}: {touchdowns} steps, final CoM"
+                         f" error {final_error * 100:.1f} cm, {margin}")
                 plot_walk(path, walked_plan.shifted(-t_first), geometry, times - t_first, window[:, 1:], zmp,
                           title=title, zmp_reference=reference)
                 print(f"plot: {path}")
