@@ -124,6 +124,13 @@ def mpc_number(status, key: str, default: float = math.nan) -> float:
     return float(status.value(key, default))
 
 
+def reinitialized_since(count: int, reason: str):
+    """Predicate of an mpc status: the node re-initialized more than ``count`` times since start, the latest
+    for ``reason`` (the count and reason stay in the status, unlike the WARN, which an earlier rejection of an
+    equal level can hide for its 1 s of wall time)."""
+    return lambda s: mpc_number(s, "reinitializations", 0) > count and reason in s.value("last_reinitialization", "")
+
+
 def adapted_recorder(ros):
     return ros.node.record("adapted_footstep_plan", PathMsg, PLAN_QOS)
 
@@ -304,14 +311,14 @@ def test_a_restarted_fake_robot_ends_the_walk_and_the_node_starts_afresh(ros):
     paused = pause_at(ros, setup.diagnostics, first.steps[0].t + 1.5)  # the right foot in the air
     wall = time.monotonic()
     setup.robot = restart_process(ros, setup.robot, robot_restart_params())  # clock back to 100 s, CoM at the origin
-    reset = wait_plan_status(ros, setup.diagnostics, lambda s: "clock jumped back" in s.message, wall, timeout=60.0,
-                             message="the mpc node re-initialized after the clock jumped back")
+    reset = wait_plan_status(ros, setup.diagnostics, reinitialized_since(0, "the clock jumped back"), wall,
+                             timeout=60.0, message="the mpc node re-initialized after the clock jumped back")
     wait_until_ros_time(ros, ros.node.now() + 2.0)
     drift = standing_still(setup, wall, np.zeros(2))
     status = setup.diagnostics.latest(MPC_STATUS)
     print(f"robot restarted at {paused:.2f} s (clock back to 100 s): {reset.level} {reset.message!r};"
           f" CoM within {drift * 1e3:.1f} mm of the origin; then plan_status={status.value('plan_status')}")
-    assert reset.level == WARN and drift < 0.005
+    assert drift < 0.005
     assert status.value("plan_status") == "none" and status.value("plan_steps") == "0", status.values
 
     second = publish_walk(ros, walking_plan(steps=2), delay=0.5, diagnostics=setup.diagnostics)
@@ -321,14 +328,15 @@ def test_a_restarted_fake_robot_ends_the_walk_and_the_node_starts_afresh(ros):
     # Restarted again with the clock going on, the robot at the origin: 0.2 m from where the node expects it.
     stopped = pause_at(ros, setup.diagnostics, ros.node.now())
     wall = time.monotonic()
+    resets = int(mpc_number(setup.diagnostics.latest(MPC_STATUS), "reinitializations"))
     setup.robot = restart_process(ros, setup.robot, robot_restart_params(lockstep_start=stopped + PERIOD))
-    moved = wait_plan_status(ros, setup.diagnostics, lambda s: "from its prediction" in s.message, wall, timeout=60.0,
-                             message="the mpc node re-initialized on a state far from its estimate")
+    moved = wait_plan_status(ros, setup.diagnostics, reinitialized_since(resets, "from its prediction"), wall,
+                             timeout=60.0, message="the mpc node re-initialized on a state far from its estimate")
     wait_until_ros_time(ros, stopped + 1.5)
     drift = standing_still(setup, wall, np.zeros(2))
     print(f"robot restarted at {stopped:.2f} s at the origin: {moved.level} {moved.message!r};"
           f" CoM within {drift * 1e3:.1f} mm of the origin")
-    assert moved.level == WARN and drift < 0.005
+    assert drift < 0.005
     assert setup.mpc.alive(), setup.mpc.tail()
 
 
@@ -491,8 +499,10 @@ def test_use_sim_time_switched_mid_walk_ends_the_walk(loops):
     loop.run(plan.steps[3].t)
     assert loop.node.controller.plan is not None and loop.node.estimator.has_state
     assert loop.node.set_parameters([Parameter("use_sim_time", value=False)])[0].successful
-    conditions, _ = loop.node.report(time.time())  # (the status shows "stale state" until a state comes)
+    conditions, values = loop.node.report(time.time())  # (the status shows "stale state" until a state comes)
     notes = [c.message for c in conditions if c is not None and level_of(c.level) == WARN]
     assert any(n.startswith("the clock changed (use_sim_time: ROS time deactivated): walk ended, re-initialized")
                for n in notes), notes
+    assert (values["reinitializations"], values["last_reinitialization"]) == (
+        1, "the clock changed (use_sim_time: ROS time deactivated)")
     assert loop.node.controller.plan is None and not loop.node.estimator.has_state and not loop.node.feet.has_feet

@@ -138,7 +138,10 @@ ends the walk and re-initializes the node: the estimate, the plan (and one
 held or cut), the solver's warm start, the feet's trajectories, the plan last
 received. The robot then stands where its CoM is, until a new plan; the
 status says why (WARN, for
-:data:`~lipm_mpc_ros.ros.diagnostics.INCIDENT_HOLD` s).
+:data:`~lipm_mpc_ros.ros.diagnostics.INCIDENT_HOLD` s, unless a more severe
+or earlier condition hides it) and counts it for good: ``reinitializations``
+and ``last_reinitialization`` (the reason), so that a monitor that missed
+the WARN still sees the reset.
 
 Parameter changes are applied at the next tick without forgetting the walk:
 the controller keeps the plan as adapted (the footsteps stepping moved), its
@@ -416,6 +419,7 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._received: object = _NOTHING  # the last plan received, as received (None: a cancel)
         self._received_data: bytes | None = None  # its message, serialized
         self._plans_accepted = self._plans_resent = 0
+        self._reinitializations, self._last_reinitialization = 0, ""  # count and why, since start
         self._suspension: _Suspension | None = None  # the walk a deactivate cut
         self._take_up: tuple[FootstepPlan, float] | None = None  # (rest of that walk, when both feet are down)
         self._plan_qos: tuple[int, str] | None = None  # (count, policy) of the last incompatible plan publisher
@@ -592,6 +596,7 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._held_plan = self._stopped = self._cancelled = None
         self._received, self._received_data, self._rejection = _NOTHING, None, None
         note = f"{why}: walk ended, re-initialized (estimate, plan, solver, feet); standing where the CoM is"
+        self._reinitializations, self._last_reinitialization = self._reinitializations + 1, why
         self._plan_event = (-math.inf if now is None else now, Condition(WARN, note), "none")
         self.get_logger().warning(note)
 
@@ -1211,6 +1216,8 @@ class MpcNode(GuardedNode, LifecycleNode):
             "plan_steps": 0 if plan is None else len(plan),
             "plans_accepted": self._plans_accepted,
             "plans_resent": self._plans_resent,
+            "reinitializations": self._reinitializations,
+            "last_reinitialization": self._last_reinitialization,
             "footstep_plan_qos": "ok" if plan_qos is None else plan_qos.message,
             "max_step_adjustment_m": max_step_adjustment(self.controller.plan, self.controller.adapted_plan),
             "swing_retargets": feet.retargets,
