@@ -955,6 +955,8 @@ def walk_figures(setup: WalkSetup, plan, t_from: float, t_to: float, period: flo
         if before and "lockstep_timeouts" in robot[-1].values:
             figures["lockstep_timeouts_in_window"] = (int(robot[-1].value("lockstep_timeouts"))
                                                       - int(before[-1].value("lockstep_timeouts")))
+        else:
+            figures["lockstep_timeouts_in_window"] = None  # no robot status before the window
     else:
         figures = arrival_figures(setup.jerk.snapshot()[1], t_from, t_to, period)
         stamps = [m.stamp for m, t in zip(*setup.jerk.snapshot()) if t_from <= t <= t_to]
@@ -978,6 +980,24 @@ def walk_figures(setup: WalkSetup, plan, t_from: float, t_to: float, period: flo
         "max_stamp_gap_s": float(np.max(np.diff(stamps))) if len(stamps) > 1 else float("nan"),
     })
     return figures
+
+
+def check_every_state_answered(figures: Mapping[str, Any]) -> None:
+    """In lockstep: every state of the window answered by a command with its stamp, each triggered by that
+    state (none by the watchdog).
+
+    The robot steps only once the command answering its state has arrived, or
+    after ``lockstep_timeout`` s of wall time without it (counted): so no timeout
+    in the window means one command a control period of simulated time, every
+    period. Counted by the robot, which needs every command, not by the test's
+    recorder, which a loaded machine can make lose a burst of them (the mpc
+    node's reliable writer keeps 10): the recorder's ``ratio`` and ``max_gap_s``
+    are printed, not asserted. ``repeated_stamps`` (a command for a stamp that
+    had one: a watchdog tick) stays valid with a lost command.
+    """
+    assert figures.get("lockstep_timeouts_in_window") is not None, f"no robot status before the window: {figures}"
+    assert figures["lockstep_timeouts_in_window"] == 0, figures
+    assert figures["repeated_stamps"] == 0, figures
 
 
 def format_figures(title: str, figures: Mapping[str, Any]) -> str:

@@ -13,6 +13,7 @@ import time
 
 import pytest
 from ros_harness import (
+    check_every_state_answered,
     MPC_STATUS,
     ROBOT_STATUS,
     WalkSetup,
@@ -71,7 +72,7 @@ def test_a_walk_without_zmp_measured_completes_on_the_observer(ros):
     print(format_figures("walk without zmp_measured", figures))
     check(setup, figures)
     assert last.value("acceleration_source") == "observer" and last.value("plan_status") == "finished"
-    assert figures["ratio"] >= 0.99, figures  # every state ticked on arrival: none waited for a ZMP
+    check_every_state_answered(figures)  # every state ticked on arrival: none waited for a ZMP
 
 
 def test_a_late_plan_is_shifted_and_walked(ros):

@@ -15,6 +15,7 @@ import time
 import pytest
 from lifecycle_msgs.msg import Transition
 from ros_harness import (
+    check_every_state_answered,
     ERROR,
     MPC_STATUS,
     ROBOT_STATUS,
@@ -111,7 +112,7 @@ def test_the_lifecycle_services_gate_the_commands_and_the_walk_completes(ros):
     assert figures["max_zmp_violation_m"] <= 0.001, figures
     assert figures["foot_jumps"] == 0, figures  # no foot teleported (the robot's physical feet)
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
-    assert figures["ratio"] >= 0.99, figures
+    check_every_state_answered(figures)
     last = setup.diagnostics.latest(MPC_STATUS)
     assert last.value("plan_status") == "finished" and last.value("lifecycle") == "active"
     assert setup.mpc.stop() == 0, setup.mpc.tail()

@@ -16,6 +16,7 @@ import pytest
 import yaml
 from rcl_interfaces.msg import ParameterType
 from ros_harness import (
+    check_every_state_answered,
     ERROR,
     MPC_STATUS,
     REPO,
@@ -106,7 +107,7 @@ def test_set_parameters_during_walk(ros):
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
     # A parameter change never drops a tick: a command answering every state, one a control period of
     # simulated time (lockstep: what the machine's scheduler does cannot change it).
-    assert figures["max_gap_s"] < 1.5 * DEFAULTS.control_period and figures["ratio"] >= 0.99, figures
+    check_every_state_answered(figures)
     assert not [s for s in setup.diagnostics.of(MPC_STATUS, t_start) if s.level == ERROR]
 
 

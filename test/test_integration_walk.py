@@ -14,6 +14,7 @@ import time
 
 import pytest
 from ros_harness import (
+    check_every_state_answered,
     ERROR,
     MPC_STATUS,
     ROBOT_STATUS,
@@ -56,12 +57,10 @@ def walk_and_check(ros, plan, title: str) -> dict:
     assert figures["foot_jumps"] == 0, figures  # no foot teleported (the robot's physical feet)
     assert figures["final_com_error_m"] < 0.02, figures["final_com"]
     assert figures["plan_status_end"] == "finished"
-    # A jerk command answering every state, one a control period of simulated time.
-    assert figures["ratio"] >= 0.99, figures
-    assert figures["max_gap_s"] < 1.5 * CONTROL_PERIOD, figures
-    # Each tick triggered by its state's arrival, none by the watchdog (on simulated time, it never fires
-    # while the states come every period).
-    assert figures["repeated_stamps"] == 0, figures
+    # A jerk command answering every state, one a control period of simulated time, each tick triggered by
+    # its state's arrival, none by the watchdog (on simulated time, it never fires while the states come
+    # every period).
+    check_every_state_answered(figures)
     # SIGTERM → clean shutdown with exit code 0 (spec).
     assert setup.mpc.stop() == 0, setup.mpc.tail()
     assert setup.robot.stop() == 0, setup.robot.tail()
