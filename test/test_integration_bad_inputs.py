@@ -4,9 +4,9 @@ Plans, a cancel, non-finite states, standing without a plan and a good plan
 after bad ones are checked in closed loop with the fake robot, in lockstep
 (simulated time owned by the robot, both nodes on ``use_sim_time``: what the
 node answers does not depend on the load; a bad plan comes with the
-simulation paused, at one instant). A stale and a missing state are checked
-on the mpc node alone, fed by the test's own ``com_state`` at 100 Hz (a robot
-at rest, wall clock: staleness is the wall clock's; the timeouts are generous).
+simulation paused, at one instant). A stale state is checked in lockstep too, the robot's states held back
+by the test's relay; a missing state on the mpc node alone (wall clock: it
+never gets a state, whatever the load).
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ from ros_harness import (
     wait_until_ros_time,
     walk_figures,
 )
+from test_integration_faults import GAP, GAP_READ, StateRelay, paused_statuses
+from test_integration_faults import start_nodes as start_relayed_nodes
 
 from lipm_mpc_ros.footsteps import walking_plan
 from lipm_mpc_ros.settings import ControllerSettings
@@ -49,15 +51,14 @@ DEFAULTS = ControllerSettings()
 PERIOD = DEFAULTS.control_period
 
 
-def start_mpc_alone(ros, params=None, velocity=(0.0, 0.0), with_state=True):
-    """The mpc node with the test's com_state source (at rest at the origin)."""
+def start_mpc_alone(ros, params=None):
+    """The mpc node alone, without any com_state."""
     jerk = ros.node.record_jerk()
     diagnostics = ros.node.record_diagnostics()
-    source = ros.node.state_source(velocity=velocity) if with_state else None
     mpc = ros.start_mpc(params)
     ros.wait_for(lambda: len(jerk) > 0, 15.0, "first jerk_command")
     ros.wait_for(lambda: diagnostics.of(MPC_STATUS), 5.0, "mpc diagnostics")
-    return mpc, jerk, diagnostics, source
+    return mpc, jerk, diagnostics
 
 
 def start_standing(ros, params=None):
@@ -245,39 +246,36 @@ def cancelled(status) -> bool:
 
 # --------------------------------------------------------------- bad state
 def test_stale_state_goes_open_loop_then_resumes(ros):
-    # Moving at 0.2 m/s: the controller commands non-zero jerks to stop.
-    mpc, jerk, diagnostics, source = start_mpc_alone(ros, velocity=(0.2, 0.0))
-    ros.wait_for(lambda: any(np.abs(jerk_xyz(m)).max() > 1e-3 for m in jerk.since(time.monotonic() - 0.1)),
-                 10.0, "non-zero jerk while the state is fresh and moving")
-    fresh = diagnostics.latest(MPC_STATUS)
-    assert fresh.level != ERROR, fresh
-
-    t_pause = time.monotonic()
-    source.pause()
-    stale = wait_plan_status(ros, diagnostics, lambda s: s.level == ERROR and "stale" in s.message.lower(), t_pause,
-                             timeout=10.0, message="ERROR stale state")
-    assert "open loop" in stale.message.lower(), stale.message
-    assert stale.value("control") == "open loop", stale.values
-    ros.wait_for(lambda: len(jerk.since(stale.receipt)) > 30, 10.0, "0.3 s of jerks while stale")
-    t_resume = time.monotonic()
-    source.resume()
-    # While stale the node goes on with its own prediction (it was stopping a
-    # moving CoM): the commands are not all zero, and all finite.
-    msgs, receipts = jerk.snapshot()
-    window = [m for m, t in zip(msgs, receipts) if stale.receipt <= t < t_resume]
-    assert len(window) > 20
-    assert any(np.abs(jerk_xyz(m)).max() > 0.0 for m in window), "zero jerks while open loop"
-    print(f"stale: {stale.message=!r} after {stale.receipt - t_pause:.3f} s; values={stale.values}")
-
-    ok = wait_plan_status(ros, diagnostics, lambda s: s.level != ERROR, t_resume, timeout=10.0,
+    """The robot standing, its state stream held back 0.5 s (lockstep: the test's relay holds the states, the
+    simulation goes on): ERROR ``stale state`` on open loop, commands all the while; back: closed loop, no ERROR.
+    (The same mid-walk, judged from the walk: ``test_integration_faults``.)"""
+    relay = StateRelay(ros)
+    setup = start_relayed_nodes(ros, relay=True)
+    ros.wait_for(lambda: (s := setup.diagnostics.latest(MPC_STATUS)) and s.level != ERROR, 30.0,
+                 "no ERROR with a fresh state")
+    t_gap = pause_at(ros, setup.diagnostics, ros.node.now() + 0.5)
+    relay.pause()
+    pause_at(ros, setup.diagnostics, t_gap + GAP_READ, exact=True)  # (the pause moves on: the gap to it)
+    during = paused_statuses(ros, setup, MPC_STATUS)
+    t_back = pause_at(ros, setup.diagnostics, t_gap + GAP, exact=True)
+    relay.resume()
+    wall_back = time.monotonic()
+    resume(ros)
+    print(f"state held back from {t_gap:.3f} s to {t_back:.3f} s ({relay.held} messages);"
+          f" during: {sorted({(s.level, s.message.split(':')[0], s.value('control')) for s in during})}")
+    assert all(s.level == ERROR and "stale" in s.message and "open loop" in s.message for s in during), \
+        sorted({s.message for s in during})
+    assert all(s.value("control") == "open loop" for s in during), sorted({s.value("control") for s in during})
+    commands = [m for m in setup.jerk.snapshot()[0] if t_gap <= m.stamp < t_back]
+    assert commands, "no jerk_command while the state was held back"
+    ok = wait_plan_status(ros, setup.diagnostics, lambda s: s.level != ERROR, wall_back, timeout=30.0,
                           message="no ERROR once the state is back")
     assert ok.value("control") == "closed loop", ok.values
-    print(f"resumed after {ok.receipt - t_resume:.3f} s: level={ok.level} {ok.message=!r}")
-    assert_alive_and_finite(ros, mpc, jerk)
+    assert_alive_and_finite(ros, setup.mpc, setup.jerk)
 
 
 def test_no_state_at_start_is_stale(ros):
-    mpc, jerk, diagnostics, _ = start_mpc_alone(ros, with_state=False)
+    mpc, jerk, diagnostics = start_mpc_alone(ros)
     t = time.monotonic()
     status = wait_plan_status(ros, diagnostics, lambda s: s.level == ERROR and "stale" in s.message.lower(), t - 5,
                               message="ERROR stale state without any com_state")

@@ -56,9 +56,7 @@ from nav_msgs.msg import Path as PathMsg
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import (
-    check_every_state_answered,
     ERROR,
-    MPC_NAME,
     MPC_STATUS,
     OK,
     PLAN_QOS,
@@ -427,11 +425,10 @@ def test_plans_before_the_first_state_resent_and_long(ros):
 
 def test_an_incompatible_footstep_plan_publisher_is_reported(ros):
     """A volatile or best-effort publisher never matches the latched plan topic: the status names the topic, the
-    publisher and the policy (WARN), until that publisher is gone. (The mpc node alone on the system clock, a
-    standing robot's states from the test.)"""
-    diagnostics = ros.node.record_diagnostics()
-    mpc = ros.start_mpc()
-    ros.node.state_source().wait_matched(MPC_NAME, 30.0, ros.processes)
+    publisher and the policy (WARN), until that publisher is gone. (The robot standing, in lockstep: its state
+    never goes stale, whatever the load, so nothing worse than the WARN shows.)"""
+    setup = start_walk_nodes(ros)
+    diagnostics, mpc = setup.diagnostics, setup.mpc
     ros.wait_for(lambda: any(s.level == OK for s in diagnostics.of(MPC_STATUS)), 30.0, "the mpc node standing, OK")
     graph = ros.node.node
     for policy, qos in (
