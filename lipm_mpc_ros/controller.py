@@ -251,8 +251,9 @@ class WalkingController:
         (:meth:`planning_state`); else from ``state``. Without a plan the target is standing where the CoM is at
         the first call (until a plan comes).
         """
+        t = float(t)
         state = self.planning_state(t, state)
-        self.time = float(t)
+        self.time = t
         if self.timeline is None:
             self.timeline = Timeline.standing(state[0].copy(), self.model.omega)
         solution = self.solver.solve(t, state, self.timeline)
@@ -317,6 +318,7 @@ class WalkingController:
                 :mod:`~lipm_mpc_ros.measurement_latency`). Either way they are predicted to ``t`` through
                 the jerks commanded since.
         """
+        t = float(t)  # (a numpy scalar, as the simulator's time grid gives it, made every float after it dearer)
         estimator = self.estimator
         if estimator.latest > t:
             estimator.reset()

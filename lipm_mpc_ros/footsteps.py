@@ -77,6 +77,31 @@ class FootstepPlan:
         """The same plan with every touchdown time moved by ``dt`` seconds."""
         return FootstepPlan(tuple(Footstep(s.foot, s.x, s.y, s.yaw, s.t + dt) for s in self.steps))
 
+    def with_positions(self, positions: np.ndarray) -> FootstepPlan:
+        """The plan with the sole centres ``positions`` (M, 2), in m (yaws and times kept; the footsteps that
+        do not move are this plan's own).
+
+        Only positions change, so of :func:`check_plan` only its checks of the
+        positions (finite, within :data:`MAX_COORDINATE`) can fail: where they
+        hold the plan is built without the whole check (60-120 µs on 12
+        footsteps: its object-array tests; a stepping tick does this), else
+        checked whole, which says what is wrong.
+        """
+        positions = np.asarray(positions, dtype=float)
+        steps = list(self.steps)
+        for i in np.flatnonzero(np.any(positions != self.values[:, :2], axis=1)):
+            s = steps[i]
+            steps[i] = Footstep(s.foot, float(positions[i, 0]), float(positions[i, 1]), s.yaw, s.t)
+        if not (np.isfinite(positions).all() and (np.abs(positions) <= MAX_COORDINATE).all()):
+            return FootstepPlan(tuple(steps))
+        values = self.values.copy()
+        values[:, :2] = [(s.x, s.y) for s in steps]
+        values.flags.writeable = False
+        moved = object.__new__(FootstepPlan)
+        object.__setattr__(moved, "steps", tuple(steps))
+        moved.__dict__["values"] = values  # as __post_init__ leaves it
+        return moved
+
     def check_limits(self, max_steps: int, max_step_length: float) -> None:
         """Reject a plan longer than ``max_steps`` or with a step over ``max_step_length`` m.
 

@@ -129,7 +129,13 @@ class LatencyEstimator:
     def reset(self) -> None:
         """Forget the velocities and commands (the estimate is kept: a robot's latency does not change)."""
         self._times: list[float] = []  # command times, increasing
-        self._kinematics: list[tuple[float, ...]] = []  # the commands' (W_x, W_y, A_x, A_y, jerk_x, jerk_y) from each
+        # and per command its (time, W_x, W_y, A_x, A_y, jerk_x, jerk_y) from it on: the rows
+        # [_first, _first + len(_times)) of one array, which a fit reads as a view and gathers from once (a list
+        # of tuples was converted to an array at every fit: its command integral 38 → 29 µs in the S1 walk), and
+        # the newest as floats
+        self._commands = np.empty((_COMMANDS, 7))
+        self._first = 0
+        self._newest: tuple[float, ...] = ()
         self._arrivals: list[float] = []  # the window's arrival times, increasing
         self._velocities: list[tuple[float, float]] = []  # and velocities (x, y)
         # and the residuals (k, candidates, 2) of the oldest k of them at the latencies around _centre (the newer
@@ -145,26 +151,36 @@ class LatencyEstimator:
     def command(self, t: float, jerk: np.ndarray) -> None:
         """Record that ``jerk`` (2,) m/s³ applies from ``t`` (s) on; an earlier ``t`` than the last is ignored."""
         jerk_x, jerk_y = _pair(jerk)
-        times, kinematics = self._times, self._kinematics
+        t = float(t)
+        times, rows = self._times, self._commands
         if times and t <= times[-1]:
             if t == times[-1]:
-                kinematics[-1] = kinematics[-1][:4] + (jerk_x, jerk_y)
+                self._newest = self._newest[:4] + (jerk_x, jerk_y)
+                rows[self._first + len(times) - 1, 5:] = jerk_x, jerk_y
             return
         if times:  # (on floats: a tick's command costs the arithmetic, not numpy's calls)
-            wx, wy, ax, ay, ux, uy = kinematics[-1]
+            wx, wy, ax, ay, ux, uy = self._newest
             h = t - times[-1]
             h2 = h * h / 2.0
-            kinematics.append((wx + ax * h + ux * h2, wy + ay * h + uy * h2, ax + ux * h, ay + uy * h,
-                               jerk_x, jerk_y))
+            newest = (wx + ax * h + ux * h2, wy + ay * h + uy * h2, ax + ux * h, ay + uy * h, jerk_x, jerk_y)
         else:
-            kinematics.append((0.0, 0.0, 0.0, 0.0, jerk_x, jerk_y))
-        times.append(float(t))
+            newest = (0.0, 0.0, 0.0, 0.0, jerk_x, jerk_y)
         oldest = t - WINDOW - self._max - RESOLUTION  # the window's candidates reach back to the command in effect then
         drop = 0
         while drop + 1 < len(times) and times[drop + 1] <= oldest:
             drop += 1
         if drop:
-            del times[:drop], kinematics[:drop]
+            del times[:drop]
+            self._first += drop
+        end = self._first + len(times)
+        if end == len(rows):  # the buffer is full: move the commands kept to its start (twice as long if needed)
+            if 2 * len(times) >= len(rows):
+                rows = np.empty((2 * len(rows), 7))
+            rows[:len(times)] = self._commands[self._first:end]
+            self._commands, self._first, end = rows, 0, len(times)
+        rows[end] = (t,) + newest
+        self._newest = newest
+        times.append(t)
 
     def observe(self, arrival: float, velocity: np.ndarray) -> float:
         """Take the CoM velocity (2,) m/s that arrived at ``arrival`` (s); returns when it was measured,
@@ -201,12 +217,14 @@ class LatencyEstimator:
         """The commands' own velocity ``W`` (s.shape + (2,)) at the times ``s`` (zero jerk before the first kept)."""
         # Only the commands from the one in effect at min(s) on: the same k and h as over all of them.
         first = max(bisect_right(self._times, float(s.min())) - 1, 0)
-        times = np.asarray(self._times[first:])
-        kinematics = np.asarray(self._kinematics[first:])
-        w, a, u = kinematics[:, 0:2], kinematics[:, 2:4], kinematics[:, 4:6]  # (commands, 2) each
-        k = np.maximum(np.searchsorted(times, s, side="right") - 1, 0)
-        h = np.maximum(s - times[k], 0.0)[..., None]
-        return w[k] + h * (a[k] + (0.5 * h) * u[k])
+        commands = self._commands[self._first + first:self._first + len(self._times)]
+        flat = s.reshape(-1)
+        k = commands[:, 0].searchsorted(flat, "right")
+        k -= 1
+        np.maximum(k, 0, out=k)
+        chosen = commands.take(k, 0)  # (s.size, 7): the command in effect at each s (one gather, not four)
+        h = np.maximum(flat - chosen[:, 0], 0.0)[:, None]
+        return (chosen[:, 1:3] + h * (chosen[:, 3:5] + (0.5 * h) * chosen[:, 5:7])).reshape(s.shape + (2,))
 
     def _fit(self) -> float | None:
         """The latency (s) nearest the estimate that the window does not rule out, if it rules the estimate out
@@ -282,6 +300,7 @@ class LatencyEstimator:
 
 
 _NO_RESIDUALS = np.empty((0, CANDIDATES, 2))
+_COMMANDS = 256  # rows of a new command buffer (it doubles when the commands kept fill half of it)
 _STEPS = np.arange(-(CANDIDATES // 2), CANDIDATES // 2 + 1)  # the candidates' offsets, in spacings
 _add = np.add.reduce
 

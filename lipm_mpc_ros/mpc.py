@@ -50,7 +50,6 @@ Each tick:
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import time
 from collections.abc import Callable
@@ -454,7 +453,7 @@ class WalkingMpc:
         changes = starts[first:last]
         if first < last:
             interval = ends.searchsorted(changes)  # ends[j-1] < change <= ends[j]
-            begin = t + self.horizon.starts[interval]
+            begin = t + self._interval_starts[interval]
             inside = (ends[interval] - changes > PHASE_TOLERANCE) & (changes - begin > PHASE_TOLERANCE)
             changes, interval, begin = changes[inside], interval[inside], begin[inside]
         if not len(changes):
@@ -633,9 +632,7 @@ class WalkingMpc:
         if self._grid_rows is None or self._grid_rows.normals.shape != points.normals.shape:
             self._grid_rows = SoftRows(points.normals, points.basis, *self._limit_rows,
                                        self.slack_weights * SLACK_SCALE**2, points.slack, self._jerk_box)
-        rows = copy.copy(self._grid_rows)
-        rows.normals = points.normals
-        return rows
+        return self._grid_rows.replaced(normals=points.normals)
 
     def _row_bounds(self, state: np.ndarray, bounds: np.ndarray) -> np.ndarray:
         """Right-hand sides ``b`` of the rows of :meth:`_soft_rows` (``bounds``: the polygon's, (P, E))."""
@@ -745,6 +742,14 @@ class WalkingMpc:
         # less; the other candidates only where it breaks a bound after all.
         alone = bool(candidates) and result.solved and result.status == HOT_SOLVED
         for rest in ((False, True) if alone else (True,)):
+            if not rest and not self._has_bounds:
+                # Nothing to check but the cost: daqp's certified point carries the least slacks its rows need
+                # (:meth:`~lipm_mpc_ros.qp_solvers.HotDaqp._certify`), and its cost is the whitened one.
+                w, needs = x[:2 * N], x[None, 2 * N:]
+                cost = 0.5 * float(w @ w) + float(g_w @ w) + 0.5 * float(needs[0] ** 2 @ self.slack_weights)
+                merits = np.array([cost])
+                feasible, excess = np.ones(1, dtype=bool), np.full(1, -np.inf)
+                break
             if rest:
                 shifted = self._shifted_previous(t)
                 if shifted is not None:

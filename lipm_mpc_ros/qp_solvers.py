@@ -188,6 +188,14 @@ class SoftRows:
     def n_rows(self) -> int:
         return len(self.slack)
 
+    def replaced(self, **fields) -> SoftRows:
+        """A copy with ``fields`` (``normals``, ``extra``: the same shapes and layout) replaced: the layout's index
+        arrays are shared, not rebuilt (a tick's rows differ from the last one's in their normals or dense rows)."""
+        rows = object.__new__(SoftRows)
+        rows.__dict__.update(self.__dict__)
+        rows.__dict__.update(fields)
+        return rows
+
     def product(self, w: np.ndarray) -> np.ndarray:
         """``C w`` for every row, (m,)."""
         n = self.point_basis.shape[1]
@@ -1001,22 +1009,25 @@ class HotDaqp:
         return QpResult(np.concatenate([w, slacks]), solved, status, iterations), multipliers
 
     def _matrix(self, rows: SoftRows, S: int, n2: int) -> tuple[np.ndarray, bool]:
-        """daqp's constraint matrix (m, S + 2n) of ``rows`` (kept between calls: the bound rows and the slack
-        columns are written once while the rows' structure stays; the polygon rows when their normals or
-        point basis change), and whether it changed since the last call."""
+        """daqp's constraint matrix (m, S + 2n) of ``rows`` (kept between calls: the slack columns are written
+        once while the rows' layout stays, the extra rows when ``rows.extra`` is another array, the polygon rows
+        when their normals or point basis change), and whether it changed since the last call."""
         m, n = rows.n_rows, n2 // 2
         normals, basis = rows.normals, rows.point_basis
         cache = self._rows_cache
-        structure = (m, S, n2, id(rows.extra), rows.slack.tobytes())
+        structure = (m, S, n2, rows.slack.tobytes())
         if cache is None or cache[0] != structure:
             A = np.zeros((-(-m // ROW_BLOCK) * ROW_BLOCK, S + n2))
             A[rows.soft, rows.soft_slack] = -1.0
-            if rows.extra is not None:
-                A[rows.n_polygon_rows:m, S:] = rows.extra
-            cache = self._rows_cache = [structure, A, None, None, rows.extra]
-        elif cache[3] is basis and np.array_equal(cache[2], normals):
-            return cache[1], False
+            cache = self._rows_cache = [structure, A, None, None, None]
         A, P = cache[1], rows.n_polygon_rows
+        changed = False
+        if rows.extra is not cache[4]:  # (the array itself is kept: no other array can take its id)
+            if rows.extra is not None:
+                A[P:m, S:] = rows.extra
+            cache[4], changed = rows.extra, True
+        if cache[3] is basis and np.array_equal(cache[2], normals):
+            return A, changed
         polygon = A[:P].reshape(len(normals), rows.edges, S + n2)
         np.multiply(normals[:, :, 0, None], basis[:, None, :], out=polygon[:, :, S:S + n])
         np.multiply(normals[:, :, 1, None], basis[:, None, :], out=polygon[:, :, S + n:])

@@ -95,20 +95,21 @@ Units: m, s, m/s, m/s², m/s³; world frame.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .footstep_reach import StepReach, com_reach_rows, reach_rows
-from .footsteps import Footstep, FootstepPlan
+from .footsteps import FootstepPlan
 from .model import LipmModel
 from .mpc import BOUND_TOLERANCE, RELIEF_THRESHOLD, SAME_COST, WalkingMpc
 from .qp_solvers import HotDaqp, SoftRows, WorkingSetProxQp, daqp_available
 from .settings import ControllerSettings
 from .solution import Solution
-from .support_polygon import sole
+from .support_polygon import MAX_EDGES, sole
 from .timeline import FootGeometry, Timeline
 
 #: The statuses of a stepping solve whose answer is the QP's optimum (ProxQP's working sets, or daqp certified).
@@ -122,6 +123,8 @@ REACH_TOLERANCE: float = 1e-6
 #: Share of the double support over which the weighted pair's weight goes from the sole left to the
 #: sole landed (1: the ZMP reference's ramp; the ``ramp`` schedule of the stepping LP).
 WEIGHT_TRANSFER: float = 1.0
+#: Largest matrix :func:`_inverse_cholesky` factors by hand.
+SMALL_CHOLESKY: int = 6
 #: Weight of an adjustable footstep's squared move from where the last tick left it, per unit of
 #: ``weight_footstep``: it damps a footstep swung out and back by a one-tick change of the constraints (with
 #: ``jerk_limit: 30``, a near-infeasible tick moved a footstep still on the ground 0.28 m out and back; 0.15 m with
@@ -151,9 +154,9 @@ def step_reach(settings: ControllerSettings) -> StepReach:
 
 
 def with_positions(plan: FootstepPlan, positions: np.ndarray) -> FootstepPlan:
-    """``plan`` with the sole centres ``positions`` (M, 2), in m (yaws and times kept)."""
-    return FootstepPlan(tuple(Footstep(s.foot, float(x), float(y), s.yaw, s.t)
-                              for s, (x, y) in zip(plan.steps, positions)))
+    """``plan`` with the sole centres ``positions`` (M, 2), in m (:meth:`FootstepPlan.with_positions
+    <lipm_mpc_ros.footsteps.FootstepPlan.with_positions>`)."""
+    return plan.with_positions(positions)
 
 
 def adjustments(walked: FootstepPlan, planned: FootstepPlan) -> np.ndarray:
@@ -246,6 +249,15 @@ class SteppingMpc:
         self._position_free = h.output(np.array([1.0, 0.0, 0.0]))[0][k]
         self._dcm_free = h.output(self.model.dcm_row)[0][-1]                # (3,)
         self._sample_offsets = h.offsets[k]
+        c, N = self.cost, len(k)
+        #: The tracking terms stacked in the order ZMP, CoM velocity, CoM position (N samples each), final DCM:
+        #: their gradient maps (n, 3N + 1), weights (3N + 1,) and free responses (3N + 1, 3), so that a tick's
+        #: footstep blocks are a few products (:meth:`_problem`).
+        self._gradient_stack = np.hstack([c.zmp_gradient, c.velocity_gradient, c.position_gradient,
+                                          c.dcm_gradient[:, None]])
+        self._weight_stack = np.concatenate([np.full(N, s.weight_zmp), np.full(N, s.weight_com_velocity),
+                                             np.full(N, s.weight_com_position), [s.weight_terminal_dcm]])
+        self._free_stack = np.vstack([self._zmp_free, self._velocity_free, self._position_free, self._dcm_free])
         self.n = h.steps
         self.qp_phases = 0
         #: Solve the stepping QP at every tick with an adjustable footstep, even when the fixed-footstep plan
@@ -282,6 +294,7 @@ class SteppingMpc:
         self._base_plan: FootstepPlan | None = None  # the plan of the base timeline
         self._sensitivity: dict[int, ReferenceSensitivity] = {}
         self._sole_sets: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self._row_templates: dict = {}  # :meth:`_SteppingQp.whitened`'s row layout of the last tick
         self._stepping = False
         self._previous: tuple[float, np.ndarray] | None = None  # (t, jerks) of the last tick
         self._held: tuple[bytes, Timeline] | None = None  # the timeline of the footsteps where they were held
@@ -319,6 +332,25 @@ class SteppingMpc:
         self._positions = self._planned.copy()
         self._phase_starts, self._phase_list = _phases(plan, self.geometry.double_support_duration)
         self._touchdowns = np.array([s.t for s in plan.steps])
+        #: Per phase of :func:`_phases` its feet (len(plan) where a phase has one), and the sole sets of the
+        #: phases used so far (:meth:`_phase_table`).
+        self._phase_feet = np.full((len(self._phase_list), 2), len(plan.steps))
+        for k, (_, feet, _) in enumerate(self._phase_list):
+            self._phase_feet[k, :len(feet)] = feet
+        self._table = _PhaseTable.empty(len(self._phase_list))
+        #: The support polygons of this plan's phases built so far, per (phase, its soles' positions).
+        self._polygons: dict[tuple[int, bytes], object] = {}
+
+    def _timeline_at(self, plan: FootstepPlan, positions: np.ndarray, timeline: Timeline) -> Timeline:
+        """The timeline of ``plan`` (this plan with the footsteps at ``positions`` (M, 2), m), its support polygons
+        shared (:class:`_SharedPolygons`) with every timeline this method built for the plan and with ``timeline``
+        (the plan's own) where the phase's soles are where they were: a footstep that lands away from its plan
+        rebuilds the polygons of its own phases only (all of them, 0.6-0.9 ms at that tick, before)."""
+        built = Timeline.from_plan(plan, self.geometry, timeline.omega)
+        planned = timeline if timeline.plan is self._plan and timeline.geometry == self.geometry else None
+        built.polygons = _SharedPolygons(built.polygons, self._polygons, self._phase_feet, positions,
+                                         self._planned, planned)
+        return built
 
     def _base_timeline(self, timeline: Timeline, adjustable: list[int]) -> tuple[Timeline, np.ndarray]:
         """The timeline with the fixed footsteps where they are and the adjustable ones at their plan."""
@@ -330,7 +362,7 @@ class SteppingMpc:
         key = base.tobytes()
         if self._base is None or self._base[0] != key:
             plan = with_positions(self._plan, base)
-            self._base = (key, Timeline.from_plan(plan, self.geometry, timeline.omega), plan)
+            self._base = (key, self._timeline_at(plan, base, timeline), plan)
         self._base_plan = self._base[2]
         return self._base[1], base
 
@@ -395,7 +427,7 @@ class SteppingMpc:
         tick's jerks, shifted to now (none yet: no jerk); linear between the horizon's interval ends."""
         jerks = self._shift(t) if self._previous is not None else np.zeros((self.n, 2))
         ends = self.horizon.states(state, jerks)[:, 0, :]
-        clock = np.concatenate([[t], t + self.horizon.offsets])
+        clock = np.concatenate([[t], t + self.fixed.point_offsets])  # horizon.offsets, computed once
         com = np.vstack([state[0], ends])
         return np.column_stack([np.interp(times, clock, com[:, axis]) for axis in range(2)])
 
@@ -404,19 +436,18 @@ class SteppingMpc:
         return SteppingSolution(**fields, adapted_plan=self.adapted_plan, max_adjustment=self.max_adjustment,
                                 adjusted=adjusted)
 
-    def _sensitivities(self, adjustable: list[int], times: np.ndarray, omega: float):
-        """(N, m) ZMP, CoM, velocity and (m,) final-DCM changes per metre of each adjustable footstep."""
-        columns = []
-        for j in adjustable:
+    def _sensitivities(self, adjustable: list[int], times: np.ndarray, omega: float) -> np.ndarray:
+        """(3N + 1, m): the ZMP, CoM velocity, CoM position (N samples each) and final-DCM changes per metre of
+        each adjustable footstep (the stacked order of :meth:`_problem`)."""
+        N = len(times)
+        stacked = np.empty((3 * N + 1, len(adjustable)))
+        for k, j in enumerate(adjustable):
             if j not in self._sensitivity:
                 self._sensitivity[j] = reference_sensitivity(self._plan, j, self.geometry.double_support_duration,
                                                              omega)
-            columns.append(self._sensitivity[j].at(times))
-        zmp = np.column_stack([c[0] for c in columns])
-        com = np.column_stack([c[1] for c in columns])
-        velocity = np.column_stack([c[2] for c in columns])
-        dcm = np.array([c[3] for c in columns])
-        return zmp, com, velocity, dcm
+            zmp, com, velocity, dcm = self._sensitivity[j].at(times)
+            stacked[:N, k], stacked[N:2 * N, k], stacked[2 * N:3 * N, k], stacked[3 * N, k] = zmp, velocity, com, dcm
+        return stacked
 
     def _sole_set(self, feet: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
         """Normals (E, 2) of the union of the soles ``feet`` (at the origin, planned yaws) and each sole's
@@ -429,56 +460,86 @@ class SteppingMpc:
             self._sole_sets[feet] = (normals, support)
         return self._sole_sets[feet]
 
-    def _rows(self, t: float, state: np.ndarray, timeline: Timeline, base: np.ndarray, adjustable: list[int]):
+    def _phase_table(self, phases: np.ndarray) -> _PhaseTable:
+        """:class:`_PhaseTable` of the plan with the phases ``phases`` (indices of :func:`_phases`) filled in."""
+        table = self._table
+        missing = phases[~table.built[phases]]
+        for ph in (np.unique(missing) if len(missing) else ()):
+            kind, feet, touchdown = self._phase_list[ph]
+            normals, support = self._sole_set(feet)
+            E = len(normals)
+            table.double[ph] = kind != "single"
+            table.final[ph] = kind == "final"
+            table.touchdown[ph] = touchdown
+            table.normals[ph, :E] = normals
+            table.support[ph, :len(feet), :E] = support
+            table.edges[ph, :E] = True
+            table.built[ph] = True
+        return table
+
+    def _rows(self, t: float, state: np.ndarray, timeline: Timeline, base: np.ndarray, adjustable: list[int],
+              spare: int = 0):
         """ZMP rows over [w_x, w_y, d] (R, 2n + 2m) at ``zmp_margin``, their slack index (R,) and right-hand sides
-        (R,): per phase of the timing model, the points in it at once (grouped by phase, not in time order)."""
+        (R,): per phase of the timing model, the points in it at once (grouped by phase, not in time order).
+        ``spare``: zero rows appended to the rows' array (the QP's other rows, written in place).
+
+        A point in a phase with an adjustable sole gets the rows of the phase's sole set (:meth:`_sole_set`, the
+        weighted pair in double support), any other point the timeline's own rows (padding rows, at infinite
+        offsets, left out). Vectorized over the points on :class:`_PhaseTable` (every point as
+        :data:`~lipm_mpc_ros.support_polygon.MAX_EDGES` candidate rows, the phases' sole sets padded)."""
         n = self.n
         points = self.fixed.constraint_points(t, timeline)
-        column = {j: 2 * k for k, j in enumerate(adjustable)}
         m2 = 2 * len(adjustable)
-        transfer, margin = self.transfer_time, self.settings.zmp_margin
+        margin = self.settings.zmp_margin
         phase = np.searchsorted(self._phase_starts, points.times, "right") - 1
-        all_normals, all_offsets, owners, moving_rows = [], [], [], []  # moving_rows: (first row, count, shares)
-        count = 0
-        for ph in np.unique(phase):
-            index = np.flatnonzero(phase == ph)
-            kind, feet, touchdown = self._phase_list[ph]
-            if not any(f in column for f in feet):
-                # The timeline's own rows at each point (padding rows have infinite offsets).
-                keep = np.isfinite(points.offsets[index])
-                normals, offsets = points.normals[index][keep], points.offsets[index][keep] - margin
-                owner = np.broadcast_to(index[:, None], keep.shape)[keep]
-            else:
-                if kind == "single":
-                    weights = np.ones((len(index), 1))
-                else:
-                    ramp = (np.clip((points.times[index] - touchdown) / transfer, 0.0, 1.0) if transfer > 0
-                            else np.ones(len(index)))
-                    share = 0.5 * ramp if kind == "final" else ramp
-                    weights = np.column_stack([1.0 - share, share])          # (k, feet)
-                sole_normals, support = self._sole_set(feet)                 # (E, 2), (feet, E)
-                centre = weights @ base[list(feet)]                          # (k, 2)
-                offsets = (weights @ support + centre @ sole_normals.T - margin).reshape(-1)
-                normals = np.tile(sole_normals, (len(index), 1))
-                owner = np.repeat(index, len(sole_normals))
-                moving_rows.append((count, sole_normals, feet, weights))
-            all_normals.append(normals)
-            all_offsets.append(offsets)
-            owners.append(owner)
-            count += len(owner)
-        normals, offsets, owner = np.vstack(all_normals), np.concatenate(all_offsets), np.concatenate(owners)
-        block = np.zeros((count, 2 * n + m2))
+        feet = self._phase_feet[phase]                                    # (P, 2), M where a phase has one foot
+        column = np.full(len(self._touchdowns) + 1, -1)
+        column[adjustable] = np.arange(len(adjustable))
+        foot_column = column[feet]                                         # (P, 2): the feet's variables, or -1
+        moving = np.flatnonzero((foot_column >= 0).any(axis=1))
+        normals, offsets = points.normals, points.offsets - margin         # (P, E, 2), (P, E)
+        if len(moving):
+            normals, offsets = normals.copy(), offsets.copy()
+            ph = phase[moving]
+            table = self._phase_table(ph)
+            share = np.zeros(len(moving))                                  # the landed sole's weight
+            double = np.flatnonzero(table.double[ph])
+            if len(double):
+                since = points.times[moving[double]] - table.touchdown[ph[double]]
+                ramp = np.clip(since / self.transfer_time, 0.0, 1.0) if self.transfer_time > 0 else 1.0
+                share[double] = np.where(table.final[ph[double]], 0.5 * ramp, ramp)
+            weights = np.column_stack([1.0 - share, share])                # (k, 2): (1, 0) in single support
+            soles = base[np.minimum(feet[moving], len(base) - 1)]          # (k, 2 feet, 2)
+            centre = weights[:, :1] * soles[:, 0] + weights[:, 1:] * soles[:, 1]
+            sole_normals, support = table.normals[ph], table.support[ph]   # (k, E, 2), (k, 2, E)
+            moved = (weights[:, :1] * support[:, 0] + weights[:, 1:] * support[:, 1]
+                     + (centre[:, :1] * sole_normals[:, :, 0] + centre[:, 1:] * sole_normals[:, :, 1]) - margin)
+            normals[moving] = sole_normals
+            offsets[moving] = np.where(table.edges[ph], moved, np.inf)
+        order = np.argsort(phase, kind="stable")                           # grouped by phase, points in order
+        point, edge = np.nonzero(np.isfinite(offsets[order]))              # the real rows, point by point
+        owner = order[point]
+        row_normals, row_offsets = normals[owner, edge], offsets[owner, edge]
+        count = len(owner)
+        block = np.zeros((count + spare, 2 * n + m2))
         basis = points.basis[owner]
-        block[:, :n] = normals[:, :1] * basis
-        block[:, n:2 * n] = normals[:, 1:] * basis
-        for first, sole_normals, feet, weights in moving_rows:
-            length = len(weights) * len(sole_normals)
-            for i, f in enumerate(feet):
-                if f in column:
-                    block[first:first + length, 2 * n + column[f]:2 * n + column[f] + 2] = \
-                        -(weights[:, i, None, None] * sole_normals[None]).reshape(-1, 2)
+        block[:count, :n] = row_normals[:, :1] * basis
+        block[:count, n:2 * n] = row_normals[:, 1:] * basis
+        if len(moving):
+            # The footsteps' columns: -(weight of the sole) × normal, for each adjustable sole of a moving point.
+            position = np.full(len(points.times), -1)
+            position[moving] = np.arange(len(moving))
+            rows = np.flatnonzero(position[owner] >= 0)
+            k = position[owner[rows]]
+            for slot in range(2):
+                c = foot_column[moving[k], slot]
+                on = c >= 0
+                r, c = rows[on], 2 * n + 2 * c[on]
+                w = -weights[k[on], slot, None] * row_normals[r]
+                block[r, c] = w[:, 0]
+                block[r, c + 1] = w[:, 1]
         free = points.state[owner] @ state  # (R, 2): the ZMP's free response at each row's point
-        bounds = offsets - np.einsum("rd,rd->r", normals, free)
+        bounds = row_offsets - np.einsum("rd,rd->r", row_normals, free)
         return block, points.slack[owner], bounds
 
     def _solve_stepping(self, t, state, timeline, base, adjustable, fixed_solution, start) -> SteppingSolution:
@@ -518,7 +579,7 @@ class SteppingMpc:
         candidates.append(("fallback:unconstrained", problem.unconstrained(held), held))
         if fixed_solution is not None:  # already solved this tick (footsteps within STEPPING_DISTANCE of held)
             candidates.append(("fallback:fixed_footsteps", fixed_solution.jerks, np.zeros((m, 2))))
-        checked = [self._check(problem, state, c) for c in candidates]
+        checked = self._check_all(problem, state, candidates)
         qp_ok = bool(candidates) and candidates[0][0] == "proxqp_stepping" and checked[0].feasible
         if not qp_ok and fixed_solution is None:
             # The QP's answer is missing, unconverged or breaks a constraint: the fixed-footstep MPC (a solve of its
@@ -586,48 +647,43 @@ class SteppingMpc:
         times = t + self._sample_offsets
         zmp_ref, com_ref, velocity_ref = timeline.references(times)
         dcm_ref = com_ref[-1] + velocity_ref[-1] / timeline.omega
-        Gz, Gc, Gv, Gd = self._sensitivities(adjustable, times, timeline.omega)
-        c = self.cost
+        # The tracking terms stacked (ZMP, CoM velocity, CoM position, final DCM; see __init__): references
+        # (3N + 1, 2) and their change per metre of each adjustable footstep (3N + 1, m).
+        refs = np.concatenate([zmp_ref, velocity_ref, com_ref, dcm_ref[None]])
+        G = self._sensitivities(adjustable, times, timeline.omega)
+        weighted = self._weight_stack[:, None] * G
         # Jerk block (whitened: identity) and the coupling jerks × footsteps, per axis the same.
-        H_up = -(c.zmp_gradient @ Gz + c.velocity_gradient @ Gv + c.position_gradient @ Gc
-                 + np.outer(c.dcm_gradient, Gd))                       # (n, m)
+        H_up = -(self._gradient_stack @ G)                             # (n, m)
         H_wp = self.basis.T @ H_up                                     # whitened
-        H_pp = (s.weight_zmp * Gz.T @ Gz + s.weight_com_velocity * Gv.T @ Gv + s.weight_com_position * Gc.T @ Gc
-                + s.weight_terminal_dcm * np.outer(Gd, Gd) + (s.weight_footstep + self.change_weight) * np.eye(m))
-        g_u = c.gradient(state, _Refs(zmp_ref, com_ref, velocity_ref, dcm_ref))  # (n, 2)
+        H_pp = G.T @ weighted + (s.weight_footstep + self.change_weight) * np.eye(m)
+        g_u = self.cost.state_gradient @ state - self._gradient_stack @ refs  # (n, 2): CondensedCost.gradient
         g_w = self.basis.T @ g_u
-        e_z = self._zmp_free @ state - zmp_ref
-        e_v = self._velocity_free @ state - velocity_ref
-        e_c = self._position_free @ state - com_ref
-        e_d = self._dcm_free @ state - dcm_ref
-        g_p = -(s.weight_zmp * Gz.T @ e_z + s.weight_com_velocity * Gv.T @ e_v + s.weight_com_position * Gc.T @ e_c
-                + s.weight_terminal_dcm * np.outer(Gd, e_d))           # (m, 2)
+        g_p = -(weighted.T @ (self._free_stack @ state - refs))       # (m, 2)
         # Deviation from the *plan* (base = plan for the adjustable ones): footstep cost at d = 0 is 0.
-        zmp_rows, slack_index, zmp_bounds = self._rows(t, state, timeline, base, adjustable)
+        A_reach, b_reach = self._reach_rows(adjustable, t, state)
+        limit_rows, limit_bounds = self._limit_rows(state)
+        n_reach = len(A_reach)
+        rows, slack_index, zmp_bounds = self._rows(t, state, timeline, base, adjustable, n_reach + len(limit_bounds))
         core = 2 * n + 2 * m
         H = np.zeros((core, core))
-        H[:2 * n, :2 * n] = np.eye(2 * n)
-        dx, dy = 2 * n + 2 * np.arange(m), 2 * n + 2 * np.arange(m) + 1
-        for axis, d_cols in ((0, dx), (1, dy)):
-            w_cols = slice(axis * n, (axis + 1) * n)
+        H.ravel()[:2 * n * (core + 1):core + 1] = 1.0  # the whitened jerks' identity
+        for axis in range(2):  # the footsteps' x (then y) columns 2n + axis, 2n + axis + 2, ...
+            w_cols, d_cols = slice(axis * n, (axis + 1) * n), slice(2 * n + axis, None, 2)
             H[w_cols, d_cols] = H_wp
             H[d_cols, w_cols] = H_wp.T
-            H[np.ix_(d_cols, d_cols)] = H_pp
+            H[d_cols, d_cols] = H_pp
         g = np.empty(core)
         g[:n], g[n:2 * n] = g_w[:, 0], g_w[:, 1]
-        g[dx], g[dy] = g_p[:, 0] - self.change_weight * held[:, 0], g_p[:, 1] - self.change_weight * held[:, 1]
-        A_reach, b_reach = self._reach_rows(adjustable, t, state)
+        g[2 * n::2], g[2 * n + 1::2] = (g_p[:, 0] - self.change_weight * held[:, 0],
+                                        g_p[:, 1] - self.change_weight * held[:, 1])
         b_reach = b_reach - A_reach @ base[adjustable].reshape(-1)
-        limit_rows, limit_bounds = self._limit_rows(state)
-        n_zmp, n_reach = len(zmp_rows), len(A_reach)
-        rows = np.zeros((n_zmp + n_reach + len(limit_bounds), core))
-        rows[:n_zmp] = zmp_rows
+        n_zmp = len(slack_index)
         rows[n_zmp:n_zmp + n_reach, 2 * n:] = A_reach
         if len(limit_bounds):
             rows[n_zmp + n_reach:, :2 * n] = limit_rows
         upper = np.concatenate([zmp_bounds, b_reach, limit_bounds])
         return _SteppingQp(times, H, g, self.fixed.slack_weights, rows, upper, n_zmp, slack_index, 0.0, A_reach,
-                           b_reach, n, m, self.basis, self._unwhiten)
+                           b_reach, n, m, self.basis, self._unwhiten, templates=self._row_templates)
 
     def _limit_rows(self, state: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
         """The optional bounds (jerk, velocity, acceleration) as hard rows ``L w <= b`` over the whitened jerks
@@ -640,14 +696,20 @@ class SteppingMpc:
     def _check(self, problem: _SteppingQp, state: np.ndarray, candidate) -> _Checked:
         """A candidate's jerks (clipped to ``jerk_limit``), its true cost with the least relief and slacks,
         and whether it keeps the reach and the optional bounds."""
-        _, jerks, d = candidate
+        return self._check_all(problem, state, [candidate])[0]
+
+    def _check_all(self, problem: _SteppingQp, state: np.ndarray, candidates) -> list[_Checked]:
+        """:meth:`_check` of each of ``candidates`` (name, jerks (n, 2), d (m, 2)), all at once."""
+        jerks = np.stack([c[1] for c in candidates])                   # (K, n, 2)
+        d = np.stack([c[2] for c in candidates]).reshape(len(candidates), -1)
         limit = self.settings.jerk_limit
         if limit > 0:
-            jerks = np.clip(jerks, -limit, limit)
-        merit, slack = problem.merit(jerks, d)
-        reach_ok = problem.reach_excess(d) <= REACH_TOLERANCE
-        excess = self.fixed.bound_excess(jerks, state) if self._bounded else -np.inf
-        return _Checked(jerks, merit, slack, reach_ok, excess, reach_ok and excess <= BOUND_TOLERANCE)
+            np.clip(jerks, -limit, limit, out=jerks)
+        merits, slacks = problem.merits(jerks, d)
+        reach = problem.reach_excesses(d) <= REACH_TOLERANCE
+        excess = self.fixed._bound_excesses(jerks, state) if self._bounded else np.full(len(candidates), -np.inf)
+        return [_Checked(jerks[k], float(merits[k]), slacks[k], bool(reach[k]), float(excess[k]),
+                         bool(reach[k]) and excess[k] <= BOUND_TOLERANCE) for k in range(len(candidates))]
 
     def _run(self, problem: _SteppingQp, warm_start: tuple[np.ndarray, np.ndarray] | None = None,
              ) -> tuple[np.ndarray | None, str, int, float]:
@@ -700,14 +762,39 @@ class SteppingMpc:
         key = self._positions.tobytes()
         if self._held is None or self._held[0] != key:
             plan = with_positions(self._plan, self._positions)
-            self._held = (key, Timeline.from_plan(plan, self.geometry, timeline.omega))
+            self._held = (key, self._timeline_at(plan, self._positions, timeline))
         return self._held[1]
 
     def _shift(self, t: float) -> np.ndarray:
         t_prev, jerks = self._previous
-        old_starts = t_prev + self.horizon.starts
-        index = np.searchsorted(old_starts, t + self.horizon.starts + 1e-9, side="right") - 1
+        starts = self.fixed._interval_starts  # horizon.starts, computed once
+        index = np.searchsorted(t_prev + starts, t + starts + 1e-9, side="right") - 1
         return jerks[np.clip(index, 0, len(jerks) - 1)]
+
+
+def _inverse_cholesky(S: np.ndarray) -> np.ndarray:
+    """``L⁻¹`` (lower triangular) with ``S = L Lᵀ`` (Cholesky) for a small positive definite ``S`` (m, m): by
+    hand for m <= :data:`SMALL_CHOLESKY` (numpy's two LAPACK calls cost 25 µs on 2 × 2 to 6 × 6), else numpy."""
+    m = len(S)
+    if m > SMALL_CHOLESKY:
+        return np.linalg.inv(np.linalg.cholesky(S))
+    a = S.tolist()
+    L = [[0.0] * m for _ in range(m)]
+    for i in range(m):
+        for j in range(i + 1):
+            total = a[i][j] - sum(L[i][k] * L[j][k] for k in range(j))
+            if i == j:
+                if not total > 0.0:
+                    raise np.linalg.LinAlgError("Matrix is not positive definite")
+                L[i][i] = math.sqrt(total)
+            else:
+                L[i][j] = total / L[j][j]
+    inverse = [[0.0] * m for _ in range(m)]
+    for i in range(m):  # forward substitution, column by column of the identity
+        inverse[i][i] = 1.0 / L[i][i]
+        for j in range(i):
+            inverse[i][j] = -sum(L[i][k] * inverse[k][j] for k in range(j, i)) / L[i][i]
+    return np.array(inverse)
 
 
 def _into_rows(A: np.ndarray, b: np.ndarray, x: np.ndarray, sweeps: int = 200) -> np.ndarray:
@@ -723,14 +810,63 @@ def _into_rows(A: np.ndarray, b: np.ndarray, x: np.ndarray, sweeps: int = 200) -
     return x
 
 
-@dataclass(frozen=True)
-class _Refs:
-    """The reference fields :meth:`~lipm_mpc_ros.mpc.CondensedCost.gradient` reads."""
+#: Support polygons kept per plan by :class:`_SharedPolygons` (the oldest go first).
+POLYGON_CACHE: int = 512
 
-    zmp: np.ndarray
-    com: np.ndarray
-    com_velocity: np.ndarray
-    dcm_final: np.ndarray
+
+class _SharedPolygons(Sequence):
+    """The support polygons of a timeline of a plan with moved footsteps (:meth:`SteppingMpc._timeline_at`): phase
+    ``k``'s is the one already built for the same soles at the same positions (the plan's own timeline's where they
+    are at their plan, else ``cache``, which it fills), built by ``built`` (the timeline's own, lazy) otherwise.
+    The same polygon as the timeline would build: it depends only on its soles' positions, yaws and size."""
+
+    def __init__(self, built: Sequence, cache: dict, phase_feet: np.ndarray, positions: np.ndarray,
+                 planned: np.ndarray, planned_timeline: Timeline | None) -> None:
+        self._built, self._cache, self._feet = built, cache, phase_feet
+        self._positions = np.concatenate([positions, np.zeros((1, 2))])  # phase_feet's padding: a fixed point
+        self._at_plan = np.concatenate([np.all(positions == planned, axis=1), [True]])
+        self._planned = planned_timeline
+
+    def __len__(self) -> int:
+        return len(self._built)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        k = k if k >= 0 else k + len(self)
+        feet = self._feet[k]
+        if self._planned is not None and self._at_plan[feet].all():
+            return self._planned.polygons[k]
+        key = (k, self._positions[feet].tobytes())
+        polygon = self._cache.get(key)
+        if polygon is None:
+            polygon = self._built[k]
+            if len(self._cache) >= POLYGON_CACHE:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[key] = polygon
+        return polygon
+
+
+@dataclass(frozen=True)
+class _PhaseTable:
+    """The sole sets of a plan's phases (:meth:`SteppingMpc._sole_set`), padded to
+    :data:`~lipm_mpc_ros.support_polygon.MAX_EDGES` edges, for :meth:`SteppingMpc._rows`: per phase whether it is
+    double support (the weighted pair: ``final`` the final stance's), its touchdown (s), the union of its soles'
+    normals (E, 2; zero padding), each sole's support values along them (2, E; m) and which edges are real."""
+
+    built: np.ndarray
+    double: np.ndarray
+    final: np.ndarray
+    touchdown: np.ndarray
+    normals: np.ndarray
+    support: np.ndarray
+    edges: np.ndarray
+
+    @classmethod
+    def empty(cls, phases: int) -> _PhaseTable:
+        return cls(np.zeros(phases, dtype=bool), np.zeros(phases, dtype=bool), np.zeros(phases, dtype=bool),
+                   np.zeros(phases), np.zeros((phases, MAX_EDGES, 2)), np.zeros((phases, 2, MAX_EDGES)),
+                   np.zeros((phases, MAX_EDGES), dtype=bool))
 
 
 @dataclass(frozen=True)
@@ -773,6 +909,9 @@ class _SteppingQp:
     unwhiten: np.ndarray
     #: What :meth:`whitened` computed, shared with :meth:`relieved` copies (the same rows and gradient).
     cache: dict = field(default_factory=dict, compare=False, repr=False)
+    #: The MPC's :class:`~lipm_mpc_ros.qp_solvers.SoftRows` of the last rows' slack layout (:meth:`whitened`
+    #: copies it with this QP's rows: the layout's index arrays are not rebuilt every tick).
+    templates: dict = field(default_factory=dict, compare=False, repr=False)
 
     def relieved(self, relief: float) -> _SteppingQp:
         """The same QP with the margin relieved by ``relief`` (m) at every constraint point."""
@@ -792,16 +931,26 @@ class _SteppingQp:
         if "whitened" in self.cache:  # the same QP but for the relief: only the bounds differ
             rows, gradient, transform = self.cache["whitened"]
             return rows, gradient, self.upper, transform
-        n2, core = 2 * self.n, len(self.g)
+        n, n2, core = self.n, 2 * self.n, len(self.g)
         B = self.H[:n2, n2:]
-        inverse = np.linalg.inv(np.linalg.cholesky(self.H[n2:, n2:] - B.T @ B)).T  # Lₛ⁻ᵀ
+        # P - BᵀB is the same m × m matrix for x and y (the footsteps' x and y interleaved, no coupling).
+        per_axis = B[:n, 0::2]
+        inverse = np.zeros((core - n2, core - n2))
+        inverse[0::2, 0::2] = inverse[1::2, 1::2] = _inverse_cholesky(self.H[n2::2, n2::2] - per_axis.T @ per_axis).T
         transform = np.eye(core)
         transform[:n2, n2:] = -B @ inverse
         transform[n2:, n2:] = inverse
         whitened = self.rows.copy()  # rows @ transform, by blocks
         whitened[:, n2:] = self.rows[:, n2:] @ inverse + self.rows[:, :n2] @ transform[:n2, n2:]
         slack = np.concatenate([self.slack_index, np.full(len(self.upper) - self.n_zmp, -1)])
-        rows = SoftRows(np.zeros((0, 1, 2)), np.zeros((0, core // 2)), whitened, slack, self.slack_weights)
+        key = (core, slack.tobytes())
+        template = self.templates.get(key)
+        if template is None or template.slack_weight.base is not self.slack_weights \
+                and not np.array_equal(template.slack_weight, self.slack_weights):
+            template = SoftRows(np.zeros((0, 1, 2)), np.zeros((0, core // 2)), whitened, slack, self.slack_weights)
+            self.templates.clear()
+            self.templates[key] = template
+        rows = template.replaced(extra=whitened)
         self.cache["whitened"] = (rows, transform.T @ self.g, transform)
         return rows, self.cache["whitened"][1], self.upper, transform
 
@@ -822,12 +971,25 @@ class _SteppingQp:
 
     def merit(self, jerks: np.ndarray, d: np.ndarray) -> tuple[float, np.ndarray]:
         """True cost of ``jerks`` (n, 2) with the footsteps at ``d`` (m, 2) with the least slacks, and those (m)."""
-        w = self.unwhiten @ jerks
-        x = np.concatenate([w[:, 0], w[:, 1], d.reshape(-1)])
-        slack = np.zeros(len(self.slack_weights))
-        np.maximum.at(slack, self.slack_index, self.rows[:self.n_zmp] @ x - self.upper[:self.n_zmp])
-        return float(0.5 * x @ self.H @ x + self.g @ x + 0.5 * self.slack_weights @ (slack * slack)), slack
+        merits, slacks = self.merits(jerks[None], d.reshape(1, -1))
+        return float(merits[0]), slacks[0]
+
+    def merits(self, jerks: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`merit` of each of the plans ``jerks`` (K, n, 2) with footsteps ``d`` (K, 2m): (K,), (K, S)."""
+        n, K = self.n, len(jerks)
+        w = self.unwhiten @ jerks                                      # (K, n, 2)
+        x = np.empty((K, len(self.g)))
+        x[:, :n], x[:, n:2 * n], x[:, 2 * n:] = w[:, :, 0], w[:, :, 1], d
+        slack = np.zeros((K, len(self.slack_weights)))
+        excess = x @ self.rows[:self.n_zmp].T - self.upper[:self.n_zmp]
+        np.maximum.at(slack, (np.arange(K)[:, None], self.slack_index[None, :]), excess)
+        merits = 0.5 * np.einsum("ki,ki->k", x @ self.H, x) + x @ self.g + 0.5 * (slack * slack) @ self.slack_weights
+        return merits, slack
 
     def reach_excess(self, d: np.ndarray) -> float:
         """Worst excess (m) of the reach rows by the footsteps at ``d`` (m, 2) (-inf without rows)."""
-        return float((self.A_reach @ d.reshape(-1) - self.b_reach).max(initial=-np.inf))
+        return float(self.reach_excesses(d.reshape(1, -1))[0])
+
+    def reach_excesses(self, d: np.ndarray) -> np.ndarray:
+        """:meth:`reach_excess` of each of the footsteps ``d`` (K, 2m): (K,)."""
+        return (d @ self.A_reach.T - self.b_reach).max(axis=1, initial=-np.inf)

@@ -50,6 +50,32 @@ def test_the_lipm_robots_forward_stepping_limit_is_not_capped():
     assert humanoid.survives(scenario, settings, np.array([0.62, 0.0]))
 
 
+def test_a_footstep_beyond_the_legs_reach_is_not_a_survived_push():
+    """Pushed forward at 0.8 m/s, the LIPM robot with G1's preset and stepping walks on (the old judge) only because
+    the stepping MPC's fallback put a footstep 0.72 m ahead of the previous one, where G1's legs reach 0.454 m: with
+    its footsteps judged within the legs' reach, as the body's are, that push is not survived; 0.6 m/s is."""
+    preset = humanoid.load_preset("g1")
+    plan = humanoid.load_plan(humanoid.PLANS_DIR / "g1" / humanoid.PUSHED_PLAN)
+    settings = humanoid.lipm_robot_settings(humanoid.settings_of(preset, step_adjustment=True))
+    t_push = humanoid.push_time(plan, settings.double_support_duration, step=1)
+    scenario = humanoid.Scenario(plan, t_push, settings)
+    push = np.array([0.8, 0.0])
+    assert humanoid.survives(scenario, settings, push)
+    assert not humanoid.lipm_survives(scenario, settings, push)
+    assert humanoid.lipm_survives(scenario, settings, np.array([0.6, 0.0]))
+
+
+def test_within_reach_judges_the_footsteps_walked_against_the_reach_rows():
+    preset = humanoid.load_preset("g1")
+    plan = humanoid.load_plan(humanoid.PLANS_DIR / "g1" / humanoid.PUSHED_PLAN)
+    settings = humanoid.settings_of(preset, step_adjustment=True)
+    assert humanoid.within_reach(plan, plan, settings)
+    steps = list(plan.steps)
+    steps[3] = dataclasses.replace(steps[3], x=steps[2].x + settings.step_reach_length + 0.01)  # 1 cm too far
+    far = humanoid.FootstepPlan(tuple(steps))
+    assert not humanoid.within_reach(far, plan, settings)
+
+
 def test_bench_has_a_humanoid_mode_with_its_options():
     options = bench.build_parser().parse_args(["humanoid", "--robot", "talos", "--plan", "straight",
                                                "--tolerance", "0.05", "--no-pushes", "--json",

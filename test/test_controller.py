@@ -42,3 +42,24 @@ def test_standing_without_plan_holds_the_com():
     controller = WalkingController(ControllerSettings())
     solution = controller.step(0.0, np.array([0.3, -0.2]), np.zeros(2))
     np.testing.assert_allclose(solution.zmp[-1], [0.3, -0.2], atol=1e-6)
+
+
+def test_numpy_scalar_times_step_as_floats():
+    """:meth:`WalkingController.step` takes the time as a float at once (the simulator's grid gives numpy scalars,
+    which made every scalar operation after it dearer): the same commands, to the bit, as a walk whose every time
+    is a Python float, and the estimate and the latency identification keep floats."""
+    from lipm_mpc_ros.simulation import simulate_walk
+
+    class Floats(WalkingController):
+        def step(self, t, *args, **kwargs):
+            return super().step(float(t), *args, **kwargs)
+
+    plan = walking_plan()
+    walks, controllers = [], (WalkingController(), Floats())
+    for controller in controllers:
+        controller.set_plan(plan)
+        walks.append(simulate_walk(plan, controller.settings, duration=3.0, controller=controller).jerk)
+    assert np.array_equal(walks[0], walks[1]) and len(walks[0]) > 100
+    controller = controllers[0]  # given numpy scalars
+    assert type(controller.time) is float and type(controller.estimator.predictor._times[-1]) is float
+    assert all(type(value) is float for value in controller.latency._newest)

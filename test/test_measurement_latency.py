@@ -204,3 +204,38 @@ def test_a_command_at_the_same_time_replaces_the_jerk():
             estimator.command(k * DT, -jerk)  # replaced at once
             estimator.command(k * DT, jerk)
     assert (fast.delay, fast.updates) == (reference.delay, reference.updates) and fast.updates > 0
+
+
+def test_the_command_buffer_moves_and_grows_without_changing_an_estimate():
+    """The commands are kept as rows of one array (a fit reads them as a view): at 1 kHz about 385 of them are kept,
+    so the buffer of 256 rows doubles (twice) and then moves its rows to its start again and again; numpy-scalar
+    times (a simulator's time grid) are kept as floats. The estimates are the earlier formulas', to the bit."""
+    period = 0.001
+    jerks = smooth_jerks(3000, seed=11)
+    velocities = commanded_walk(jerks, dt=period)
+    fast, reference = LatencyEstimator(), ReferenceLatency()
+    times = np.arange(len(jerks)) * period  # np.float64 times
+    got, expected = [], []
+    for estimator, out in ((fast, got), (reference, expected)):
+        for k, (t, jerk) in enumerate(zip(times, jerks)):
+            out.append(estimator.observe(t, velocities[max(k - 25, 0)]))
+            estimator.command(t, jerk)
+    assert got == expected and (fast.delay, fast.updates) == (reference.delay, reference.updates)
+    assert fast.delay == pytest.approx(0.025, abs=0.005)
+    assert len(fast._commands) == 1024 and len(fast._times) > 256  # grown, and moved (3000 commands through it)
+    assert all(type(value) is float for value in fast._newest) and type(fast._times[-1]) is float
+    newest = fast._commands[fast._first + len(fast._times) - 1]
+    assert newest.tolist() == [fast._times[-1], *fast._newest]
+
+
+def test_a_reset_starts_a_new_command_buffer():
+    """After :meth:`reset` the commands before it are gone: the estimates are those of a new estimator (started
+    at the estimate kept)."""
+    jerks = smooth_jerks(600, seed=2)
+    velocities = commanded_walk(jerks)
+    used = LatencyEstimator()
+    replay(used, velocities, jerks, 3, 0.0, seed=1)
+    used.reset()
+    fresh = LatencyEstimator(used.delay)
+    assert replay(used, velocities, jerks, 3, 0.0, seed=4) == replay(fresh, velocities, jerks, 3, 0.0, seed=4)
+    assert used.delay == fresh.delay

@@ -8,10 +8,10 @@ ratio of one run: the machine's load moves it), on the wall clock and on the pro
 costs, whatever else runs). Then, on each robot's stop-and-go plan pushed at mid single
 support (:func:`lipm_mpc_ros.benchmarks.push.push_time`), the largest lateral (towards the swing side) and
 forward push the body survives (bisection), with and without ``step_adjustment``, beside the LIPM robot's
-limit on the same plan and preset (:func:`lipm_mpc_ros.benchmarks.push.survives`). Each limit is bracketed
-by doubling from a first push until one fails (:func:`bracketed_limit`: no fixed upper end biases a ratio),
-then bisected to ``--tolerance``; the body's bracket starts at the LIPM robot's limit. ``max_rss_mib``: the
-process's peak memory.
+limit on the same plan and preset (:func:`lipm_survives`: its footsteps within its legs' reach, as the body's must
+be). Each limit is bracketed by doubling from a first push until one fails (:func:`bracketed_limit`: no fixed upper
+end biases a ratio), then bisected to ``--tolerance``; the body's bracket starts at the LIPM robot's limit.
+``max_rss_mib``: the process's peak memory.
 
 Run: ``bench humanoid [--quick] [--robot g1] [--plan STEM] [--tolerance MPS] [--no-pushes] [--stabilizer N=V]
 [--set N=V] [--direction lateral|forward] [--footsteps fixed|stepping] [--json]`` (or
@@ -36,10 +36,13 @@ import yaml
 
 from ..body.preset import PLANS_DIR, RobotPreset, available, load_preset
 from ..exceptions import LipmMpcError
+from ..footstep_reach import violations
 from ..footsteps import FootstepPlan, load_plan
 from ..settings import ControllerSettings
 from ..simulation import Push
-from .push import Scenario, push_time, stepping_settings, survives
+from ..stepping_mpc import step_reach
+from .push import Scenario, push_time, stepping_settings, survived, survives  # noqa: F401 (survives: without the reach)
+from .push import run as run_lipm
 
 #: Large: the verdicts do not depend on the machine's load (the MPC never runs out of time).
 TIME_BUDGET: float = 10.0
@@ -48,6 +51,10 @@ TIME_BUDGET: float = 10.0
 START, TOLERANCE, CEILING = 0.2, 0.02, 3.0
 #: The plan pushed, per robot folder (the stop-and-go walk).
 PUSHED_PLAN: str = "walk_and_stop.yaml"
+#: A walk whose footsteps break the reach rows (``step_reach_length``, ``min_step_width``, ``max_step_width``,
+#: ``step_adjustment_range``: what the legs reach) by more than this (m) is not survived: the stepping MPC's
+#: fallback (``*_reach_projected``) can leave a footstep out of reach when the push leaves no reachable one.
+REACH_TOLERANCE: float = 0.001
 
 
 def plans_of(preset: RobotPreset) -> list[Path]:
@@ -81,6 +88,20 @@ def nominal(preset: RobotPreset, plan: FootstepPlan, stabilizer: Mapping[str, An
                                     "max_stance_tilt_deg", "real_time_factor", "real_time_factor_cpu")}
 
 
+def within_reach(walked: FootstepPlan, plan: FootstepPlan, settings: ControllerSettings) -> bool:
+    """Every footstep of ``walked`` (taken or adapted) after the initial stance within the reach rows of
+    ``settings`` around ``plan`` (:func:`~lipm_mpc_ros.footstep_reach.violations`), to :data:`REACH_TOLERANCE`."""
+    return float(violations(walked, plan, step_reach(settings)).max(initial=-np.inf)) <= REACH_TOLERANCE
+
+
+def lipm_survives(scenario: Scenario, settings: ControllerSettings, velocity: np.ndarray) -> bool:
+    """The LIPM robot survives ``velocity`` (2,) m/s at ``scenario.t_push``
+    (:func:`lipm_mpc_ros.benchmarks.push.survived`) with every footstep it took within its legs' reach
+    (:func:`within_reach`: a robot with these legs cannot put a foot farther)."""
+    result = run_lipm(scenario, settings, velocity)
+    return survived(result) and within_reach(result.steps_taken, scenario.plan, settings)
+
+
 def body_survives(preset: RobotPreset, plan: FootstepPlan, settings: ControllerSettings, push: Push,
                   stabilizer: Mapping[str, Any] | None = None) -> bool:
     """The body walks ``plan`` to its end pushed by ``push``: no fall, every footstep landed within 2 cm of the plan
@@ -88,7 +109,8 @@ def body_survives(preset: RobotPreset, plan: FootstepPlan, settings: ControllerS
     from ..body.walk import walk_body
 
     result = walk_body(plan, preset, settings, stabilizer_of(preset, stabilizer), pushes=[push])
-    return result.completed and result.max_landing_error <= 0.02
+    return (result.completed and result.max_landing_error <= 0.02
+            and within_reach(result.adapted_plan, plan, settings))
 
 
 def bracketed_limit(survived: Callable[[float], bool], start: float, tolerance: float = TOLERANCE,
@@ -121,12 +143,11 @@ def lipm_robot_settings(settings: ControllerSettings) -> ControllerSettings:
 
 def lipm_limit(plan: FootstepPlan, settings: ControllerSettings, t_push: float, direction: np.ndarray,
                tolerance: float = TOLERANCE) -> float:
-    """Largest push (m/s) along ``direction`` the LIPM robot survives
-    (:func:`lipm_mpc_ros.benchmarks.push.survives`) with ``settings`` as it runs them
-    (:func:`lipm_robot_settings`)."""
+    """Largest push (m/s) along ``direction`` the LIPM robot survives (:func:`lipm_survives`) with ``settings`` as
+    it runs them (:func:`lipm_robot_settings`)."""
     settings = lipm_robot_settings(settings)
     scenario = Scenario(plan, t_push, settings)
-    return bracketed_limit(lambda speed: survives(scenario, settings, speed * direction), START, tolerance)
+    return bracketed_limit(lambda speed: lipm_survives(scenario, settings, speed * direction), START, tolerance)
 
 
 def body_limit(preset: RobotPreset, plan: FootstepPlan, settings: ControllerSettings, t_push: float,

@@ -14,7 +14,9 @@ defaults, i.e. ``config/lipm_mpc.yaml``) and differ only in the horizon grid:
 At every control tick the three controllers below are called one after the
 other on the same measurement (CoM position, velocity, true ZMP), each timed
 with :func:`time.perf_counter` around its own call, so the three timings share
-the process, the load of the moment and the tick's inputs. Only the MPC's
+the process, the load of the moment and the tick's inputs. Ours and the closed
+form take turns going first (the first call after the simulator meets colder
+caches: 2.5-3.2× against 2.2-2.5× swapped, in one run). Only the MPC's
 command drives the robot.
 
 What is inside each timing:
@@ -215,20 +217,27 @@ class _TimedController(WalkingController):
     def step(self, t: float, com: np.ndarray, velocity: np.ndarray, zmp: np.ndarray | None = None,
              **stamps) -> Solution:
         record = self._record
+        if zmp is None:  # the benchmark robot always measures its ZMP
+            raise RuntimeError("benchmark walk without a measured ZMP")
+        # Every other tick the closed form goes first: the first call after the simulator meets colder caches.
+        closed_first = self._others and len(record.ours) % 2 == 1
+        if closed_first:
+            start = time.perf_counter()
+            jerk = self._closed_form.step(t, com, velocity, zmp)
+            record.closed_form.append(time.perf_counter() - start)
         start = time.perf_counter()
         solution = super().step(t, com, velocity, zmp, **stamps)  # (the measurements' stamp, as simulate_walk gives it)
         record.ours.append(time.perf_counter() - start)
-        if zmp is None:  # the benchmark robot always measures its ZMP
-            raise RuntimeError("benchmark walk without a measured ZMP")
         state = np.vstack([com, velocity, self.model.acceleration_from_zmp(com, zmp)])
         margin = float(getattr(solution, "margin", np.nan))
         if not np.isfinite(margin):
             margin = self.settings.zmp_margin
         record.ticks.append(Tick(t, state, np.array(solution.jerks, dtype=float), solution.source, margin))
         if self._others:
-            start = time.perf_counter()
-            jerk = self._closed_form.step(t, com, velocity, zmp)
-            record.closed_form.append(time.perf_counter() - start)
+            if not closed_first:
+                start = time.perf_counter()
+                jerk = self._closed_form.step(t, com, velocity, zmp)
+                record.closed_form.append(time.perf_counter() - start)
             if solution.source == "unconstrained":
                 record.closed_form_mismatch = max(record.closed_form_mismatch,
                                                   float(np.abs(jerk - solution.jerk).max()))
