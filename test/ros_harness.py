@@ -72,6 +72,8 @@ OK, WARN, ERROR = 0, 1, 2
 PLAN_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Recorders: reliable, deep enough for a burst at 100 Hz.
 RECORD_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+#: Wall-clock seconds a parameter request waits for its response before it is sent again (:class:`ParameterClient`).
+PARAMETER_RETRY = 3.0
 #: Wall-clock seconds allowed per simulated second in the waits on simulated time (a safety net, not a figure).
 SIM_TIMEOUT_FACTOR = 30.0
 #: Wall-clock seconds added to every wait on simulated time (node start, discovery).
@@ -607,32 +609,49 @@ class TestNode:
 
 
 class ParameterClient:
-    """Blocking wrappers of ``AsyncParameterClient`` (the executor thread completes the futures)."""
+    """Blocking wrappers of ``AsyncParameterClient`` (the executor thread completes the futures).
+
+    A request that has no response within :data:`PARAMETER_RETRY` s is sent
+    again, until ``timeout``: a client that sees the parameter services may
+    still send its request before the server has matched the client's response
+    reader, and that response is lost (the discovery race of ROS 2 services,
+    ros2/rmw_fastrtps#390, ros2/rmw_connextdds#132; once in a fresh-clone run
+    here: a get that never came back). Every call here is idempotent (a get, a
+    list, a describe, a set of one value), so sending it twice is harmless.
+    """
 
     def __init__(self, test_node: TestNode, node_name: str) -> None:
         self.node_name = node_name
         self.client = AsyncParameterClient(test_node.node, node_name)
 
     @staticmethod
-    def _wait(future, timeout: float):
-        wait_for(future.done, timeout, "parameter service response")
-        return future.result()
+    def _call(request: Callable[[], Any], timeout: float):
+        deadline = now_monotonic() + timeout
+        while True:
+            future = request()
+            attempt_end = min(deadline, now_monotonic() + PARAMETER_RETRY)
+            while not future.done() and now_monotonic() < attempt_end:
+                time.sleep(0.005)
+            if future.done():
+                return future.result()
+            if now_monotonic() >= deadline:
+                raise AssertionError(f"timed out after {timeout} s waiting for: parameter service response")
 
-    def set(self, name: str, value: Any, timeout: float = 5.0):
+    def set(self, name: str, value: Any, timeout: float = 15.0):
         """Set one parameter; the SetParametersResult."""
-        response = self._wait(self.client.set_parameters([Parameter(name, value=value)]), timeout)
+        response = self._call(lambda: self.client.set_parameters([Parameter(name, value=value)]), timeout)
         return response.results[0]
 
-    def get(self, names: Sequence[str], timeout: float = 5.0) -> dict[str, Any]:
-        response = self._wait(self.client.get_parameters(list(names)), timeout)
+    def get(self, names: Sequence[str], timeout: float = 15.0) -> dict[str, Any]:
+        response = self._call(lambda: self.client.get_parameters(list(names)), timeout)
         return {name: parameter_value(v) for name, v in zip(names, response.values)}
 
-    def describe(self, names: Sequence[str], timeout: float = 5.0) -> dict[str, Any]:
-        response = self._wait(self.client.describe_parameters(list(names)), timeout)
+    def describe(self, names: Sequence[str], timeout: float = 15.0) -> dict[str, Any]:
+        response = self._call(lambda: self.client.describe_parameters(list(names)), timeout)
         return {d.name: d for d in response.descriptors}
 
-    def list(self, timeout: float = 5.0) -> list[str]:
-        response = self._wait(self.client.list_parameters(), timeout)
+    def list(self, timeout: float = 15.0) -> list[str]:
+        response = self._call(lambda: self.client.list_parameters(), timeout)
         return list(response.result.names)
 
 
