@@ -39,7 +39,7 @@ from ros_harness import (
     wait_until_ros_time,
     walk_figures,
 )
-from test_integration_faults import GAP, GAP_READ, StateRelay, paused_statuses
+from test_integration_faults import StateRelay, hold_states_back
 from test_integration_faults import start_nodes as start_relayed_nodes
 
 from lipm_mpc_ros.footsteps import walking_plan
@@ -254,13 +254,7 @@ def test_stale_state_goes_open_loop_then_resumes(ros):
     ros.wait_for(lambda: (s := setup.diagnostics.latest(MPC_STATUS)) and s.level != ERROR, 30.0,
                  "no ERROR with a fresh state")
     t_gap = pause_at(ros, setup.diagnostics, ros.node.now() + 0.5)
-    relay.pause()
-    pause_at(ros, setup.diagnostics, t_gap + GAP_READ, exact=True)  # (the pause moves on: the gap to it)
-    during = paused_statuses(ros, setup, MPC_STATUS)
-    t_back = pause_at(ros, setup.diagnostics, t_gap + GAP, exact=True)
-    relay.resume()
-    wall_back = time.monotonic()
-    resume(ros)
+    _, during, t_back, wall_back = hold_states_back(ros, setup, relay, t_gap)
     print(f"state held back from {t_gap:.3f} s to {t_back:.3f} s ({relay.held} messages);"
           f" during: {sorted({(s.level, s.message.split(':')[0], s.value('control')) for s in during})}")
     assert all(s.level == ERROR and "stale" in s.message and "open loop" in s.message for s in during), \

@@ -208,6 +208,22 @@ def statuses_stamped(setup: WalkSetup, name: str, t_from: float, t_to: float) ->
     return [s for s in setup.diagnostics.of(name) if t_from <= s.stamp <= t_to]
 
 
+def hold_states_back(ros: RosSession, setup: WalkSetup, relay: StateRelay,
+                     t_gap: float) -> tuple[float, list, float, float]:
+    """Lockstep, the simulation held at ``t_gap``: the relay holds the robot's states back for :data:`GAP` s of
+    simulated time, the mpc node's statuses read (:func:`paused_statuses`) at ``t_gap + GAP_READ``; then the
+    states flow again and the simulation runs on. Returns (the time read, the statuses then, the time the states
+    came back, its monotonic time)."""
+    relay.pause()
+    t_read = pause_at(ros, setup.diagnostics, t_gap + GAP_READ, exact=True)  # (the pause moves on: the walk to it)
+    during = paused_statuses(ros, setup, MPC_STATUS)
+    t_back = pause_at(ros, setup.diagnostics, t_gap + GAP, exact=True)
+    relay.resume()
+    wall_back = time.monotonic()
+    resume(ros)
+    return t_read, during, t_back, wall_back
+
+
 def paused_statuses(ros: RosSession, setup: WalkSetup, name: str, count: int = 3) -> list:
     """``count`` statuses of ``name`` received while the simulation is paused (what the node says at that instant)."""
     since = time.monotonic()
@@ -303,13 +319,7 @@ def test_state_stream_stops_for_half_a_second_mid_walk(ros):
     absolute = publish_walk(ros, walking_plan(), delay=0.5, diagnostics=setup.diagnostics)
     plan_t0 = absolute.steps[0].t
     t_gap = pause_at(ros, setup.diagnostics, plan_t0 + MID_STEP_5, exact=True)
-    relay.pause()
-    t_read = pause_at(ros, setup.diagnostics, t_gap + GAP_READ, exact=True)  # (the pause moves on: the walk to it)
-    during = paused_statuses(ros, setup, MPC_STATUS)
-    t_back = pause_at(ros, setup.diagnostics, t_gap + GAP, exact=True)
-    relay.resume()
-    wall_back = time.monotonic()
-    resume(ros)
+    t_read, during, t_back, wall_back = hold_states_back(ros, setup, relay, t_gap)
     print(f"state held back from plan time {t_gap - plan_t0:.3f} s to {t_back - plan_t0:.3f} s"
           f" ({relay.held} messages), node read at {t_read - plan_t0:.3f} s")
     stale = [s for s in during if s.level == ERROR and "stale" in s.message.lower()]
