@@ -969,13 +969,9 @@ class _SteppingQp:
         n2 = 2 * self.n
         return self.jerks(-(self.g[:n2] + self.H[:n2, n2:] @ d.reshape(-1)))
 
-    def merit(self, jerks: np.ndarray, d: np.ndarray) -> tuple[float, np.ndarray]:
-        """True cost of ``jerks`` (n, 2) with the footsteps at ``d`` (m, 2) with the least slacks, and those (m)."""
-        merits, slacks = self.merits(jerks[None], d.reshape(1, -1))
-        return float(merits[0]), slacks[0]
-
     def merits(self, jerks: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`merit` of each of the plans ``jerks`` (K, n, 2) with footsteps ``d`` (K, 2m): (K,), (K, S)."""
+        """True cost (K,) of each of the plans ``jerks`` (K, n, 2) with its footsteps at ``d`` (K, 2m) with the
+        least slacks, and those (K, S)."""
         n, K = self.n, len(jerks)
         w = self.unwhiten @ jerks                                      # (K, n, 2)
         x = np.empty((K, len(self.g)))
@@ -986,10 +982,6 @@ class _SteppingQp:
         merits = 0.5 * np.einsum("ki,ki->k", x @ self.H, x) + x @ self.g + 0.5 * (slack * slack) @ self.slack_weights
         return merits, slack
 
-    def reach_excess(self, d: np.ndarray) -> float:
-        """Worst excess (m) of the reach rows by the footsteps at ``d`` (m, 2) (-inf without rows)."""
-        return float(self.reach_excesses(d.reshape(1, -1))[0])
-
     def reach_excesses(self, d: np.ndarray) -> np.ndarray:
-        """:meth:`reach_excess` of each of the footsteps ``d`` (K, 2m): (K,)."""
+        """Worst excess (K,) m of the reach rows by each of the footsteps ``d`` (K, 2m) (-inf without rows)."""
         return (d @ self.A_reach.T - self.b_reach).max(axis=1, initial=-np.inf)

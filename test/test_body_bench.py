@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from lipm_mpc_ros.benchmarks import humanoid
+from lipm_mpc_ros.benchmarks.push import survives
 from lipm_mpc_ros.cli import bench
 
 
@@ -47,7 +48,7 @@ def test_the_lipm_robots_forward_stepping_limit_is_not_capped():
     settings = humanoid.lipm_robot_settings(humanoid.settings_of(preset, step_adjustment=True))
     t_push = humanoid.push_time(plan, settings.double_support_duration, step=1)
     scenario = humanoid.Scenario(plan, t_push, settings)
-    assert humanoid.survives(scenario, settings, np.array([0.62, 0.0]))
+    assert survives(scenario, settings, np.array([0.62, 0.0]))
 
 
 def test_a_footstep_beyond_the_legs_reach_is_not_a_survived_push():
@@ -60,7 +61,7 @@ def test_a_footstep_beyond_the_legs_reach_is_not_a_survived_push():
     t_push = humanoid.push_time(plan, settings.double_support_duration, step=1)
     scenario = humanoid.Scenario(plan, t_push, settings)
     push = np.array([0.8, 0.0])
-    assert humanoid.survives(scenario, settings, push)
+    assert survives(scenario, settings, push)
     assert not humanoid.lipm_survives(scenario, settings, push)
     assert humanoid.lipm_survives(scenario, settings, np.array([0.6, 0.0]))
 

@@ -41,7 +41,7 @@ from ..footsteps import FootstepPlan, load_plan
 from ..settings import ControllerSettings
 from ..simulation import Push
 from ..stepping_mpc import step_reach
-from .push import Scenario, push_time, stepping_settings, survived, survives  # noqa: F401 (survives: without the reach)
+from .push import Scenario, push_time, stepping_settings, survived
 from .push import run as run_lipm
 
 #: Large: the verdicts do not depend on the machine's load (the MPC never runs out of time).

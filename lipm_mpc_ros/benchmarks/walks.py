@@ -219,12 +219,17 @@ class _TimedController(WalkingController):
         record = self._record
         if zmp is None:  # the benchmark robot always measures its ZMP
             raise RuntimeError("benchmark walk without a measured ZMP")
-        # Every other tick the closed form goes first: the first call after the simulator meets colder caches.
-        closed_first = self._others and len(record.ours) % 2 == 1
-        if closed_first:
+
+        def closed_form() -> np.ndarray:
             start = time.perf_counter()
             jerk = self._closed_form.step(t, com, velocity, zmp)
             record.closed_form.append(time.perf_counter() - start)
+            return jerk
+
+        # Every other tick the closed form goes first: the first call after the simulator meets colder caches.
+        closed_first = self._others and len(record.ours) % 2 == 1
+        if closed_first:
+            jerk = closed_form()
         start = time.perf_counter()
         solution = super().step(t, com, velocity, zmp, **stamps)  # (the measurements' stamp, as simulate_walk gives it)
         record.ours.append(time.perf_counter() - start)
@@ -235,9 +240,7 @@ class _TimedController(WalkingController):
         record.ticks.append(Tick(t, state, np.array(solution.jerks, dtype=float), solution.source, margin))
         if self._others:
             if not closed_first:
-                start = time.perf_counter()
-                jerk = self._closed_form.step(t, com, velocity, zmp)
-                record.closed_form.append(time.perf_counter() - start)
+                jerk = closed_form()
             if solution.source == "unconstrained":
                 record.closed_form_mismatch = max(record.closed_form_mismatch,
                                                   float(np.abs(jerk - solution.jerk).max()))
