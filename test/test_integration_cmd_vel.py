@@ -49,7 +49,7 @@ from lipm_mpc_ros.footsteps import FootstepPlan, walking_plan
 from lipm_mpc_ros.plan_checks import current_stance
 from lipm_mpc_ros.ros.messages import path_to_plan
 from lipm_mpc_ros.settings import ControllerSettings
-from test_integration_faults import turning_continuation
+from test_integration_faults import paused_statuses, turning_continuation
 
 pytestmark = pytest.mark.ros
 
@@ -197,7 +197,7 @@ def test_a_footstep_plan_takes_over_a_cmd_vel_walk_and_hands_back(ros, ending):
     resume(ros)
     send(ros, setup, publisher, t0 + WHILE_PLAN1_AT, WHILE_PLAN1, False)
     at2 = pause_at(ros, setup.diagnostics, t0 + PLAN2_AT)
-    before_plan2 = setup.diagnostics.latest(MPC_STATUS)
+    before_plan2 = paused_statuses(ros, setup, MPC_STATUS, count=2)[-1]  # built while paused, not before
     plan2 = plan_from_stance(ros, setup, adapted, at2, TURNS[1])
     resume(ros)
     if ending == "zero":
