@@ -872,6 +872,8 @@ def publish_walk(ros: RosSession, plan, delay: float = 0.5, diagnostics: Diagnos
     With ``diagnostics``, :func:`confirm_plan_link` first.
     """
     relative = plan.shifted(-plan.steps[0].t)
+    if ros.node.sim_time:  # before the first /clock the test node's time is 0: the plan would come 100 s late
+        ros.wait_for(lambda: ros.node.now() > 0.0, 30.0, "the simulated clock")
     if diagnostics is not None:
         confirm_plan_link(ros, diagnostics, relative, robot)
     t0 = ros.node.now() + delay

@@ -223,8 +223,11 @@ def test_jerk_limit_5_is_reported_as_a_fall():
 def test_jerk_limit_5_is_solved_exactly_without_fallbacks(hot_daqp, monkeypatch):
     """With 40 jerk rows active the reduced dual is ill-posed (condition number 1e17): ProxQP fell back
     on 60-120 of the walk's QP ticks. The primal with the jerks as box constraints solves them all: every
-    QP tick at the exact optimum (1e-6 relative), the bound met at every instant. The same with daqp
-    hot-started first (issue 20), where installed."""
+    QP tick at the exact optimum, the bound met at every instant. The same with daqp hot-started first
+    (issue 20), where installed. "Exact" is 1e-5 relative here, not the 1e-6 of the other bound cases: the
+    worst tick (the margin relieved, the working set settled on rows within the solver's tolerance) was
+    6e-8 off on this machine and 1.2e-6 on the CI's, the same code on the same inputs rounding differently;
+    a fallback, with the iterations cut to 10, was 2e-3 to 4e3 off (median 7)."""
     if hot_daqp:
         pytest.importorskip("daqp")
     else:
@@ -235,7 +238,7 @@ def test_jerk_limit_5_is_solved_exactly_without_fallbacks(hot_daqp, monkeypatch)
     if not hot_daqp:
         assert any("SOLVED_PRIMAL" in m for _, _, m in gaps), "the primal with jerk boxes should have been needed"
     assert result.fallbacks == 0, [m for src, _, m in gaps if src.startswith("fallback")][:3]
-    assert max(g for _, g, _ in gaps) <= 1e-6, max(gaps, key=lambda g: g[1])
+    assert max(g for _, g, _ in gaps) <= 1e-5, max(gaps, key=lambda g: g[1])
     assert bounds_met(result, s)["jerk"] <= 1e-9
 
 

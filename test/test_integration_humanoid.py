@@ -85,6 +85,7 @@ class HumanoidWalk:
         ros.wait_for(lambda: self.diagnostics.of(STATUS) and self.diagnostics.of(MPC_STATUS, since), timeout,
                      "diagnostics of both nodes")
         ros.wait_for(lambda: len(self.jerk) > 0, timeout, "a jerk_command")
+        ros.wait_for(lambda: ros.node.now() > 0.0, timeout, "the simulated clock")
         ros.node.wait_for_subscribers(ros.node.plan_publisher, 1, timeout, processes=ros.processes)
 
     def walk(self, plan: FootstepPlan, delay: float = 1.0) -> FootstepPlan:
@@ -125,6 +126,7 @@ class HumanoidWalk:
         """Each footstep after the initial stance: distance (m) of the real sole, at the end of its double support,
         from the footstep (adapted plan), from the ``true_feet`` stream."""
         rows = self.feet.array()
+        assert len(rows), "no true_feet received"
         errors = []
         for step in plan.steps[2:]:
             k = int(np.argmin(np.abs(rows[:, 0] - (step.t + DOUBLE_SUPPORT))))
