@@ -104,6 +104,12 @@
     max_measurement_delay: 0.08
     # [1/s] The MPC plans from its own reference pendulum (the state it planned from at the previous tick, advanced by its jerk), pulled towards the estimated CoM position and velocity by 1 - exp(-reference_blend dt) each tick, the acceleration staying the reference's (lipm_walking_controller's pattern generator; a body's stabilizer closes the fast loop on the measured DCM). 0: off, the MPC plans from the estimated state itself (the LIPM robot). A humanoid body: 5 (G1 walks from about 0, the MPC open loop on its reference, to 20, and falls from 50 on: the servos' lag closes through the MPC). Range [0, 1000].
     reference_blend: 0.0
+    # With reference_blend and step_adjustment on: share of the DCM error the support polygon cannot hold (the estimated DCM minus the reference's, its component along the stance soles' heading beyond the room from the reference's ZMP to the polygon plus dcm_handover_deadband: the part that grows whatever the ZMP does) moved into the reference at once instead of through reference_blend: the reference's velocity moves by omega x it, so the stepping MPC sees a push in the tick it comes (G1's forward limit with stepping 0.458 -> 0.518 m/s). 0: off. Range [0, 1].
+    dcm_handover: 0.0
+    # The same as dcm_handover, across the stance soles' heading (0: off; G1 keeps it off: its early sideways catch step then left the stance leg beyond its reach). Range [0, 1].
+    dcm_handover_lateral: 0.0
+    # [m] DCM error left to the body's stabilizer beyond the support polygon's room (the polygon the MPC plans in, zmp_margin not taken off) before dcm_handover hands the rest over: the stabilizer still moves the ZMP past the MPC's polygon (G1's toe is 33 mm past its cop_region). G1's forward limit with stepping: 0 -> 0.418, 0.02 -> 0.518, 0.035 -> 0.458 m/s (0: the footsteps ran away on every mm of error once the reference's ZMP sat on the polygon's edge). Range [0, 0.5].
+    dcm_handover_deadband: 0.02
     # --- Plan checks.
     # [m] Largest distance accepted between a new plan's initial stance and the feet the robot stands on (standing without a plan: between the stance's midpoint and the CoM). Range [0, 100].
     max_stance_offset: 0.05

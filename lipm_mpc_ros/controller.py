@@ -50,7 +50,8 @@ _NON_STRUCTURAL = {"state_timeout", "zmp_timeout", "max_plan_steps", "max_step_l
                    "max_measurement_delay", "cmd_vel_max_forward", "cmd_vel_max_backward", "cmd_vel_max_lateral",
                    "cmd_vel_max_yaw_rate", "cmd_vel_acceleration_x", "cmd_vel_acceleration_y", "cmd_vel_acceleration_yaw",
                    "cmd_vel_timeout", "cmd_vel_step_duration", "cmd_vel_step_width", "cmd_vel_max_step_length",
-                   "cmd_vel_max_step_yaw", "cmd_vel_stamped", "reference_blend"}
+                   "cmd_vel_max_step_yaw", "cmd_vel_stamped", "reference_blend", "dcm_handover",
+                   "dcm_handover_lateral"}
 #: Settings that cannot change while a plan is walked, and why.
 _FIXED_WHILE_WALKING = {
     "double_support_duration": "it would move the lift-off or the touchdown phase in progress",
@@ -106,6 +107,9 @@ class WalkingController:
         #: The state (3, 2) the MPC planned from at :attr:`time` (None: none yet, or forgotten) and its jerk (2,).
         self.planned: np.ndarray | None = None
         self.planned_jerk = np.zeros(2)
+        #: Ticks at which a DCM error the support polygon cannot hold was handed to the reference (``dcm_handover``).
+        self.handovers = 0
+        self._handover_timeline: tuple[FootstepPlan, Timeline] | None = None
 
     @property
     def settings(self) -> ControllerSettings:
@@ -280,7 +284,87 @@ class WalkingController:
             start = state.copy()
             start[2] = 0.0
             return start
-        return pull_towards(reference, state, reference_pull(rate, float(t) - self.time))
+        pull = reference_pull(rate, float(t) - self.time)
+        excess = self.dcm_excess(t, reference, state)
+        if not excess.any():
+            return pull_towards(reference, state, pull)
+        # The handover: the reference's DCM moves by the excess (its velocity by omega × it, its position stays),
+        # and along the axes handed over the reference is not pulled this tick (pulled as well, G1 fell from a
+        # 0.5 m/s forward push it walks without); across them it is (not pulled, the MPC stopped seeing a
+        # lateral push).
+        reference = reference.copy()
+        reference[1] += self.model.omega * excess
+        pulled = pull_towards(reference, state, pull)
+        rotation, shares = self._handover_axes(t)
+        keep = rotation @ np.diag((shares > 0.0).astype(float)) @ rotation.T  # projects on the handed-over axes
+        planned = reference.copy()
+        planned[:2] = reference[:2] @ keep.T + pulled[:2] @ (np.eye(2) - keep).T
+        self.handovers += 1
+        return planned
+
+    def dcm_excess(self, t: float, reference: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """The DCM error (2,) m at ``t`` that the support polygon cannot hold, as handed over to the reference
+        (``dcm_handover`` along the stance soles' heading, ``dcm_handover_lateral`` across it; zeros when off).
+
+        The error ``e`` is the estimated ``state``'s DCM (``c + ċ/ω``) minus the ``reference``'s (both (3, 2)). It
+        evolves as ``ė = ω (e - δ)`` with the ZMP moved ``δ`` from the reference's ZMP: held (not growing) only
+        with ``δ = e``. Along the stance soles' heading and across it, each on its own, the room is how far the
+        ZMP can move from the reference's that way within the support polygon at ``t`` (of the plan as adapted, as
+        the MPC plans in it) plus ``dcm_handover_deadband`` (what a body's stabilizer still holds past it); the
+        part of ``e``'s component beyond it, ``max(|e_a| - room_a, 0)``, grows whatever the ZMP does. (Measured
+        along ``e`` itself, the room to a side edge the reference's ZMP is near, as it is at the start of a single
+        support, handed a forward error of a few mm over on every unpushed step.) Zero while the reference's ZMP
+        is outside that polygon (a phase change in progress), with fixed footsteps (the MPC can only step: with
+        fixed footsteps G1's forward limit fell from 0.46 to 0.39 m/s, session 9) or with ``reference_blend`` off
+        (no reference: the MPC plans from the estimate itself).
+        """
+        s = self._settings
+        if (s.dcm_handover <= 0.0 and s.dcm_handover_lateral <= 0.0) or not s.step_adjustment \
+                or s.reference_blend <= 0.0:
+            return np.zeros(2)
+        timeline = self._adapted_timeline()
+        support = timeline.support_polygon(t) if timeline is not None else None
+        if support is None:
+            return np.zeros(2)
+        w = self.model.omega
+        normals, offsets = support.normals, support.offsets + s.dcm_handover_deadband
+        reference_zmp = reference[0] - reference[2] / (w * w)
+        room = offsets - normals @ reference_zmp
+        if np.any(room < -1e-9):
+            return np.zeros(2)
+        error = (state[0] + state[1] / w) - (reference[0] + reference[1] / w)
+        rotation, shares = self._handover_axes(t)
+        along = rotation.T @ error  # the error along and across the soles' heading
+        excess = np.zeros(2)
+        for axis in range(2):
+            if shares[axis] <= 0.0 or abs(along[axis]) <= 1e-12:
+                continue
+            rate = normals @ (math.copysign(1.0, along[axis]) * rotation[:, axis])
+            ahead = rate > 1e-12
+            reach = float(np.min(np.maximum(room[ahead], 0.0) / rate[ahead], initial=np.inf))
+            excess[axis] = shares[axis] * math.copysign(max(abs(along[axis]) - reach, 0.0), along[axis])
+        excess = rotation @ excess
+        return excess if float(np.abs(excess).max()) > 1e-12 else np.zeros(2)  # (rounding of the heading's axes)
+
+    def _handover_axes(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The stance soles' heading at ``t`` as a rotation (2, 2; columns along and across it, world frame) and
+        the handover's shares along those axes."""
+        timeline = self._adapted_timeline()
+        yaw = (timeline.support_yaw(t) if timeline is not None else None) or 0.0
+        c, s = math.cos(yaw), math.sin(yaw)
+        return (np.array([[c, -s], [s, c]]),
+                np.array([self._settings.dcm_handover, self._settings.dcm_handover_lateral]))
+
+    def _adapted_timeline(self) -> Timeline | None:
+        """The timeline of the plan as adapted (:attr:`adapted_plan`), built once per adapted plan."""
+        plan = self.adapted_plan
+        if plan is None:
+            return None
+        if self._handover_timeline is None or self._handover_timeline[0] is not plan:
+            timeline = self.timeline if self.timeline is not None and self.timeline.plan is plan \
+                else Timeline.from_plan(plan, self.geometry(), self.model.omega)
+            self._handover_timeline = (plan, timeline)
+        return self._handover_timeline[1]
 
     def take_over(self, t: float, reference: np.ndarray) -> None:
         """Start the reference at ``reference`` (3, 2) at ``t`` (s), at rest in jerk: the next tick plans from it

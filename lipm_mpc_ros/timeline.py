@@ -27,6 +27,7 @@ All times are in s in the caller's clock, positions in m in the world frame.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -369,6 +370,16 @@ class Timeline:
     def support_polygon(self, time: float) -> SupportPolygon | None:
         """Support polygon at ``time`` (at a phase change: the smaller one), or None when standing without known feet."""
         return self.polygons[int(self.support_index(np.array([time]))[0])]
+
+    def support_yaw(self, time: float) -> float | None:
+        """Heading (rad, world frame) of the soles the phase at ``time`` stands on: the sole's in single support,
+        the circular mean of both in double support; None when standing without known feet."""
+        if self.plan is None:
+            return None
+        k = int(self.phase_index(np.array([time]))[0])
+        i = (k + 3) // 2
+        yaws = self.plan.values[[0, 1] if k == 0 else ([i - 1] if k % 2 else [i - 1, i]), 2]
+        return math.atan2(float(np.sin(yaws).sum()), float(np.cos(yaws).sum()))
 
     def halfplanes(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Padded half-planes of the support polygon at each time (:meth:`support_polygon`'s).

@@ -120,6 +120,27 @@ def test_planning_on_the_cop_region_its_ankles_can_hold_catches_a_forward_push(g
     assert not whole.completed
 
 
+def test_the_dcm_error_the_soles_cannot_hold_reaches_the_mpcs_stepping_at_once(g1):
+    """Pushed forward at mid single support by 0.5 m/s, G1's stance ankle holds the CoP at the front of its
+    cop_region from the push on: the DCM error grows whatever the ankles do. Handed over to the MPC's reference
+    (``dcm_handover``, G1's preset; the core controller's, as the mpc node's) the MPC moves the swinging foot's
+    footstep forward in time and the body walks on; seen only through reference_blend, the footstep moves 15 mm
+    and the body falls."""
+    plan = load_plan(PLANS_DIR / "g1" / "walk_and_stop.yaml")
+    push = [Push(2.25, 0.5, 0.0)]
+
+    def pushed(**values):
+        settings = g1.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True, **values})
+        return walk_body(plan, g1, settings, stabilizer_settings(g1.stabilizer), pushes=push)
+
+    handed = pushed()
+    assert handed.settings.dcm_handover == 1.0 and handed.settings.dcm_handover_lateral == 0.0
+    assert handed.completed and handed.max_landing_error < 0.02
+    assert handed.adapted_plan.steps[3].x > plan.steps[3].x + 0.1  # the swinging foot's footstep moved forward
+    kept = pushed(dcm_handover=0.0)
+    assert not kept.completed
+
+
 def test_the_cop_margin_is_measured_on_the_real_sole_not_the_controllers(g1):
     """The sole site (the footstep's point) is the cop_region's centre; the margin's polygon is the whole sole."""
     loop = BodyLoop(PLAN, g1, g1.controller_settings(values={"solver_time_budget": 10.0}))

@@ -229,6 +229,44 @@ def test_g1_pushed_at_mid_single_support_is_caught_by_stepping(ros):
     assert max(errors) < 0.02, errors
 
 
+#: A forward push at mid single support (whole-body velocity change, m/s; s after the plan's start) that the
+#: MPC's stepping catches only with the DCM handover (offline: with it the swinging footstep goes from 0.30 to
+#: 0.45 m and the body walks on; without, it moves 15 mm and the body falls).
+FORWARD_PUSH, FORWARD_PUSH_TIME = (0.5, 0.0), 2.25
+
+
+def test_g1_pushed_forward_the_mpc_node_hands_the_dcm_error_over_and_steps(ros):
+    from lipm_mpc_ros.simulation import Push
+
+    relative = short_plan()
+    assert offline_walk(relative, [Push(FORWARD_PUSH_TIME, *FORWARD_PUSH)], step_adjustment=True,
+                        dcm_handover=0.0).fell, "offline, without the handover"
+    walk = HumanoidWalk(ros, {"step_adjustment": True})
+    assert walk.mpc_params["dcm_handover"] == 1.0  # G1's preset
+    push_publisher = ros.node.publisher("push", Vector3Stamped)
+    ros.node.wait_for_subscribers(push_publisher, 1, 30.0, processes=ros.processes)
+    absolute = walk.walk(relative)
+    t0 = absolute.steps[0].t
+    walk.pause_at(t0 + FORWARD_PUSH_TIME - 0.3)
+    ros.node.publish_push(*FORWARD_PUSH, at=t0 + FORWARD_PUSH_TIME)
+    ros.wait_for(lambda: "pushed" in walk.robot.output(), 30.0, "the body got the push")
+    walk.resume()
+    wait_until_ros_time(ros, absolute.last_touchdown + 1.5)
+    status = walk.statuses()[-1]
+    mpc_status = walk.diagnostics.latest(MPC_STATUS)
+    walked = walk.walked_plan(len(absolute))
+    errors = walk.landing_errors(walked)
+    moved = walked.steps[3].x - absolute.steps[3].x
+    print(f"[G1 pushed {FORWARD_PUSH} m/s at {FORWARD_PUSH_TIME} s through the nodes] dcm_handovers"
+          f" {mpc_status.value('dcm_handovers')}, swinging footstep moved {moved:.4f} m, landings"
+          f" {np.round(errors, 4).tolist()} m, status {status.message!r}")
+    assert walk.robot.alive() and walk.mpc.alive()
+    assert not walk.errors(), walk.errors()[:3]
+    assert int(mpc_status.value("dcm_handovers")) > 0
+    assert moved > 0.1, moved
+    assert status.value("fell") == "false" and max(errors) < 0.02, errors
+
+
 def test_the_body_holds_its_posture_while_the_mpc_node_restarts_mid_walk(ros):
     """The mpc node stopped at mid single support: the body steps on its lockstep timeouts, balancing on its own
     (the foot in the air lands, both stay down); a new mpc node then commands it again; it never falls."""

@@ -72,6 +72,10 @@ controller:              # ControllerSettings of a robot this size (foot size an
   swing_height: 0.04
   zmp_margin: 0.015
   reference_blend: 5.0   # 1/s: the MPC plans from its own reference pulled towards the measured body (issue 23)
+  # With stepping, the DCM error the soles cannot hold (beyond the polygon's room and dcm_handover_deadband, 0.02 m)
+  # goes to the MPC's reference at once, along the soles' heading (forward limit with stepping 0.458 -> 0.518 m/s).
+  # Not across it: the early sideways catch step then left the stance leg beyond its reach (0.325 -> 0.225 m/s).
+  dcm_handover: 1.0
 stabilizer:              # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py): the defaults are G1's, and
   # a descending swing foot stays clear of the floor until it is over its footstep, moved or not (a footstep moved
   # late by a push is reached in the air: 0.19 -> 0.33 m/s lateral with stepping). It used to make the outward push

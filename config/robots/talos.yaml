@@ -66,6 +66,10 @@ controller:              # ControllerSettings of a robot this size (foot size an
   swing_height: 0.05
   zmp_margin: 0.015
   reference_blend: 5.0   # 1/s: the MPC plans from its own reference pulled towards the measured body (issue 23)
+  # With stepping, the DCM error the soles cannot hold goes to the MPC's reference at once (as G1's), along the
+  # soles' heading and across it (with stepping: forward 0.485 -> 0.633 m/s, lateral 0.295 -> 0.328 m/s).
+  dcm_handover: 1.0
+  dcm_handover_lateral: 1.0
 stabilizer:              # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py), for TALOS's stiffer servos:
   ankle_admittance: 0.001        # x the ankles' 30000 N·m/rad: 30 rad/s (G1's 0.002 made 60: the CoP rang to the edge)
   force_difference_gain: 3.0e-5  # the legs are stiffer than G1's: fewer mm per N

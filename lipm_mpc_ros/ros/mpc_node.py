@@ -1218,6 +1218,7 @@ class MpcNode(GuardedNode, LifecycleNode):
             "plans_resent": self._plans_resent,
             "reinitializations": self._reinitializations,
             "last_reinitialization": self._last_reinitialization,
+            "dcm_handovers": self.controller.handovers,
             "footstep_plan_qos": "ok" if plan_qos is None else plan_qos.message,
             "max_step_adjustment_m": max_step_adjustment(self.controller.plan, self.controller.adapted_plan),
             "swing_retargets": feet.retargets,
