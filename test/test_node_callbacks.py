@@ -194,7 +194,7 @@ def test_without_state_the_command_is_zero_and_the_state_stale(mpc) -> None:
         "open_loop_s", "plan_status", "plan_steps", "rejected_messages", "method", "horizon_steps",
         "acceleration_source", "zmp_age_s", "dropped_states", "dropped_zmps", "lifecycle", "swing_retargets",
         "swing_over_speed", "max_retarget_speed_mps", "max_step_adjustment_m", "plans_accepted", "plans_resent",
-        "reinitializations", "last_reinitialization", "footstep_plan_qos", "tick_stalls", "cmd_vel_received", "cmd_vel_ignored", "cmd_vel_clamped",
+        "reinitializations", "last_reinitialization", "dcm_handovers", "footstep_plan_qos", "tick_stalls", "cmd_vel_received", "cmd_vel_ignored", "cmd_vel_clamped",
         "cmd_vel_while_plan", "cmd_vel_rejected_plans", "cmd_vel_plans", "cmd_vel_walked"}
     assert diagnostic_values(status)["control"] == "none"
     assert diagnostic_values(status)["lifecycle"] == "active"

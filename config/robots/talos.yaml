@@ -67,9 +67,14 @@ controller:              # ControllerSettings of a robot this size (foot size an
   zmp_margin: 0.015
   reference_blend: 5.0   # 1/s: the MPC plans from its own reference pulled towards the measured body (issue 23)
   # With stepping, the DCM error the soles cannot hold goes to the MPC's reference at once (as G1's), along the
-  # soles' heading and across it (with stepping: forward 0.485 -> 0.633 m/s, lateral 0.295 -> 0.328 m/s).
+  # soles' heading and across it. TALOS plans on its whole sole (cop_region above), so the stabilizer has almost
+  # no room past the MPC's polygon: a deadband of 7.5 mm, not G1's 20 (G1's toe is 33 mm past its cop_region).
+  # Lateral limit with stepping by deadband (bench humanoid): 0 -> 0.328, 0.005 -> 0.410, 0.0075 -> 0.427,
+  # 0.01 -> 0.377, 0.02 -> 0.328 m/s (0.295 without the handover); forward 0.485 -> 0.612 m/s
+  # (docs/humanoid_body.md has the table).
   dcm_handover: 1.0
   dcm_handover_lateral: 1.0
+  dcm_handover_deadband: 0.0075
 stabilizer:              # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py), for TALOS's stiffer servos:
   ankle_admittance: 0.001        # x the ankles' 30000 N·m/rad: 30 rad/s (G1's 0.002 made 60: the CoP rang to the edge)
   force_difference_gain: 3.0e-5  # the legs are stiffer than G1's: fewer mm per N
