@@ -91,6 +91,21 @@ class HumanoidWalk:
     def walk(self, plan: FootstepPlan, delay: float = 1.0) -> FootstepPlan:
         return publish_walk(self.ros, plan, delay, diagnostics=self.diagnostics, robot=False)
 
+    def walk_pushed(self, plan: FootstepPlan, push: tuple[float, float], at: float) -> FootstepPlan:
+        """Walk ``plan`` (times relative) pushed by ``push`` (whole-body velocity change, m/s) ``at`` s after its
+        start, until 1.5 s after its last touchdown; the absolute plan."""
+        ros = self.ros
+        push_publisher = ros.node.publisher("push", Vector3Stamped)
+        ros.node.wait_for_subscribers(push_publisher, 1, 30.0, processes=ros.processes)
+        absolute = self.walk(plan)
+        t0 = absolute.steps[0].t
+        self.pause_at(t0 + at - 0.3)
+        ros.node.publish_push(*push, at=t0 + at)
+        ros.wait_for(lambda: "pushed" in self.robot.output(), 30.0, "the body got the push")
+        self.resume()
+        wait_until_ros_time(ros, absolute.last_touchdown + 1.5)
+        return absolute
+
     def pause_at(self, t: float) -> float:
         """Hold the simulation once its time reaches ``t`` (s); the time it holds at."""
         self._set("lockstep_pause_at", float(t))
@@ -207,15 +222,7 @@ def test_g1_pushed_at_mid_single_support_is_caught_by_stepping(ros):
     assert fixed.fell, "the push must be beyond the fixed footsteps (offline)"
     assert not offline_walk(relative, [Push(PUSH_TIME, *PUSH)], step_adjustment=True).fell, "offline, stepping"
     walk = HumanoidWalk(ros, {"step_adjustment": True})
-    push_publisher = ros.node.publisher("push", Vector3Stamped)
-    ros.node.wait_for_subscribers(push_publisher, 1, 30.0, processes=ros.processes)
-    absolute = walk.walk(relative)
-    t0 = absolute.steps[0].t
-    walk.pause_at(t0 + PUSH_TIME - 0.3)
-    ros.node.publish_push(*PUSH, at=t0 + PUSH_TIME)
-    ros.wait_for(lambda: "pushed" in walk.robot.output(), 30.0, "the body got the push")
-    walk.resume()
-    wait_until_ros_time(ros, absolute.last_touchdown + 1.5)
+    absolute = walk.walk_pushed(relative, PUSH, PUSH_TIME)
     status = walk.statuses()[-1]
     walked = walk.walked_plan(len(absolute))
     moved = max(float(np.linalg.norm(a.position - p.position)) for a, p in zip(walked.steps, absolute.steps))
@@ -243,15 +250,7 @@ def test_g1_pushed_forward_the_mpc_node_hands_the_dcm_error_over_and_steps(ros):
                         dcm_handover=0.0).fell, "offline, without the handover"
     walk = HumanoidWalk(ros, {"step_adjustment": True})
     assert walk.mpc_params["dcm_handover"] == 1.0  # G1's preset
-    push_publisher = ros.node.publisher("push", Vector3Stamped)
-    ros.node.wait_for_subscribers(push_publisher, 1, 30.0, processes=ros.processes)
-    absolute = walk.walk(relative)
-    t0 = absolute.steps[0].t
-    walk.pause_at(t0 + FORWARD_PUSH_TIME - 0.3)
-    ros.node.publish_push(*FORWARD_PUSH, at=t0 + FORWARD_PUSH_TIME)
-    ros.wait_for(lambda: "pushed" in walk.robot.output(), 30.0, "the body got the push")
-    walk.resume()
-    wait_until_ros_time(ros, absolute.last_touchdown + 1.5)
+    absolute = walk.walk_pushed(relative, FORWARD_PUSH, FORWARD_PUSH_TIME)
     status = walk.statuses()[-1]
     mpc_status = walk.diagnostics.latest(MPC_STATUS)
     walked = walk.walked_plan(len(absolute))
