@@ -273,7 +273,9 @@ class WalkingController:
         gap beyond ``state_timeout`` or a clock gone back) the reference starts at the estimated position and
         velocity with its ZMP under its CoM (zero acceleration): the estimate's acceleration never enters (a
         body's, from the CoP of its contact forces, is no pendulum's: taken at the start it kicked G1's CoP to
-        its toe).
+        its toe). With ``dcm_handover`` on, the DCM error the support polygon cannot hold (:meth:`dcm_excess`)
+        first moves into the reference, and along the axes handed over the reference is not pulled that tick
+        (counted in :attr:`handovers`).
         """
         state = np.asarray(state, dtype=float)
         rate = self._settings.reference_blend
