@@ -316,7 +316,7 @@ class WalkingController:
         part of ``e``'s component beyond it, ``max(|e_a| - room_a, 0)``, grows whatever the ZMP does. (Measured
         along ``e`` itself, the room to a side edge the reference's ZMP is near, as it is at the start of a single
         support, handed a forward error of a few mm over on every unpushed step.) Zero while the reference's ZMP
-        is outside that polygon (a phase change in progress), with fixed footsteps (the MPC can only step: with
+        is outside that polygon grown by the deadband (a phase change in progress), with fixed footsteps (the MPC can only step: with
         fixed footsteps G1's forward limit fell from 0.46 to 0.39 m/s, session 9) or with ``reference_blend`` off
         (no reference: the MPC plans from the estimate itself).
         """

@@ -86,6 +86,13 @@ def _discounted_sums(phase: np.ndarray, values: np.ndarray, backward: bool) -> n
     return out
 
 
+def _phase_soles(k: int) -> tuple[int, ...]:
+    """The footsteps phase ``k`` of a plan's timeline stands on: 0 the initial stance (footsteps 0 and 1), odd
+    ``2i-3`` the sole of footstep i-1, even ``2i-2`` footsteps i-1 and i."""
+    i = (k + 3) // 2
+    return (0, 1) if k == 0 else (i - 1,) if k % 2 else (i - 1, i)
+
+
 class _LazyPolygons(Sequence):
     """The support polygon of each phase, built on first access (a plan of 1000 footsteps has 2000 of them,
     of which a tick looks at the few in its horizon)."""
@@ -190,12 +197,8 @@ class Timeline:
         knot_zmp[-1] = (centres[-2] + centres[-1]) / 2.0
 
         def build(k: int) -> SupportPolygon:
-            """Phase ``k``: 0 the initial stance, odd ``2i-3`` the sole of footstep i-1, even ``2i-2`` the hull of
-            footsteps i-1 and i."""
-            i = (k + 3) // 2
-            first, second = (0, 1) if k == 0 else (i - 1, i)
-            soles = [sole(*values[j, :3], geometry.foot_length, geometry.foot_width) for j in (first, second)]
-            return soles[0] if k % 2 else double_support(*soles)
+            soles = [sole(*values[j, :3], geometry.foot_length, geometry.foot_width) for j in _phase_soles(k)]
+            return soles[0] if len(soles) == 1 else double_support(*soles)
 
         return cls(phase_starts, _LazyPolygons(len(phase_starts), build), knot_times, knot_zmp, omega, plan,
                    geometry)
@@ -376,9 +379,7 @@ class Timeline:
         the circular mean of both in double support; None when standing without known feet."""
         if self.plan is None:
             return None
-        k = int(self.phase_index(np.array([time]))[0])
-        i = (k + 3) // 2
-        yaws = self.plan.values[[0, 1] if k == 0 else ([i - 1] if k % 2 else [i - 1, i]), 2]
+        yaws = self.plan.values[list(_phase_soles(int(self.phase_index(np.array([time]))[0]))), 2]
         return math.atan2(float(np.sin(yaws).sum()), float(np.cos(yaws).sum()))
 
     def halfplanes(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -826,12 +826,17 @@ def start_walk_nodes(ros: RosSession, mpc_params: Mapping[str, Any] | None = Non
 def wait_nodes_ready(ros: RosSession, setup: WalkSetup, timeout: float = 30.0, plan_subscribers: int = 1) -> None:
     ros.wait_for(lambda: len(setup.jerk) > 0, timeout, "first jerk_command from the mpc node")
     ros.wait_for(lambda: len(setup.com) > 0, timeout, "first com_state from the fake robot")
-    if ros.node.sim_time:
-        ros.wait_for(lambda: ros.node.now() > 0.0, timeout, "the simulated clock")
+    wait_for_sim_clock(ros, timeout)
     ros.wait_for(lambda: setup.diagnostics.of(MPC_STATUS) and setup.diagnostics.of(ROBOT_STATUS), timeout,
                  "diagnostics of both nodes")
     ros.node.wait_for_subscribers(ros.node.plan_publisher, plan_subscribers, timeout,
                                   processes=ros.processes)
+
+
+def wait_for_sim_clock(ros: RosSession, timeout: float = 30.0) -> None:
+    """On the simulated clock, wait until the test node has received a ``/clock`` (its time reads 0 before)."""
+    if ros.node.sim_time:
+        ros.wait_for(lambda: ros.node.now() > 0.0, timeout, "the simulated clock")
 
 
 def stance_plan(plan, t: float):
@@ -872,8 +877,7 @@ def publish_walk(ros: RosSession, plan, delay: float = 0.5, diagnostics: Diagnos
     With ``diagnostics``, :func:`confirm_plan_link` first.
     """
     relative = plan.shifted(-plan.steps[0].t)
-    if ros.node.sim_time:  # before the first /clock the test node's time is 0: the plan would come 100 s late
-        ros.wait_for(lambda: ros.node.now() > 0.0, 30.0, "the simulated clock")
+    wait_for_sim_clock(ros)  # before the first /clock the test node's time is 0: the plan would come 100 s late
     if diagnostics is not None:
         confirm_plan_link(ros, diagnostics, relative, robot)
     t0 = ros.node.now() + delay

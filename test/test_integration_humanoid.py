@@ -34,6 +34,7 @@ from ros_harness import (
     RosSession,
     publish_walk,
     stamp_seconds,
+    wait_for_sim_clock,
     wait_until_ros_time,
 )
 
@@ -85,7 +86,7 @@ class HumanoidWalk:
         ros.wait_for(lambda: self.diagnostics.of(STATUS) and self.diagnostics.of(MPC_STATUS, since), timeout,
                      "diagnostics of both nodes")
         ros.wait_for(lambda: len(self.jerk) > 0, timeout, "a jerk_command")
-        ros.wait_for(lambda: ros.node.now() > 0.0, timeout, "the simulated clock")
+        wait_for_sim_clock(ros, timeout)
         ros.node.wait_for_subscribers(ros.node.plan_publisher, 1, timeout, processes=ros.processes)
 
     def walk(self, plan: FootstepPlan, delay: float = 1.0) -> FootstepPlan:
