@@ -167,6 +167,8 @@ def finite_vector(values: Sequence[float], what: str) -> np.ndarray:
         ValueError: naming ``what``.
     """
     array = np.array(values, dtype=float)
+    if all(abs(v) <= MAX_MAGNITUDE for v in array.tolist()):  # NaN fails the comparison: one check, in Python
+        return array  # (a tenth of numpy's isfinite + abs + any on a few values: it runs on every message)
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{what} must be finite, got {array.tolist()}")
     if np.any(np.abs(array) > MAX_MAGNITUDE):

@@ -884,8 +884,10 @@ class MpcNode(GuardedNode, LifecycleNode):
                 or self._take_up is not None or self._first_plan is not None):
             self.velocity.walk.filter.advance(t)
             return
-        com = self.estimator.predict(t)[0] if self.estimator.has_state else None
-        feet = self.feet.poses(np.array([t]))[0] if self.feet.has_feet else None
+        com = feet = None  # what a stance is placed from: needed only without a plan (the feet cost 20-70 µs)
+        if self.controller.plan is None:
+            com = self.estimator.predict(t)[0] if self.estimator.has_state else None
+            feet = self.feet.poses(np.array([t]))[0] if self.feet.has_feet else None
         if self.velocity.update(t, self.controller, com, feet, self._walk):
             self._cancelled = None
 
