@@ -50,6 +50,7 @@ Each tick:
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import time
 from collections.abc import Callable
@@ -260,6 +261,10 @@ class WalkingMpc:
         #: Index of the last interval of the first sample (control periods): phase changes inside the
         #: intervals up to it get constraint points of their own.
         self._near_end = int(self.horizon.samples[0])
+        self._near_offset = float(self.point_offsets[self._near_end])  # s, from the tick to that interval's end
+        #: The last timeline's phase starts and the same as a list (:meth:`constraint_points` bisects the list:
+        #: a tenth of a searchsorted's cost); rebuilt when a timeline with other phase starts comes.
+        self._listed_starts: tuple[np.ndarray | None, list[float]] = (None, [])
         #: The samples among the points (the last intervals' ends): a slice where they follow each other.
         samples = self.horizon.samples
         contiguous = bool(np.all(np.diff(samples) == 1))
@@ -336,6 +341,8 @@ class WalkingMpc:
         #: The same map's rows per unit of ξ*_N (the correction when a timeline's ω is not the model's).
         self._dcm_map = plan(-c.dcm_gradient[:, None])
         self._n_inputs = 3 + 3 * N
+        #: The map's input ``v`` (:meth:`_unconstrained_plan` writes each tick's into it).
+        self._plan_inputs = np.empty((self._n_inputs, 2))
         s = self.settings
         self._has_bounds = s.jerk_limit > 0 or s.com_velocity_limit > 0 or s.com_acceleration_limit > 0
 
@@ -351,8 +358,8 @@ class WalkingMpc:
         """Plan from ``state`` (3, 2) = [c, c', c''] × (x, y) at time ``t`` (s)."""
         start = self.clock()
         s, n = self.settings, self.n_samples
-        times = t + self._sample_offsets
         points = self.constraint_points(t, timeline)
+        times = points.times[self._sample_points]  # t + self._sample_offsets: the interval ends lead points.times
         out = self._unconstrained_plan(times, state, timeline)
         whitened, unconstrained, zmp_points = out[:n], out[n:2 * n], out[2 * n:3 * n]
         if len(points.times) > self.n_points:  # phase changes inside intervals
@@ -448,10 +455,14 @@ class WalkingMpc:
         """
         ends = t + self.point_offsets
         starts = timeline.phase_starts  # the phase changes in (t, ends[near_end]), tolerance apart:
-        first = starts.searchsorted(t + PHASE_TOLERANCE, "right")
-        last = starts.searchsorted(ends[self._near_end] - PHASE_TOLERANCE, "right")
-        changes = starts[first:last]
-        if first < last:
+        listed = self._listed_starts
+        if listed[0] is not starts:
+            listed = self._listed_starts = (starts, starts.tolist())
+        first = bisect.bisect_right(listed[1], t + PHASE_TOLERANCE)
+        near = t + self._near_offset - PHASE_TOLERANCE  # ends[near_end] - PHASE_TOLERANCE, the same float
+        changes = ()
+        if first < len(listed[1]) and listed[1][first] <= near:  # (the starts ascend)
+            changes = starts[first:bisect.bisect_right(listed[1], near, first)]
             interval = ends.searchsorted(changes)  # ends[j-1] < change <= ends[j]
             begin = t + self._interval_starts[interval]
             inside = (ends[interval] - changes > PHASE_TOLERANCE) & (changes - begin > PHASE_TOLERANCE)
@@ -535,10 +546,10 @@ class WalkingMpc:
         return points.offsets - margin - np.einsum("pjd,pd->pj", points.normals, points.state @ state)
 
     def _unconstrained_plan(self, times: np.ndarray, state: np.ndarray, timeline: Timeline) -> np.ndarray:
-        """:meth:`_build_unconstrained_map`'s product for the samples at ``times``: (3n + 3N, 2)."""
-        v = np.empty((self._n_inputs, 2))
+        """:meth:`_build_unconstrained_map`'s product for the samples at ``times``: (3n + 3N, 2), a new array."""
+        v = self._plan_inputs  # (written whole here; only the product leaves)
+        references = v[3:].reshape(-1, 3, 2)  # the view made here: a copy of the MPC (deepcopy) detaches a kept one
         v[:3] = state
-        references = v[3:].reshape(-1, 3, 2)
         timeline.reference_values(times, out=references)
         out = self._unconstrained_map @ v
         if timeline.omega != self.model.omega:  # its ξ*_N = c*_N + c'*_N / ω with the timeline's ω

@@ -902,16 +902,36 @@ def daqp_available() -> bool:
     return True
 
 
+#: QP shapes (dimensions, slack weights) :class:`HotDaqp` keeps a daqp model for (the most recently used).
+HOT_MODELS: int = 6
+#: :class:`HotDaqp` pads its variables (zero columns) to a multiple of this many: the stepping QP with 1 to 4
+#: adjustable footsteps (2 variables each) has one shape.
+VARIABLE_BLOCK: int = 8
+
+
+@dataclass
+class _HotSlot:
+    """What :class:`HotDaqp` keeps for one shape of the QP: the ``daqp.Model`` (None: not set up), the
+    (iteration limit, time limit) it was last given and :meth:`HotDaqp._matrix`'s cache ([structure, matrix,
+    normals, point basis, extra rows])."""
+
+    model: object = None
+    settings: tuple[int, float] | None = None
+    rows_cache: list | None = None
+
+
 class HotDaqp:
     """daqp's dual active set (C) on the whole soft QP of a :class:`SoftRows`, hot-started, and certified.
 
     The first try of the MPCs' QP solves where daqp is installed (the ProxQP working sets,
     :class:`WorkingSetProxQp`, solve what it does not certify). Variables ``[s (S), w (2n)]``
     (slacks first: daqp's simple bounds ``s >= 0``), Hessian ``diag(W, I)``; every row of
-    ``rows`` (padding rows at +∞). One ``daqp.Model`` is kept while the QP's dimensions and
-    slack weights stay, updated each call (``f``, ``A``, bounds), so that each solve starts
-    from the last one's working set: a few iterations a tick (13 at most on the pushed walk of
-    ``bench tick``, 30 with ``jerk_limit: 10``).
+    ``rows`` (padding rows at +∞). One ``daqp.Model`` is kept per shape of the QP (dimensions and
+    slack weights; the :data:`HOT_MODELS` shapes used last), updated each call (``f``, ``A``,
+    bounds), so that each solve starts from the last working set of its shape: a few iterations a
+    tick (13 at most on the pushed walk of ``bench tick``, 30 with ``jerk_limit: 10``). A QP whose
+    shape comes back (the stepping QP's footstep count, the fixed MPC's constraint points, which
+    change with the phases in the horizon) is not set up anew (about 150 µs, and a cold solve).
 
     daqp's exit flag is not trusted: the answer is *certified* by the duality gap between the
     primal point (its slacks raised to what the rows need, the hard rows checked) and the
@@ -930,14 +950,14 @@ class HotDaqp:
 
         self._daqp = daqp
         self.tolerance = feasibility_tolerance
-        self._model = None
-        self._key: tuple | None = None
-        self._settings: tuple[int, float] | None = None
-        self._rows_cache: list | None = None  # [structure, matrix, normals, point basis, extra rows]
+        #: Per shape of the QP (:meth:`solve`'s key), the most recent last: its model, daqp settings and
+        #: :meth:`_matrix` cache.
+        self._slots: dict[tuple, _HotSlot] = {}
+        self._slot = _HotSlot()
 
     def reset(self) -> None:
-        """Forget the working set (the next solve is cold)."""
-        self._model, self._key, self._settings, self._rows_cache = None, None, None, None
+        """Forget the working sets (the next solve of every shape is cold)."""
+        self._slots, self._slot = {}, _HotSlot()
 
     def __getstate__(self) -> dict:
         """A copy (``copy.deepcopy``, pickling) starts cold: daqp's workspace is not copied."""
@@ -958,45 +978,57 @@ class HotDaqp:
         now = clock()
         if now >= deadline:
             return QpResult(np.concatenate([-gradient, np.zeros(S)]), False, "DAQP_TIME_BUDGET", 0), multipliers
+        W = rows.slack_weight
+        rows_kept = -(-m // ROW_BLOCK) * ROW_BLOCK  # m and the padding rows (zero, at +∞) that keep daqp's dimensions
+        # The variables padded to a multiple of VARIABLE_BLOCK (zero columns, zero gradient: they stay 0), so that the
+        # stepping QP's footstep count (2 variables each) does not make another shape.
+        n2_kept = -(-n2 // VARIABLE_BLOCK) * VARIABLE_BLOCK
+        key = (rows_kept, S, n2_kept, W.tobytes())
+        slot = self._slots.pop(key, None)
+        if slot is None:
+            slot = _HotSlot()
+            if len(self._slots) >= HOT_MODELS:
+                self._slots.pop(next(iter(self._slots)))
+        self._slots[key] = self._slot = slot  # the most recent last
         A, changed = self._matrix(rows, S, n2)
         finite = bound < INFINITY / 2
-        rows_kept = len(A)  # m and the padding rows (zero, at +∞) that keep daqp's dimensions
         upper = np.full(S + rows_kept, DAQP_INFINITY)
         upper[S:S + m] = np.where(finite, bound, DAQP_INFINITY)
         lower = np.full(S + rows_kept, -DAQP_INFINITY)
         lower[:S] = 0.0
-        f = np.concatenate([np.zeros(S), gradient])
-        W = rows.slack_weight
-        key = (rows_kept, S, n2, W.tobytes())
-        if self._model is None or self._key != key:
+        f = np.zeros(S + n2_kept)
+        f[S:S + n2] = gradient
+        if slot.model is None:
             model = self._daqp.Model()
-            flag, _ = model.setup(np.diag(np.concatenate([W, np.ones(n2)])), f, A, upper, lower)
+            flag, _ = model.setup(np.diag(np.concatenate([W, np.ones(n2_kept)])), f, A, upper, lower)
             if flag < 0:
-                self.reset()
+                self._slots.pop(key)
+                self._slot = _HotSlot()
                 return QpResult(np.concatenate([-gradient, np.zeros(S)]), False, f"DAQP_SETUP_{flag}", 0), multipliers
-            self._model, self._key, self._settings = model, key, None
+            slot.model, slot.settings = model, None
         elif changed:
-            self._model.update(f=f, A=A, bupper=upper, blower=lower)
-        else:  # the same rows as the last call: daqp keeps their factorization
-            self._model.update(f=f, bupper=upper, blower=lower)
+            slot.model.update(f=f, A=A, bupper=upper, blower=lower)
+        else:  # the same rows as this shape's last call: daqp keeps their factorization
+            slot.model.update(f=f, bupper=upper, blower=lower)
         # daqp's time limit (s, its own wall clock; 0 means none): what is left of the deadline.
         limits = (int(max_iterations), max(float(deadline - now), 1e-7))
-        if self._settings is None or self._settings[0] != limits[0] or abs(self._settings[1] - limits[1]) > 1e-4:
-            settings = self._model.settings
+        if slot.settings is None or slot.settings[0] != limits[0] or abs(slot.settings[1] - limits[1]) > 1e-4:
+            settings = slot.model.settings
             settings.update(iter_limit=limits[0], time_limit=limits[1], primal_tol=self.tolerance)
-            self._model.settings = settings
-            self._settings = limits
-        x, _, flag, info = self._model.solve()
+            slot.model.settings = settings
+            slot.settings = limits
+        x, _, flag, info = slot.model.solve()
         iterations = int(info.get("iterations", 0))
         x = np.asarray(x, dtype=float)
         late = clock() >= deadline
         if not np.all(np.isfinite(x)):
-            self.reset()
+            self._slots.pop(key, None)  # this shape's model starts cold
+            self._slot = _HotSlot()
             return QpResult(np.concatenate([-gradient, np.zeros(S)]), False, f"DAQP_EXITFLAG_{flag}",
                             iterations), multipliers
-        w = x[S:].copy()
+        w = x[S:S + n2].copy()
         lam = np.where(finite, np.maximum(np.asarray(info["lam"], dtype=float)[S:S + m], 0.0), 0.0)
-        slacks, certified = self._certify(rows, A[:m, S:], gradient, bound, finite, w, lam)
+        slacks, certified = self._certify(rows, A[:m, S:S + n2], gradient, bound, finite, w, lam)
         if late:
             status = "DAQP_TIME_BUDGET"
         elif certified:
@@ -1009,28 +1041,29 @@ class HotDaqp:
         return QpResult(np.concatenate([w, slacks]), solved, status, iterations), multipliers
 
     def _matrix(self, rows: SoftRows, S: int, n2: int) -> tuple[np.ndarray, bool]:
-        """daqp's constraint matrix (m, S + 2n) of ``rows`` (kept between calls: the slack columns are written
-        once while the rows' layout stays, the extra rows when ``rows.extra`` is another array, the polygon rows
-        when their normals or point basis change), and whether it changed since the last call."""
+        """daqp's constraint matrix (m rounded up to ROW_BLOCK, S + 2n with 2n rounded up to VARIABLE_BLOCK: zero
+        padding) of ``rows`` (kept between calls, in the current shape's slot: the slack columns are written once
+        while the rows' layout stays, the extra rows when ``rows.extra`` is another array, the polygon rows when their
+        normals or point basis change), and whether it changed since that shape's last call."""
         m, n = rows.n_rows, n2 // 2
         normals, basis = rows.normals, rows.point_basis
-        cache = self._rows_cache
+        cache = self._slot.rows_cache
         structure = (m, S, n2, rows.slack.tobytes())
         if cache is None or cache[0] != structure:
-            A = np.zeros((-(-m // ROW_BLOCK) * ROW_BLOCK, S + n2))
+            A = np.zeros((-(-m // ROW_BLOCK) * ROW_BLOCK, S + -(-n2 // VARIABLE_BLOCK) * VARIABLE_BLOCK))
             A[rows.soft, rows.soft_slack] = -1.0
-            cache = self._rows_cache = [structure, A, None, None, None]
+            cache = self._slot.rows_cache = [structure, A, None, None, None]
         A, P = cache[1], rows.n_polygon_rows
         changed = False
         if rows.extra is not cache[4]:  # (the array itself is kept: no other array can take its id)
             if rows.extra is not None:
-                A[P:m, S:] = rows.extra
+                A[P:m, S:S + n2] = rows.extra
             cache[4], changed = rows.extra, True
         if cache[3] is basis and np.array_equal(cache[2], normals):
             return A, changed
-        polygon = A[:P].reshape(len(normals), rows.edges, S + n2)
+        polygon = A[:P].reshape(len(normals), rows.edges, A.shape[1])
         np.multiply(normals[:, :, 0, None], basis[:, None, :], out=polygon[:, :, S:S + n])
-        np.multiply(normals[:, :, 1, None], basis[:, None, :], out=polygon[:, :, S + n:])
+        np.multiply(normals[:, :, 1, None], basis[:, None, :], out=polygon[:, :, S + n:S + n2])
         cache[2], cache[3] = normals.copy(), basis
         return A, True
 

@@ -125,6 +125,8 @@ REACH_TOLERANCE: float = 1e-6
 WEIGHT_TRANSFER: float = 1.0
 #: Largest matrix :func:`_inverse_cholesky` factors by hand.
 SMALL_CHOLESKY: int = 6
+#: Decimals (of a second) to which :func:`hat_shape` rounds a step's duration: 1e-12 s.
+SHAPE_DIGITS: int = 12
 #: Weight of an adjustable footstep's squared move from where the last tick left it, per unit of
 #: ``weight_footstep``: it damps a footstep swung out and back by a one-tick change of the constraints (with
 #: ``jerk_limit: 30``, a near-infeasible tick moved a footstep still on the ground 0.28 m out and back; 0.15 m with
@@ -182,24 +184,54 @@ def _hat(plan: FootstepPlan, j: int, ds: float) -> tuple[np.ndarray, np.ndarray]
     return np.array([t[j], t[j] + ds, t[j + 1], t[j + 1] + ds]), np.array([0.0, 1.0, 1.0, end])
 
 
+def hat_shape(plan: FootstepPlan, j: int) -> tuple:
+    """What the hat of footstep ``j`` (>= 2) of ``plan`` (:func:`_hat`) depends on besides its touchdown ``t_j``
+    (s): the time to the next touchdown (s) and the share of the sole the final stance keeps. Footsteps of the same
+    shape have the same :class:`ReferenceSensitivity`, shifted by their touchdowns."""
+    steps = plan.steps
+    last = len(steps) - 1
+    if j == last:
+        return ("last",)
+    # To SHAPE_DIGITS decimals: the touchdowns' own rounding (0.8 s steps: 0.7999999999999998, 0.8000000000000007)
+    # does not make another shape; the shared hat's knot is then up to 1e-12 s off, which moves its references by
+    # about 1e-12 s × 10 /s (the hat's slope, 1/ds) per metre of the footstep.
+    return (round(steps[j + 1].t - steps[j].t, SHAPE_DIGITS), 0.5 if j == last - 1 else 0.0)
+
+
 class ReferenceSensitivity:
     """The timeline references' change per metre of one footstep's coordinate (the same for x and y).
 
-    A timeline of the hat-shaped ZMP change (:func:`_hat`): its closed forms
-    are linear in the knots and zero where the change is zero, so its
-    references are exactly the difference the moved footstep makes.
+    A timeline of the hat-shaped ZMP change (:func:`_hat`), its knot times counted from the footstep's touchdown
+    (:attr:`touchdown`): its closed forms are linear in the knots and zero where the change is zero, so its
+    references are exactly the difference the moved footstep makes; and the same, shifted, for any footstep of the
+    same :func:`hat_shape`.
     """
 
     def __init__(self, plan: FootstepPlan, j: int, ds: float, omega: float) -> None:
         times, values = _hat(plan, j, ds)
         knots = np.column_stack([values, np.zeros_like(values)])
-        self._timeline = Timeline(np.array([-np.inf]), [None], times, knots, omega)
+        #: The footstep's touchdown (s): the hat's knot times are counted from it.
+        self.touchdown = float(times[0])
+        self._timeline = Timeline(np.array([-np.inf]), [None], times - self.touchdown, knots, omega)
         self.omega = omega
 
-    def at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """ZMP, CoM, CoM velocity (each (n,)) at ``times`` and the final DCM at ``times[-1]``."""
-        zmp, com, velocity = self._timeline.references(times)
+    def at(self, times: np.ndarray, touchdown: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """ZMP, CoM, CoM velocity (each (n,)) at ``times`` (s) and the final DCM at ``times[-1]``; ``touchdown``: that
+        of another footstep of the same :func:`hat_shape` (s; default this one's)."""
+        shift = self.touchdown if touchdown is None else touchdown
+        zmp, com, velocity = self._timeline.references(np.asarray(times, dtype=float) - shift)
         return zmp[:, 0], com[:, 0], velocity[:, 0], float(com[-1, 0] + velocity[-1, 0] / self.omega)
+
+    def stacked(self, times: np.ndarray, touchdowns: np.ndarray) -> np.ndarray:
+        """(3N + 1, k): per footstep of this shape touching down at ``touchdowns`` (k,) (s), :meth:`at`'s ZMP, CoM
+        velocity, CoM position at ``times`` (N,) (s) and final DCM, stacked in that order (one evaluation for all)."""
+        N, k = len(times), len(touchdowns)
+        values = self._timeline.reference_values((times[None, :] - touchdowns[:, None]).reshape(-1))
+        values = values[:, :, 0].reshape(k, N, 3)                      # (k, N, [ZMP, CoM, CoM velocity])
+        out = np.empty((3 * N + 1, k))
+        out[:N], out[N:2 * N], out[2 * N:3 * N] = values[:, :, 0].T, values[:, :, 2].T, values[:, :, 1].T
+        out[3 * N] = values[:, -1, 1] + values[:, -1, 2] / self.omega
+        return out
 
 
 def reference_sensitivity(plan: FootstepPlan, j: int, ds: float, omega: float) -> ReferenceSensitivity:
@@ -277,6 +309,10 @@ class SteppingMpc:
         #: tried before the working sets where daqp is installed; the relieved solve of a tick starts from the
         #: full-margin one's working set (same rows: only their bounds move), as the working sets do.
         self._hot: HotDaqp | None = HotDaqp() if hot_daqp and daqp_available() else None
+        #: :meth:`_sole_set`'s sole sets per tuple of yaws (they depend on the settings' sole size only).
+        self._sole_sets: dict[tuple[float, ...], tuple[np.ndarray, np.ndarray]] = {}
+        #: :meth:`_sensitivities`' reference sensitivities per (:func:`hat_shape`, ω): shared by footsteps and plans.
+        self._sensitivity: dict[tuple, ReferenceSensitivity] = {}
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -292,9 +328,8 @@ class SteppingMpc:
         self._max_adjustment = 0.0
         self._base: tuple[bytes, Timeline, FootstepPlan] | None = None
         self._base_plan: FootstepPlan | None = None  # the plan of the base timeline
-        self._sensitivity: dict[int, ReferenceSensitivity] = {}
-        self._sole_sets: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
         self._row_templates: dict = {}  # :meth:`_SteppingQp.whitened`'s row layout of the last tick
+        self._layout: tuple[tuple, _RowLayout] | None = None  # :meth:`_row_layout`'s last (key, layout)
         self._stepping = False
         self._previous: tuple[float, np.ndarray] | None = None  # (t, jerks) of the last tick
         self._held: tuple[bytes, Timeline] | None = None  # the timeline of the footsteps where they were held
@@ -346,8 +381,14 @@ class SteppingMpc:
         shared (:class:`_SharedPolygons`) with every timeline this method built for the plan and with ``timeline``
         (the plan's own) where the phase's soles are where they were: a footstep that lands away from its plan
         rebuilds the polygons of its own phases only (all of them, 0.6-0.9 ms at that tick, before)."""
-        built = Timeline.from_plan(plan, self.geometry, timeline.omega)
         planned = timeline if timeline.plan is self._plan and timeline.geometry == self.geometry else None
+        # The timeline of the plan this MPC last built one for (its horizon's phases built: the newest), else the
+        # plan's own: the phases whose soles did not move are copied from it (Timeline.moved).
+        source = self._base[1] if self._base is not None else planned
+        if source is not None and source.geometry == self.geometry and source.omega == timeline.omega:
+            built = source.moved(plan)
+        else:
+            built = Timeline.from_plan(plan, self.geometry, timeline.omega)
         built.polygons = _SharedPolygons(built.polygons, self._polygons, self._phase_feet, positions,
                                          self._planned, planned)
         return built
@@ -383,7 +424,7 @@ class SteppingMpc:
         adjustable = [j for j in range(2, len(touchdowns)) if t + s.step_adjustment_lock < touchdowns[j] <= end]
         base_timeline, base = self._base_timeline(timeline, adjustable)
         if adjustable:
-            moved = np.linalg.norm(self._positions[adjustable] - self._planned[adjustable], axis=1).max()
+            moved = _largest_distance(self._positions[adjustable] - self._planned[adjustable])
             self._stepping = moved > STEPPING_DISTANCE
         else:
             self._stepping = False
@@ -441,24 +482,41 @@ class SteppingMpc:
         each adjustable footstep (the stacked order of :meth:`_problem`)."""
         N = len(times)
         stacked = np.empty((3 * N + 1, len(adjustable)))
+        shapes: dict[tuple, list[int]] = {}
         for k, j in enumerate(adjustable):
-            if j not in self._sensitivity:
-                self._sensitivity[j] = reference_sensitivity(self._plan, j, self.geometry.double_support_duration,
-                                                             omega)
-            zmp, com, velocity, dcm = self._sensitivity[j].at(times)
-            stacked[:N, k], stacked[N:2 * N, k], stacked[2 * N:3 * N, k], stacked[3 * N, k] = zmp, velocity, com, dcm
+            shapes.setdefault((hat_shape(self._plan, j), omega), []).append(k)
+        for key, columns in shapes.items():  # one evaluation per shape (the footsteps of a regular plan share one)
+            sensitivity = self._sensitivity.get(key)
+            if sensitivity is None:  # kept per shape for every plan (a new one cost about 170 µs at its tick)
+                sensitivity = reference_sensitivity(self._plan, adjustable[columns[0]],
+                                                    self.geometry.double_support_duration, omega)
+                if len(self._sensitivity) >= POLYGON_CACHE:
+                    self._sensitivity.pop(next(iter(self._sensitivity)))
+                self._sensitivity[key] = sensitivity
+            touchdowns = self._touchdowns[[adjustable[k] for k in columns]]
+            if len(columns) == len(adjustable):
+                return sensitivity.stacked(times, touchdowns)
+            stacked[:, columns] = sensitivity.stacked(times, touchdowns)
         return stacked
 
     def _sole_set(self, feet: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
         """Normals (E, 2) of the union of the soles ``feet`` (at the origin, planned yaws) and each sole's
-        support values along them (len(feet), E): the Minkowski combination's half-planes."""
-        if feet not in self._sole_sets:
+        support values along them (len(feet), E): the Minkowski combination's half-planes.
+
+        Kept per tuple of the soles' yaws (rad), for every plan this MPC walks (the sole size is its settings'):
+        a footstep entering the horizon of a plan whose soles share a few headings (a straight walk: one) finds
+        its phase's set built (about 90 µs each, on the tick the footstep entered, before)."""
+        yaws = tuple(self._plan.steps[f].yaw for f in feet)
+        found = self._sole_sets.get(yaws)
+        if found is None:
             s = self.settings
-            polygons = [sole(0.0, 0.0, self._plan.steps[f].yaw, s.foot_length, s.foot_width) for f in feet]
+            polygons = [sole(0.0, 0.0, yaw, s.foot_length, s.foot_width) for yaw in yaws]
             normals = np.unique(np.round(np.vstack([q.normals for q in polygons]), 12), axis=0)
             support = np.array([(normals @ q.vertices.T).max(axis=1) for q in polygons])
-            self._sole_sets[feet] = (normals, support)
-        return self._sole_sets[feet]
+            if len(self._sole_sets) >= POLYGON_CACHE:
+                self._sole_sets.pop(next(iter(self._sole_sets)))
+            found = self._sole_sets[yaws] = (normals, support)
+        return found
 
     def _phase_table(self, phases: np.ndarray) -> _PhaseTable:
         """:class:`_PhaseTable` of the plan with the phases ``phases`` (indices of :func:`_phases`) filled in."""
@@ -492,55 +550,84 @@ class SteppingMpc:
         m2 = 2 * len(adjustable)
         margin = self.settings.zmp_margin
         phase = np.searchsorted(self._phase_starts, points.times, "right") - 1
-        feet = self._phase_feet[phase]                                    # (P, 2), M where a phase has one foot
-        column = np.full(len(self._touchdowns) + 1, -1)
-        column[adjustable] = np.arange(len(adjustable))
-        foot_column = column[feet]                                         # (P, 2): the feet's variables, or -1
-        moving = np.flatnonzero((foot_column >= 0).any(axis=1))
-        normals, offsets = points.normals, points.offsets - margin         # (P, E, 2), (P, E)
+        layout = self._row_layout(phase, np.isfinite(points.offsets), adjustable)
+        offsets = points.offsets - margin                                  # (P, E)
+        moving = layout.moving
+        owner, edge = layout.owner, layout.edge
+        row_normals = points.normals[owner, edge]
         if len(moving):
-            normals, offsets = normals.copy(), offsets.copy()
-            ph = phase[moving]
-            table = self._phase_table(ph)
             share = np.zeros(len(moving))                                  # the landed sole's weight
-            double = np.flatnonzero(table.double[ph])
+            double = layout.double
             if len(double):
-                since = points.times[moving[double]] - table.touchdown[ph[double]]
-                ramp = np.clip(since / self.transfer_time, 0.0, 1.0) if self.transfer_time > 0 else 1.0
-                share[double] = np.where(table.final[ph[double]], 0.5 * ramp, ramp)
+                since = points.times[moving[double]] - layout.touchdown
+                ramp = (np.minimum(np.maximum(since / self.transfer_time, 0.0), 1.0) if self.transfer_time > 0
+                        else 1.0)
+                share[double] = np.where(layout.final, 0.5 * ramp, ramp)
             weights = np.column_stack([1.0 - share, share])                # (k, 2): (1, 0) in single support
-            soles = base[np.minimum(feet[moving], len(base) - 1)]          # (k, 2 feet, 2)
+            soles = base[layout.sole_feet]                                 # (k, 2 feet, 2)
             centre = weights[:, :1] * soles[:, 0] + weights[:, 1:] * soles[:, 1]
-            sole_normals, support = table.normals[ph], table.support[ph]   # (k, E, 2), (k, 2, E)
+            sole_normals, support = layout.normals, layout.support         # (k, E, 2), (k, 2, E)
             moved = (weights[:, :1] * support[:, 0] + weights[:, 1:] * support[:, 1]
                      + (centre[:, :1] * sole_normals[:, :, 0] + centre[:, 1:] * sole_normals[:, :, 1]) - margin)
-            normals[moving] = sole_normals
-            offsets[moving] = np.where(table.edges[ph], moved, np.inf)
-        order = np.argsort(phase, kind="stable")                           # grouped by phase, points in order
-        point, edge = np.nonzero(np.isfinite(offsets[order]))              # the real rows, point by point
-        owner = order[point]
-        row_normals, row_offsets = normals[owner, edge], offsets[owner, edge]
+            offsets[moving] = np.where(layout.edges, moved, np.inf)
+            row_normals[layout.moving_rows] = layout.moving_normals
+        row_offsets = offsets[owner, edge]
         count = len(owner)
         block = np.zeros((count + spare, 2 * n + m2))
         basis = points.basis[owner]
         block[:count, :n] = row_normals[:, :1] * basis
         block[:count, n:2 * n] = row_normals[:, 1:] * basis
-        if len(moving):
-            # The footsteps' columns: -(weight of the sole) × normal, for each adjustable sole of a moving point.
-            position = np.full(len(points.times), -1)
-            position[moving] = np.arange(len(moving))
-            rows = np.flatnonzero(position[owner] >= 0)
-            k = position[owner[rows]]
-            for slot in range(2):
-                c = foot_column[moving[k], slot]
-                on = c >= 0
-                r, c = rows[on], 2 * n + 2 * c[on]
-                w = -weights[k[on], slot, None] * row_normals[r]
-                block[r, c] = w[:, 0]
-                block[r, c + 1] = w[:, 1]
+        # The footsteps' columns: -(weight of the sole) × normal, for each adjustable sole of a moving point.
+        for r, c, k, slot in layout.footstep_columns:
+            w = -weights[k, slot, None] * row_normals[r]
+            block[r, c] = w[:, 0]
+            block[r, c + 1] = w[:, 1]
         free = points.state[owner] @ state  # (R, 2): the ZMP's free response at each row's point
         bounds = row_offsets - np.einsum("rd,rd->r", row_normals, free)
         return block, points.slack[owner], bounds
+
+    def _row_layout(self, phase: np.ndarray, finite: np.ndarray, adjustable: list[int]) -> _RowLayout:
+        """:class:`_RowLayout` of the points in the phases ``phase`` (P,) whose timeline rows are ``finite`` (P, E),
+        with the footsteps ``adjustable``: kept while they stay (about ten ticks at a time: a point changes phase,
+        or a phase change enters an interval, every 0.1 s of a 10 ms tick; per plan)."""
+        key = (phase.tobytes(), finite.tobytes(), tuple(adjustable))
+        if self._layout is not None and self._layout[0] == key:
+            return self._layout[1]
+        n = self.n
+        feet = self._phase_feet[phase]                                    # (P, 2), M where a phase has one foot
+        column = np.full(len(self._touchdowns) + 1, -1)
+        column[adjustable] = np.arange(len(adjustable))
+        foot_column = column[feet]                                         # (P, 2): the feet's variables, or -1
+        moving = np.flatnonzero((foot_column >= 0).any(axis=1))
+        real = finite.copy()
+        empty = np.zeros(0, dtype=int)
+        double, touchdown, final, sole_feet = empty, np.zeros(0), np.zeros(0, dtype=bool), empty
+        normals, support, edges = np.zeros((0, MAX_EDGES, 2)), np.zeros((0, 2, MAX_EDGES)), real[:0]
+        if len(moving):
+            ph = phase[moving]
+            table = self._phase_table(ph)
+            double = np.flatnonzero(table.double[ph])
+            touchdown, final = table.touchdown[ph[double]], table.final[ph[double]]
+            sole_feet = np.minimum(feet[moving], len(self._touchdowns) - 1)
+            normals, support, edges = table.normals[ph], table.support[ph], table.edges[ph]
+            real[moving] = edges
+        order = np.argsort(phase, kind="stable")                           # grouped by phase, points in order
+        point, edge = np.nonzero(real[order])                              # the real rows, point by point
+        owner = order[point]
+        position = np.full(len(phase), -1)
+        position[moving] = np.arange(len(moving))
+        rows = np.flatnonzero(position[owner] >= 0)
+        k = position[owner[rows]]
+        columns = []
+        if len(moving):
+            for slot in range(2):
+                c = foot_column[moving[k], slot]
+                on = c >= 0
+                columns.append((rows[on], 2 * n + 2 * c[on], k[on], slot))
+        layout = _RowLayout(moving, double, touchdown, final, sole_feet, normals, support, edges, owner, edge, rows,
+                            normals[k, edge[rows]], tuple(columns))
+        self._layout = (key, layout)
+        return layout
 
     def _solve_stepping(self, t, state, timeline, base, adjustable, fixed_solution, start) -> SteppingSolution:
         """The stepping QP under its deadline, then the best checked candidate (see the module doc)."""
@@ -612,13 +699,14 @@ class SteppingMpc:
         self._positions[adjustable] = base[adjustable] + d_best
         self._adapted_plan = None
         self._previous = (t, jerks.copy())
-        self._stepping = bool(m) and float(np.linalg.norm(d_best, axis=1).max()) > STEPPING_DISTANCE
+        moves = _distances(d_best)
+        self._stepping = bool(m) and float(moves.max()) > STEPPING_DISTANCE
         self.qp_phases = (self.fixed.qp_phases if fixed_solution is not None else 0) + phases
         states = self.horizon.states(state, jerks)[self.horizon.samples]
         zmp = states[:, 0] + self.model.zmp_row[2] * states[:, 2]
         margin = s.zmp_margin - problem.relief
         message = (f"{status}, {iterations} iterations, {qp_time * 1e3:.2f} ms of {s.solver_time_budget * 1e3:.2f} ms;"
-                   f" footsteps {adjustable} moved by {np.linalg.norm(d_best, axis=1).round(4).tolist()} m")
+                   f" footsteps {adjustable} moved by {moves.round(4).tolist()} m")
         if problem.relief > 0:
             message = f"margin relieved to {margin * 1e3:.1f} mm; {message}"
         if "TIME_BUDGET" in status:
@@ -630,14 +718,14 @@ class SteppingMpc:
         if name != "proxqp_stepping":
             message += f"; applied {name.split(':', 1)[-1]} (cost {checked[best].merit:.6g})"
         fallback = name != "proxqp_stepping" or infeasible_bounds
-        solution = Solution(
+        return SteppingSolution(  # (directly: not a Solution copied into one by _wrap)
             jerk=jerks[0].copy(), times=problem.times, states=states, zmp=zmp, source=name, fallback=fallback,
             iterations=iterations, solve_time=clock() - start,
             qp_time=qp_time + (fixed_solution.qp_time if fixed_solution is not None else 0.0),
             max_violation=float(slack.max(initial=0.0)), objective=checked[best].merit, message=message,
-            jerks=jerks, margin=margin,
+            jerks=jerks, margin=margin, adapted_plan=self.adapted_plan, max_adjustment=self.max_adjustment,
+            adjusted=tuple(adjustable),
         )
-        return self._wrap(solution, tuple(adjustable))
 
     def _problem(self, t, state, timeline, base, adjustable, held) -> _SteppingQp:
         """The stepping QP of this tick (see the module doc), dense; ``held`` (m, 2): the adjustable footsteps'
@@ -769,7 +857,18 @@ class SteppingMpc:
         t_prev, jerks = self._previous
         starts = self.fixed._interval_starts  # horizon.starts, computed once
         index = np.searchsorted(t_prev + starts, t + starts + 1e-9, side="right") - 1
-        return jerks[np.clip(index, 0, len(jerks) - 1)]
+        return jerks[np.minimum(np.maximum(index, 0), len(jerks) - 1)]  # (np.clip costs twice as much)
+
+
+def _distances(d: np.ndarray) -> np.ndarray:
+    """Length (k,) of each of the vectors ``d`` (k, 2) (``np.linalg.norm(d, axis=1)``, the same numbers, at a third of
+    its cost on a few rows)."""
+    return np.sqrt(np.einsum("ij,ij->i", d, d))
+
+
+def _largest_distance(d: np.ndarray) -> float:
+    """The longest of the vectors ``d`` (k, 2) (0 without any)."""
+    return float(_distances(d).max(initial=0.0))
 
 
 def _inverse_cholesky(S: np.ndarray) -> np.ndarray:
@@ -867,6 +966,31 @@ class _PhaseTable:
         return cls(np.zeros(phases, dtype=bool), np.zeros(phases, dtype=bool), np.zeros(phases, dtype=bool),
                    np.zeros(phases), np.zeros((phases, MAX_EDGES, 2)), np.zeros((phases, 2, MAX_EDGES)),
                    np.zeros((phases, MAX_EDGES), dtype=bool))
+
+
+@dataclass(frozen=True)
+class _RowLayout:
+    """What :meth:`SteppingMpc._rows` builds of a tick's rows that depends only on which phase each constraint point
+    is in, which of the timeline's rows are real and which footsteps are adjustable
+    (:meth:`SteppingMpc._row_layout`): the points with an adjustable sole (``moving``, (k,)), those of them in
+    double support (indices into ``moving``) with their phase's touchdown (s) and whether it is the final stance,
+    their soles' footsteps (k, 2), their phases' sole sets (normals (k, E, 2), support values (k, 2, E), real edges
+    (k, E)); the rows (point ``owner``, ``edge``: grouped by phase, points in order), the moving points' rows and
+    their normals, and per adjustable sole slot the footstep columns (rows, first column, moving point, slot)."""
+
+    moving: np.ndarray
+    double: np.ndarray
+    touchdown: np.ndarray
+    final: np.ndarray
+    sole_feet: np.ndarray
+    normals: np.ndarray
+    support: np.ndarray
+    edges: np.ndarray
+    owner: np.ndarray
+    edge: np.ndarray
+    moving_rows: np.ndarray
+    moving_normals: np.ndarray
+    footstep_columns: tuple
 
 
 @dataclass(frozen=True)

@@ -113,6 +113,36 @@ class _LazyPolygons(Sequence):
         return item
 
 
+def _knot_zmp(centres: np.ndarray) -> np.ndarray:
+    """The ZMP reference's knots (2M - 2, 2), m, of the sole centres ``centres`` (M, 2) (:meth:`Timeline.from_plan`):
+    the initial stance's midpoint, then per footstep i >= 1 its centre twice (the ends of the double support that
+    reaches it and of the one that leaves it), the last one the final stance's midpoint."""
+    knot_zmp = np.empty((2 * len(centres) - 2, 2))
+    knot_zmp[0] = (centres[0] + centres[1]) / 2.0
+    knot_zmp[2::2] = centres[1:-1]
+    knot_zmp[1::2] = centres[1:]
+    knot_zmp[-1] = (centres[-2] + centres[-1]) / 2.0
+    return knot_zmp
+
+
+def _plan_polygons(plan: FootstepPlan, geometry: FootGeometry, soles: dict[int, SupportPolygon]) -> _LazyPolygons:
+    """The support polygons of ``plan``'s phases (:func:`_phase_soles`), built on first access; each footstep's sole
+    is built once, in ``soles`` (footstep index → its sole: the three phases on a footstep share it)."""
+    values = plan.values
+
+    def sole_of(j: int) -> SupportPolygon:
+        found = soles.get(j)
+        if found is None:
+            found = soles[j] = sole(*values[j, :3], geometry.foot_length, geometry.foot_width)
+        return found
+
+    def build(k: int) -> SupportPolygon:
+        feet = _phase_soles(k)
+        return sole_of(feet[0]) if len(feet) == 1 else double_support(sole_of(feet[0]), sole_of(feet[1]))
+
+    return _LazyPolygons(2 * len(values) - 3, build)
+
+
 class Timeline:
     """Support polygons and references of one footstep plan, at any time.
 
@@ -152,6 +182,7 @@ class Timeline:
         self._prepare_support_lookup()
         self._knot_times = np.asarray(knot_times, dtype=float)
         self._knot_zmp = np.asarray(knot_zmp, dtype=float)
+        self._time_terms: tuple | None = None  # (_prepare_references)
         self._prepare_references()
 
     # ------------------------------------------------------------------ build
@@ -190,18 +221,56 @@ class Timeline:
         knot_times = np.empty(2 * m - 2)
         knot_times[0::2] = t[1:]
         knot_times[1::2] = t[1:] + ds
-        knot_zmp = np.empty((2 * m - 2, 2))
-        knot_zmp[0] = (centres[0] + centres[1]) / 2.0
-        knot_zmp[2::2] = centres[1:-1]
-        knot_zmp[1::2] = centres[1:]
-        knot_zmp[-1] = (centres[-2] + centres[-1]) / 2.0
+        soles: dict[int, SupportPolygon] = {}
+        timeline = cls(phase_starts, _plan_polygons(plan, geometry, soles), knot_times, _knot_zmp(centres), omega,
+                       plan, geometry)
+        timeline._soles = soles
+        return timeline
 
-        def build(k: int) -> SupportPolygon:
-            soles = [sole(*values[j, :3], geometry.foot_length, geometry.foot_width) for j in _phase_soles(k)]
-            return soles[0] if len(soles) == 1 else double_support(*soles)
+    def moved(self, plan: FootstepPlan) -> Timeline:
+        """The timeline of ``plan``, a plan of this timeline's footsteps (their count, times and yaws) with some of
+        them at other positions: what :meth:`from_plan` builds, with this one's geometry and ω.
 
-        return cls(phase_starts, _LazyPolygons(len(phase_starts), build), knot_times, knot_zmp, omega, plan,
-                   geometry)
+        What depends on the times only (the phases, the support lookup) is shared, and the half-planes, areas and
+        resolved phase changes of every phase whose soles did not move are copied from this timeline (where built):
+        only the moved footsteps' phases are built again when used (a stepping tick whose footstep landed away from
+        its plan built every polygon of its horizon again, 0.5 ms). The references are the new positions'.
+
+        Raises:
+            ValueError: if this timeline was not built by :meth:`from_plan` (or moved) or ``plan`` has other
+                footsteps' count, times or yaws.
+        """
+        old = self.plan
+        if old is None or self.geometry is None:
+            raise ValueError("only a timeline built by Timeline.from_plan can be moved")
+        if len(plan.steps) != len(old.steps) or not np.array_equal(plan.values[:, 2:], old.values[:, 2:]):
+            raise ValueError("a moved plan keeps its footsteps' count, times and yaws")
+        K = len(self._phase_starts)
+        phase_moved = np.zeros(K, dtype=bool)
+        moved = np.flatnonzero(np.any(plan.values[:, :2] != old.values[:, :2], axis=1)).tolist()
+        for f in moved:
+            phase_moved[max(2 * f - 2, 0):min(2 * f + 1, K)] = True  # the phases on footstep f (_phase_soles)
+        new = object.__new__(Timeline)
+        new._soles = dict(self._soles)  # the soles that did not move are this timeline's
+        for f in moved:
+            new._soles.pop(f, None)
+        new.plan, new.geometry, new.omega = plan, self.geometry, self.omega
+        new.polygons = _plan_polygons(plan, self.geometry, new._soles)
+        new._phase_starts = self._phase_starts
+        new._padded_normals, new._padded_offsets = self._padded_normals.copy(), self._padded_offsets.copy()
+        new._built = self._built.copy()
+        new._built[1:][phase_moved] = False  # (rebuilt, then overwritten, when used)
+        new._areas = self._areas.copy()
+        new._areas[phase_moved] = np.nan
+        new._support_edges, new._window_before, new._window_after = (self._support_edges, self._window_before,
+                                                                     self._window_after)
+        # A phase change's window keeps its resolved polygon if none of the phases that meet there moved.
+        count = np.concatenate([[0], np.cumsum(phase_moved)])
+        new._support_rows = np.where(count[self._window_after + 1] == count[self._window_before], self._support_rows, 0)
+        new._knot_times, new._time_terms = self._knot_times, self._time_terms
+        new._knot_zmp = _knot_zmp(plan.values[:, :2])
+        new._prepare_references()
+        return new
 
     @classmethod
     def standing(cls, point: np.ndarray, omega: float) -> Timeline:
@@ -211,10 +280,12 @@ class Timeline:
 
     def _prepare_halfplanes(self, rows: np.ndarray) -> None:
         """Fill the padded half-planes of the phases ``rows - 1`` not built yet."""
-        for row in np.unique(rows[~self._built[rows]]):
+        for row in np.unique(rows[~self._built[rows]]).tolist():
             polygon = self.polygons[row - 1]
-            if polygon is not None:
-                self._padded_normals[row], self._padded_offsets[row] = polygon.padded_halfplanes()
+            if polygon is not None:  # (SupportPolygon.padded_halfplanes, written in place)
+                m = len(polygon.vertices)
+                self._padded_normals[row, :m], self._padded_normals[row, m:] = polygon.normals, 0.0
+                self._padded_offsets[row, :m], self._padded_offsets[row, m:] = polygon.offsets, np.inf
             self._built[row] = True
 
     def _prepare_support_lookup(self) -> None:
@@ -240,7 +311,7 @@ class Timeline:
     def _resolve_windows(self, windows: np.ndarray) -> None:
         """Fill :attr:`_support_rows` for ``windows`` (the smallest polygon of the phases that meet there)
         and build the half-planes of those polygons."""
-        for j in np.unique(windows[self._support_rows[windows] == 0]):
+        for j in np.unique(windows[self._support_rows[windows] == 0]).tolist():
             first, last = int(self._window_before[j]), int(self._window_after[j])
             if first == last:
                 phase = last
@@ -275,34 +346,36 @@ class Timeline:
         """
         t, z, w = self._knot_times, self._knot_zmp, self.omega
         n = len(t)
-        dt = np.diff(t)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            slopes = np.where(dt[:, None] > 0, np.diff(z, axis=0) / np.where(dt > 0, dt, 1.0)[:, None], 0.0)
+        if self._time_terms is None:  # what depends on the knot times and ω only (shared by moved timelines)
+            dt = np.diff(t)
+            start = np.concatenate([[t[0]], t])           # t_a (before: t_0, only multiplies m = 0)
+            end = np.concatenate([t, [np.inf]])           # t_b (after: ∞, e^{-∞} = 0)
+            self._time_terms = (dt[:, None] > 0, np.where(dt > 0, dt, 1.0)[:, None], np.exp(-w * dt)[:, None],
+                                w * t, start, w * end, w * start)
+        positive, spans, decay, phase, start, end_phase, start_phase = self._time_terms
+        slopes = np.where(positive, np.diff(z, axis=0) / spans, 0.0)  # (spans > 0: no division by zero)
         self._slopes = slopes  # (n-1, 2): slope on [t_k, t_{k+1}]
         # The two recurrences, solved in closed form (vectorized: a numpy call per knot cost 90 ms for 1000
         # footsteps): with e_k = e^{-ω dt_k},
         #   ξ_k = a_k + e_k ξ_{k+1},  a_k = z_k + m_k/ω - e_k (z_{k+1} + m_k/ω)   (backward, ξ_{n-1} = z_{n-1}),
         #   ζ_k = d_k + e_{k-1} ζ_{k-1},  d_k = z_k - m/ω - e (z_{k-1} - m/ω), m = m_{k-1}, e = e_{k-1}
         #                                                                       (forward, ζ_0 = z_0).
-        decay = np.exp(-w * dt)[:, None]
         mw = slopes / w
         a = np.concatenate([z[:-1] + mw - decay * (z[1:] + mw), z[-1:]])
         d = np.concatenate([z[:1], z[1:] - mw - decay * (z[:-1] - mw)])
-        xi = _discounted_sums(w * t, a, backward=True)
-        zeta = _discounted_sums(w * t, d, backward=False)
+        xi = _discounted_sums(phase, a, backward=True)
+        zeta = _discounted_sums(phase, d, backward=False)
         self._xi, self._zeta = xi, zeta
         # Segment j = searchsorted(t, τ, "right"): 0 before t_0, n after t_{n-1}.
         # On each:  z = z_a + m (τ - t_a),
         #           ξ = z + m/ω + e^{-ω (t_b - τ)} A,   ζ = z - m/ω + e^{-ω max(τ - t_a, 0)} B,
         # so with the weights  r = [1, τ - t_a, e^{-ω (t_b - τ)}, e^{-ω max(τ - t_a, 0)}]  the ZMP, the CoM
         # (ξ + ζ)/2 and its velocity ω (ξ - ζ)/2 are  r @ table[j]  (table (4, 6): x, y of each).
-        start = np.concatenate([[t[0]], t])           # t_a (before: t_0, only multiplies m = 0)
-        end = np.concatenate([t, [np.inf]])           # t_b (after: ∞, e^{-∞} = 0)
         z_start = np.concatenate([z[:1], z])
         m = np.concatenate([np.zeros((1, 2)), slopes, np.zeros((1, 2))])
         A = np.concatenate([xi[:1] - z[:1], xi[1:] - z[1:] - slopes / w, np.zeros((1, 2))])
         B = np.concatenate([np.zeros((1, 2)), zeta[:-1] - z[:-1] + slopes / w, zeta[-1:] - z[-1:]])
-        self._segment_start, self._segment_end_phase, self._segment_start_phase = start, w * end, w * start
+        self._segment_start, self._segment_end_phase, self._segment_start_phase = start, end_phase, start_phase
         table = np.zeros((n + 1, 4, 6))
         table[:, 0, 0:2] = table[:, 0, 2:4] = z_start
         table[:, 1, 0:2] = table[:, 1, 2:4] = table[:, 0, 4:6] = m

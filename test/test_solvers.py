@@ -327,3 +327,30 @@ def test_the_daqp_certificate():
     assert not hot._certify(rows, C, gradient, bound, finite, w, np.zeros_like(multipliers))[1]
     late, _ = hot.solve(rows, gradient, bound, time.perf_counter() - 1.0, time.perf_counter, 1000)
     assert not late.solved and late.status == "DAQP_TIME_BUDGET"
+
+
+def test_a_copied_mpc_plans_what_the_original_plans():
+    """``copy.deepcopy`` of a :class:`WalkingMpc` and of a :class:`~lipm_mpc_ros.stepping_mpc.SteppingMpc` after a
+    few ticks (a replan that continues the walk copies the controller) plans what the original plans at every later
+    tick: a buffer kept as a view of another one would be detached by the copy (the references written to a copy of
+    the view, the law's input stale: a replanned walk diverged, 2.4e6 m)."""
+    import copy
+
+    from lipm_mpc_ros.stepping_mpc import SteppingMpc
+
+    plan = walking_plan()
+    for settings in (dataclasses.replace(ControllerSettings(), solver_time_budget=30.0),
+                     dataclasses.replace(ControllerSettings(), solver_time_budget=30.0, step_adjustment=True)):
+        mpc = (SteppingMpc if settings.step_adjustment else WalkingMpc)(settings)
+        timeline = Timeline.from_plan(plan, FootGeometry(settings.foot_length, settings.foot_width,
+                                                         settings.double_support_duration), mpc.model.omega)
+        state = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+        for k in range(5):
+            mpc.solve(0.01 * k, state, timeline)
+        twin = copy.deepcopy(mpc)
+        rng = np.random.default_rng(3)
+        for k in range(5, 40):
+            state = np.array([[0.02 * k, 0.03], [0.2, 0.05], [0.0, 0.0]]) + 0.01 * rng.standard_normal((3, 2))
+            a, b = mpc.solve(0.01 * k, state, timeline), twin.solve(0.01 * k, state, timeline)
+            np.testing.assert_allclose(a.jerks, b.jerks, rtol=0, atol=1e-9)
+            assert np.abs(a.jerks).max() > 0.0

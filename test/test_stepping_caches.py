@@ -240,3 +240,117 @@ def test_a_plan_with_moved_positions_is_the_checked_plan():
         positions[5, 0] = bad
         with pytest.raises(PlanError):
             with_positions(plan, positions)
+
+
+def test_sole_sets_are_kept_per_heading_for_every_plan():
+    """:meth:`SteppingMpc._sole_set` is kept per tuple of the soles' yaws, across plans: the phases of a straight walk
+    share one set per kind (one object), and a plan with the same footsteps turned gets its own soles' sets (a set
+    kept per footstep index, or per kind, would keep the straight walk's normals)."""
+    plan = walking_plan()
+    turned = rotated(plan, 0.3)
+    mpc = SteppingMpc(STEPPING)
+    for walked in (plan, turned, plan):
+        mpc._adopt(walked)
+        fresh = SteppingMpc(STEPPING)
+        fresh._adopt(walked)
+        for feet in ((3,), (5,), (3, 4), (6, 7)):
+            for a, b in zip(mpc._sole_set(feet), fresh._sole_set(feet)):
+                np.testing.assert_array_equal(a, b)
+        assert mpc._sole_set((3,)) is mpc._sole_set((5,)) and mpc._sole_set((3, 4)) is mpc._sole_set((6, 7))
+    assert not np.allclose(_adopted(turned)._sole_set((3,))[0], _adopted(plan)._sole_set((3,))[0])
+
+
+def _adopted(plan: FootstepPlan) -> SteppingMpc:
+    mpc = SteppingMpc(STEPPING)
+    mpc._adopt(plan)
+    return mpc
+
+
+def test_reference_sensitivities_shared_by_shape_are_each_footsteps_own():
+    """:meth:`SteppingMpc._sensitivities` keeps one sensitivity per hat shape (the step's duration, the final
+    stance's share) and shifts it to each footstep's touchdown: on a plan whose steps last 0.7, 0.8 or 0.9 s, then on
+    the regular straight walk, every footstep's columns are its own :func:`reference_sensitivity`'s (a cache that
+    ignored the duration, or shifted by another footstep's touchdown, would give another footstep's), and footsteps
+    of one shape share one."""
+    from lipm_mpc_ros.stepping_mpc import hat_shape, reference_sensitivity
+
+    plan = walking_plan()
+    durations = np.array([0.0, 1.0] + [0.7, 0.8, 0.9] * 4)[:len(plan.steps)]
+    uneven = FootstepPlan(tuple(Footstep(s.foot, s.x, s.y, s.yaw, float(t))
+                                for s, t in zip(plan.steps, np.cumsum(durations))))
+    mpc = SteppingMpc(STEPPING)
+    omega = 3.5
+    for walked in (uneven, plan, uneven):
+        mpc._adopt(walked)
+        ds = mpc.geometry.double_support_duration
+        last = len(walked.steps) - 1
+        for adjustable in ([2, 3], [4, 5, 6], [last - 1, last], [last - 2]):
+            times = walked.steps[adjustable[0]].t - 0.3 + np.arange(16) * 0.1
+            got = mpc._sensitivities(adjustable, times, omega)
+            for column, j in enumerate(adjustable):
+                zmp, com, velocity, dcm = reference_sensitivity(walked, j, ds, omega).at(times)
+                want = np.concatenate([zmp, velocity, com, [dcm]])
+                np.testing.assert_allclose(got[:, column], want, rtol=0, atol=1e-12)
+                assert np.abs(want).max() > 0.1
+    shapes = {hat_shape(plan, j) for j in range(2, len(plan.steps))}
+    assert len(shapes) == 3  # the inner steps (one duration once rounded), the one before the last, the last
+
+
+def test_daqp_keeps_a_model_per_shape_and_each_answers_its_own_rows():
+    """:class:`HotDaqp` keeps one daqp model per shape of the QP, its variables padded to VARIABLE_BLOCK (the
+    stepping QP's footstep count, the fixed MPC's constraint points come and go): alternating between shapes, and
+    between variable counts that share a padded shape, each solve is the cold optimum of its own rows (a matrix or
+    model of another shape, or padding that moved a variable, would answer another QP) and a shape that comes back
+    finds its model kept (not set up again); at most HOT_MODELS shapes are kept."""
+    pytest.importorskip("daqp")
+    from lipm_mpc_ros.qp_solvers import HOT_MODELS, VARIABLE_BLOCK
+
+    rng = np.random.default_rng(11)
+    S, k = 3, 6
+    slack = np.array([0, 1, 2, 0, -1, -1])
+    hot = HotDaqp()
+    models = {}
+
+    def solve(n):
+        rows = SoftRows(np.zeros((0, 1, 2)), np.zeros((0, n)), rng.standard_normal((k, 2 * n)), slack, np.ones(S))
+        gradient, bound = rng.standard_normal(2 * n), np.full(k, -0.3)
+        result, _ = hot.solve(rows, gradient, bound, time.perf_counter() + 10.0, time.perf_counter, 1000)
+        cold, _ = HotDaqp().solve(rows, gradient, bound, time.perf_counter() + 10.0, time.perf_counter, 1000)
+        assert result.solved and cold.solved and len(result.x) == 2 * n + S
+        np.testing.assert_allclose(result.x, cold.x, atol=1e-9)
+        models.setdefault(-(-2 * n // VARIABLE_BLOCK), set()).add(id(hot._slots[next(reversed(hot._slots))].model))
+
+    for turn in range(3):
+        for n in (4, 5, 6, 8, 12 if turn == 2 else 4):  # 2n = 10, 12 and 16 share a padded shape; 24 comes last
+            solve(n)
+    assert all(len(ids) == 1 for ids in models.values()) and len(models) == 3 and len(hot._slots) == 3
+    for n in range(16, 16 + 4 * HOT_MODELS, 4):  # HOT_MODELS more shapes: the oldest go
+        solve(n)
+    assert len(hot._slots) == HOT_MODELS
+
+
+def test_the_row_layout_follows_the_adjustable_footsteps_and_the_timelines_rows():
+    """:meth:`SteppingMpc._row_layout` is kept while the points' phases, the timeline's real rows and the adjustable
+    footsteps stay: the same tick's rows with another set of adjustable footsteps, then on a timeline whose double
+    support has fewer edges (a footstep straight ahead of the other: a 4-edge hull), are each the rows built phase by
+    phase (a layout kept on the phases alone would give the last call's)."""
+    plan = walking_plan()
+    mpc = SteppingMpc(STEPPING)
+    geometry = mpc.geometry
+    timeline = Timeline.from_plan(plan, geometry, 3.5)
+    t, state = 4.25, np.array([[2.0, 0.0], [0.3, 0.0], [0.0, 0.0]])
+    mpc.solve(t, state, timeline)  # adopts the plan
+    base = mpc._planned.copy()
+    ahead = base.copy()
+    ahead[5, 1] = ahead[4, 1]  # footstep 5 straight ahead of 4: their double support is a rectangle
+    aligned = Timeline.from_plan(with_positions(plan, ahead), geometry, 3.5)
+    counts = set()
+    for tl, positions, adjustable in ((timeline, base, [6, 7]), (timeline, base, [7]), (aligned, ahead, [7]),
+                                      (timeline, base, [7])):
+        got = mpc._rows(t, state, tl, positions, adjustable)
+        want = reference_rows(mpc, t, state, tl, positions, adjustable)
+        for a, b in zip(got, want):
+            assert a.shape == b.shape
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        counts.add((len(got[1]), got[0].shape[1]))
+    assert len(counts) == 3  # the three calls differ in rows or columns: the check has teeth

@@ -145,3 +145,38 @@ def test_reference_values_are_the_references_in_one_array():
         np.testing.assert_array_equal(out, values)
         # The closed forms stay consistent there: ξ = c + c'/ω.
         np.testing.assert_allclose(tl.dcm_reference(times), values[:, 1] + values[:, 2] / OMEGA, atol=1e-9)
+
+
+def test_a_moved_timeline_is_the_timeline_of_the_moved_plan():
+    """:meth:`Timeline.moved` copies the half-planes, areas and resolved phase changes of the phases whose soles did
+    not move: after a footstep moves (from a timeline whose horizon is built), moves again (from the moved timeline)
+    and comes back, every half-plane, polygon and reference is what :meth:`Timeline.from_plan` builds anew (a copy
+    that kept a moved phase's polygon, or a window at its phase change, would give the old sole)."""
+    geometry = FootGeometry()
+    plan = walking_plan()
+    planned = np.array([s.position for s in plan.steps])
+    times = np.linspace(-0.5, plan.last_touchdown + 1.0, 1501)
+    changes = np.concatenate([plan.values[2:, 3], plan.values[1:-1, 3] + geometry.double_support_duration])
+    times = np.sort(np.concatenate([times, changes, changes + 5e-8]))  # at the phase changes too
+    source = Timeline.from_plan(plan, geometry, 3.5)
+    source.halfplanes(times)  # every phase built: the copy has something to copy
+    for step, shift in ((6, (0.03, 0.05)), (6, (-0.02, 0.08)), (7, (0.0, -0.04)), (6, (0.0, 0.0))):
+        positions = np.array([s.position for s in source.plan.steps])
+        positions[step] = planned[step] + shift
+        moved = source.moved(plan.with_positions(positions))
+        fresh = Timeline.from_plan(moved.plan, geometry, 3.5)
+        for a, b in zip(moved.halfplanes(times), fresh.halfplanes(times)):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(moved.support_index(times), fresh.support_index(times))
+        for a, b in zip(moved.references(times), fresh.references(times)):
+            np.testing.assert_array_equal(a, b)
+        for k in range(len(fresh.polygons)):
+            np.testing.assert_array_equal(moved.polygons[k].vertices, fresh.polygons[k].vertices)
+        source = moved
+    later = plan.values.copy()
+    later[5, 3] += 0.05
+    with pytest.raises(ValueError, match="times and yaws"):
+        source.moved(FootstepPlan(tuple(Footstep(s.foot, s.x, s.y, s.yaw, float(t))
+                                        for s, t in zip(plan.steps, later[:, 3]))))
+    with pytest.raises(ValueError, match="from_plan"):
+        Timeline.standing(np.zeros(2), 3.5).moved(plan)
