@@ -107,11 +107,13 @@ class LatencyEstimator:
     Attributes:
         delay: The current estimate, in s.
         updates: Fits that moved the estimate's target.
+        fits: Fits run (every :data:`FIT_INTERVAL` of arrivals, or every arrival while they move the target).
     """
 
     def __init__(self, delay: float = 0.0, max_delay: float = 0.08, identify: bool = True) -> None:
         self._prior = math.nan
         self.updates = 0
+        self.fits = 0
         self.configure(delay, max_delay, identify)
 
     def configure(self, delay: float, max_delay: float, identify: bool) -> None:
@@ -141,6 +143,7 @@ class LatencyEstimator:
         # and the residuals (k, candidates, 2) of the oldest k of them at the latencies around _centre (the newer
         # ones' are computed at the next fit): one array, not a row per arrival to stack at every fit
         self._residuals = _NO_RESIDUALS
+        self._stale = 0  # rows at the start of _residuals whose arrivals have left the window
         self._centre = math.nan
         self._target = self.delay  # what the estimate moves towards
         self._fitted = -math.inf   # arrival of the latest fit
@@ -189,7 +192,8 @@ class LatencyEstimator:
         if not self._identify or not self._times or arrival <= last:
             return arrival - self.delay
         self._last = arrival
-        if math.isfinite(last):  # towards the target, by less than the time since the previous arrival
+        if self._target != self.delay and math.isfinite(last):
+            # towards the target, by less than the time since the previous arrival (at the target: nothing to add)
             limit = RATE * (arrival - last)
             self.delay += min(max(self._target - self.delay, -limit), limit)
         arrivals = self._arrivals
@@ -202,9 +206,10 @@ class LatencyEstimator:
             first += 1
         if first:
             del arrivals[:first], self._velocities[:first]
-            self._residuals = self._residuals[first:]
+            self._stale += first  # the residuals' oldest rows to drop (at the next fit: not a new array a tick)
         if len(arrivals) >= MIN_SAMPLES and (self._moving or arrival >= self._fitted + FIT_INTERVAL - 1e-9):
             self._fitted = arrival
+            self.fits += 1
             found = self._fit()
             self._moving = found is not None  # while the window rules the estimate out, fit at every arrival
             if found is not None:
@@ -242,6 +247,9 @@ class LatencyEstimator:
         if centre != self._centre:  # other latencies: every residual anew (else only the new arrivals')
             self._centre = centre
             self._residuals = _NO_RESIDUALS
+        elif self._stale:
+            self._residuals = self._residuals[self._stale:]
+        self._stale = 0
         known = len(self._residuals)
         if known < len(arrivals):
             velocities = np.asarray(self._velocities[known:])  # the new arrivals'
@@ -306,7 +314,9 @@ _add = np.add.reduce
 
 
 def _pair(values) -> tuple[float, float]:
-    """``values`` (2,) as two floats (a float64 array read without building another)."""
+    """``values`` (2,) as two floats (a float64 array read without building another; a pair of floats as it is)."""
+    if type(values) is tuple and len(values) == 2 and type(values[0]) is float and type(values[1]) is float:
+        return values
     if type(values) is not np.ndarray or values.dtype.char != "d":
         values = np.asarray(values, dtype=float)
     x, y = values.tolist()
@@ -328,5 +338,5 @@ def _interpolated(values: np.ndarray, x: float) -> float:
     x = min(max(x, 0.0), n - 1.0)
     k = min(max(int(round(x)), 1), n - 2)
     d = x - k
-    a, b, c = values[k - 1], values[k], values[k + 1]
-    return float(b + 0.5 * d * (c - a) + 0.5 * d * d * (a - 2.0 * b + c))
+    a, b, c = values[k - 1:k + 2].tolist()  # (as floats: the same double arithmetic as numpy's scalars, cheaper)
+    return b + 0.5 * d * (c - a) + 0.5 * d * d * (a - 2.0 * b + c)

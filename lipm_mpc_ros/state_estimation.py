@@ -159,16 +159,19 @@ class CoMEstimator:
         if self._state is not None and t <= self._state[0]:
             self.dropped_states += 1
             return False
-        acceleration = self._observed_acceleration(t, velocity)
-        if self._state is not None:
-            self._previous_time = self._state[0]
-        self._state = (t, position, velocity)
         if zmp is not None:  # paired with this state (same time, nearest): _zmp_acceleration's first case
-            self._zmp = (t, zmp)
+            self._count_velocity_step(t, velocity)  # (the observer's acceleration, which the ZMP's replaces: not)
+            if self._state is not None:
+                self._previous_time = self._state[0]
+            self._state, self._zmp = (t, position, velocity), (t, zmp)
             gain = self._zmp_gain
             acceleration = gain * (position[0] - zmp[0]), gain * (position[1] - zmp[1])
             self.acceleration_source = "zmp"
         else:
+            acceleration = self._observed_acceleration(t, velocity)
+            if self._state is not None:
+                self._previous_time = self._state[0]
+            self._state = (t, position, velocity)
             from_zmp = self._zmp_acceleration()
             if from_zmp is not None:
                 acceleration = from_zmp
@@ -223,8 +226,8 @@ class CoMEstimator:
     @property
     def latest(self) -> float:
         """Time of the latest input (state, ZMP or command), in s (-inf without any)."""
-        zmp = -math.inf if self._zmp is None else self._zmp[0]
-        return max(self.predictor.latest, zmp)
+        latest, zmp = self.predictor.latest, self._zmp
+        return latest if zmp is None or zmp[0] <= latest else zmp[0]  # (the max, without max()'s call)
 
     def age(self, t: float) -> float:
         """Time from the newest state to ``t``, in s (inf without one)."""
@@ -269,6 +272,16 @@ class CoMEstimator:
                 return prior_ax, prior_ay  # a velocity step (a push): the velocity is taken as measured
         self.acceleration_source = "observer"
         return prior_ax + gain * error_x / dt, prior_ay + gain * error_y / dt
+
+    def _count_velocity_step(self, t: float, velocity: tuple[float, float]) -> None:
+        """What :meth:`_observed_acceleration` at ``t`` counts (:attr:`velocity_steps`), without its acceleration: for
+        a state whose acceleration a paired ZMP gives (its source is then ``zmp`` whatever the observer's)."""
+        if self._state is None or self.acceleration_source == "none" or self.predictor.measured_at is None:
+            return
+        prior_vx, prior_vy = self.predictor.predict_velocity(t)
+        largest = self._largest_error * (t - self._state[0])
+        if abs(velocity[0] - prior_vx) > largest or abs(velocity[1] - prior_vy) > largest:
+            self.velocity_steps += 1
 
     def _zmp_acceleration(self) -> tuple[float, float] | None:
         """The newest state's acceleration (x, y) from the newest ZMP; None if there are not both within

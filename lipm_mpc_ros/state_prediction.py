@@ -102,12 +102,18 @@ def _finite(values: np.ndarray, what: str, shape: tuple[int, ...] = (2,)) -> np.
 def finite_pair(values: np.ndarray, what: str) -> tuple[float, float]:
     """``values`` (2,) as two floats; ValueError (as :func:`_finite`) if not (2,) or not finite.
 
-    The usual input, a float array of shape (2,), is read without building another array.
+    The usual inputs, a float array of shape (2,) or a pair of floats already read (the controller's loop reads
+    each measurement once for all its parts), are read without building another array.
     """
-    if type(values) is np.ndarray and values.shape == (2,):
-        x, y = values.tolist()
+    if type(values) is np.ndarray:
+        if values.shape == (2,):
+            x, y = values.tolist()
+            if type(x) is float and type(y) is float and math.isfinite(x) and math.isfinite(y):
+                return x, y
+    elif type(values) is tuple and len(values) == 2:
+        x, y = values
         if type(x) is float and type(y) is float and math.isfinite(x) and math.isfinite(y):
-            return x, y
+            return values
     x, y = _finite(values, what).tolist()  # (raises if not finite)
     return x, y
 
@@ -186,8 +192,8 @@ class StatePredictor:
         """:meth:`take` with the state as six floats (:data:`Six`)."""
         self.measured_at, self._anchor_time, self._anchor = t, t, state
         times = self._times
-        drop = 0
-        while drop + 1 < len(times) and times[drop + 1] <= t - self._lookback:
+        drop, oldest = 0, t - self._lookback
+        while drop + 1 < len(times) and times[drop + 1] <= oldest:
             drop += 1
         if drop:
             del times[:drop], self._jerks[:drop]
@@ -219,7 +225,9 @@ class StatePredictor:
         Raises:
             ValueError: if a value is not finite or ``t`` is before the previous command.
         """
-        t = _finite_time(t, "command time")
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"command time must be finite, got {t!r}")
         jerk = finite_pair(jerk, "jerk")
         times = self._times
         if times and t < times[-1]:
@@ -265,11 +273,25 @@ class StatePredictor:
             return self._anchor
         return self._between(self._anchor, self._anchor_time, t)
 
+    def predict_velocity(self, t: float) -> tuple[float, float]:
+        """The velocity (x, y), m/s, of :meth:`predict_six` at a finite ``t``, to the bit: after the latest command,
+        only :func:`advance`'s velocity rows (the estimator checks every state's velocity against it: the position
+        and acceleration it does not need cost as much again). ValueError without a measurement."""
+        cursor = self._cursor
+        if cursor is not None and t >= cursor[0]:  # (a cursor is kept only with a measurement)
+            dt = t - cursor[0]
+            _, _, vx, vy, ax, ay = cursor[1]
+            jerk_x, jerk_y = self._jerks[-1]
+            h2 = dt * dt / 2.0
+            return vx + dt * ax + h2 * jerk_x, vy + dt * ay + h2 * jerk_y  # as advance writes them
+        _, _, vx, vy, _, _ = self.predict_six(t)
+        return vx, vy
+
     @property
     def latest(self) -> float:
         """Time of the latest input, measurement or command, in s (-inf without any)."""
-        latest = self._times[-1] if self._times else -math.inf
-        return latest if self.measured_at is None else max(latest, self.measured_at)
+        latest, measured = self._times[-1] if self._times else -math.inf, self.measured_at
+        return latest if measured is None or measured <= latest else measured  # (the max, without max()'s call)
 
     def age(self, t: float) -> float:
         """Time from the latest measurement to ``t``, in s (inf without one)."""

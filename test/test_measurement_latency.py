@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from lipm_mpc_ros import measurement_latency as ml
 from lipm_mpc_ros.measurement_latency import LatencyEstimator
@@ -239,3 +241,23 @@ def test_a_reset_starts_a_new_command_buffer():
     fresh = LatencyEstimator(used.delay)
     assert replay(used, velocities, jerks, 3, 0.0, seed=4) == replay(fresh, velocities, jerks, 3, 0.0, seed=4)
     assert used.delay == fresh.delay
+
+
+def _interpolated_on_numpy_scalars(values: np.ndarray, x: float) -> float:
+    """ml._interpolated as it was written before it read its three values as floats (numpy scalars)."""
+    n = len(values)
+    x = min(max(x, 0.0), n - 1.0)
+    k = min(max(int(round(x)), 1), n - 2)
+    d = x - k
+    a, b, c = values[k - 1], values[k], values[k + 1]
+    return float(b + 0.5 * d * (c - a) + 0.5 * d * d * (a - 2.0 * b + c))
+
+
+@settings(max_examples=300, deadline=None)
+@given(values=st.lists(st.floats(0.0, 1e3), min_size=3, max_size=9), x=st.floats(-1.0, 10.0))
+def test_the_interpolation_on_floats_is_the_numpy_scalars_to_the_bit(values, x):
+    """The fit's parabola through three sums of squares, on floats, is what numpy's scalars gave (the same double
+    arithmetic), to the bit (the oracle above calls ml._interpolated itself, so this is checked here)."""
+    array = np.array(values) * np.array([1e-12, 1.0, 1e-30] * 3)[:len(values)]  # the scales of a fit's sums
+    got = ml._interpolated(array, x)
+    assert type(got) is float and got == _interpolated_on_numpy_scalars(array, x)

@@ -211,6 +211,21 @@ def test_the_float_integration_is_the_models_to_rounding(state, jerk, dt: float)
     np.testing.assert_allclose(got, expected, rtol=0.0, atol=8 * np.finfo(float).eps * scale)
 
 
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**31), offsets=st.lists(st.floats(-0.05, 0.3), min_size=1, max_size=8))
+def test_the_predicted_velocity_is_the_predictions_to_the_bit(seed: int, offsets: list[float]) -> None:
+    """StatePredictor.predict_velocity (the estimator's check of every state: the velocity alone after the latest
+    command) is predict_six's velocity, to the bit, before, at and after the measurement and the commands."""
+    rng = np.random.default_rng(seed)
+    predictor = CoMEstimator().predictor
+    predictor.take_six(1.0, tuple(rng.normal(0.0, 1.0, 6).tolist()))
+    for k in range(int(rng.integers(0, 4))):
+        predictor.command(1.0 + 0.01 * k, tuple(rng.normal(0.0, 20.0, 2).tolist()))
+    for offset in offsets:
+        t = 1.0 + offset
+        assert predictor.predict_velocity(t) == predictor.predict_six(t)[2:4]
+
+
 def _two_calls(estimator: CoMEstimator, t: float, com, velocity, zmp) -> bool:
     taken = estimator.measure_state(t, com, velocity)
     if zmp is not None:

@@ -20,3 +20,21 @@ def test_the_scenario_walk_reports_the_mpcs_part_of_ours():
     closed = record.summary()["closed_form"]["median_us"]
     assert solve["over_closed_form"] == round(solve["median_us"] / closed, 3)
     assert solve["rest_over_closed_form"] == round((ours["median_us"] - solve["median_us"]) / closed, 3)
+
+
+def test_the_scenario_walk_reports_its_latency_fit_ticks_apart():
+    """What the median tick holds (issue 20): the ticks whose step ran a fit of the measurement latency are marked
+    (one per FIT_INTERVAL of arrivals: every fifth tick at 100 Hz on this walk, whose latency the fits never move)
+    and reported apart from the others."""
+    from lipm_mpc_ros.measurement_latency import FIT_INTERVAL
+
+    T, N = walks.SCENARIOS["S1"]
+    record = walks.walk(walks.scenario_settings(T, N), duration=1.0)
+    fitted = np.asarray(record.ours_fitted)
+    assert len(fitted) == len(record.ours) == len(record.ticks)
+    ticks = np.flatnonzero(fitted)
+    interval = round(FIT_INTERVAL / walks.CONTROL_PERIOD)
+    assert len(ticks) > 10 and np.all(np.diff(ticks) == interval)
+    ours = record.summary()["ours"]
+    assert ours["latency_fit_ticks_only"]["ticks"] == len(ticks)
+    assert ours["ticks_without_fit"]["ticks"] == len(fitted) - len(ticks)

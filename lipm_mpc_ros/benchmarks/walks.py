@@ -32,6 +32,9 @@ What is inside each timing:
   :meth:`WalkingController.solve <lipm_mpc_ros.controller.WalkingController.solve>`
   (the MPC on the estimated state) is timed too (``ours.solve_only``): the
   rest of ``ours`` is the state estimate and the latency identification.
+  The ticks that ran a fit of the latency (every fifth at 100 Hz, see
+  :mod:`~lipm_mpc_ros.measurement_latency`) are reported apart too
+  (``ours.latency_fit_ticks_only``, ``ours.ticks_without_fit``).
 * ``closed_form``: :class:`ClosedFormLaw`, the unconstrained optimum's first
   jerk as one precomputed gain, ``jerk = K_x X0 + K_z z* + K_v c'* + K_c c* +
   K_ξ ξ*_N``: the same state estimate, the same reference sampling
@@ -151,6 +154,7 @@ class WalkTimes:
     timeline: Timeline
     ours: list[float] = field(default_factory=list)
     ours_solve: list[float] = field(default_factory=list)  # the part of ours in WalkingController.solve
+    ours_fitted: list[bool] = field(default_factory=list)  # whether ours' tick ran a fit of the latency
     closed_form: list[float] = field(default_factory=list)
     preview: list[float] = field(default_factory=list)
     ticks: list[Tick] = field(default_factory=list)
@@ -171,6 +175,11 @@ class WalkTimes:
         ours["fallbacks"] = int(sum(tick.source.startswith("fallback") for tick in self.ticks))
         ours["qp_ticks_only"] = time_stats(np.asarray(self.ours)[qp]) if qp.any() else None
         ours["unconstrained_ticks_only"] = time_stats(np.asarray(self.ours)[~qp])
+        # What the median tick holds: the ticks that ran a fit of the measurement latency (every fifth) and the others.
+        fitted = np.asarray(self.ours_fitted, dtype=bool)
+        if len(fitted) == len(self.ours):
+            ours["latency_fit_ticks_only"] = time_stats(np.asarray(self.ours)[fitted]) if fitted.any() else None
+            ours["ticks_without_fit"] = time_stats(np.asarray(self.ours)[~fitted])
         closed = time_stats(self.closed_form)
         # The MPC's own part of ours (WalkingController.solve: the solver on the estimated state), the rest being
         # the state estimate and the latency identification: both against the closed form of the same run.
@@ -230,9 +239,11 @@ class _TimedController(WalkingController):
         closed_first = self._others and len(record.ours) % 2 == 1
         if closed_first:
             jerk = closed_form()
+        fits = self.latency.fits
         start = time.perf_counter()
         solution = super().step(t, com, velocity, zmp, **stamps)  # (the measurements' stamp, as simulate_walk gives it)
         record.ours.append(time.perf_counter() - start)
+        record.ours_fitted.append(self.latency.fits != fits)
         state = np.vstack([com, velocity, self.model.acceleration_from_zmp(com, zmp)])
         margin = float(getattr(solution, "margin", np.nan))
         if not np.isfinite(margin):
