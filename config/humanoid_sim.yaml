@@ -43,6 +43,7 @@ lipm_mpc:
     swing_height: 0.04
     reference_blend: 5.0           # 1/s: the mpc node plans from its own reference pulled towards com_state
     dcm_handover: 1.0              # the DCM error the soles cannot hold goes to that reference at once
+    weight_footstep: 0.1           # 1/m²: a footstep moves more readily than the planned ZMP leaves its reference
     step_reach_length: 0.454       # m: where the legs can put a footstep (config/robots/g1.yaml step_reach)
     max_step_width: 0.438          # m
     com_reach_length: 0.216        # m

@@ -41,7 +41,9 @@ from .settings import ControllerSettings, validate
 from .solution import Solution
 from .measurement_latency import LatencyEstimator, latency_settings
 from .state_estimation import CoMEstimator
-from .timeline import FootGeometry, Timeline
+from .state_prediction import finite_pair
+from .support_polygon import SupportPolygon
+from .timeline import FootGeometry, Timeline, phase_polygon
 
 #: Settings that do not change the solver (no rebuild when only they change).
 _NON_STRUCTURAL = {"state_timeout", "zmp_timeout", "max_plan_steps", "max_step_length", "zmp_pairing_tolerance",
@@ -109,7 +111,7 @@ class WalkingController:
         self.planned_jerk = np.zeros(2)
         #: Ticks at which a DCM error the support polygon cannot hold was handed to the reference (``dcm_handover``).
         self.handovers = 0
-        self._handover_timeline: tuple[FootstepPlan, Timeline] | None = None
+        self._handover_support: tuple[FootstepPlan, int, SupportPolygon | None] | None = None  # the latest built
 
     @property
     def settings(self) -> ControllerSettings:
@@ -324,8 +326,7 @@ class WalkingController:
         if (s.dcm_handover <= 0.0 and s.dcm_handover_lateral <= 0.0) or not s.step_adjustment \
                 or s.reference_blend <= 0.0:
             return np.zeros(2)
-        timeline = self._adapted_timeline()
-        support = timeline.support_polygon(t) if timeline is not None else None
+        support = self._adapted_support(t)
         if support is None:
             return np.zeros(2)
         w = self.model.omega
@@ -351,22 +352,29 @@ class WalkingController:
     def _handover_axes(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The stance soles' heading at ``t`` as a rotation (2, 2; columns along and across it, world frame) and
         the handover's shares along those axes."""
-        timeline = self._adapted_timeline()
-        yaw = (timeline.support_yaw(t) if timeline is not None else None) or 0.0
+        yaw = (self.timeline.support_yaw(t) if self.timeline is not None else None) or 0.0  # (yaws never move)
         c, s = math.cos(yaw), math.sin(yaw)
         return (np.array([[c, -s], [s, c]]),
                 np.array([self._settings.dcm_handover, self._settings.dcm_handover_lateral]))
 
-    def _adapted_timeline(self) -> Timeline | None:
-        """The timeline of the plan as adapted (:attr:`adapted_plan`), built once per adapted plan."""
-        plan = self.adapted_plan
-        if plan is None:
+    def _adapted_support(self, t: float) -> SupportPolygon | None:
+        """The support polygon at ``t`` (s) of the plan as adapted (:attr:`adapted_plan`): the MPC's polygon there
+        (None without known feet).
+
+        The stepping MPC moves footsteps' positions only, never their times or yaws: the phase (at a phase change
+        the smaller polygon, :meth:`Timeline.support_index`) is the walked timeline's, and only that phase's
+        polygon is built from the adapted footsteps, once per adapted plan and phase (a whole
+        ``Timeline.from_plan`` of the adapted plan on every tick whose footsteps moved cost 1.1 ms)."""
+        timeline, plan = self.timeline, self.adapted_plan
+        if timeline is None or plan is None or timeline.plan is None:
             return None
-        if self._handover_timeline is None or self._handover_timeline[0] is not plan:
-            timeline = self.timeline if self.timeline is not None and self.timeline.plan is plan \
-                else Timeline.from_plan(plan, self.geometry(), self.model.omega)
-            self._handover_timeline = (plan, timeline)
-        return self._handover_timeline[1]
+        k = int(timeline.support_index(np.array([t]))[0])
+        if plan is timeline.plan:
+            return timeline.polygons[k]
+        cached = self._handover_support
+        if cached is None or cached[0] is not plan or cached[1] != k:
+            cached = self._handover_support = (plan, k, phase_polygon(plan, self.geometry(), k))
+        return cached[2]
 
     def take_over(self, t: float, reference: np.ndarray) -> None:
         """Start the reference at ``reference`` (3, 2) at ``t`` (s), at rest in jerk: the next tick plans from it
@@ -409,11 +417,13 @@ class WalkingController:
         if estimator.latest > t:
             estimator.reset()
             self.latency.reset()
+        velocity = finite_pair(velocity, "velocity")  # read once, as floats, for the latency and the estimate
         at = self.latency.observe(t, velocity) if measured_at is None else min(float(measured_at), t)
         estimator.measure(at, com, velocity, zmp)  # measure_state, then measure_zmp (one pass)
         solution = self.solve(t, estimator.predict(t))
-        estimator.command(t, solution.jerk)
-        self.latency.command(t, solution.jerk)
+        jerk = finite_pair(solution.jerk, "jerk")  # (likewise)
+        estimator.command(t, jerk)
+        self.latency.command(t, jerk)
         return solution
 
     def forget_state(self) -> None:

@@ -93,6 +93,21 @@ def _phase_soles(k: int) -> tuple[int, ...]:
     return (0, 1) if k == 0 else (i - 1,) if k % 2 else (i - 1, i)
 
 
+def phase_polygon(plan: FootstepPlan, geometry: FootGeometry, k: int,
+                  sole_of: Callable[[int], SupportPolygon] | None = None) -> SupportPolygon:
+    """The support polygon of phase ``k`` of ``plan``'s timeline (world frame, m): the sole of its footstep, or the
+    hull of both soles in double support (:func:`_phase_soles`). ``sole_of(j)``: footstep j's sole, where the
+    caller keeps them (default: built here)."""
+    if sole_of is None:
+        values = plan.values
+
+        def sole_of(j: int) -> SupportPolygon:
+            return sole(*values[j, :3], geometry.foot_length, geometry.foot_width)
+
+    feet = _phase_soles(k)
+    return sole_of(feet[0]) if len(feet) == 1 else double_support(sole_of(feet[0]), sole_of(feet[1]))
+
+
 class _LazyPolygons(Sequence):
     """The support polygon of each phase, built on first access (a plan of 1000 footsteps has 2000 of them,
     of which a tick looks at the few in its horizon)."""
@@ -136,11 +151,7 @@ def _plan_polygons(plan: FootstepPlan, geometry: FootGeometry, soles: dict[int, 
             found = soles[j] = sole(*values[j, :3], geometry.foot_length, geometry.foot_width)
         return found
 
-    def build(k: int) -> SupportPolygon:
-        feet = _phase_soles(k)
-        return sole_of(feet[0]) if len(feet) == 1 else double_support(sole_of(feet[0]), sole_of(feet[1]))
-
-    return _LazyPolygons(2 * len(values) - 3, build)
+    return _LazyPolygons(2 * len(values) - 3, lambda k: phase_polygon(plan, geometry, k, sole_of))
 
 
 class Timeline:

@@ -54,10 +54,12 @@ def test_the_lipm_robots_forward_stepping_limit_is_not_capped():
 def test_a_footstep_beyond_the_legs_reach_is_not_a_survived_push():
     """Pushed forward at 0.8 m/s, the LIPM robot with G1's preset and stepping walks on (the old judge) only because
     the stepping MPC's fallback put a footstep 0.72 m ahead of the previous one, where G1's legs reach 0.454 m: with
-    its footsteps judged within the legs' reach, as the body's are, that push is not survived; 0.6 m/s is."""
+    its footsteps judged within the legs' reach, as the body's are, that push is not survived; 0.6 m/s is. (At the
+    package's ``weight_footstep`` of 20 /m², as in session 9; with the preset's 0.1 no footstep goes that far.)"""
     preset = humanoid.load_preset("g1")
     plan = humanoid.load_plan(humanoid.PLANS_DIR / "g1" / humanoid.PUSHED_PLAN)
-    settings = humanoid.lipm_robot_settings(humanoid.settings_of(preset, step_adjustment=True))
+    settings = humanoid.lipm_robot_settings(humanoid.settings_of(preset, step_adjustment=True,
+                                                                 values={"weight_footstep": 20.0}))
     t_push = humanoid.push_time(plan, settings.double_support_duration, step=1)
     scenario = humanoid.Scenario(plan, t_push, settings)
     push = np.array([0.8, 0.0])
@@ -138,3 +140,20 @@ def test_an_unknown_controller_setting_is_one_line_and_exit_2(capsys):
         bench.main(["humanoid", "--robot", "g1", "--no-pushes", "--set", "no_such_setting=1"])
     error = capsys.readouterr().err.strip()
     assert exit_.value.code == 2 and error.startswith("bench humanoid: error: --set:") and "\n" not in error
+
+
+def test_the_pushed_plan_is_the_stop_and_go_walk_or_the_one_named(monkeypatch):
+    """``--pushed-plan`` bisects the pushes on another example plan of each robot (e.g. turning); by default the
+    stop-and-go walk; the plan pushed is named in the result."""
+    seen = []
+    monkeypatch.setattr(humanoid, "nominal", lambda *args, **kwargs: {})
+    monkeypatch.setattr(humanoid, "pushes", lambda preset, plan, *args: seen.append(plan) or {"t_push_s": 2.25})
+    named = humanoid.run(bench.build_parser().parse_args(["humanoid", "--robot", "g1", "--plan", "turning",
+                                                          "--pushed-plan", "turning"]))
+    assert named["g1"]["pushes"] == {"plan": "turning", "t_push_s": 2.25}
+    turning = humanoid.load_plan(humanoid.PLANS_DIR / "g1" / "turning.yaml")
+    assert np.array_equal(seen[-1].values, turning.values)
+    default = humanoid.run(bench.build_parser().parse_args(["humanoid", "--robot", "g1", "--plan", "turning"]))
+    assert default["g1"]["pushes"]["plan"] == "walk_and_stop"
+    stop_and_go = humanoid.load_plan(humanoid.PLANS_DIR / "g1" / humanoid.PUSHED_PLAN)
+    assert np.array_equal(seen[-1].values, stop_and_go.values)

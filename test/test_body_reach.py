@@ -99,7 +99,8 @@ def test_a_closing_step_the_old_reach_left_beyond_the_leg_now_lands(g1):
     clearance on), G1's catch step goes out to y = -0.243 and the CoM with it. With the step reach alone the closing
     step stays at y = 0.1, 0.32 m from the CoM: the IK stretches the leg towards it, lifts the body off the floor
     and it falls. With the preset's reach from the CoM the MPC brings that footstep in, and the body's true soles
-    land within 2 cm of every (adapted) footstep, within the leg's reach of the body's true CoM."""
+    land within 2 cm of every (adapted) footstep, within the leg's reach of the body's true CoM. (At the package's
+    ``weight_footstep`` of 20 /m², as in session 8: with the preset's 0.1 the catch step differs.)"""
     from lipm_mpc_ros.body.stabilizer import stabilizer_settings
     from lipm_mpc_ros.body.walk import walk_body
     from lipm_mpc_ros.footsteps import walking_plan
@@ -110,7 +111,8 @@ def test_a_closing_step_the_old_reach_left_beyond_the_leg_now_lands(g1):
     stabilizer = stabilizer_settings({"landing_clearance": 0.5})
 
     def pushed(values):
-        settings = preset.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True, **values})
+        settings = preset.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True,
+                                                      "weight_footstep": 20.0, **values})
         return walk_body(plan, preset, settings, stabilizer, pushes=[Push(2.25, 0.0, -0.15)],
                          duration=plan.last_touchdown - plan.steps[0].t + 0.6)
 

@@ -125,12 +125,14 @@ def test_the_dcm_error_the_soles_cannot_hold_reaches_the_mpcs_stepping_at_once(g
     cop_region from the push on: the DCM error grows whatever the ankles do. Handed over to the MPC's reference
     (``dcm_handover``, G1's preset; the core controller's, as the mpc node's) the MPC moves the swinging foot's
     footstep forward in time and the body walks on; seen only through reference_blend, the footstep moves 15 mm
-    and the body falls."""
+    and the body falls. (At the package's ``weight_footstep`` of 20 /m²: with the preset's 0.1 the stepping QP
+    moves the footstep far enough to catch this push without the handover too.)"""
     plan = load_plan(PLANS_DIR / "g1" / "walk_and_stop.yaml")
     push = [Push(2.25, 0.5, 0.0)]
 
     def pushed(**values):
-        settings = g1.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True, **values})
+        settings = g1.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True,
+                                                  "weight_footstep": 20.0, **values})
         return walk_body(plan, g1, settings, stabilizer_settings(g1.stabilizer), pushes=push)
 
     handed = pushed()
@@ -139,6 +141,26 @@ def test_the_dcm_error_the_soles_cannot_hold_reaches_the_mpcs_stepping_at_once(g
     assert handed.adapted_plan.steps[3].x > plan.steps[3].x + 0.1  # the swinging foot's footstep moved forward
     kept = pushed(dcm_handover=0.0)
     assert not kept.completed
+
+
+def test_on_the_turning_plan_a_forward_push_is_caught_by_a_longer_catch_step(g1):
+    """Pushed forward (world x) by 0.47 m/s at mid single support of the turning plan, G1's MPC (its preset's
+    ``weight_footstep``) moves the swinging foot's footstep 0.17 m and the body walks on. With the package's weight
+    of 20 /m² the stepping QP keeps the planned ZMP on the cop_region's front edge instead (a footstep move of d
+    costs about as much as a ZMP held d off its reference over the horizon): the catch step moves 55 mm, leaving the
+    stabilizer no room on the ankle, the next footstep is thrown 0.40 m forward and the body falls."""
+    plan = load_plan(PLANS_DIR / "g1" / "turning.yaml")
+    push = [Push(2.25, 0.47, 0.0)]
+
+    def pushed(**values):
+        settings = g1.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True, **values})
+        return walk_body(plan, g1, settings, stabilizer_settings(g1.stabilizer), pushes=push)
+
+    caught = pushed()
+    assert caught.settings.weight_footstep < 1.0
+    assert caught.completed and caught.max_landing_error < 0.02
+    assert caught.adapted_plan.steps[3].x > plan.steps[3].x + 0.1  # the catch step moved forward by 10 cm or more
+    assert not pushed(weight_footstep=20.0).completed
 
 
 def test_the_cop_margin_is_measured_on_the_real_sole_not_the_controllers(g1):

@@ -13,9 +13,12 @@ import math
 import numpy as np
 import pytest
 
+import lipm_mpc_ros.timeline as timeline_module
 from lipm_mpc_ros.controller import WalkingController, pull_towards, reference_pull
 from lipm_mpc_ros.footsteps import Footstep, FootstepPlan, walking_plan
 from lipm_mpc_ros.settings import ControllerSettings
+from lipm_mpc_ros.support_polygon import sole
+from lipm_mpc_ros.timeline import Timeline
 
 DT = 0.01
 PLAN = walking_plan(steps=3, step_length=0.2, step_width=0.2)
@@ -124,3 +127,43 @@ def test_the_mpc_plans_from_the_reference_with_the_excess_and_unpulled_along_it(
     off.take_over(t - DT, reference)
     np.testing.assert_allclose(off.planning_state(t, measured), pulled, atol=1e-15)
     assert off.handovers == 0
+
+
+def moved() -> tuple[WalkingController, float]:
+    """A controller whose stepping MPC moved footsteps (its first tick plans from a 0.8 m/s push), and that time."""
+    c = controller(**ON)
+    t, centre = single_support()
+    c.solve(t, pushed(centre, (0.8, 0.3)))
+    assert c.adapted_plan is not c.plan
+    assert np.abs(c.adapted_plan.values[:, :2] - c.plan.values[:, :2]).max() > 0.01
+    return c, t
+
+
+def test_the_room_is_measured_in_the_adapted_plans_polygon_and_the_walked_plans_heading():
+    """At every time of the plan, phase changes included, the handover's polygon is the one a timeline of the plan
+    as adapted has there, and its heading that timeline's."""
+    c, _ = moved()
+    adapted = Timeline.from_plan(c.adapted_plan, c.geometry(), c.model.omega)
+    times = np.concatenate([np.arange(0.0, PLAN.last_touchdown + 1.0, 0.005), adapted.phase_starts[1:]])
+    for t in times:
+        expected = adapted.support_polygon(t)
+        got = c._adapted_support(t)
+        np.testing.assert_array_equal(got.normals, expected.normals)
+        np.testing.assert_array_equal(got.offsets, expected.offsets)
+        rotation, _ = c._handover_axes(t)
+        assert math.atan2(rotation[1, 0], rotation[0, 0]) == pytest.approx(adapted.support_yaw(t), abs=1e-15)
+
+
+def test_a_tick_whose_footsteps_moved_builds_no_timeline(monkeypatch):
+    """The handover reads one polygon of the adapted plan: no ``Timeline.from_plan`` of it (1.1 ms) on the ticks
+    after a footstep moved, and that polygon is built once per adapted plan and phase."""
+    c, t = moved()
+    built = []
+    monkeypatch.setattr(Timeline, "from_plan", classmethod(lambda cls, *a: built.append(a)))
+    soles = []
+    monkeypatch.setattr(timeline_module, "sole", lambda *a: soles.append(a) or sole(*a))
+    centre = PLAN.steps[1].position
+    for _ in range(3):
+        assert c.dcm_excess(t, at_rest_over(centre), pushed(centre, (0.8, 0.0))).any()
+    assert not built
+    assert len(soles) == 1  # single support: one sole, built once for the three ticks

@@ -76,6 +76,12 @@ controller:              # ControllerSettings of a robot this size (foot size an
   # goes to the MPC's reference at once, along the soles' heading (forward limit with stepping 0.458 -> 0.518 m/s).
   # Not across it: the early sideways catch step then left the stance leg beyond its reach (0.325 -> 0.225 m/s).
   dcm_handover: 1.0
+  # With stepping, a footstep moves more readily than the planned ZMP leaves its reference: at the package's 20 /m²
+  # the stepping QP caught a push by holding the planned ZMP on the polygon's edge (the ankle's limit: the body's
+  # stabilizer then has no room left) and moving the swinging footstep little (G1 turning, 0.45 m/s forward: 17 mm,
+  # then the next one 0.38 m, and a fall). With stepping, by weight (20, 5, 1, 0.5, 0.1 /m²): G1 turning forward
+  # 0.424, 0.425, 0.497, 0.508, 0.528 m/s (docs/humanoid_body.md, session 11).
+  weight_footstep: 0.1
 stabilizer:              # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py): the defaults are G1's, and
   # a descending swing foot stays clear of the floor until it is over its footstep, moved or not (a footstep moved
   # late by a push is reached in the air: 0.19 -> 0.33 m/s lateral with stepping). It used to make the outward push

@@ -75,6 +75,9 @@ controller:              # ControllerSettings of a robot this size (foot size an
   dcm_handover: 1.0
   dcm_handover_lateral: 1.0
   dcm_handover_deadband: 0.0075
+  # A footstep moves more readily than the planned ZMP leaves its reference (as G1's, whose preset says why): with
+  # stepping on the turning plan, forward 0.503 -> 0.612 and lateral 0.344 -> 0.447 m/s against the package's 20 /m².
+  weight_footstep: 0.1
 stabilizer:              # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py), for TALOS's stiffer servos:
   ankle_admittance: 0.001        # x the ankles' 30000 N·m/rad: 30 rad/s (G1's 0.002 made 60: the CoP rang to the edge)
   force_difference_gain: 3.0e-5  # the legs are stiffer than G1's: fewer mm per N

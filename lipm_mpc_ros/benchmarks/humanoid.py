@@ -5,16 +5,16 @@ robot that has none): whether it fell, the footsteps walked, the largest landing
 against the MPC's plan, the CoP's distance to the edge of the loaded soles (min, median), the stance soles'
 largest tilt and the real-time factor of the loop (MPC + stabilizer + IK + MuJoCo, on this machine, as a
 ratio of one run: the machine's load moves it), on the wall clock and on the process's CPU time (what the loop
-costs, whatever else runs). Then, on each robot's stop-and-go plan pushed at mid single
-support (:func:`lipm_mpc_ros.benchmarks.push.push_time`), the largest lateral (towards the swing side) and
-forward push the body survives (bisection), with and without ``step_adjustment``, beside the LIPM robot's
-limit on the same plan and preset (:func:`lipm_survives`: its footsteps within its legs' reach, as the body's must
+costs, whatever else runs). Then, on each robot's stop-and-go plan (``--pushed-plan``: another of its example
+plans) pushed at mid single support (:func:`lipm_mpc_ros.benchmarks.push.push_time`), the largest lateral
+(towards the swing side) and forward push the body survives (bisection), with and without ``step_adjustment``,
+beside the LIPM robot's limit on the same plan and preset (:func:`lipm_survives`: its footsteps within its legs' reach, as the body's must
 be). Each limit is bracketed by doubling from a first push until one fails (:func:`bracketed_limit`: no fixed upper
 end biases a ratio), then bisected to ``--tolerance``; the body's bracket starts at the LIPM robot's limit.
 ``max_rss_mib``: the process's peak memory.
 
-Run: ``bench humanoid [--quick] [--robot g1] [--plan STEM] [--tolerance MPS] [--no-pushes] [--stabilizer N=V]
-[--set N=V] [--direction lateral|forward] [--footsteps fixed|stepping] [--json]`` (or
+Run: ``bench humanoid [--quick] [--robot g1] [--plan STEM] [--pushed-plan STEM] [--tolerance MPS] [--no-pushes]
+[--stabilizer N=V] [--set N=V] [--direction lateral|forward] [--footsteps fixed|stepping] [--json]`` (or
 ``python -m lipm_mpc_ros.benchmarks.humanoid`` with the same options; ``--quick``: G1 only, its straight plan,
 no pushes). Nothing here asserts; the figures go in the README.
 """
@@ -49,7 +49,7 @@ TIME_BUDGET: float = 10.0
 #: Bisection: the first push tried (m/s; the body's bracket starts at the LIPM robot's limit instead), the
 #: resolution (m/s) and the largest push tried (m/s: a limit found there is reported as "at least" it).
 START, TOLERANCE, CEILING = 0.2, 0.02, 3.0
-#: The plan pushed, per robot folder (the stop-and-go walk).
+#: The plan pushed by default, per robot folder (the stop-and-go walk; ``--pushed-plan`` names another).
 PUSHED_PLAN: str = "walk_and_stop.yaml"
 #: A walk whose footsteps break the reach rows (``step_reach_length``, ``min_step_width``, ``max_step_width``,
 #: ``step_adjustment_range``: what the legs reach) by more than this (m) is not survived: the stepping MPC's
@@ -192,10 +192,12 @@ def pushes(preset: RobotPreset, plan: FootstepPlan, tolerance: float = TOLERANCE
 def measure(quick: bool = False, robots: Sequence[str] | None = None, tolerance: float = TOLERANCE,
             plans: Sequence[str] | None = None, with_pushes: bool = True,
             stabilizer: Mapping[str, Any] | None = None, directions: Sequence[str] = DIRECTIONS,
-            footsteps: Sequence[str] = FOOTSTEPS, values: Mapping[str, Any] | None = None) -> dict:
+            footsteps: Sequence[str] = FOOTSTEPS, values: Mapping[str, Any] | None = None,
+            pushed_plan: str = PUSHED_PLAN) -> dict:
     """The figures of ``robots`` (default: every preset; ``quick``: G1's straight plan, no pushes) on their example
-    plans (``plans``: only those stems), then the pushes (unless ``with_pushes`` is off), bisected to ``tolerance``
-    m/s (only ``directions`` and ``footsteps``), with ``stabilizer`` gains and controller settings ``values``
+    plans (``plans``: only those stems), then the pushes on each robot's ``pushed_plan`` (a file name of its example
+    plans; its stem is the pushes' ``plan``; none for a robot without it) unless ``with_pushes`` is off, bisected
+    to ``tolerance`` m/s (only ``directions`` and ``footsteps``), with ``stabilizer`` gains and controller settings ``values``
     over each preset's; ``max_rss_mib``: the process's peak memory so far."""
     result: dict = {}
     for name in robots or (["g1"] if quick else available()):
@@ -210,10 +212,11 @@ def measure(quick: bool = False, robots: Sequence[str] | None = None, tolerance:
             clock = time.perf_counter()
             entry["plans"][path.stem] = nominal(preset, load_plan(path), stabilizer, values)
             print(f"humanoid: {name} {path.stem} in {time.perf_counter() - clock:.1f} s", file=sys.stderr)
-        pushed = next((p for p in paths if p.name == PUSHED_PLAN), None)
+        pushed = next((p for p in paths if p.name == pushed_plan), None)
         if with_pushes and not quick and pushed is not None:
             clock = time.perf_counter()
-            entry["pushes"] = pushes(preset, load_plan(pushed), tolerance, stabilizer, directions, footsteps, values)
+            entry["pushes"] = {"plan": pushed.stem, **pushes(preset, load_plan(pushed), tolerance, stabilizer,
+                                                             directions, footsteps, values)}
             print(f"humanoid: {name} pushes in {time.perf_counter() - clock:.1f} s", file=sys.stderr)
         result[name] = entry
     result["max_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
@@ -260,6 +263,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--robot", action="append", default=None, help="a robot preset (repeatable; default all)")
     parser.add_argument("--plan", action="append", default=None, metavar="STEM",
                         help="only this example plan of each robot (repeatable; e.g. straight)")
+    parser.add_argument("--pushed-plan", default=PUSHED_PLAN[:-len(".yaml")], metavar="STEM",
+                        help="the example plan pushed (default %(default)s; e.g. turning)")
     parser.add_argument("--tolerance", type=_positive, default=TOLERANCE, metavar="MPS",
                         help=f"resolution of the push bisections, m/s (default {TOLERANCE})")
     parser.add_argument("--no-pushes", dest="pushes", action="store_false", help="skip the push bisections")
@@ -286,7 +291,8 @@ def run(options: argparse.Namespace, quick: bool = False) -> dict:
             print(f"bench humanoid: error: {option}: {error}", file=sys.stderr)
             raise SystemExit(2) from None
     return measure(quick, options.robot, options.tolerance, options.plan, options.pushes, dict(options.stabilizer),
-                   options.direction or DIRECTIONS, options.footsteps or FOOTSTEPS, dict(options.values))
+                   options.direction or DIRECTIONS, options.footsteps or FOOTSTEPS, dict(options.values),
+                   f"{options.pushed_plan}.yaml")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

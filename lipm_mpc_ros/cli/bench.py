@@ -12,7 +12,8 @@ Usage::
     bench [--json] [--quick] bounds
     bench [--json] [--quick] tick
     bench [--json] [--quick] long_plan [--steps N] [--window S] [--domain-id ID]
-    bench [--json] [--quick] humanoid [--robot R] [--plan STEM] [--tolerance MPS] [--no-pushes] [--stabilizer N=V]
+    bench [--json] [--quick] humanoid [--robot R] [--plan STEM] [--pushed-plan STEM] [--tolerance MPS] [--no-pushes]
+                                       [--stabilizer N=V] [--set N=V] [--direction D] [--footsteps F]
     bench [--json] [--quick] cmd_vel
 
 ``--json`` and ``--quick`` may come before or after the mode (``bench --json
