@@ -299,6 +299,8 @@ class WalkingMpc:
         self._grid_rows: SoftRows | None = None  # :meth:`_soft_rows` of a tick without phase changes inside
         if s.solver == "proxqp" and hot_daqp and daqp_available():
             self._hot = HotDaqp()
+        self._prepare_grid_rows()
+        self._hot_prepared = False  # whether daqp is set up for the grid rows' shape (:meth:`_prepare_hot`)
         self._previous: tuple[float, np.ndarray] | None = None
         self._relieved_until = -np.inf  # time until which the margin stays relieved, s
         #: The tick of the solver's last active set: (t, point times, polygon rows), or None.
@@ -374,6 +376,8 @@ class WalkingMpc:
             jerks, source, fallback, iterations, qp_time, message = unconstrained, "unconstrained", False, 0, 0.0, ""
             objective = -0.5 * float(np.vdot(whitened, whitened))
             max_violation = worst
+            if not self._hot_prepared:
+                self._prepare_hot()
         else:
             bounds = self._polygon_bounds(points, state, margin)
             relief = s.zmp_margin - min(s.zmp_margin_min, s.zmp_margin)
@@ -441,6 +445,7 @@ class WalkingMpc:
             self._solver.restore(None)
         if self._hot is not None:
             self._hot.reset()
+        self._hot_prepared = False
 
     def constraint_points(self, t: float, timeline: Timeline) -> ConstraintPoints:
         """The ZMP constraint points of the tick at ``t``: every interval end, and every phase
@@ -631,6 +636,20 @@ class WalkingMpc:
         else:
             self._limit_rows = (None, None)
         self._jerk_box = JerkBox(len(extra) - 4 * N, self._unwhiten, self.basis) if s.jerk_limit > 0 else None
+
+    def _prepare_grid_rows(self) -> None:
+        """The rows of a tick without phase changes inside intervals (most QP ticks: :meth:`_soft_rows` gives them
+        each tick's normals), built here rather than on the first QP tick."""
+        self._grid_rows = SoftRows(np.zeros((self.n_points, MAX_EDGES, 2)), self._point_basis, *self._limit_rows,
+                                   self.slack_weights * SLACK_SCALE**2, self._point_slack, self._jerk_box)
+
+    def _prepare_hot(self) -> None:
+        """daqp's model of the grid rows' shape (:meth:`HotDaqp.prepare`), set up on the first unconstrained tick
+        (after construction or :meth:`reset`: a tick with time to spare) rather than on the first QP tick (about
+        200 µs of it: the pushed walk's slowest QP tick)."""
+        self._hot_prepared = True
+        if self._hot is not None:
+            self._hot.prepare(self._grid_rows, 2 * self.n_samples)
 
     def _soft_rows(self, points: ConstraintPoints) -> SoftRows:
         """The constraint rows of this tick in the whitened variables (polygon rows first).

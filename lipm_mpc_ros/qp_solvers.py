@@ -978,18 +978,7 @@ class HotDaqp:
         now = clock()
         if now >= deadline:
             return QpResult(np.concatenate([-gradient, np.zeros(S)]), False, "DAQP_TIME_BUDGET", 0), multipliers
-        W = rows.slack_weight
-        rows_kept = -(-m // ROW_BLOCK) * ROW_BLOCK  # m and the padding rows (zero, at +∞) that keep daqp's dimensions
-        # The variables padded to a multiple of VARIABLE_BLOCK (zero columns, zero gradient: they stay 0), so that the
-        # stepping QP's footstep count (2 variables each) does not make another shape.
-        n2_kept = -(-n2 // VARIABLE_BLOCK) * VARIABLE_BLOCK
-        key = (rows_kept, S, n2_kept, W.tobytes())
-        slot = self._slots.pop(key, None)
-        if slot is None:
-            slot = _HotSlot()
-            if len(self._slots) >= HOT_MODELS:
-                self._slots.pop(next(iter(self._slots)))
-        self._slots[key] = self._slot = slot  # the most recent last
+        key, slot, rows_kept, n2_kept = self._take_slot(rows, n2)
         A, changed = self._matrix(rows, S, n2)
         finite = bound < INFINITY / 2
         upper = np.full(S + rows_kept, DAQP_INFINITY)
@@ -999,13 +988,9 @@ class HotDaqp:
         f = np.zeros(S + n2_kept)
         f[S:S + n2] = gradient
         if slot.model is None:
-            model = self._daqp.Model()
-            flag, _ = model.setup(np.diag(np.concatenate([W, np.ones(n2_kept)])), f, A, upper, lower)
+            flag = self._setup(key, slot, rows.slack_weight, n2_kept, f, A, upper, lower)
             if flag < 0:
-                self._slots.pop(key)
-                self._slot = _HotSlot()
                 return QpResult(np.concatenate([-gradient, np.zeros(S)]), False, f"DAQP_SETUP_{flag}", 0), multipliers
-            slot.model, slot.settings = model, None
         elif changed:
             slot.model.update(f=f, A=A, bupper=upper, blower=lower)
         else:  # the same rows as this shape's last call: daqp keeps their factorization
@@ -1039,6 +1024,53 @@ class HotDaqp:
         if solved:
             multipliers = lam
         return QpResult(np.concatenate([w, slacks]), solved, status, iterations), multipliers
+
+    def prepare(self, rows: SoftRows, n2: int) -> bool:
+        """Set daqp up ahead of time for the shape of ``rows`` with ``n2`` whitened variables (its model and
+        constraint matrix, as :meth:`solve` keeps them; no working set yet: the first solve of that shape is cold,
+        as without), so that the first QP tick of that shape does not pay it (about 135 µs for the fixed MPC's
+        rows). The rows' normals may be placeholders (zeros): :meth:`solve` writes each tick's. Returns whether
+        the model is set up."""
+        S = rows.n_slacks
+        key, slot, rows_kept, n2_kept = self._take_slot(rows, n2)
+        if slot.model is not None:
+            return True
+        A, _ = self._matrix(rows, S, n2)
+        lower = np.full(S + rows_kept, -DAQP_INFINITY)
+        lower[:S] = 0.0
+        return self._setup(key, slot, rows.slack_weight, n2_kept, np.zeros(S + n2_kept), A,
+                           np.full(S + rows_kept, DAQP_INFINITY), lower) >= 0
+
+    def _take_slot(self, rows: SoftRows, n2: int) -> tuple[tuple, _HotSlot, int, int]:
+        """The slot of the shape of ``rows`` with ``n2`` variables (a new one if none: the least recently used
+        dropped past :data:`HOT_MODELS`), made the current and most recent one; with its key and its padded row
+        and variable counts."""
+        # m and the padding rows (zero, at +∞) that keep daqp's dimensions.
+        rows_kept = -(-rows.n_rows // ROW_BLOCK) * ROW_BLOCK
+        # The variables padded to a multiple of VARIABLE_BLOCK (zero columns, zero gradient: they stay 0), so that the
+        # stepping QP's footstep count (2 variables each) does not make another shape.
+        n2_kept = -(-n2 // VARIABLE_BLOCK) * VARIABLE_BLOCK
+        key = (rows_kept, rows.n_slacks, n2_kept, rows.slack_weight.tobytes())
+        slot = self._slots.pop(key, None)
+        if slot is None:
+            slot = _HotSlot()
+            if len(self._slots) >= HOT_MODELS:
+                self._slots.pop(next(iter(self._slots)))
+        self._slots[key] = self._slot = slot  # the most recent last
+        return key, slot, rows_kept, n2_kept
+
+    def _setup(self, key: tuple, slot: _HotSlot, W: np.ndarray, n2_kept: int, f: np.ndarray, A: np.ndarray,
+               upper: np.ndarray, lower: np.ndarray) -> int:
+        """A new ``daqp.Model`` in ``slot`` (Hessian ``diag(W, I)``); daqp's setup flag (< 0: failed, the slot
+        dropped)."""
+        model = self._daqp.Model()
+        flag, _ = model.setup(np.diag(np.concatenate([W, np.ones(n2_kept)])), f, A, upper, lower)
+        if flag < 0:
+            self._slots.pop(key)
+            self._slot = _HotSlot()
+        else:
+            slot.model, slot.settings = model, None
+        return flag
 
     def _matrix(self, rows: SoftRows, S: int, n2: int) -> tuple[np.ndarray, bool]:
         """daqp's constraint matrix (m rounded up to ROW_BLOCK, S + 2n with 2n rounded up to VARIABLE_BLOCK: zero

@@ -292,6 +292,40 @@ def pushed_state(t: float, push: float) -> tuple[Timeline, np.ndarray]:
     return timeline, next(state for time, state in ticks if abs(time - t) < 1e-9)
 
 
+def test_daqp_is_set_up_for_the_grid_rows_ahead_of_the_first_qp_tick(monkeypatch):
+    """Issue 20, the pushed walk's slowest QP tick (its first: about 200 µs of daqp's setup and the rows' layout):
+    the fixed MPC sets daqp up for the shape of a tick without phase changes inside intervals on its first
+    unconstrained tick, and again on the first one after :meth:`~lipm_mpc_ros.mpc.WalkingMpc.reset`
+    (:meth:`~lipm_mpc_ros.qp_solvers.HotDaqp.prepare`, with placeholder normals), so that the QP ticks set nothing
+    up; each tick's answer is bitwise the one of an MPC that sets daqp up on its first QP tick (a model or matrix
+    left with the placeholders would answer other rows)."""
+    pytest.importorskip("daqp")
+    from lipm_mpc_ros.benchmarks.tick_cost import record
+
+    settings = ControllerSettings(**DETERMINISTIC)
+    timeline, ticks = record(settings, (Push(5.45, 0.0, -0.12),), duration=5.5)
+    ticks = [ticks[0]] + [(t, state) for t, state in ticks if t > 5.455]  # a quiet tick, the QP ticks of the push
+    setups = []
+    setup = qp_solvers.HotDaqp._setup
+    monkeypatch.setattr(qp_solvers.HotDaqp, "_setup", lambda self, *args: setups.append(1) or setup(self, *args))
+
+    def walk(mpc, after_quiet, after_qp):  # daqp setups counted after the quiet tick, after the QP ticks
+        answers = [mpc.solve(*ticks[0], timeline)]
+        assert answers[0].source == "unconstrained" and len(setups) == after_quiet
+        answers += [mpc.solve(t, state, timeline) for t, state in ticks[1:]]
+        assert all(a.source == "proxqp" and not a.fallback for a in answers[1:]) and len(setups) == after_qp
+        return np.array([a.jerks for a in answers])
+
+    prepared = WalkingMpc(settings)
+    assert not setups  # not at construction (a daqp replaced after it is the one set up)
+    first = walk(prepared, 1, 1)
+    prepared.reset()
+    again = walk(prepared, 2, 2)
+    monkeypatch.setattr(qp_solvers.HotDaqp, "prepare", lambda self, rows, n2: False)  # set up on the first QP tick
+    np.testing.assert_array_equal(walk(WalkingMpc(settings), 2, 3), first)
+    np.testing.assert_array_equal(again, first)
+
+
 def test_a_solve_cut_by_the_budget_gives_the_margin_up_from_the_next_tick():
     """Issue 20 item 4: after a push keeping ``zmp_margin`` is infeasible; a solve the budget cuts short
     (every clock reading past it) leaves a plan that needs the ZMP slacks. The margin is relieved from the
