@@ -14,9 +14,11 @@ import yaml
 pytest.importorskip("mujoco")
 pytest.importorskip("mink")
 
-from lipm_mpc_ros.body.preset import load_preset  # noqa: E402
+from lipm_mpc_ros.body.preset import PLANS_DIR, load_preset  # noqa: E402
+from lipm_mpc_ros.body.stabilizer import stabilizer_settings  # noqa: E402
 from lipm_mpc_ros.body.walk import walk_body  # noqa: E402
-from lipm_mpc_ros.footsteps import walking_plan  # noqa: E402
+from lipm_mpc_ros.footsteps import load_plan, walking_plan  # noqa: E402
+from lipm_mpc_ros.simulation import Push  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PLAN = walking_plan(steps=3, step_length=0.15, step_width=0.2)
@@ -53,6 +55,28 @@ def test_the_talos_walk_is_deterministic(talos, walked):
     again = walk(talos, duration=1.3)
     n = len(again.time)
     assert np.array_equal(again.com, walked.com[:n]) and np.array_equal(again.forces, walked.forces[:n])
+
+
+def test_walking_backward_a_push_against_the_walk_is_caught_in_the_air(talos):
+    """Walking backward, pushed 0.43 m/s along +x (against the walk) at mid single support, the MPC moves the
+    swinging footstep forward late (it sees the push through reference_blend), while the foot swings back: with
+    the preset's landing clearance the sole stays in the air until it is over the moved footstep and lands on it;
+    without it the sole strikes the floor short of it, the MPC plans on a sole that is not there, and the body
+    falls."""
+    plan = load_plan(PLANS_DIR / "talos" / "backward.yaml")
+    settings = talos.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True})
+    push = [Push(2.25, 0.43, 0.0)]  # the left foot swings from 1.9 s to 2.6 s, from x = 0 to -0.24 m
+
+    def pushed(**stabilizer):
+        return walk_body(plan, talos, settings, stabilizer_settings({**talos.stabilizer, **stabilizer}),
+                         pushes=push)
+
+    assert talos.stabilizer["landing_clearance"] > 0.0
+    cleared = pushed()
+    assert cleared.completed and cleared.max_landing_error < 0.02
+    assert cleared.adapted_plan.steps[3].position[0] > -0.14  # the catch step moved forward by 10 cm or more
+    dragged = pushed(landing_clearance=0.0)
+    assert dragged.fell or dragged.max_landing_error > 0.02
 
 
 def g1_names() -> set[str]:

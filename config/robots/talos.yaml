@@ -81,4 +81,10 @@ controller:              # ControllerSettings of a robot this size (foot size an
 stabilizer:              # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py), for TALOS's stiffer servos:
   ankle_admittance: 0.001        # x the ankles' 30000 N·m/rad: 30 rad/s (G1's 0.002 made 60: the CoP rang to the edge)
   force_difference_gain: 3.0e-5  # the legs are stiffer than G1's: fewer mm per N
+  # As G1's: a descending swing foot stays clear of the floor until it is over its footstep. Without it, on the
+  # backward plan pushed 0.43 m/s along x (against the walk), the catch step moved +0.19 m 0.2 s before touchdown,
+  # the sole touched the floor 8 cm short and the controller planned on a sole that was not there: a fall. With it,
+  # backward along x with stepping 0.391 -> 0.586 m/s; the other plans' limits within one bisection step
+  # (docs/humanoid_body.md, session 11).
+  landing_clearance: 0.5
 whole_body: {}           # WholeBodySettings (lipm_mpc_ros/body/whole_body.py)
