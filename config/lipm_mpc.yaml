@@ -108,7 +108,7 @@
     dcm_handover: 0.0
     # The same as dcm_handover, across the stance soles' heading (0: off; G1 keeps it off: its early sideways catch step then left the stance leg beyond its reach). Range [0, 1].
     dcm_handover_lateral: 0.0
-    # [m] DCM error left to the body's stabilizer beyond the support polygon's room (the polygon the MPC plans in, zmp_margin not taken off) before dcm_handover hands the rest over: the stabilizer still moves the ZMP past the MPC's polygon (G1's toe is 33 mm past its cop_region). G1's forward limit with stepping: 0 -> 0.418, 0.02 -> 0.518, 0.035 -> 0.458 m/s (0: the footsteps ran away on every mm of error once the reference's ZMP sat on the polygon's edge). Range [0, 0.5].
+    # [m] DCM error left to the body's stabilizer beyond the support polygon's room (the polygon the MPC plans in, zmp_margin not taken off) before dcm_handover hands the rest over. A measured figure, not a geometric one: the stabilizer's desired ZMP stays inside that polygon too, and the real sole reaches past it (G1's toe is 33 mm past its cop_region). G1's forward limit with stepping (weight_footstep 20): 0 -> 0.418, 0.02 -> 0.518, 0.035 -> 0.458 m/s (0: the footsteps ran away on every mm of error once the reference's ZMP sat on the polygon's edge). Range [0, 0.5].
     dcm_handover_deadband: 0.02
     # --- Plan checks.
     # [m] Largest distance accepted between a new plan's initial stance and the feet the robot stands on (standing without a plan: between the stance's midpoint and the CoM). Range [0, 100].
