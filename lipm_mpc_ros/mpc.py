@@ -296,10 +296,10 @@ class WalkingMpc:
         #: installed; None: the working sets alone). One for both margins: a tick's relieved solve has the
         #: full-margin probe's rows (only their bounds move) and starts from its working set.
         self._hot: HotDaqp | None = None
-        self._grid_rows: SoftRows | None = None  # :meth:`_soft_rows` of a tick without phase changes inside
         if s.solver == "proxqp" and hot_daqp and daqp_available():
             self._hot = HotDaqp()
-        self._prepare_grid_rows()
+        #: :meth:`_soft_rows` of a tick without phase changes inside intervals (its normals replaced each tick).
+        self._grid_rows = self._rows(np.zeros((self.n_points, MAX_EDGES, 2)), self._point_basis, self._point_slack)
         self._hot_prepared = False  # whether daqp is set up for the grid rows' shape (:meth:`_prepare_hot`)
         self._previous: tuple[float, np.ndarray] | None = None
         self._relieved_until = -np.inf  # time until which the margin stays relieved, s
@@ -637,11 +637,10 @@ class WalkingMpc:
             self._limit_rows = (None, None)
         self._jerk_box = JerkBox(len(extra) - 4 * N, self._unwhiten, self.basis) if s.jerk_limit > 0 else None
 
-    def _prepare_grid_rows(self) -> None:
-        """The rows of a tick without phase changes inside intervals (most QP ticks: :meth:`_soft_rows` gives them
-        each tick's normals), built here rather than on the first QP tick."""
-        self._grid_rows = SoftRows(np.zeros((self.n_points, MAX_EDGES, 2)), self._point_basis, *self._limit_rows,
-                                   self.slack_weights * SLACK_SCALE**2, self._point_slack, self._jerk_box)
+    def _rows(self, normals: np.ndarray, basis: np.ndarray, slack: np.ndarray) -> SoftRows:
+        """The soft rows of constraint points with polygon ``normals`` (P, E, 2), ZMP ``basis`` and ``slack``
+        layout, with this MPC's bound rows, slack weights and jerk box."""
+        return SoftRows(normals, basis, *self._limit_rows, self.slack_weights * SLACK_SCALE**2, slack, self._jerk_box)
 
     def _prepare_hot(self) -> None:
         """daqp's model of the grid rows' shape (:meth:`HotDaqp.prepare`), set up on the first unconstrained tick
@@ -657,11 +656,9 @@ class WalkingMpc:
         Without phase changes inside an interval (most ticks) only the normals change from tick to tick: a
         copy of the rows built once, with this tick's normals."""
         if points.slack is not self._point_slack:
-            return SoftRows(points.normals, points.basis, *self._limit_rows, self.slack_weights * SLACK_SCALE**2,
-                            points.slack, self._jerk_box)
-        if self._grid_rows is None or self._grid_rows.normals.shape != points.normals.shape:
-            self._grid_rows = SoftRows(points.normals, points.basis, *self._limit_rows,
-                                       self.slack_weights * SLACK_SCALE**2, points.slack, self._jerk_box)
+            return self._rows(points.normals, points.basis, points.slack)
+        if self._grid_rows.normals.shape != points.normals.shape:
+            self._grid_rows = self._rows(points.normals, points.basis, points.slack)
         return self._grid_rows.replaced(normals=points.normals)
 
     def _row_bounds(self, state: np.ndarray, bounds: np.ndarray) -> np.ndarray:

@@ -909,6 +909,14 @@ HOT_MODELS: int = 6
 VARIABLE_BLOCK: int = 8
 
 
+def _daqp_dimensions(m: int, n2: int) -> tuple[int, int]:
+    """The row and whitened-variable counts :class:`HotDaqp` gives daqp for ``m`` rows and ``n2`` variables: the rows
+    padded to a multiple of :data:`ROW_BLOCK` (zero rows at +∞) and the variables to one of :data:`VARIABLE_BLOCK`
+    (zero columns, zero gradient: they stay 0), so that the constraint points coming and going at phase changes
+    and the stepping QP's footstep count (2 variables each) do not make another shape."""
+    return -(-m // ROW_BLOCK) * ROW_BLOCK, -(-n2 // VARIABLE_BLOCK) * VARIABLE_BLOCK
+
+
 @dataclass
 class _HotSlot:
     """What :class:`HotDaqp` keeps for one shape of the QP: the ``daqp.Model`` (None: not set up), the
@@ -1045,11 +1053,7 @@ class HotDaqp:
         """The slot of the shape of ``rows`` with ``n2`` variables (a new one if none: the least recently used
         dropped past :data:`HOT_MODELS`), made the current and most recent one; with its key and its padded row
         and variable counts."""
-        # m and the padding rows (zero, at +∞) that keep daqp's dimensions.
-        rows_kept = -(-rows.n_rows // ROW_BLOCK) * ROW_BLOCK
-        # The variables padded to a multiple of VARIABLE_BLOCK (zero columns, zero gradient: they stay 0), so that the
-        # stepping QP's footstep count (2 variables each) does not make another shape.
-        n2_kept = -(-n2 // VARIABLE_BLOCK) * VARIABLE_BLOCK
+        rows_kept, n2_kept = _daqp_dimensions(rows.n_rows, n2)
         key = (rows_kept, rows.n_slacks, n2_kept, rows.slack_weight.tobytes())
         slot = self._slots.pop(key, None)
         if slot is None:
@@ -1073,8 +1077,8 @@ class HotDaqp:
         return flag
 
     def _matrix(self, rows: SoftRows, S: int, n2: int) -> tuple[np.ndarray, bool]:
-        """daqp's constraint matrix (m rounded up to ROW_BLOCK, S + 2n with 2n rounded up to VARIABLE_BLOCK: zero
-        padding) of ``rows`` (kept between calls, in the current shape's slot: the slack columns are written once
+        """daqp's constraint matrix (m and 2n padded with zeros, :func:`_daqp_dimensions`: S + padded 2n columns)
+        of ``rows`` (kept between calls, in the current shape's slot: the slack columns are written once
         while the rows' layout stays, the extra rows when ``rows.extra`` is another array, the polygon rows when their
         normals or point basis change), and whether it changed since that shape's last call."""
         m, n = rows.n_rows, n2 // 2
@@ -1082,7 +1086,8 @@ class HotDaqp:
         cache = self._slot.rows_cache
         structure = (m, S, n2, rows.slack.tobytes())
         if cache is None or cache[0] != structure:
-            A = np.zeros((-(-m // ROW_BLOCK) * ROW_BLOCK, S + -(-n2 // VARIABLE_BLOCK) * VARIABLE_BLOCK))
+            rows_kept, n2_kept = _daqp_dimensions(m, n2)
+            A = np.zeros((rows_kept, S + n2_kept))
             A[rows.soft, rows.soft_slack] = -1.0
             cache = self._slot.rows_cache = [structure, A, None, None, None]
         A, P = cache[1], rows.n_polygon_rows

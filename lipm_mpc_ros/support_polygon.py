@@ -90,17 +90,18 @@ class SupportPolygon:
         """Whether ``point`` is inside, up to ``tolerance`` metres outside."""
         return self.signed_distance(point) <= tolerance
 
-    def padded_halfplanes(self, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    def padded_halfplanes(self, margin: float = 0.0, out: tuple[np.ndarray, np.ndarray] | None = None
+                          ) -> tuple[np.ndarray, np.ndarray]:
         """Half-planes shrunk by ``margin`` and padded to :data:`MAX_EDGES` rows.
 
         Padding rows have a zero normal and an infinite offset, so they never
         constrain anything and every polygon has the same number of rows.
+        ``out``: the (normals (MAX_EDGES, 2), offsets (MAX_EDGES,)) to write them into (new arrays by default).
         """
-        normals = np.zeros((MAX_EDGES, 2))
-        offsets = np.full(MAX_EDGES, np.inf)
+        normals, offsets = (np.empty((MAX_EDGES, 2)), np.empty(MAX_EDGES)) if out is None else out
         m = len(self.vertices)
-        normals[:m] = self.normals
-        offsets[:m] = self.offsets - margin
+        normals[:m], normals[m:] = self.normals, 0.0
+        offsets[:m], offsets[m:] = self.offsets - margin, np.inf
         return normals, offsets
 
 

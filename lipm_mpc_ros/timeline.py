@@ -293,10 +293,8 @@ class Timeline:
         """Fill the padded half-planes of the phases ``rows - 1`` not built yet."""
         for row in np.unique(rows[~self._built[rows]]).tolist():
             polygon = self.polygons[row - 1]
-            if polygon is not None:  # (SupportPolygon.padded_halfplanes, written in place)
-                m = len(polygon.vertices)
-                self._padded_normals[row, :m], self._padded_normals[row, m:] = polygon.normals, 0.0
-                self._padded_offsets[row, :m], self._padded_offsets[row, m:] = polygon.offsets, np.inf
+            if polygon is not None:
+                polygon.padded_halfplanes(out=(self._padded_normals[row], self._padded_offsets[row]))
             self._built[row] = True
 
     def _prepare_support_lookup(self) -> None:
