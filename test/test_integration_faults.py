@@ -39,6 +39,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -66,6 +68,7 @@ from ros_harness import (
     position_xy,
     publish_walk,
     resume,
+    robot_client,
     start_walk_nodes,
     wait_plan_status,
     wait_until_ros_time,
@@ -496,3 +499,47 @@ def test_starved_solver_falls_back_and_recovers(ros):
     # 1 mm: bounded, not exact.
     check_walk(setup, figures, [setup.mpc, setup.robot], zmp_tolerance=STARVED_ZMP_TOLERANCE)
     assert figures["plan_status_end"] == "finished"
+
+
+#: The plan of the mpc node's stall: the wall-clock walk's, 11 steps turning 0.15 rad each (13 footsteps).
+STALL_PLAN = walking_plan(steps=11, turn_per_step=0.15)
+#: How long the mpc node's process is stopped, in s of simulated time; the footstep whose swing it stops in.
+STALL, STALL_FOOTSTEP = 1.5, 2
+#: The robot's lockstep_timeout outside the stall (wall-clock s): long, so that no step goes on without its command
+#: however loaded the machine; and while the mpc node is stopped: the robot steps on at once (its poll period).
+PATIENT, FREE_RUN = 30.0, 0.001
+
+
+@pytest.mark.parametrize("phase", [0.1, 0.5, 0.9])
+def test_mpc_node_stalled_mid_swing_ends_standing(ros, phase):
+    """The mpc node's process stopped (SIGSTOP) for 1.5 s of simulated time at ``phase`` of a swing, the robot
+    going on meanwhile without commands (its own balance), then continued (SIGCONT): the node sees the stall,
+    cuts the walk and takes the rest up; the robot never falls, the walk ends on the plan's last stance."""
+    setup = start_nodes(ros, robot_params={"lockstep_timeout": PATIENT})
+    absolute = publish_walk(ros, STALL_PLAN, delay=0.5, diagnostics=setup.diagnostics)
+    lift_off = absolute.steps[STALL_FOOTSTEP - 1].t + DEFAULTS.double_support_duration
+    touchdown = absolute.steps[STALL_FOOTSTEP].t
+    t_stall = pause_at(ros, setup.diagnostics, lift_off + phase * (touchdown - lift_off), exact=True)
+    # The node has answered the state of this instant (its command is the last the robot gets) before it stops.
+    ros.wait_for(lambda: any(abs(m.stamp - t_stall) < 1e-6 for m in setup.jerk.snapshot()[0]), 30.0,
+                 "the command answering the state of the stall's instant")
+    robot = robot_client(ros)
+    os.kill(setup.mpc.pid, signal.SIGSTOP)
+    try:
+        assert robot.set("lockstep_timeout", FREE_RUN).successful
+        t_back = pause_at(ros, setup.diagnostics, t_stall + STALL, exact=True)
+        assert robot.set("lockstep_timeout", PATIENT).successful
+    finally:
+        os.kill(setup.mpc.pid, signal.SIGCONT)
+    wall_back = time.monotonic()
+    resume(ros)
+    stall = wait_plan_status(ros, setup.diagnostics, lambda s: s.stamp >= t_back and s.level != 0 and
+                             int(s.value("tick_stalls", "0")) > 0, wall_back, timeout=30.0,
+                             message="the mpc node reports its stall")
+    print(f"stalled at plan time {t_stall - absolute.steps[0].t:.3f} s ({phase} of footstep {STALL_FOOTSTEP}'s"
+          f" swing) to {t_back - absolute.steps[0].t:.3f} s: {stall.level} {stall.message!r}")
+    rest = absolute.shifted(STALL + 1.0)  # the cut walk's rest is taken up shifted (by about the stall)
+    figures = finish(ros, setup, rest, f"mpc node stalled {STALL} s at {phase} of a swing")
+    figures["violation_after_stall_m"] = true_violation(setup, t_stall)
+    check_walk(setup, figures, [setup.mpc, setup.robot])
+    assert figures["plan_status_end"] == "finished", figures["plan_status_end"]
