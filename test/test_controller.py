@@ -94,7 +94,9 @@ def test_step_reads_each_input_once_with_the_same_commands_to_the_bit(robot):
                "20 ms late, no ZMP": RobotOptions(delay=0.02, measure_zmp=False),
                "stamped 30 ms late": RobotOptions(delay=0.03, stamped=True)}[robot]
     plan = walking_plan()
-    results, controllers = [], (WalkingController(), _ArraysEverywhere())
+    # A generous solve budget: a loaded machine (CI at load 9) turned one QP solve of one walk into a fallback.
+    settings = dataclasses.replace(ControllerSettings(), solver_time_budget=1.0)
+    results, controllers = [], (WalkingController(settings), _ArraysEverywhere(settings))
     for controller in controllers:
         results.append(simulate_walk(plan, controller.settings, options, duration=3.5, controller=controller))
     assert np.array_equal(results[0].jerk, results[1].jerk) and len(results[0].jerk) > 300

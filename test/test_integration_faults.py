@@ -78,6 +78,7 @@ from ros_harness import (
 from lipm_mpc_ros.controller import WalkingController
 from lipm_mpc_ros.footsteps import Footstep, FootstepPlan, walking_plan
 from lipm_mpc_ros.model import LipmModel, integrate
+from lipm_mpc_ros.ros.fake_robot_node import FakeRobotSettings
 from lipm_mpc_ros.settings import ControllerSettings
 
 pytestmark = pytest.mark.ros
@@ -505,9 +506,8 @@ def test_starved_solver_falls_back_and_recovers(ros):
 STALL_PLAN = walking_plan(steps=11, turn_per_step=0.15)
 #: How long the mpc node's process is stopped, in s of simulated time; the footstep whose swing it stops in.
 STALL, STALL_FOOTSTEP = 1.5, 2
-#: The robot's lockstep_timeout outside the stall (wall-clock s): long, so that no step goes on without its command
-#: however loaded the machine; and while the mpc node is stopped: the robot steps on at once (its poll period).
-PATIENT, FREE_RUN = 30.0, 0.001
+#: The robot's lockstep_timeout while the mpc node is stopped (wall-clock s): it steps on at once, every poll.
+FREE_RUN = 0.001
 
 
 @pytest.mark.parametrize("phase", [0.1, 0.5, 0.9])
@@ -515,7 +515,7 @@ def test_mpc_node_stalled_mid_swing_ends_standing(ros, phase):
     """The mpc node's process stopped (SIGSTOP) for 1.5 s of simulated time at ``phase`` of a swing, the robot
     going on meanwhile without commands (its own balance), then continued (SIGCONT): the node sees the stall,
     cuts the walk and takes the rest up; the robot never falls, the walk ends on the plan's last stance."""
-    setup = start_nodes(ros, robot_params={"lockstep_timeout": PATIENT})
+    setup = start_nodes(ros)
     absolute = publish_walk(ros, STALL_PLAN, delay=0.5, diagnostics=setup.diagnostics)
     lift_off = absolute.steps[STALL_FOOTSTEP - 1].t + DEFAULTS.double_support_duration
     touchdown = absolute.steps[STALL_FOOTSTEP].t
@@ -523,15 +523,18 @@ def test_mpc_node_stalled_mid_swing_ends_standing(ros, phase):
     # The node has answered the state of this instant (its command is the last the robot gets) before it stops.
     ros.wait_for(lambda: any(abs(m.stamp - t_stall) < 1e-6 for m in setup.jerk.snapshot()[0]), 30.0,
                  "the command answering the state of the stall's instant")
-    robot = robot_client(ros)
+    robot, patience = robot_client(ros), FakeRobotSettings().lockstep_timeout
     os.kill(setup.mpc.pid, signal.SIGSTOP)
     try:
         assert robot.set("lockstep_timeout", FREE_RUN).successful
         t_back = pause_at(ros, setup.diagnostics, t_stall + STALL, exact=True)
-        assert robot.set("lockstep_timeout", PATIENT).successful
+        assert robot.set("lockstep_timeout", patience).successful
     finally:
         os.kill(setup.mpc.pid, signal.SIGCONT)
     wall_back = time.monotonic()
+    # The continued node commands nothing on the state the simulation holds at (measured at the stall's end, in
+    # the backlog it takes first; "no state measured since the node's stall"): the robot takes that one step
+    # without its command (after lockstep_timeout), and the node commands from the next state on.
     resume(ros)
     stall = wait_plan_status(ros, setup.diagnostics, lambda s: s.stamp >= t_back and s.level != 0 and
                              int(s.value("tick_stalls", "0")) > 0, wall_back, timeout=30.0,

@@ -239,11 +239,12 @@ def _rose(statuses: list[Status], key: str) -> list[float]:
 
 def hold_ups(walk: WallClockWalk) -> list[float]:
     """ROS times at which the nodes reported the loop held up: the robot balancing on its own (no command for
-    ``command_timeout``), a command that came late or stale; the mpc node's stall (``tick_stalls``) or a stale
-    state."""
+    ``command_timeout``), a command that came late or stale; the mpc node's stall (``tick_stalls``) or a state
+    that went stale (not the "stale state" of a node that has had none yet: a slow start is no hold-up)."""
     robot = [s.stamp for s in walk.robot if s.value("command") == "own balance"]
     robot += _rose(walk.robot, "late_commands") + _rose(walk.robot, "stale_commands")
-    mpc = [s.stamp for s in walk.mpc if "stale state" in s.message or "since the node's stall" in s.message]
+    mpc = [s.stamp for s in walk.mpc  # a state that went stale ("stale state" alone: none yet, no hold-up)
+           if re.match(r"stale state: [\d.]+ s old", s.message) or "since the node's stall" in s.message]
     return sorted(robot + mpc + _rose(walk.mpc, "tick_stalls"))
 
 
