@@ -61,7 +61,7 @@ axis of 2 (x, y).
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+from bisect import bisect_left, bisect_right
 
 import numpy as np
 
@@ -134,9 +134,12 @@ class LatencyEstimator:
         # and per command its (time, W_x, W_y, A_x, A_y, jerk_x, jerk_y) from it on: the rows
         # [_first, _first + len(_times)) of one array, which a fit reads as a view and gathers from once (a list
         # of tuples was converted to an array at every fit: its command integral 38 → 29 µs in the S1 walk), and
-        # the newest as floats
+        # the newest as floats; the rows of the latest commands wait in _pending (the last len(_pending) of
+        # _times), written at the next fit, or every _PENDING commands (_write: one array write for several, where
+        # a write a tick cost the ticks without a fit, the median one, about 1 µs)
         self._commands = np.empty((_COMMANDS, 7))
         self._first = 0
+        self._pending: list[tuple[float, ...]] = []
         self._newest: tuple[float, ...] = ()
         self._arrivals: list[float] = []  # the window's arrival times, increasing
         self._velocities: list[tuple[float, float]] = []  # and velocities (x, y)
@@ -153,13 +156,21 @@ class LatencyEstimator:
     # ----------------------------------------------------------------- inputs
     def command(self, t: float, jerk: np.ndarray) -> None:
         """Record that ``jerk`` (2,) m/s³ applies from ``t`` (s) on; an earlier ``t`` than the last is ignored."""
-        jerk_x, jerk_y = _pair(jerk)
-        t = float(t)
+        jerk = _pair(jerk)
+        self.command_pair(float(t), jerk)
+
+    def command_pair(self, t: float, jerk: tuple[float, float]) -> None:
+        """:meth:`command` of a float ``t`` (s) and a ``jerk`` (m/s³) already read as a pair of floats."""
+        jerk_x, jerk_y = jerk
         times, rows = self._times, self._commands
         if times and t <= times[-1]:
             if t == times[-1]:
                 self._newest = self._newest[:4] + (jerk_x, jerk_y)
-                rows[self._first + len(times) - 1, 5:] = jerk_x, jerk_y
+                pending = self._pending
+                if pending:
+                    pending[-1] = pending[-1][:5] + (jerk_x, jerk_y)
+                else:
+                    rows[self._first + len(times) - 1, 5:] = jerk_x, jerk_y
             return
         if times:  # (on floats: a tick's command costs the arithmetic, not numpy's calls)
             wx, wy, ax, ay, ux, uy = self._newest
@@ -168,22 +179,35 @@ class LatencyEstimator:
             newest = (wx + ax * h + ux * h2, wy + ay * h + uy * h2, ax + ux * h, ay + uy * h, jerk_x, jerk_y)
         else:
             newest = (0.0, 0.0, 0.0, 0.0, jerk_x, jerk_y)
-        oldest = t - WINDOW - self._max - RESOLUTION  # the window's candidates reach back to the command in effect then
-        drop = 0
-        while drop + 1 < len(times) and times[drop + 1] <= oldest:
-            drop += 1
-        if drop:
+        # the window's candidates reach back to the command in effect then: all before it are dropped
+        drop = bisect_right(times, t - WINDOW - self._max - RESOLUTION) - 1
+        pending = self._pending
+        if drop > 0:
+            unwritten = drop - (len(times) - len(pending))
+            if unwritten > 0:  # (commands dropped before their rows were written)
+                del pending[:unwritten]
             del times[:drop]
             self._first += drop
         end = self._first + len(times)
         if end == len(rows):  # the buffer is full: move the commands kept to its start (twice as long if needed)
+            self._write()
             if 2 * len(times) >= len(rows):
                 rows = np.empty((2 * len(rows), 7))
             rows[:len(times)] = self._commands[self._first:end]
             self._commands, self._first, end = rows, 0, len(times)
-        rows[end] = (t,) + newest
+        pending.append((t,) + newest)
         self._newest = newest
         times.append(t)
+        if len(pending) >= _PENDING:
+            self._write()
+
+    def _write(self) -> None:
+        """Write the rows of the commands recorded since the latest write into the buffer (their places are kept)."""
+        pending = self._pending
+        if pending:
+            end = self._first + len(self._times)
+            self._commands[end - len(pending):end] = pending
+            pending.clear()
 
     def observe(self, arrival: float, velocity: np.ndarray) -> float:
         """Take the CoM velocity (2,) m/s that arrived at ``arrival`` (s); returns when it was measured,
@@ -201,9 +225,7 @@ class LatencyEstimator:
             return arrival - self.delay  # a fast stream: the window keeps MAX_SAMPLES of it
         arrivals.append(arrival)
         self._velocities.append(_pair(velocity))
-        first = 0
-        while arrivals[first] < arrival - WINDOW:
-            first += 1
+        first = bisect_left(arrivals, arrival - WINDOW)  # those before the window (the arrivals increase)
         if first:
             del arrivals[:first], self._velocities[:first]
             self._stale += first  # the residuals' oldest rows to drop (at the next fit: not a new array a tick)
@@ -220,6 +242,7 @@ class LatencyEstimator:
     # ---------------------------------------------------------------- helpers
     def _commanded(self, s: np.ndarray) -> np.ndarray:
         """The commands' own velocity ``W`` (s.shape + (2,)) at the times ``s`` (zero jerk before the first kept)."""
+        self._write()
         # Only the commands from the one in effect at min(s) on: the same k and h as over all of them.
         first = max(bisect_right(self._times, float(s.min())) - 1, 0)
         commands = self._commands[self._first + first:self._first + len(self._times)]
@@ -309,6 +332,7 @@ class LatencyEstimator:
 
 _NO_RESIDUALS = np.empty((0, CANDIDATES, 2))
 _COMMANDS = 256  # rows of a new command buffer (it doubles when the commands kept fill half of it)
+_PENDING = 16  # most commands whose rows wait to be written (LatencyEstimator._write)
 _STEPS = np.arange(-(CANDIDATES // 2), CANDIDATES // 2 + 1)  # the candidates' offsets, in spacings
 _add = np.add.reduce
 

@@ -63,7 +63,7 @@ import numpy as np
 
 from .model import LipmModel
 from .settings import ControllerSettings
-from .state_prediction import StatePredictor, finite_pair
+from .state_prediction import StatePredictor, _finite_time, as_array, finite_pair
 
 #: Shortest interval (s) between two states over which a first acceleration is observed (deadbeat):
 #: shorter ones would divide velocity noise by almost nothing.
@@ -135,10 +135,26 @@ class CoMEstimator:
             taken = self.measure_state(t, position, velocity)
             self.measure_zmp(t, zmp)
             return taken
-        if self._take_state(t, position, velocity, zmp):
+        if self._take_state(t, finite_pair(position, "position"), finite_pair(velocity, "velocity"), zmp):
             return True
         self.measure_zmp(t, zmp)  # the state dropped: the ZMP goes with the newest state
         return False
+
+    def estimate(self, at: float, t: float, position: np.ndarray, velocity: tuple[float, float],
+                 zmp: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`measure` of the state measured at ``at`` (s), then :meth:`predict` at ``t`` (s), in one call: the
+        controller's tick (:meth:`~lipm_mpc_ros.controller.WalkingController.step`), with ``at`` and ``t`` floats and
+        ``velocity`` (m/s) a pair of finite floats already read (:func:`~lipm_mpc_ros.state_prediction.finite_pair`'s:
+        not read again). The same estimate, counters, source and errors as the two calls."""
+        if zmp is None or (self._zmp is not None and not at > self._zmp[0]):
+            self.measure(at, position, velocity, zmp)  # (no ZMP, or not newer: measure's other cases)
+        else:
+            zmp = finite_pair(zmp, "ZMP")
+            if not self._take_state(at, finite_pair(position, "position"), velocity, zmp):
+                self.measure_zmp(at, zmp)
+        if not math.isfinite(t):
+            raise ValueError(f"prediction time must be finite, got {t!r}")
+        return np.array(self.predictor.predict_six(t), dtype=float).reshape(3, 2)  # (as_array, without its call)
 
     def measure_state(self, t: float, position: np.ndarray, velocity: np.ndarray) -> bool:
         """Take the CoM position (2,) m and velocity (2,) m/s measured at ``t``; False if dropped (not newer).
@@ -146,23 +162,30 @@ class CoMEstimator:
         Raises:
             ValueError: if a value is not finite or not (2,).
         """
-        return self._take_state(t, position, velocity)
-
-    def _take_state(self, t: float, position: np.ndarray, velocity: np.ndarray,
-                    zmp: tuple[float, float] | None = None) -> bool:
-        """:meth:`measure_state`; with ``zmp`` (x, y), checked finite and newer than the newest ZMP, also
-        :meth:`measure_zmp` of it at ``t`` (paired with this state: its acceleration is the state's)."""
         t = float(t)
-        position, velocity = finite_pair(position, "position"), finite_pair(velocity, "velocity")
+        return self._take_state(t, finite_pair(position, "position"), finite_pair(velocity, "velocity"))
+
+    def _take_state(self, t: float, position: tuple[float, float], velocity: tuple[float, float],
+                    zmp: tuple[float, float] | None = None) -> bool:
+        """:meth:`measure_state` of a float ``t`` and pairs read (:func:`finite_pair`); with ``zmp`` (x, y), checked
+        finite and newer than the newest ZMP, also :meth:`measure_zmp` of it at ``t`` (paired with this state: its
+        acceleration is the state's)."""
         if not math.isfinite(t):
             raise ValueError(f"measurement time must be finite, got {t!r}")
         if self._state is not None and t <= self._state[0]:
             self.dropped_states += 1
             return False
         if zmp is not None:  # paired with this state (same time, nearest): _zmp_acceleration's first case
-            self._count_velocity_step(t, velocity)  # (the observer's acceleration, which the ZMP's replaces: not)
-            if self._state is not None:
-                self._previous_time = self._state[0]
+            # What _observed_acceleration at t counts (velocity_steps), without its acceleration, which the ZMP's
+            # replaces (the source is then zmp whatever the observer's): written here, its one use (a call a tick).
+            previous = self._state
+            if previous is not None and self.acceleration_source != "none" and self.predictor.measured_at is not None:
+                prior_vx, prior_vy = self.predictor.predict_velocity(t)
+                largest = self._largest_error * (t - previous[0])
+                if abs(velocity[0] - prior_vx) > largest or abs(velocity[1] - prior_vy) > largest:
+                    self.velocity_steps += 1
+            if previous is not None:
+                self._previous_time = previous[0]
             self._state, self._zmp = (t, position, velocity), (t, zmp)
             gain = self._zmp_gain
             acceleration = gain * (position[0] - zmp[0]), gain * (position[1] - zmp[1])
@@ -207,7 +230,7 @@ class CoMEstimator:
     # ----------------------------------------------------------------- output
     def predict(self, t: float) -> np.ndarray:
         """The state (3, 2) — position, velocity, acceleration × (x, y) — at ``t`` (ValueError without a state)."""
-        return self.predictor.predict(t)
+        return as_array(self.predictor.predict_six(_finite_time(t, "prediction time")))  # (StatePredictor.predict)
 
     @property
     def has_state(self) -> bool:
@@ -272,16 +295,6 @@ class CoMEstimator:
                 return prior_ax, prior_ay  # a velocity step (a push): the velocity is taken as measured
         self.acceleration_source = "observer"
         return prior_ax + gain * error_x / dt, prior_ay + gain * error_y / dt
-
-    def _count_velocity_step(self, t: float, velocity: tuple[float, float]) -> None:
-        """What :meth:`_observed_acceleration` at ``t`` counts (:attr:`velocity_steps`), without its acceleration: for
-        a state whose acceleration a paired ZMP gives (its source is then ``zmp`` whatever the observer's)."""
-        if self._state is None or self.acceleration_source == "none" or self.predictor.measured_at is None:
-            return
-        prior_vx, prior_vy = self.predictor.predict_velocity(t)
-        largest = self._largest_error * (t - self._state[0])
-        if abs(velocity[0] - prior_vx) > largest or abs(velocity[1] - prior_vy) > largest:
-            self.velocity_steps += 1
 
     def _zmp_acceleration(self) -> tuple[float, float] | None:
         """The newest state's acceleration (x, y) from the newest ZMP; None if there are not both within

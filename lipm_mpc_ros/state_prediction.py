@@ -87,7 +87,7 @@ def six(state: np.ndarray) -> Six:
 
 def as_array(state: Six) -> np.ndarray:
     """Six floats as the (3, 2) state array: position, velocity, acceleration × (x, y)."""
-    return np.array(state).reshape(3, 2)
+    return np.array(state, dtype=float).reshape(3, 2)
 
 
 def _finite(values: np.ndarray, what: str, shape: tuple[int, ...] = (2,)) -> np.ndarray:
@@ -145,6 +145,9 @@ class StatePredictor:
     Attributes:
         measured_at: Time of the latest measurement, in s (None before the
             first, or after :meth:`reset`): what the state's age counts from.
+        latest: Time of the latest input, measurement or command, in s (-inf
+            without any): kept as each comes (the controller reads it every
+            tick; it was a property of two reads).
     """
 
     def __init__(self, capacity: int = DEFAULT_CAPACITY, lookback: float = DEFAULT_LOOKBACK) -> None:
@@ -154,6 +157,7 @@ class StatePredictor:
         self._times: list[float] = []  # command times, non-decreasing
         self._jerks: list[tuple[float, float]] = []
         self.measured_at: float | None = None
+        self.latest = -math.inf
         self._anchor_time = math.nan  # the anchor: the measurement, or a later state it was integrated to
         self._anchor: Six = _ZERO_SIX
         self._cursor: tuple[float, Six] | None = None  # prediction at the latest command, if after the anchor
@@ -161,7 +165,7 @@ class StatePredictor:
     # ----------------------------------------------------------------- inputs
     def reset(self) -> None:
         """Forget the measurement and the commands: nothing is predicted until the next measurement."""
-        self.measured_at, self._cursor = None, None
+        self.measured_at, self._cursor, self.latest = None, None, -math.inf
         self._times.clear()
         self._jerks.clear()
 
@@ -192,12 +196,14 @@ class StatePredictor:
         """:meth:`take` with the state as six floats (:data:`Six`)."""
         self.measured_at, self._anchor_time, self._anchor = t, t, state
         times = self._times
-        drop, oldest = 0, t - self._lookback
-        while drop + 1 < len(times) and times[drop + 1] <= oldest:
-            drop += 1
-        if drop:
+        drop = bisect_right(times, t - self._lookback) - 1  # all before the one in effect lookback before t
+        if drop > 0:
             del times[:drop], self._jerks[:drop]
-        self._update_cursor()
+        if times and times[-1] > t:
+            self.latest = times[-1]
+            self._update_cursor()
+        else:  # no command after the anchor (every tick's case): no cursor, as _update_cursor finds, without its call
+            self.latest, self._cursor = t, None
 
     def set_acceleration(self, t: float, acceleration: np.ndarray) -> None:
         """Replace the acceleration estimate by ``acceleration`` (2,) m/s², valid at ``t`` (e.g. from a measured ZMP).
@@ -228,16 +234,29 @@ class StatePredictor:
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"command time must be finite, got {t!r}")
-        jerk = finite_pair(jerk, "jerk")
+        self.command_pair(t, finite_pair(jerk, "jerk"))
+
+    def command_pair(self, t: float, jerk: tuple[float, float]) -> None:
+        """:meth:`command` of a finite float ``t`` (s) and a ``jerk`` (m/s³) already read as a pair of finite floats
+        (:func:`finite_pair`'s: the controller's tick reads it once for its parts).
+
+        Raises:
+            ValueError: if ``t`` is before the previous command.
+        """
         times = self._times
         if times and t < times[-1]:
             raise ValueError(f"command at {t:.6f} s is before the previous one ({times[-1]:.6f} s)")
-        start = self.predict_six(t) if self.measured_at is not None and t >= self._anchor_time else None
+        start = None
+        if self.measured_at is not None and t >= self._anchor_time:
+            # at the anchor (the tick's command, at its measurement's time): the anchor, as predict_six gives it
+            start = self._anchor if t == self._anchor_time else self.predict_six(t)
         if times and times[-1] == t:
             self._jerks[-1] = jerk
         else:
             times.append(t)
             self._jerks.append(jerk)
+        measured = self.measured_at
+        self.latest = t if measured is None or measured <= t else measured  # (the max, without max()'s call)
         while len(times) > self._capacity:
             if times[1] > self._anchor_time:  # the anchor moves to the second command: exact, frees the first
                 self._anchor = self._between(self._anchor, self._anchor_time, times[1])
@@ -286,12 +305,6 @@ class StatePredictor:
             return vx + dt * ax + h2 * jerk_x, vy + dt * ay + h2 * jerk_y  # as advance writes them
         _, _, vx, vy, _, _ = self.predict_six(t)
         return vx, vy
-
-    @property
-    def latest(self) -> float:
-        """Time of the latest input, measurement or command, in s (-inf without any)."""
-        latest, measured = self._times[-1] if self._times else -math.inf, self.measured_at
-        return latest if measured is None or measured <= latest else measured  # (the max, without max()'s call)
 
     def age(self, t: float) -> float:
         """Time from the latest measurement to ``t``, in s (inf without one)."""

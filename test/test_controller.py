@@ -136,3 +136,32 @@ def test_a_pair_of_floats_is_taken_as_it_is():
         finite_pair((np.nan, 0.0), "velocity")
     with pytest.raises(ValueError, match="shape"):
         finite_pair((0.0, 1.0, 2.0), "velocity")
+
+
+def test_the_steps_own_estimate_is_planned_from_without_a_copy_and_a_callers_state_is_copied():
+    """:meth:`WalkingController.step` keeps the estimate it handed the MPC as :attr:`planned` (no caller holds that
+    array: no copy a tick), bitwise the estimate; a state given to :meth:`solve` is copied (the caller's array may
+    change) and so is the reference's (``reference_blend`` on)."""
+    seen = []
+
+    class Watched(WalkingController):
+        def solve(self, t, state):
+            seen.append(state)
+            return super().solve(t, state)
+
+    for blend in (0.0, 5.0):
+        controller = Watched(ControllerSettings(reference_blend=blend))
+        controller.set_plan(walking_plan())
+        for k in range(3):
+            controller.step(0.01 * k, np.array([0.0, 0.01 * k]), np.array([0.0, 0.1]), np.zeros(2))
+        estimate = controller.estimator.predict(0.02)
+        if blend == 0.0:
+            assert controller.planned is seen[-1] and np.array_equal(controller.planned, estimate)
+        else:
+            assert controller.planned is not seen[-1]
+        given = np.array(controller.planned)
+        controller.solve(0.03, given)
+        assert controller.planned is not given
+        planned = controller.planned.copy()
+        given += 1.0
+        assert np.array_equal(controller.planned, planned)

@@ -226,8 +226,44 @@ def test_the_command_buffer_moves_and_grows_without_changing_an_estimate():
     assert fast.delay == pytest.approx(0.025, abs=0.005)
     assert len(fast._commands) == 1024 and len(fast._times) > 256  # grown, and moved (3000 commands through it)
     assert all(type(value) is float for value in fast._newest) and type(fast._times[-1]) is float
+    assert len(fast._pending) < 16  # the newest rows wait for the next fit (or the 16th command) to be written
+    fast._write()
     newest = fast._commands[fast._first + len(fast._times) - 1]
-    assert newest.tolist() == [fast._times[-1], *fast._newest]
+    assert newest.tolist() == [fast._times[-1], *fast._newest] and not fast._pending
+
+
+def test_the_rows_written_late_are_the_commands_rows_through_gaps_and_replacements():
+    """The latest commands' rows wait to be written (at the next fit, or every 16th command: the ticks without a fit
+    write none): through gaps that drop commands before their rows were written, a command replaced at its time
+    while its row waits, and stretches without arrivals, the rows are the earlier formulas' (the same times and
+    kinematics, to the bit) and so are the estimates."""
+    jerks = smooth_jerks(900, seed=7)
+    velocities = commanded_walk(jerks)
+    fast, reference = LatencyEstimator(), ReferenceLatency()
+    rng = np.random.default_rng(4)
+    times = np.cumsum(np.where(rng.random(len(jerks)) < 0.02, 0.5, DT))  # gaps of 0.5 s: longer than those kept
+    replaced = rng.random(len(jerks)) < 0.1
+    silent = (np.arange(len(jerks)) // 40) % 3 == 2  # stretches of 40 commands without an arrival
+    waited = dropped = 0
+    for k, (t, jerk) in enumerate(zip(times, jerks)):
+        for estimator in (fast, reference):
+            if not silent[k]:
+                assert estimator is reference or fast.observe(t, velocities[max(k - 3, 0)]) == reference.observe(
+                    t, velocities[max(k - 3, 0)])
+            before = len(fast._pending)
+            if replaced[k]:
+                estimator.command(t, -jerk)  # replaced at once, its row perhaps not written yet
+            estimator.command(t, jerk)
+            if estimator is fast:
+                dropped += 0 < len(fast._pending) < before + 1  # a gap dropped rows not written yet
+        waited = max(waited, len(fast._pending))
+        if k % 23 == 3 or k == len(jerks) - 1:
+            fast._write()
+            rows = fast._commands[fast._first:fast._first + len(fast._times)]
+            kinematics = np.array([[t_k, *m.ravel()] for t_k, m in zip(reference._times, reference._kinematics)])
+            assert fast._times == reference._times and np.array_equal(rows, kinematics)
+    assert (fast.delay, fast.updates) == (reference.delay, reference.updates) and fast.updates > 0
+    assert waited == 15 and dropped > 0  # rows waited up to the 16th command; some were dropped unwritten
 
 
 def test_a_reset_starts_a_new_command_buffer():

@@ -260,6 +260,56 @@ def test_measure_is_measure_state_then_measure_zmp_to_the_bit(seed: int) -> None
     assert one.dropped_states > 0 and one.dropped_zmps > 0 and one.velocity_steps > 0
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_estimate_is_measure_then_predict_to_the_bit(seed: int) -> None:
+    """The controller's tick in one call (:meth:`CoMEstimator.estimate`: the velocity read once, no second reading
+    of the pairs, the prediction without its layers) and its command read once
+    (:meth:`StatePredictor.command_pair`) give the states, counters and source of ``measure``, ``predict`` and
+    ``command``: measurements as old as a latency or at the tick, ZMPs with and without a state, repeated and older
+    stamps, pushes, ZMPs that stop and come back."""
+    from lipm_mpc_ros.state_prediction import finite_pair
+
+    rng = np.random.default_rng(seed)
+    truth = Trajectory(seed=seed)
+    one, two = CoMEstimator(), CoMEstimator()
+    t = truth.time(0)
+    for k in range(300):
+        t += DT if rng.random() > 0.1 else 0.0  # a repeated stamp now and then: the state is dropped
+        at = t - (0.0 if k < 100 else float(rng.choice([0.0, 0.01, 0.025])))  # as old as a latency
+        state = truth.states[k] + (np.array([[0.0, 0.0], [0.3, -0.2], [0.0, 0.0]]) if k > 150 else 0.0)
+        zmp = None if 60 <= k < 90 or rng.random() < 0.1 else MODEL.zmp(state) + rng.normal(0.0, 1e-3, 2)
+        if zmp is not None and rng.random() < 0.1:
+            two.measure_zmp(at + 0.003, zmp)  # a ZMP ahead of the state: the next one is older, dropped
+            one.measure_zmp(at + 0.003, zmp)
+        got = one.estimate(at, t, state[0], finite_pair(state[1], "velocity"), zmp)
+        two.measure(at, state[0], state[1], zmp)
+        assert np.array_equal(got, two.predict(t)) and got.shape == (3, 2) and got.dtype == float, k
+        assert (one.acceleration_source, one.velocity_steps, one.dropped_states, one.dropped_zmps,
+                one.measured_at, one.zmp_measured_at, one.zmp_paired(), one.latest) == (
+            two.acceleration_source, two.velocity_steps, two.dropped_states, two.dropped_zmps,
+            two.measured_at, two.zmp_measured_at, two.zmp_paired(), two.latest), k
+        one.predictor.command_pair(t, finite_pair(truth.jerks[k], "jerk"))
+        two.command(t, truth.jerks[k])
+    assert one.dropped_states > 0 and one.dropped_zmps > 0 and one.velocity_steps > 0
+
+
+def test_estimate_refuses_what_measure_and_predict_refuse() -> None:
+    """A bad ZMP or position is refused before anything is taken, a time that is not finite as before."""
+    estimator = CoMEstimator()
+    first = estimator.estimate(1.0, 1.0, np.zeros(2), (0.0, 0.0), np.zeros(2))
+    with pytest.raises(ValueError, match="ZMP must be finite"):
+        estimator.estimate(1.01, 1.01, np.ones(2), (1.0, 1.0), np.array([math.nan, 0.0]))
+    with pytest.raises(ValueError, match="position must be finite"):
+        estimator.estimate(1.01, 1.01, np.array([math.inf, 0.0]), (1.0, 1.0), np.zeros(2))
+    with pytest.raises(ValueError, match="shape"):
+        estimator.estimate(1.01, 1.01, np.zeros(3), (1.0, 1.0))
+    assert estimator.measured_at == 1.0 and np.array_equal(estimator.predict(1.0), first)
+    with pytest.raises(ValueError, match="measurement time must be finite"):
+        estimator.estimate(math.nan, 1.02, np.zeros(2), (0.0, 0.0), np.zeros(2))
+    with pytest.raises(ValueError, match="prediction time must be finite"):
+        estimator.estimate(1.02, math.nan, np.zeros(2), (0.0, 0.0), np.zeros(2))
+
+
 def test_measure_with_a_bad_zmp_takes_nothing() -> None:
     estimator = CoMEstimator()
     estimator.measure(1.0, np.zeros(2), np.zeros(2), np.zeros(2))
@@ -281,3 +331,34 @@ def test_measurements_of_any_real_dtype_are_taken_and_bad_ones_refused() -> None
         a.measure_state(2.0, np.zeros(2), np.array([0.0, math.inf]))
     with pytest.raises(ValueError, match="jerk"):
         a.command(2.0, np.array([math.nan, 0.0]))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_predictors_latest_input_is_kept_as_the_max_of_its_inputs(seed: int) -> None:
+    """:attr:`StatePredictor.latest`, kept as each input comes (the controller reads it every tick), is what it was
+    as a property: the latest command's or measurement's time, whichever is later (-inf without any), through
+    commands after and before measurements, replaced commands, dropped ones (lookback, capacity) and resets."""
+    from lipm_mpc_ros.state_prediction import StatePredictor
+
+    def formula(predictor: StatePredictor) -> float:  # the property it was
+        latest = predictor._times[-1] if predictor._times else -math.inf
+        measured = predictor.measured_at
+        return latest if measured is None or measured <= latest else measured
+
+    rng = np.random.default_rng(seed)
+    predictor = StatePredictor(capacity=8)
+    t_command = t_measure = 0.0
+    assert predictor.latest == -math.inf
+    for k in range(400):
+        move = rng.random()
+        if move < 0.45:
+            t_command += float(rng.choice([0.0, 0.01, 0.3]))  # repeated (replaced), next, or after a gap
+            predictor.command(t_command, rng.normal(size=2))
+        elif move < 0.9:
+            t_measure = max(t_measure, t_command + float(rng.choice([-0.05, -0.01, 0.0, 0.02])))
+            predictor.measure(t_measure, rng.normal(size=2), rng.normal(size=2), rng.normal(size=2))
+        elif move < 0.95:
+            predictor.set_acceleration(t_measure, rng.normal(size=2))
+        else:
+            predictor.reset()
+        assert predictor.latest == formula(predictor), k

@@ -219,7 +219,7 @@ class _TimedController(WalkingController):
 
     def solve(self, t: float, state: np.ndarray) -> Solution:
         start = time.perf_counter()  # (inside ours' timing: two clock reads and an append, about 0.3 µs)
-        solution = super().solve(t, state)
+        solution = WalkingController.solve(self, t, state)  # (without super()'s lookup inside the timing)
         self._record.ours_solve.append(time.perf_counter() - start)
         return solution
 
@@ -241,7 +241,8 @@ class _TimedController(WalkingController):
             jerk = closed_form()
         fits = self.latency.fits
         start = time.perf_counter()
-        solution = super().step(t, com, velocity, zmp, **stamps)  # (the measurements' stamp, as simulate_walk gives it)
+        # (the measurements' stamp, as simulate_walk gives it; no super() lookup inside the timing)
+        solution = WalkingController.step(self, t, com, velocity, zmp, **stamps)
         record.ours.append(time.perf_counter() - start)
         record.ours_fitted.append(self.latency.fits != fits)
         state = np.vstack([com, velocity, self.model.acceleration_from_zmp(com, zmp)])
