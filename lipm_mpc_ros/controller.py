@@ -109,6 +109,7 @@ class WalkingController:
         #: The state (3, 2) the MPC planned from at :attr:`time` (None: none yet, or forgotten) and its jerk (2,).
         self.planned: np.ndarray | None = None
         self.planned_jerk = np.zeros(2)
+        self._estimated: np.ndarray | None = None  # step()'s estimate, handed to solve() (its own: not copied)
         #: Ticks at which a DCM error the support polygon cannot hold was handed to the reference (``dcm_handover``).
         self.handovers = 0
         self._handover_support: tuple[FootstepPlan, int, SupportPolygon | None] | None = None  # the latest built
@@ -258,12 +259,18 @@ class WalkingController:
         the first call (until a plan comes).
         """
         t = float(t)
-        state = self.planning_state(t, state)
+        estimated, self._estimated = self._estimated, None
+        if self._settings.reference_blend > 0.0:
+            state = self.planning_state(t, state)
+        elif state is not estimated:  # (reference_blend off: the estimate itself, planning_state's first case)
+            state = np.asarray(state, dtype=float)
         self.time = t
         if self.timeline is None:
             self.timeline = Timeline.standing(state[0].copy(), self.model.omega)
         solution = self.solver.solve(t, state, self.timeline)
-        self.planned, self.planned_jerk = state.copy(), np.array(solution.jerk, dtype=float)
+        # The state planned from is kept: a copy, unless it is step()'s own estimate (an array no caller holds).
+        self.planned = state if state is estimated else state.copy()
+        self.planned_jerk = solution.jerk.astype(float)  # (a copy)
         return solution
 
     def planning_state(self, t: float, state: np.ndarray) -> np.ndarray:
@@ -277,7 +284,9 @@ class WalkingController:
         body's, from the CoP of its contact forces, is no pendulum's: taken at the start it kicked G1's CoP to
         its toe). With ``dcm_handover`` on, the DCM error the support polygon cannot hold (:meth:`dcm_excess`)
         first moves into the reference, and along the axes handed over the reference is not pulled that tick
-        (counted in :attr:`handovers`).
+        (counted in :attr:`handovers`); the stepping MPC then runs its stepping QP that tick
+        (:meth:`~lipm_mpc_ros.stepping_mpc.SteppingMpc.request_step`), not only once the fixed-footstep plan of the
+        reference loses its margin.
         """
         state = np.asarray(state, dtype=float)
         rate = self._settings.reference_blend
@@ -304,6 +313,9 @@ class WalkingController:
         planned = reference.copy()
         planned[:2] = reference[:2] @ keep.T + pulled[:2] @ (np.eye(2) - keep).T
         self.handovers += 1
+        request_step = getattr(self.solver, "request_step", None)  # (the stepping MPC: dcm_excess needs step_adjustment)
+        if request_step is not None:
+            request_step()
         return planned
 
     def dcm_excess(self, t: float, reference: np.ndarray, state: np.ndarray) -> np.ndarray:
@@ -419,11 +431,12 @@ class WalkingController:
             self.latency.reset()
         velocity = finite_pair(velocity, "velocity")  # read once, as floats, for the latency and the estimate
         at = self.latency.observe(t, velocity) if measured_at is None else min(float(measured_at), t)
-        estimator.measure(at, com, velocity, zmp)  # measure_state, then measure_zmp (one pass)
-        solution = self.solve(t, estimator.predict(t))
-        jerk = finite_pair(solution.jerk, "jerk")  # (likewise)
-        estimator.command(t, jerk)
-        self.latency.command(t, jerk)
+        # measure_state, then measure_zmp (one pass), then predict: one call
+        state = self._estimated = estimator.estimate(at, t, com, velocity, zmp)
+        solution = self.solve(t, state)
+        jerk = finite_pair(solution.jerk, "jerk")  # (likewise, and handed on as read)
+        estimator.predictor.command_pair(t, jerk)  # (estimator.command: its predictor's)
+        self.latency.command_pair(t, jerk)
         return solution
 
     def forget_state(self) -> None:

@@ -48,7 +48,9 @@ MPC's hard rows on the jerks, checked where their extremes are):
 
 Each tick:
 
-1. unless stepping is under way (a footstep in the horizon already moved), the
+1. unless stepping is under way (a footstep in the horizon already moved) or was
+   requested (:meth:`SteppingMpc.request_step`: the controller handed a DCM error the stance
+   cannot hold to the state planned from), the
    fixed-footstep MPC (:class:`~lipm_mpc_ros.mpc.WalkingMpc`) runs on the plan
    with the footsteps where they are: if its plan (its QP's or a fallback's) keeps the full
    margin without slack (the unconstrained shortcut included), it is applied and no footstep
@@ -295,6 +297,9 @@ class SteppingMpc:
         #: Solve the stepping QP at every tick with an adjustable footstep, even when the fixed-footstep plan
         #: keeps its margin (tests and benchmarks: how far the footstep cost lets a nominal walk move them).
         self.always_step = False
+        #: The next :meth:`solve` runs the stepping QP even when the fixed-footstep plan keeps its margin
+        #: (:meth:`request_step`); cleared by that solve.
+        self.step_requested = False
         #: Time (s) the weighted pair takes to put all the weight on the landed sole (see the module doc).
         self.transfer_time = WEIGHT_TRANSFER * s.double_support_duration
         #: How far (m) the relieved stepping solve gives ``zmp_margin`` up (to ``zmp_margin_min``), when no
@@ -335,6 +340,18 @@ class SteppingMpc:
         self._held: tuple[bytes, Timeline] | None = None  # the timeline of the footsteps where they were held
         self._reach: tuple[FootstepPlan, tuple[int, ...], tuple[np.ndarray, np.ndarray]] | None = None
         self._last_t = -np.inf
+
+    def request_step(self) -> None:
+        """Run the stepping QP at the next :meth:`solve` (if a footstep is adjustable then) even when the
+        fixed-footstep plan keeps its margin: the stance cannot hold what was measured (a body's DCM error beyond the
+        support polygon's room, handed to the reference by :meth:`~lipm_mpc_ros.controller.WalkingController.planning_state`).
+
+        The fixed plan judges the state it plans from, a reference a body's measurement reaches gradually
+        (``reference_blend``): from it, the plan kept its margin for 0.15-0.25 s after a push while the body's ankle
+        held its ZMP at the toe, and the footstep moved only then, 0.1 s before touchdown, with the swing turned round
+        at speed (G1 walking backward pushed 0.45 m/s along x: +0.107 m at the lock, landed 21 mm past it, a fall;
+        requested: it moves from 2.30 s on, 0.3 s before touchdown, and the body walks on, docs/humanoid_body.md)."""
+        self.step_requested = True
 
     @property
     def plan(self) -> FootstepPlan | None:
@@ -429,7 +446,8 @@ class SteppingMpc:
         else:
             self._stepping = False
         fixed_solution = None
-        if (not self._stepping or not adjustable) and not (self.always_step and adjustable):
+        requested, self.step_requested = self.step_requested, False
+        if (not self._stepping or not adjustable) and not ((self.always_step or requested) and adjustable):
             fixed_solution = self.fixed.solve(t, state, base_timeline)
             self.qp_phases = self.fixed.qp_phases
             keeps = (fixed_solution.source == "unconstrained"

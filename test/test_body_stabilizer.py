@@ -125,6 +125,28 @@ def test_swing_tracking_follows_the_swinging_foot_and_releases_it_once_landed():
     assert 0.0 < landed.foot_offsets[1, 0] < command.foot_offsets[1, 0]
 
 
+def test_a_landed_foots_height_offset_goes_at_its_own_release():
+    """``swing_release_height``: a landed foot's offset goes in height at its own time constant (the floor sets the
+    sole's height), horizontally at ``swing_release``; 0 (the default): both at ``swing_release``."""
+    errors = np.array([[0.0, 0.0, 0.0], [0.004, 0.0, 0.004]])
+    dt = 0.01
+
+    def landed(**values):
+        stab = stabilizer(swing_tracking=0.03, swing_release=0.2, **values)
+        for _ in range(30):
+            swung = stab.update(np.zeros((3, 2)), measurement(forces=(320.0, 0.0)), double_support=False,
+                                swinging=np.array([False, True]), swing_errors=errors)
+        after = stab.update(np.zeros((3, 2)), measurement(forces=(160.0, 160.0)), double_support=True,
+                            swinging=np.array([False, False]), swing_errors=errors)
+        return swung.foot_offsets[1], after.foot_offsets[1]
+
+    swung, after = landed(swing_release_height=0.05)
+    assert after[0] == pytest.approx(swung[0] * math.exp(-dt / 0.2), rel=1e-12)
+    assert after[2] == pytest.approx(swung[2] * math.exp(-dt / 0.05), rel=1e-12)
+    swung, after = landed()
+    np.testing.assert_allclose(after, swung * math.exp(-dt / 0.2), rtol=1e-12)
+
+
 def test_a_descending_swing_foot_keeps_its_landing_clearance():
     stab = stabilizer(landing_clearance=0.5, max_landing_clearance=0.03)
     assert stab.landing_lift(0.005, -0.1, 0.04) == pytest.approx(0.5 * 0.04 - 0.005)  # 4 cm to go: 2 cm up

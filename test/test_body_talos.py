@@ -58,14 +58,14 @@ def test_the_talos_walk_is_deterministic(talos, walked):
 
 
 def test_walking_backward_a_push_against_the_walk_is_caught_in_the_air(talos):
-    """Walking backward, pushed 0.43 m/s along +x (against the walk) at mid single support, the MPC moves the
-    swinging footstep forward late (it sees the push through reference_blend), while the foot swings back: with
-    the preset's landing clearance the sole stays in the air until it is over the moved footstep and lands on it;
-    without it the sole strikes the floor short of it, the MPC plans on a sole that is not there, and the body
-    falls."""
+    """Walking backward, pushed 0.5 m/s along +x (against the walk) at mid single support, the MPC moves the
+    swinging footstep forward while the foot swings back: with the preset's landing clearance the sole stays in the
+    air until it is over the moved footstep and lands on it; without it the sole strikes the floor short of it, the
+    MPC plans on a sole that is not there, and the body falls. (Session 11 showed this at 0.43 m/s; since session 12
+    a handover runs the stepping QP at once, the catch step moves from the push on and 0.43 walks either way.)"""
     plan = load_plan(PLANS_DIR / "talos" / "backward.yaml")
     settings = talos.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True})
-    push = [Push(2.25, 0.43, 0.0)]  # the left foot swings from 1.9 s to 2.6 s, from x = 0 to -0.24 m
+    push = [Push(2.25, 0.5, 0.0)]  # the left foot swings from 1.9 s to 2.6 s, from x = 0 to -0.24 m
 
     def pushed(**stabilizer):
         return walk_body(plan, talos, settings, stabilizer_settings({**talos.stabilizer, **stabilizer}),

@@ -102,20 +102,24 @@ def test_a_footstep_moved_late_by_a_push_is_reached_in_the_air(g1):
 
 
 def test_planning_on_the_cop_region_its_ankles_can_hold_catches_a_forward_push(g1):
-    """Pushed forward at mid single support by 0.42 m/s with stepping, G1 walks on when its MPC plans the ZMP in
-    the preset's cop_region (35 N·m of ankle pitch hold the CoP 0.109 m ahead of the ankle, 34 mm short of the
-    toe); planning on the whole sole, the ankle saturates where the MPC puts the ZMP and the body falls."""
+    """Pushed forward at mid single support by 0.42 m/s, G1 walks on when its MPC plans the ZMP in the preset's
+    cop_region (35 N·m of ankle pitch hold the CoP 0.109 m ahead of the ankle, 34 mm short of the toe), with
+    stepping and with fixed footsteps; planning on the whole sole, the ankle saturates where the MPC puts the ZMP and
+    the body falls with fixed footsteps. (With stepping, since session 12 the handover runs the stepping QP at the
+    push and the catch step absorbs it on either sole.)"""
     plan = load_plan(PLANS_DIR / "g1" / "walk_and_stop.yaml")
     push = [Push(2.25, 0.42, 0.0)]
 
-    def pushed(preset):
-        settings = preset.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": True})
+    def pushed(preset, stepping=True):
+        settings = preset.controller_settings(values={"solver_time_budget": 10.0, "step_adjustment": stepping})
         return walk_body(plan, preset, settings, stabilizer_settings(preset.stabilizer), pushes=push)
 
     region = pushed(g1)
     assert region.settings.foot_length < g1.sole.length - 0.03
     assert region.completed and region.max_landing_error < 0.02
-    whole = pushed(dataclasses.replace(g1, cop_region=None))
+    fixed = pushed(g1, stepping=False)
+    assert fixed.completed and fixed.max_landing_error < 0.02
+    whole = pushed(dataclasses.replace(g1, cop_region=None), stepping=False)
     assert whole.settings.foot_length == g1.sole.length
     assert not whole.completed
 

@@ -167,3 +167,35 @@ def test_a_tick_whose_footsteps_moved_builds_no_timeline(monkeypatch):
         assert c.dcm_excess(t, at_rest_over(centre), pushed(centre, (0.8, 0.0))).any()
     assert not built
     assert len(soles) == 1  # single support: one sole, built once for the three ticks
+
+
+def test_a_handover_runs_the_stepping_qp_though_the_fixed_plan_keeps_its_margin():
+    """A handover says the stance cannot hold the measured DCM error: the stepping QP runs that tick
+    (:meth:`~lipm_mpc_ros.stepping_mpc.SteppingMpc.request_step`), though the fixed-footstep plan of the reference as
+    handed over keeps its whole margin (it judges the reference, which the measurement reaches gradually). Walking
+    backward, G1 pushed 0.45 m/s against the walk moved its catch step only at the lock, 0.1 s before touchdown, and
+    fell; requested, it moves from 0.05 s after the push on and the body walks on (docs/humanoid_body.md)."""
+    t, centre = single_support()
+    reference = at_rest_over(centre)
+    measured = pushed(centre, (0.5, 0.0))
+    c = controller(**ON)
+    c.take_over(t - DT, reference)
+    assert c.dcm_excess(t, c.reference_at(t), measured)[0] > 0.0
+    solution = c.solve(t, measured)
+    assert c.handovers == 1
+    assert "stepping" in solution.source and c.solver.max_adjustment > 0.01
+    assert not c.solver.step_requested  # consumed by that solve
+    # The same tick unrequested: the fixed plan from the same planning state keeps its margin and moves nothing.
+    unrequested = controller(**ON)
+    unrequested.take_over(t - DT, reference)
+    state = unrequested.planning_state(t, measured)
+    np.testing.assert_array_equal(state, c.planned)
+    unrequested.solver.step_requested = False
+    fixed = unrequested.solver.solve(t, state, unrequested.timeline)
+    assert "stepping" not in fixed.source and fixed.margin >= unrequested.settings.zmp_margin - 1e-12
+    assert unrequested.solver.max_adjustment == 0.0
+    # Within the room: no handover, no request, the fixed plan.
+    within = controller(**ON)
+    within.take_over(t - DT, reference)
+    solution = within.solve(t, pushed(centre, (0.3, 0.0)))
+    assert within.handovers == 0 and "stepping" not in solution.source and within.solver.max_adjustment == 0.0

@@ -87,4 +87,12 @@ stabilizer:              # StabilizerSettings (lipm_mpc_ros/body/stabilizer.py):
   # late by a push is reached in the air: 0.19 -> 0.33 m/s lateral with stepping). It used to make the outward push
   # of test/test_body_walk.py fall, on a closing step beyond the leg's reach: step_reach's com_reach keeps it in.
   landing_clearance: 0.5
+  # A landed foot's swing offset (swing_tracking: the IK's sole minus the real one, low-passed while it swings) goes
+  # in height within 0.1 s, not swing_release's 0.2: the floor now sets the sole's height, and an offset left above
+  # it holds the landed sole off its load. Walking backward pushed 0.49 m/s against the walk, G1's catch step, turned
+  # round at speed, landed with its target 5 mm up: the sole bore 0 N for 60 ms of its double support, the CoP
+  # stayed on the old stance and the DCM ran 6 cm sideways (a fall). Horizontally it keeps 0.2 s (released within
+  # 0.05 s there too, fixed footsteps pushed 0.42 m/s forward fell); 0.05 in height lost the 0.5 m/s forward push of
+  # walk_and_stop at weight_footstep 20. Backward with stepping: docs/humanoid_body.md, session 12.
+  swing_release_height: 0.1
 whole_body: {}           # WholeBodySettings (lipm_mpc_ros/body/whole_body.py)

@@ -113,6 +113,13 @@ class StabilizerSettings:
         " difference between the IK's foot and the real one (0: off)", "s", 0.0, 1.0)
     swing_release: float = setting(
         0.2, "Time constant with which a landed foot's swing offset returns to 0", "s", 0.01, 10.0)
+    swing_release_height: float = setting(
+        0.0, "Time constant with which a landed foot's swing offset returns to 0 in height (0: swing_release). The"
+        " floor now sets the sole's height: an offset left above it holds the landed sole off its load (G1's catch"
+        " step, walking backward pushed 0.49 m/s against the walk, bore 0 N for 60 ms of its double support and the"
+        " DCM ran 6 cm sideways; G1's preset: 0.1). Horizontally the offset keeps swing_release: released within"
+        " 0.05 s there too, the loaded sole slid (3 cm landing errors, fixed footsteps pushed 0.42 m/s forward)",
+        "s", 0.0, 10.0)
     landing_clearance: float = setting(
         0.0, "While a swing foot descends, its IK target stays at least this many m above the floor per m of"
         " horizontal distance still to go to its landing (a footstep moved late, by a push, is reached in the air,"
@@ -292,14 +299,16 @@ class DcmStabilizer:
         self.tilts = np.clip(self.tilts, -s.max_foot_tilt, s.max_foot_tilt)
 
     def _swing(self, swinging: np.ndarray | None, errors: np.ndarray | None, loaded: np.ndarray) -> None:
-        """A swinging, unloaded foot's offset follows ``errors`` (low-passed); a landed one's decays to 0."""
+        """A swinging, unloaded foot's offset follows ``errors`` (low-passed); a landed one's decays to 0 (in height
+        at ``swing_release_height``)."""
         s, dt = self.settings, self.dt
         for k in range(2):
             if (s.swing_tracking > 0.0 and swinging is not None and errors is not None and swinging[k]
                     and not loaded[k]):
                 self.swing_offsets[k] += _blend(dt, s.swing_tracking) * (errors[k] - self.swing_offsets[k])
-            else:
-                self.swing_offsets[k] *= math.exp(-dt / s.swing_release)
+            else:  # landed (or loaded): horizontally at swing_release, in height at swing_release_height
+                self.swing_offsets[k, :2] *= math.exp(-dt / s.swing_release)
+                self.swing_offsets[k, 2] *= math.exp(-dt / (s.swing_release_height or s.swing_release))
 
 
 def _blend(dt: float, time_constant: float) -> float:
