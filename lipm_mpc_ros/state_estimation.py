@@ -130,31 +130,33 @@ class CoMEstimator:
         if zmp is None:
             return self.measure_state(t, position, velocity)
         zmp = finite_pair(zmp, "ZMP")
-        t = float(t)
-        if self._zmp is not None and not t > self._zmp[0]:  # the ZMP is dropped (or t is not finite: raises)
-            taken = self.measure_state(t, position, velocity)
-            self.measure_zmp(t, zmp)
-            return taken
-        if self._take_state(t, finite_pair(position, "position"), finite_pair(velocity, "velocity"), zmp):
-            return True
-        self.measure_zmp(t, zmp)  # the state dropped: the ZMP goes with the newest state
-        return False
+        return self._measure_with_zmp(float(t), finite_pair(position, "position"), finite_pair(velocity, "velocity"),
+                                      zmp)
 
     def estimate(self, at: float, t: float, position: np.ndarray, velocity: tuple[float, float],
                  zmp: np.ndarray | None = None) -> np.ndarray:
         """:meth:`measure` of the state measured at ``at`` (s), then :meth:`predict` at ``t`` (s), in one call: the
-        controller's tick (:meth:`~lipm_mpc_ros.controller.WalkingController.step`), with ``at`` and ``t`` floats and
+        controller's tick (:meth:`~lipm_mpc_ros.controller.WalkingController.step`), with ``at`` a float and
         ``velocity`` (m/s) a pair of finite floats already read (:func:`~lipm_mpc_ros.state_prediction.finite_pair`'s:
         not read again). The same estimate, counters, source and errors as the two calls."""
-        if zmp is None or (self._zmp is not None and not at > self._zmp[0]):
-            self.measure(at, position, velocity, zmp)  # (no ZMP, or not newer: measure's other cases)
+        if zmp is None:
+            self._take_state(at, finite_pair(position, "position"), velocity)
         else:
             zmp = finite_pair(zmp, "ZMP")
-            if not self._take_state(at, finite_pair(position, "position"), velocity, zmp):
-                self.measure_zmp(at, zmp)
-        if not math.isfinite(t):
-            raise ValueError(f"prediction time must be finite, got {t!r}")
-        return np.array(self.predictor.predict_six(t), dtype=float).reshape(3, 2)  # (as_array, without its call)
+            self._measure_with_zmp(at, finite_pair(position, "position"), velocity, zmp)
+        return self.predict(t)
+
+    def _measure_with_zmp(self, t: float, position: tuple[float, float], velocity: tuple[float, float],
+                          zmp: tuple[float, float]) -> bool:
+        """:meth:`measure` with a ZMP, of a float ``t`` and the pairs read (:func:`finite_pair`)."""
+        if self._zmp is not None and not t > self._zmp[0]:  # the ZMP is dropped (or t is not finite: raises)
+            taken = self._take_state(t, position, velocity)
+            self.measure_zmp(t, zmp)
+            return taken
+        if self._take_state(t, position, velocity, zmp):
+            return True
+        self.measure_zmp(t, zmp)  # the state dropped: the ZMP goes with the newest state
+        return False
 
     def measure_state(self, t: float, position: np.ndarray, velocity: np.ndarray) -> bool:
         """Take the CoM position (2,) m and velocity (2,) m/s measured at ``t``; False if dropped (not newer).

@@ -233,20 +233,30 @@ def _two_calls(estimator: CoMEstimator, t: float, com, velocity, zmp) -> bool:
     return taken
 
 
+def _measurement_stream(seed: int, latency: bool = False):
+    """300 ticks of measurements of a :class:`Trajectory`: (k, measured at, tick time t, state (3, 2), ZMP or None,
+    whether a ZMP ahead of the state comes first, the tick's jerk). A repeated stamp now and then (the state is
+    dropped), a push at tick 150, ZMPs missing at random and from tick 60 to 90; with ``latency``, from tick 100
+    on the state measured 0, 10 or 25 ms before the tick."""
+    rng = np.random.default_rng(seed)
+    truth = Trajectory(seed=seed)
+    t = truth.time(0)
+    for k in range(300):
+        t += DT if rng.random() > 0.1 else 0.0
+        at = t - (0.0 if not latency or k < 100 else float(rng.choice([0.0, 0.01, 0.025])))
+        state = truth.states[k] + (np.array([[0.0, 0.0], [0.3, -0.2], [0.0, 0.0]]) if k > 150 else 0.0)
+        zmp = None if 60 <= k < 90 or rng.random() < 0.1 else MODEL.zmp(state) + rng.normal(0.0, 1e-3, 2)
+        yield k, at, t, state, zmp, zmp is not None and rng.random() < 0.1, truth.jerks[k]
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_measure_is_measure_state_then_measure_zmp_to_the_bit(seed: int) -> None:
     """The controller's one pass (the older ZMP's acceleration, which the new one replaces, not computed) gives
     the estimate, counters and source of the two calls: ZMPs with and without a state, repeated and older stamps,
     pushes, ZMPs that stop and come back."""
-    rng = np.random.default_rng(seed)
-    truth = Trajectory(seed=seed)
     one, two = CoMEstimator(), CoMEstimator()
-    t = truth.time(0)
-    for k in range(300):
-        t += DT if rng.random() > 0.1 else 0.0  # a repeated stamp now and then: the state is dropped
-        state = truth.states[k] + (np.array([[0.0, 0.0], [0.3, -0.2], [0.0, 0.0]]) if k > 150 else 0.0)
-        zmp = None if 60 <= k < 90 or rng.random() < 0.1 else MODEL.zmp(state) + rng.normal(0.0, 1e-3, 2)
-        if zmp is not None and rng.random() < 0.1:
+    for k, _, t, state, zmp, ahead, jerk in _measurement_stream(seed):
+        if ahead:
             two.measure_zmp(t + 0.003, zmp)  # a ZMP ahead of the state: the next one is older, dropped
             one.measure_zmp(t + 0.003, zmp)
         assert one.measure(t, state[0], state[1], zmp) == _two_calls(two, t, state[0], state[1], zmp)
@@ -255,8 +265,8 @@ def test_measure_is_measure_state_then_measure_zmp_to_the_bit(seed: int) -> None
                 one.measured_at, one.zmp_measured_at, one.zmp_paired()) == (
             two.acceleration_source, two.velocity_steps, two.dropped_states, two.dropped_zmps,
             two.measured_at, two.zmp_measured_at, two.zmp_paired()), k
-        one.command(t, truth.jerks[k])
-        two.command(t, truth.jerks[k])
+        one.command(t, jerk)
+        two.command(t, jerk)
     assert one.dropped_states > 0 and one.dropped_zmps > 0 and one.velocity_steps > 0
 
 
@@ -269,16 +279,9 @@ def test_estimate_is_measure_then_predict_to_the_bit(seed: int) -> None:
     stamps, pushes, ZMPs that stop and come back."""
     from lipm_mpc_ros.state_prediction import finite_pair
 
-    rng = np.random.default_rng(seed)
-    truth = Trajectory(seed=seed)
     one, two = CoMEstimator(), CoMEstimator()
-    t = truth.time(0)
-    for k in range(300):
-        t += DT if rng.random() > 0.1 else 0.0  # a repeated stamp now and then: the state is dropped
-        at = t - (0.0 if k < 100 else float(rng.choice([0.0, 0.01, 0.025])))  # as old as a latency
-        state = truth.states[k] + (np.array([[0.0, 0.0], [0.3, -0.2], [0.0, 0.0]]) if k > 150 else 0.0)
-        zmp = None if 60 <= k < 90 or rng.random() < 0.1 else MODEL.zmp(state) + rng.normal(0.0, 1e-3, 2)
-        if zmp is not None and rng.random() < 0.1:
+    for k, at, t, state, zmp, ahead, jerk in _measurement_stream(seed, latency=True):
+        if ahead:
             two.measure_zmp(at + 0.003, zmp)  # a ZMP ahead of the state: the next one is older, dropped
             one.measure_zmp(at + 0.003, zmp)
         got = one.estimate(at, t, state[0], finite_pair(state[1], "velocity"), zmp)
@@ -288,8 +291,8 @@ def test_estimate_is_measure_then_predict_to_the_bit(seed: int) -> None:
                 one.measured_at, one.zmp_measured_at, one.zmp_paired(), one.latest) == (
             two.acceleration_source, two.velocity_steps, two.dropped_states, two.dropped_zmps,
             two.measured_at, two.zmp_measured_at, two.zmp_paired(), two.latest), k
-        one.predictor.command_pair(t, finite_pair(truth.jerks[k], "jerk"))
-        two.command(t, truth.jerks[k])
+        one.predictor.command_pair(t, finite_pair(jerk, "jerk"))
+        two.command(t, jerk)
     assert one.dropped_states > 0 and one.dropped_zmps > 0 and one.velocity_steps > 0
 
 
