@@ -7,49 +7,28 @@ By default it is numpy (:func:`evaluate_numpy`: a tick's whole
 2 shared cores at load 3.6); with numba it is a compiled loop doing the same
 operations in the same order: the two give the same bits.
 
-numba is opt-in (``LIPM_MPC_NUMBA=1`` in the environment), because it costs
-a node's start what it saves per tick: importing numba and loading the
-kernel from numba's on-disk cache took 0.9 s (3.7 s where Python's bytecode
-is not cached, as in a venv installed without it under
-``PYTHONDONTWRITEBYTECODE=1``); the first time on a machine, or after this
-file changed, numba compiles it: 2.8 s (5.5 s). The cache is next to this
-module in ``__pycache__`` (where that is not writable, numba's user-wide
-cache; ``NUMBA_CACHE_DIR`` overrides both). Loading it in a background
-thread while the node runs stalled a 100 Hz loop in the same process by up
-to 130-290 ms (numba's import and compilation hold the GIL; median lateness
-7 ms, on 2 shared cores), so it is loaded in the caller's thread, before the
-control loop: by :func:`lipm_mpc_ros.ros.runtime.run` before a node spins,
-or by the first :func:`evaluate` elsewhere. Importing this module imports
-neither numba nor compiles anything.
+numba is opt-in (``LIPM_MPC_NUMBA=1`` in the environment, :mod:`~lipm_mpc_ros.compiled`), because it
+costs a node's start what it saves per tick (about a second, seconds where it compiles); it is loaded in the
+caller's thread, before the control loop: by :func:`lipm_mpc_ros.ros.runtime.run` before a node spins, or by
+the first :func:`evaluate` elsewhere. Importing this module imports neither numba nor compiles anything.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import threading
-import time
 from collections.abc import Callable
 
 import numpy as np
+
+from .compiled import Kernel, wanted
 
 #: Channels per foot (x, y, z, yaw) and derivatives per channel (position, velocity, acceleration).
 CHANNELS: int = 4
 DERIVATIVES: int = 3
 #: Index of the yaw among the 12 values of a foot at a time (position's yaw).
 _YAW: int = 3
-#: Environment variable: ``1`` uses the compiled kernel (loaded before the first use), anything else numpy.
-ENVIRONMENT: str = "LIPM_MPC_NUMBA"
-
-_compiled: Callable[..., float] | None = None
-_lock = threading.Lock()
 #: What happened to the compiled kernel: ``not loaded``, ``compiled (loaded in ... s)`` or ``failed: <why>``.
 status: str = "not loaded"
-
-
-def wanted() -> bool:
-    """Whether the environment asks for the compiled kernel (``LIPM_MPC_NUMBA=1``)."""
-    return os.environ.get(ENVIRONMENT, "").strip().lower() in ("1", "true", "yes", "on")
 
 
 def evaluate(out: np.ndarray, slots: np.ndarray, rotation_slots: np.ndarray, times: np.ndarray,
@@ -64,7 +43,7 @@ def evaluate(out: np.ndarray, slots: np.ndarray, rotation_slots: np.ndarray, tim
     since the origin. The sum (sequential, per time foot 0 then foot 1) is
     finite exactly when every value is. ``out`` may be unaligned.
     """
-    kernel = _compiled
+    kernel = _KERNEL.compiled
     if kernel is None:
         kernel = (wanted() and load()) or evaluate_numpy
     return kernel(out, slots, rotation_slots, times, starts, origins, derivatives)
@@ -121,30 +100,25 @@ def _evaluate_loops(out, slots, rotation_slots, times, starts, origins, derivati
     return total
 
 
+def _signature(numba):
+    a = numba.types.Array
+    return numba.float64(
+        a(numba.float64, 1, "A", aligned=False),  # out: e.g. a view of a CDR buffer from byte 4
+        a(numba.int64, 4, "A"), a(numba.int64, 3, "A"),  # slots, rotation_slots
+        a(numba.float64, 1, "A"), a(numba.float64, 1, "A"),  # times, starts
+        a(numba.float64, 2, "A"), a(numba.float64, 4, "A"))  # origins, derivatives
+
+
+_KERNEL = Kernel(_evaluate_loops, _signature)
+
+
 def load() -> Callable[..., float] | None:
     """Import numba and compile the kernel (or load it from numba's cache), in this thread; None on failure
     (no numba, or it cannot compile here: the numpy path stays, :data:`status` says why).
 
     From then on :func:`evaluate` runs compiled. A second call returns the same kernel; a failure is not retried.
     """
-    global _compiled, status
-    with _lock:
-        if _compiled is not None or status.startswith("failed"):
-            return _compiled
-        started = time.perf_counter()
-        try:
-            import numba
-
-            a = numba.types.Array
-            signature = numba.float64(
-                a(numba.float64, 1, "A", aligned=False),  # out: e.g. a view of a CDR buffer from byte 4
-                a(numba.int64, 4, "A"), a(numba.int64, 3, "A"),  # slots, rotation_slots
-                a(numba.float64, 1, "A"), a(numba.float64, 1, "A"),  # times, starts
-                a(numba.float64, 2, "A"), a(numba.float64, 4, "A"))  # origins, derivatives
-            kernel = numba.njit(signature, cache=True, nogil=True)(_evaluate_loops)
-        except Exception as error:
-            status = f"failed: {type(error).__name__}: {error}"
-            return None
-        _compiled = kernel
-        status = f"compiled (loaded in {time.perf_counter() - started:.2f} s)"
-        return kernel
+    global status
+    kernel = _KERNEL.load()
+    status = _KERNEL.status
+    return kernel

@@ -59,6 +59,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import compiled, nominal_kernel
 from .horizon import Horizon, References, sample_references, walking_horizon
 from .model import LipmModel, transition
 from .qp_solvers import (HOT_SOLVED, INFINITY, DaqpSolver, HotDaqp, JerkBox, SoftRows, WorkingSetProxQp,
@@ -233,6 +234,8 @@ class WalkingMpc:
         s = self.settings = settings
         self.clock = clock or _perf_counter
         single_threaded_linear_algebra()
+        if compiled.wanted():  # (LIPM_MPC_NUMBA=1: the nominal tick's compiled plan, loaded here, before any tick)
+            nominal_kernel.load()
         self.model = LipmModel(s.com_height, s.gravity)
         self.horizon = walking_horizon(s.sampling_period, s.horizon_steps, s.control_period)
         self.cost = condensed_cost(self.horizon, self.model, s)
@@ -362,14 +365,22 @@ class WalkingMpc:
         s, n = self.settings, self.n_samples
         points = self.constraint_points(t, timeline)
         times = points.times[self._sample_points]  # t + self._sample_offsets: the interval ends lead points.times
-        out = self._unconstrained_plan(times, state, timeline)
-        whitened, unconstrained, zmp_points = out[:n], out[n:2 * n], out[2 * n:3 * n]
-        if len(points.times) > self.n_points:  # phase changes inside intervals
-            extra = slice(self.n_points, None)
-            zmp_points = np.vstack([zmp_points, points.state[extra] @ state + points.basis[extra] @ whitened])
+        kernel = nominal_kernel.compiled()
+        if kernel is not None and len(points.times) == self.n_points and timeline.omega == self.model.omega:
+            # (LIPM_MPC_NUMBA=1, no phase change inside an interval: the same plan and excess in one call)
+            out = np.empty(self._unconstrained_map.shape[:1] + (2,))
+            highest = nominal_kernel.plan(kernel, times, state, timeline.reference_tables, self._unconstrained_map,
+                                          self._plan_inputs, out, points.normals, points.offsets, 2 * n)
+            whitened, unconstrained, zmp_points = out[:n], out[n:2 * n], out[2 * n:3 * n]
+        else:
+            out = self._unconstrained_plan(times, state, timeline)
+            whitened, unconstrained, zmp_points = out[:n], out[n:2 * n], out[2 * n:3 * n]
+            if len(points.times) > self.n_points:  # phase changes inside intervals
+                extra = slice(self.n_points, None)
+                zmp_points = np.vstack([zmp_points, points.state[extra] @ state + points.basis[extra] @ whitened])
+            highest = float((np.matmul(points.normals, zmp_points[:, :, None])[:, :, 0] - points.offsets).max())
         margin = s.zmp_margin
-        excess = np.matmul(points.normals, zmp_points[:, :, None])[:, :, 0] - points.offsets  # (P, E), margin apart
-        worst = max(float(excess.max()) + margin, 0.0)
+        worst = max(highest + margin, 0.0)  # (the polygon rows' worst excess, margin apart)
         bound_excess = self.bound_excess(unconstrained, state) if self._has_bounds else -np.inf
         self.qp_phases = 0
         if worst <= FEASIBILITY_TOLERANCE and bound_excess <= 0.0:

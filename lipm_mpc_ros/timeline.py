@@ -359,9 +359,11 @@ class Timeline:
             dt = np.diff(t)
             start = np.concatenate([[t[0]], t])           # t_a (before: t_0, only multiplies m = 0)
             end = np.concatenate([t, [np.inf]])           # t_b (after: ∞, e^{-∞} = 0)
+            # Per segment, what reference_values subtracts from [0, τ, ωτ, -ωτ]: [-1, t_a, ω t_b, -ω t_a].
+            segment_terms = np.stack([np.full(n + 1, -1.0), start, w * end, -(w * start)], axis=1)
             self._time_terms = (dt[:, None] > 0, np.where(dt > 0, dt, 1.0)[:, None], np.exp(-w * dt)[:, None],
-                                w * t, start, w * end, w * start)
-        positive, spans, decay, phase, start, end_phase, start_phase = self._time_terms
+                                w * t, segment_terms, np.array([0.0, 1.0, w, -w]))
+        positive, spans, decay, phase, self._segment_terms, self._weight_rates = self._time_terms
         slopes = np.where(positive, np.diff(z, axis=0) / spans, 0.0)  # (spans > 0: no division by zero)
         self._slopes = slopes  # (n-1, 2): slope on [t_k, t_{k+1}]
         # The two recurrences, solved in closed form (vectorized: a numpy call per knot cost 90 ms for 1000
@@ -384,7 +386,6 @@ class Timeline:
         m = np.concatenate([np.zeros((1, 2)), slopes, np.zeros((1, 2))])
         A = np.concatenate([xi[:1] - z[:1], xi[1:] - z[1:] - slopes / w, np.zeros((1, 2))])
         B = np.concatenate([np.zeros((1, 2)), zeta[:-1] - z[:-1] + slopes / w, zeta[-1:] - z[-1:]])
-        self._segment_start, self._segment_end_phase, self._segment_start_phase = start, end_phase, start_phase
         table = np.zeros((n + 1, 4, 6))
         table[:, 0, 0:2] = table[:, 0, 2:4] = z_start
         table[:, 1, 0:2] = table[:, 1, 2:4] = table[:, 0, 4:6] = m
@@ -398,18 +399,29 @@ class Timeline:
 
         ``out``: a C-contiguous (n, 3, 2) array to write them to (returned)."""
         seg = self._knot_times.searchsorted(times, "right")
-        x = self.omega * times
-        weights = np.empty((len(seg), 1, 4))
-        weights[:, 0, 0] = 1.0
-        weights[:, 0, 1] = times - self._segment_start[seg]
-        weights[:, 0, 2] = np.exp(x - self._segment_end_phase[seg])
-        weights[:, 0, 3] = np.exp(np.minimum(self._segment_start_phase[seg] - x, 0.0))
+        # weights [1, τ - t_a, ωτ - ω t_b, min(ω t_a - ωτ, 0)] (the last two then exponentiated), as
+        # [0, τ, ωτ, -ωτ] less the segment's terms: a handful of calls (one per column cost twice as much)
+        weights = np.multiply.outer(times, self._weight_rates)
+        weights -= self._segment_terms.take(seg, 0)
+        last = weights[:, 3]
+        np.minimum(last, 0.0, out=last)
+        growing = weights[:, 2:]
+        np.exp(growing, out=growing)
         # take, not [seg]: numpy's fancy indexing of a 3-d array costs 3-4 times as much here
         table = self._reference_table.take(seg, 0)
         if out is None:
-            return np.matmul(weights, table).reshape(-1, 3, 2)
-        np.matmul(weights, table, out=out.reshape(-1, 1, 6))
+            return np.matmul(weights[:, None, :], table).reshape(-1, 3, 2)
+        np.matmul(weights[:, None, :], table, out=out.reshape(-1, 1, 6))
         return out
+
+    @property
+    def reference_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What :meth:`reference_values` evaluates, for a compiled evaluation (:mod:`~lipm_mpc_ros.nominal_kernel`):
+        the knot times (K,) s; per segment ``j`` (K + 1: before the first knot, between knots, after the last) the
+        terms (K + 1, 4) subtracted from ``[0, τ, ωτ, -ωτ]`` and the rates (4,) ``[0, 1, ω, -ω]`` that make the
+        weights ``r`` (the last two exponentiated, the fourth's exponent capped at 0); and the table (K + 1, 4, 6)
+        with ``r @ table[j]`` = ZMP (m), CoM (m), CoM velocity (m/s) × (x, y). Not to be written to."""
+        return self._knot_times, self._segment_terms, self._weight_rates, self._reference_table
 
     def _components(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """ZMP, DCM ξ and convergent component ζ at ``times`` (n,) → three (n, 2)."""

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lipm_mpc_ros import feet_kernel
+from lipm_mpc_ros import compiled, feet_kernel
 from lipm_mpc_ros.footsteps import walking_plan
 from lipm_mpc_ros.support_polygon import convex_hull, double_support, sole
 from lipm_mpc_ros.swing_foot import _NO_ROTATIONS, FeetTrajectory
@@ -33,7 +33,7 @@ HEAVY = ("scipy", "numba", "llvmlite", "matplotlib")
 
 def run_python(code: str, tmp_path: Path, **env: str) -> dict:
     """Run ``code`` in a fresh interpreter (LIPM_MPC_NUMBA unset unless given); the JSON it prints last."""
-    environment = {k: v for k, v in os.environ.items() if k != feet_kernel.ENVIRONMENT}
+    environment = {k: v for k, v in os.environ.items() if k != compiled.ENVIRONMENT}
     environment.update(ROS_LOG_DIR=str(tmp_path / "ros"), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", **env)
     process = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=environment, stdin=subprocess.DEVNULL,
                              capture_output=True, text=True, timeout=300)
@@ -187,5 +187,5 @@ def test_numba_only_on_request(tmp_path):
             "print(json.dumps([at_start, feet_kernel.status, 'numba' in sys.modules]))\n")
     assert run_python(code, tmp_path) == [None, "not loaded", False]
     pytest.importorskip("numba")
-    at_start, status, imported = run_python(code, tmp_path, **{feet_kernel.ENVIRONMENT: "1"})
+    at_start, status, imported = run_python(code, tmp_path, **{compiled.ENVIRONMENT: "1"})
     assert at_start.startswith("compiled") and status == at_start and imported

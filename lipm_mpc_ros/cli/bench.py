@@ -176,28 +176,66 @@ def _ratio(a, b) -> float | None:
 
 def scenario_block(name: str, quick: bool, peer_ticks: int | None, progress=_say,
                    peer_budget: float | None = None) -> dict:
-    """One scenario's entries: ours, closed_form, preview, every peer, ratios and the walk's facts."""
+    """One scenario's entries: ours, closed_form, preview, every peer, ratios and the walk's facts, pushed; and
+    the walk again with the other nominal-tick path (``other_kernel``).
+
+    ``kernel`` says which path ours ran: ``compiled`` with ``LIPM_MPC_NUMBA=1`` (where numba loads), else
+    ``numpy`` (:mod:`~lipm_mpc_ros.nominal_kernel`).
+    """
+    from .. import compiled, nominal_kernel
     from ..benchmarks import peers, walks
 
-    start = time.perf_counter()
-    record = walks.scenario_walk(name, quick=quick)
-    block = record.summary()
-    progress(f"{name}: walk of {len(record.ticks)} ticks, ours median {block['ours']['median_us']} us, "
-             f"closed form {block['closed_form']['median_us']} us ({time.perf_counter() - start:.1f} s)")
-    budget = peer_budget if peer_budget is not None else (QUICK_PEER_BUDGET if quick else PEER_BUDGET)
-    block.update(peers.run_peers(record, peer_ticks, budget, progress=progress))
-    ours = block["ours"]["median_us"]
-    # Peer median / ours' median over the walk. Each peer entry also has ours
-    # re-timed on the peer's own ticks, alternately with it (``ours_same_ticks``,
-    # ``over_ours_same_ticks``): robust to the load drifting during the run, but
-    # it makes ours pay for the caches the peer just evicted (measured 1.5x
-    # slower behind qpmpc and cvxpy, the same behind the light daqp loop).
-    ratios = {f"{key}_over_ours": _ratio((block[key] or {}).get("median_us"), ours)
-              for key in peers.PEERS + peers.EXTRA_PEERS + ("preview",)}
-    ratios["ours_over_closed_form"] = _ratio(ours, block["closed_form"]["median_us"])
-    block["ratios"] = ratios
-    block["pushed"] = pushed_block(name, progress)
+    first = compiled.wanted() and nominal_kernel.load() is not None
+    with nominal_kernel.using(first):
+        start = time.perf_counter()
+        record = walks.scenario_walk(name, quick=quick)
+        block = record.summary()
+        progress(f"{name}: walk of {len(record.ticks)} ticks, ours median {block['ours']['median_us']} us, "
+                 f"closed form {block['closed_form']['median_us']} us ({time.perf_counter() - start:.1f} s)")
+        budget = peer_budget if peer_budget is not None else (QUICK_PEER_BUDGET if quick else PEER_BUDGET)
+        block.update(peers.run_peers(record, peer_ticks, budget, progress=progress))
+        ours = block["ours"]["median_us"]
+        # Peer median / ours' median over the walk. Each peer entry also has ours
+        # re-timed on the peer's own ticks, alternately with it (``ours_same_ticks``,
+        # ``over_ours_same_ticks``): robust to the load drifting during the run, but
+        # it makes ours pay for the caches the peer just evicted (measured 1.5x
+        # slower behind qpmpc and cvxpy, the same behind the light daqp loop).
+        ratios = {f"{key}_over_ours": _ratio((block[key] or {}).get("median_us"), ours)
+                  for key in peers.PEERS + peers.EXTRA_PEERS + ("preview",)}
+        ratios["ours_over_closed_form"] = _ratio(ours, block["closed_form"]["median_us"])
+        block["ratios"] = ratios
+        block["kernel"] = "compiled" if first else "numpy"
+        block["pushed"] = pushed_block(name, progress)
+    block["other_kernel"] = other_kernel_block(name, quick, block, progress)
     return block
+
+
+def other_kernel_block(name: str, quick: bool, block: dict, progress=_say) -> dict | None:
+    """Scenario ``name``'s walk with the nominal-tick path ``block`` did not run: compiled after numpy (numba
+    loaded for it), numpy after compiled; None where numba cannot load.
+
+    Ours and the closed form timed in that walk, their ratio, and the peers' medians of ``block`` (timed in its
+    replay: they do not depend on ours) over ours' median in this walk.
+    """
+    from .. import nominal_kernel
+    from ..benchmarks import peers, walks
+
+    other = block["kernel"] == "numpy"
+    if other and nominal_kernel.load() is None:
+        progress(f"{name}: no compiled nominal kernel ({nominal_kernel.status()})")
+        return None
+    start = time.perf_counter()
+    with nominal_kernel.using(other):
+        summary = walks.scenario_walk(name, quick=quick).summary()
+    ours = summary["ours"]["median_us"]
+    ratios = {f"{key}_over_ours": _ratio((block.get(key) or {}).get("median_us"), ours)
+              for key in peers.PEERS + peers.EXTRA_PEERS}
+    ratios["ours_over_closed_form"] = _ratio(ours, summary["closed_form"]["median_us"])
+    out = {"kernel": "compiled" if other else "numpy", "load": nominal_kernel.status(), "ours": summary["ours"],
+           "closed_form": summary["closed_form"], "walk": summary["walk"], "ratios": ratios}
+    progress(f"{name} with the {out['kernel']} nominal tick: ours median {ours} us, closed form "
+             f"{summary['closed_form']['median_us']} us ({time.perf_counter() - start:.1f} s)")
+    return out
 
 
 def pushed_block(name: str, progress=_say) -> dict:
@@ -259,6 +297,16 @@ def targets(scenarios: dict, scaling: dict | None) -> dict:
             f"fastest qpmpc backend median / ours median on {scenario}, >= {factor:g}")
         add(f"{scenario}_cvxpy_over_ours", _ratio(med(scenario, "cvxpy"), ours), 100.0, True,
             f"cvxpy median / ours median on {scenario}, >= 100")
+    other = (scenarios.get("S1") or {}).get("other_kernel")
+    if other:  # the same three with the other nominal-tick path (the peers' medians of the same run)
+        kernel, r = other["kernel"], other["ratios"]
+        qpmpc = [v for v in (r.get("qpmpc_proxqp_over_ours"), r.get("qpmpc_daqp_over_ours")) if v is not None]
+        add(f"S1_{kernel}_ours_over_closed_form", r["ours_over_closed_form"], 2.0, False,
+            f"the same on S1 with the {kernel} nominal tick")
+        add(f"S1_{kernel}_fastest_qpmpc_over_ours", min(qpmpc) if qpmpc else None, 20.0, True,
+            f"the same on S1 with the {kernel} nominal tick")
+        add(f"S1_{kernel}_cvxpy_over_ours", r.get("cvxpy_over_ours"), 100.0, True,
+            f"the same on S1 with the {kernel} nominal tick")
     if scaling is not None:
         add("scaling_exponent", scaling["exponent"], 2.0, False, "fitted exponent of median time vs N, <= 2")
     return out
