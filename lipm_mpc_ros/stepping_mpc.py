@@ -329,6 +329,7 @@ class SteppingMpc:
         self._plan: FootstepPlan | None = None
         self._positions: np.ndarray | None = None      # (M, 2) adapted positions
         self._planned: np.ndarray | None = None
+        self._at_plan = True
         self._adapted_plan: FootstepPlan | None = None
         self._max_adjustment = 0.0
         self._base: tuple[bytes, Timeline, FootstepPlan] | None = None
@@ -364,8 +365,7 @@ class SteppingMpc:
         if self._plan is None:
             return None
         if self._adapted_plan is None:
-            distance = np.linalg.norm(self._positions - self._planned, axis=1)
-            self._max_adjustment = float(distance.max(initial=0.0))
+            self._max_adjustment = _largest_distance(self._positions - self._planned)
             self._adapted_plan = with_positions(self._plan, self._positions) if self._max_adjustment > 0 else self._plan
         return self._adapted_plan
 
@@ -382,8 +382,11 @@ class SteppingMpc:
         self._plan = plan
         self._planned = np.array([s.position for s in plan.steps])
         self._positions = self._planned.copy()
+        #: Whether every footstep is at its plan (:attr:`_positions` equals :attr:`_planned`).
+        self._at_plan = True
         self._phase_starts, self._phase_list = _phases(plan, self.geometry.double_support_duration)
         self._touchdowns = np.array([s.t for s in plan.steps])
+        self._touchdown_list = self._touchdowns.tolist()  # (the same floats: a tick's comparisons, without numpy's)
         #: Per phase of :func:`_phases` its feet (len(plan) where a phase has one), and the sole sets of the
         #: phases used so far (:meth:`_phase_table`).
         self._phase_feet = np.full((len(self._phase_list), 2), len(plan.steps))
@@ -414,7 +417,7 @@ class SteppingMpc:
         """The timeline with the fixed footsteps where they are and the adjustable ones at their plan."""
         base = self._positions.copy()
         base[adjustable] = self._planned[adjustable]
-        if np.array_equal(base, self._planned):
+        if _same(base, self._planned):
             self._base_plan = self._plan
             return timeline, base
         key = base.tobytes()
@@ -437,14 +440,19 @@ class SteppingMpc:
             self._adopt(plan)
         self._last_t = t
         end = t + self._sample_offsets[-1]
-        touchdowns = self._touchdowns
-        adjustable = [j for j in range(2, len(touchdowns)) if t + s.step_adjustment_lock < touchdowns[j] <= end]
-        base_timeline, base = self._base_timeline(timeline, adjustable)
-        if adjustable:
-            moved = _largest_distance(self._positions[adjustable] - self._planned[adjustable])
-            self._stepping = moved > STEPPING_DISTANCE
-        else:
+        touchdowns, lock = self._touchdown_list, t + s.step_adjustment_lock
+        adjustable = [j for j in range(2, len(touchdowns)) if lock < touchdowns[j] <= end]
+        if self._at_plan:  # every footstep at its plan (most ticks): the plan's own timeline, nothing moved
+            base_timeline, base = timeline, self._planned
+            self._base_plan = self._plan
             self._stepping = False
+        else:
+            base_timeline, base = self._base_timeline(timeline, adjustable)
+            if adjustable:
+                moved = _largest_distance(self._positions[adjustable] - self._planned[adjustable])
+                self._stepping = moved > STEPPING_DISTANCE
+            else:
+                self._stepping = False
         fixed_solution = None
         requested, self.step_requested = self.step_requested, False
         if (not self._stepping or not adjustable) and not ((self.always_step or requested) and adjustable):
@@ -458,9 +466,10 @@ class SteppingMpc:
                 A_reach, b_reach = self._reach_rows(adjustable, t, state)
                 keeps = float((A_reach @ base[adjustable].reshape(-1) - b_reach).max()) <= REACH_TOLERANCE
             if keeps or not adjustable:
-                if not np.array_equal(self._positions[adjustable], self._planned[adjustable]):
+                if not self._at_plan and not _same(self._positions[adjustable], self._planned[adjustable]):
                     self._positions[adjustable] = self._planned[adjustable]
                     self._adapted_plan = None
+                    self._at_plan = _same(self._positions, self._planned)
                 self._previous = (t, fixed_solution.jerks.copy())
                 return self._wrap(fixed_solution, ())
         solution = self._solve_stepping(t, state, base_timeline, base, adjustable, fixed_solution, start)
@@ -491,9 +500,14 @@ class SteppingMpc:
         return np.column_stack([np.interp(times, clock, com[:, axis]) for axis in range(2)])
 
     def _wrap(self, solution: Solution, adjusted: tuple[int, ...]) -> SteppingSolution:
-        fields = {name: getattr(solution, name) for name in Solution.__slots__}
-        return SteppingSolution(**fields, adapted_plan=self.adapted_plan, max_adjustment=self.max_adjustment,
-                                adjusted=adjusted)
+        """``solution`` as a :class:`SteppingSolution` with the footsteps as they now are: its fields copied one by
+        one (a nominal tick's: 3.5 µs; 5.1 through ``__init__`` by keyword)."""
+        wrapped = object.__new__(SteppingSolution)
+        for name in Solution.__slots__:
+            setattr(wrapped, name, getattr(solution, name))
+        wrapped.adapted_plan, wrapped.max_adjustment, wrapped.adjusted = (self.adapted_plan, self.max_adjustment,
+                                                                          adjusted)
+        return wrapped
 
     def _sensitivities(self, adjustable: list[int], times: np.ndarray, omega: float) -> np.ndarray:
         """(3N + 1, m): the ZMP, CoM velocity, CoM position (N samples each) and final-DCM changes per metre of
@@ -571,8 +585,8 @@ class SteppingMpc:
         layout = self._row_layout(phase, np.isfinite(points.offsets), adjustable)
         offsets = points.offsets - margin                                  # (P, E)
         moving = layout.moving
-        owner, edge = layout.owner, layout.edge
-        row_normals = points.normals[owner, edge]
+        # (take on the flattened arrays: the same gathers as [owner, edge], at a fraction of their cost)
+        row_normals = points.normals.reshape(-1, 2).take(layout.flat, 0)
         if len(moving):
             share = np.zeros(len(moving))                                  # the landed sole's weight
             double = layout.double
@@ -581,7 +595,8 @@ class SteppingMpc:
                 ramp = (np.minimum(np.maximum(since / self.transfer_time, 0.0), 1.0) if self.transfer_time > 0
                         else 1.0)
                 share[double] = np.where(layout.final, 0.5 * ramp, ramp)
-            weights = np.column_stack([1.0 - share, share])                # (k, 2): (1, 0) in single support
+            weights = np.empty((len(moving), 2))                           # (k, 2): (1, 0) in single support
+            weights[:, 0], weights[:, 1] = 1.0 - share, share
             soles = base[layout.sole_feet]                                 # (k, 2 feet, 2)
             centre = weights[:, :1] * soles[:, 0] + weights[:, 1:] * soles[:, 1]
             sole_normals, support = layout.normals, layout.support         # (k, E, 2), (k, 2, E)
@@ -589,20 +604,22 @@ class SteppingMpc:
                      + (centre[:, :1] * sole_normals[:, :, 0] + centre[:, 1:] * sole_normals[:, :, 1]) - margin)
             offsets[moving] = np.where(layout.edges, moved, np.inf)
             row_normals[layout.moving_rows] = layout.moving_normals
-        row_offsets = offsets[owner, edge]
-        count = len(owner)
+        row_offsets = offsets.reshape(-1).take(layout.flat)
+        count = len(layout.flat)
         block = np.zeros((count + spare, 2 * n + m2))
-        basis = points.basis[owner]
+        basis = points.basis.take(layout.owner, 0)
         block[:count, :n] = row_normals[:, :1] * basis
         block[:count, n:2 * n] = row_normals[:, 1:] * basis
         # The footsteps' columns: -(weight of the sole) × normal, for each adjustable sole of a moving point.
-        for r, c, k, slot in layout.footstep_columns:
-            w = -weights[k, slot, None] * row_normals[r]
-            block[r, c] = w[:, 0]
-            block[r, c + 1] = w[:, 1]
-        free = points.state[owner] @ state  # (R, 2): the ZMP's free response at each row's point
+        r, first, sole_weight = layout.footstep_columns
+        if len(r):
+            w = -weights.reshape(-1).take(sole_weight)[:, None] * row_normals[r]
+            flat = block.reshape(-1)
+            flat[first] = w[:, 0]
+            flat[first + 1] = w[:, 1]
+        free = points.state.take(layout.owner, 0) @ state  # (R, 2): the ZMP's free response at each row's point
         bounds = row_offsets - np.einsum("rd,rd->r", row_normals, free)
-        return block, points.slack[owner], bounds
+        return block, points.slack.take(layout.owner), bounds
 
     def _row_layout(self, phase: np.ndarray, finite: np.ndarray, adjustable: list[int]) -> _RowLayout:
         """:class:`_RowLayout` of the points in the phases ``phase`` (P,) whose timeline rows are ``finite`` (P, E),
@@ -616,11 +633,9 @@ class SteppingMpc:
         column = np.full(len(self._touchdowns) + 1, -1)
         column[adjustable] = np.arange(len(adjustable))
         foot_column = column[feet]                                         # (P, 2): the feet's variables, or -1
-        moving = np.flatnonzero((foot_column >= 0).any(axis=1))
+        on_moving = (foot_column >= 0).any(axis=1)                         # (P,): a point with an adjustable sole
+        moving = np.flatnonzero(on_moving)
         real = finite.copy()
-        empty = np.zeros(0, dtype=int)
-        double, touchdown, final, sole_feet = empty, np.zeros(0), np.zeros(0, dtype=bool), empty
-        normals, support, edges = np.zeros((0, MAX_EDGES, 2)), np.zeros((0, 2, MAX_EDGES)), real[:0]
         if len(moving):
             ph = phase[moving]
             table = self._phase_table(ph)
@@ -629,21 +644,25 @@ class SteppingMpc:
             sole_feet = np.minimum(feet[moving], len(self._touchdowns) - 1)
             normals, support, edges = table.normals[ph], table.support[ph], table.edges[ph]
             real[moving] = edges
+        else:
+            empty = np.zeros(0, dtype=int)
+            double, touchdown, final, sole_feet = empty, np.zeros(0), np.zeros(0, dtype=bool), empty
+            normals, support, edges = np.zeros((0, MAX_EDGES, 2)), np.zeros((0, 2, MAX_EDGES)), real[:0]
         order = np.argsort(phase, kind="stable")                           # grouped by phase, points in order
         point, edge = np.nonzero(real[order])                              # the real rows, point by point
         owner = order[point]
-        position = np.full(len(phase), -1)
-        position[moving] = np.arange(len(moving))
-        rows = np.flatnonzero(position[owner] >= 0)
-        k = position[owner[rows]]
-        columns = []
+        rows = np.flatnonzero(on_moving[owner])
+        k = (np.cumsum(on_moving) - 1)[owner[rows]]                        # each moving row's point, in moving
+        # The footstep columns (row, flat index of its x column in the rows' array, flat index of the sole's weight
+        # in the (k, 2) weights) of each adjustable sole slot of a moving point's rows, slot 0's first.
+        columns = [np.zeros(0, dtype=int)] * 3
         if len(moving):
-            for slot in range(2):
-                c = foot_column[moving[k], slot]
-                on = c >= 0
-                columns.append((rows[on], 2 * n + 2 * c[on], k[on], slot))
-        layout = _RowLayout(moving, double, touchdown, final, sole_feet, normals, support, edges, owner, edge, rows,
-                            normals[k, edge[rows]], tuple(columns))
+            c = foot_column[owner[rows]]                                   # (rows, 2 slots)
+            slot, on = np.nonzero(c.T >= 0)
+            width = 2 * n + 2 * len(adjustable)
+            columns = [rows[on], rows[on] * width + 2 * n + 2 * c[on, slot], 2 * k[on] + slot]
+        layout = _RowLayout(moving, double, touchdown, final, sole_feet, normals, support, edges, owner, edge,
+                            owner * finite.shape[1] + edge, rows, normals[k, edge[rows]], tuple(columns))
         self._layout = (key, layout)
         return layout
 
@@ -685,16 +704,14 @@ class SteppingMpc:
         if fixed_solution is not None:  # already solved this tick (footsteps within STEPPING_DISTANCE of held)
             candidates.append(("fallback:fixed_footsteps", fixed_solution.jerks, np.zeros((m, 2))))
         checked = self._check_all(problem, state, candidates)
-        qp_ok = bool(candidates) and candidates[0][0] == "proxqp_stepping" and checked[0].feasible
+        qp_ok = candidates[0][0] == "proxqp_stepping" and bool(checked.feasible[0])
         if not qp_ok and fixed_solution is None:
             # The QP's answer is missing, unconverged or breaks a constraint: the fixed-footstep MPC (a solve of its
             # own, with its own budget) with the footsteps held where they are, never moved back to the plan.
             fixed_solution = self.fixed.solve(t, state, self._held_timeline(timeline, base, adjustable))
             candidates.append(("fallback:fixed_footsteps", fixed_solution.jerks, held))
-            checked.append(self._check(problem, state, candidates[-1]))
-        feasible = np.array([c.feasible for c in checked])
-        reach_ok = np.array([c.reach_ok for c in checked])
-        merits = np.array([c.merit for c in checked])
+            checked = checked.joined(self._check_all(problem, state, candidates[-1:]))
+        feasible, reach_ok, merits = checked.feasible, checked.reach_ok, checked.merits
         infeasible_bounds = False
         if feasible.any():
             best = int(np.argmin(np.where(feasible, merits, np.inf)))
@@ -703,19 +720,20 @@ class SteppingMpc:
         elif reach_ok.any():
             # No candidate meets the optional bounds from this state: the one that breaks them least.
             infeasible_bounds = True
-            best = int(np.argmin(np.where(reach_ok, [c.bound_excess for c in checked], np.inf)))
+            best = int(np.argmin(np.where(reach_ok, checked.bound_excess, np.inf)))
         else:
             # No candidate keeps the reach (the plan is out of reach of a landed footstep and the QP failed):
             # the first candidate's jerks with its footsteps pulled back into the reach box by least squares.
             name0, jerks0, d0 = candidates[0]
             d_fix = _into_rows(problem.A_reach, problem.b_reach, d0.reshape(-1)).reshape(m, 2)
             candidates.append((f"fallback:{name0.split(':')[-1]}_reach_projected", jerks0, d_fix))
-            checked.append(self._check(problem, state, candidates[-1]))
+            checked = checked.joined(self._check_all(problem, state, candidates[-1:]))
             best = len(candidates) - 1
         name, _, d_best = candidates[best]
-        jerks, slack = checked[best].jerks, checked[best].slack
+        jerks, slack, merit = checked.jerks[best], checked.slacks[best], float(checked.merits[best])
         self._positions[adjustable] = base[adjustable] + d_best
         self._adapted_plan = None
+        self._at_plan = _same(self._positions, self._planned)
         self._previous = (t, jerks.copy())
         moves = _distances(d_best)
         self._stepping = bool(m) and float(moves.max()) > STEPPING_DISTANCE
@@ -732,15 +750,15 @@ class SteppingMpc:
         elif late > 0:
             message += f"; {late * 1e3:.2f} ms past the deadline"
         if infeasible_bounds:
-            message += f"; bounds infeasible from this state (best plan {checked[best].bound_excess * 100:.3g} % over)"
+            message += f"; bounds infeasible from this state (best plan {checked.bound_excess[best] * 100:.3g} % over)"
         if name != "proxqp_stepping":
-            message += f"; applied {name.split(':', 1)[-1]} (cost {checked[best].merit:.6g})"
+            message += f"; applied {name.split(':', 1)[-1]} (cost {merit:.6g})"
         fallback = name != "proxqp_stepping" or infeasible_bounds
         return SteppingSolution(  # (directly: not a Solution copied into one by _wrap)
             jerk=jerks[0].copy(), times=problem.times, states=states, zmp=zmp, source=name, fallback=fallback,
             iterations=iterations, solve_time=clock() - start,
             qp_time=qp_time + (fixed_solution.qp_time if fixed_solution is not None else 0.0),
-            max_violation=float(slack.max(initial=0.0)), objective=checked[best].merit, message=message,
+            max_violation=float(slack.max(initial=0.0)), objective=merit, message=message,
             jerks=jerks, margin=margin, adapted_plan=self.adapted_plan, max_adjustment=self.max_adjustment,
             adjusted=tuple(adjustable),
         )
@@ -799,13 +817,10 @@ class SteppingMpc:
             return None, np.zeros(0)
         return rows, self.fixed._row_bounds(state, np.zeros(0))
 
-    def _check(self, problem: _SteppingQp, state: np.ndarray, candidate) -> _Checked:
-        """A candidate's jerks (clipped to ``jerk_limit``), its true cost with the least relief and slacks,
-        and whether it keeps the reach and the optional bounds."""
-        return self._check_all(problem, state, [candidate])[0]
-
-    def _check_all(self, problem: _SteppingQp, state: np.ndarray, candidates) -> list[_Checked]:
-        """:meth:`_check` of each of ``candidates`` (name, jerks (n, 2), d (m, 2)), all at once."""
+    def _check_all(self, problem: _SteppingQp, state: np.ndarray, candidates) -> _Checks:
+        """Each of ``candidates`` (name, jerks (n, 2), d (m, 2)) checked, all at once: its jerks (clipped to
+        ``jerk_limit``), its true cost with the least relief and slacks, and whether it keeps the reach and the optional
+        bounds."""
         jerks = np.stack([c[1] for c in candidates])                   # (K, n, 2)
         d = np.stack([c[2] for c in candidates]).reshape(len(candidates), -1)
         limit = self.settings.jerk_limit
@@ -814,8 +829,7 @@ class SteppingMpc:
         merits, slacks = problem.merits(jerks, d)
         reach = problem.reach_excesses(d) <= REACH_TOLERANCE
         excess = self.fixed._bound_excesses(jerks, state) if self._bounded else np.full(len(candidates), -np.inf)
-        return [_Checked(jerks[k], float(merits[k]), slacks[k], bool(reach[k]), float(excess[k]),
-                         bool(reach[k]) and excess[k] <= BOUND_TOLERANCE) for k in range(len(candidates))]
+        return _Checks(jerks, merits, slacks, reach, excess, reach & (excess <= BOUND_TOLERANCE))
 
     def _run(self, problem: _SteppingQp, warm_start: tuple[np.ndarray, np.ndarray] | None = None,
              ) -> tuple[np.ndarray | None, str, int, float]:
@@ -863,7 +877,7 @@ class SteppingMpc:
 
     def _held_timeline(self, timeline: Timeline, base: np.ndarray, adjustable: list[int]) -> Timeline:
         """The timeline with every footstep where it is now (``timeline``: the base one, adjustable at their plan)."""
-        if np.array_equal(self._positions[adjustable], base[adjustable]):
+        if _same(self._positions[adjustable], base[adjustable]):
             return timeline
         key = self._positions.tobytes()
         if self._held is None or self._held[0] != key:
@@ -876,6 +890,12 @@ class SteppingMpc:
         starts = self.fixed._interval_starts  # horizon.starts, computed once
         index = np.searchsorted(t_prev + starts, t + starts + 1e-9, side="right") - 1
         return jerks[np.minimum(np.maximum(index, 0), len(jerks) - 1)]  # (np.clip costs twice as much)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether ``a`` and ``b``, two arrays of one shape, are equal (``np.array_equal``'s answer without its checks:
+    3.3 µs instead of 4.7 on a plan's positions)."""
+    return bool((a == b).all())
 
 
 def _distances(d: np.ndarray) -> np.ndarray:
@@ -941,7 +961,8 @@ class _SharedPolygons(Sequence):
                  planned: np.ndarray, planned_timeline: Timeline | None) -> None:
         self._built, self._cache, self._feet = built, cache, phase_feet
         self._positions = np.concatenate([positions, np.zeros((1, 2))])  # phase_feet's padding: a fixed point
-        self._at_plan = np.concatenate([np.all(positions == planned, axis=1), [True]])
+        at_plan = np.concatenate([np.all(positions == planned, axis=1), [True]])
+        self._phase_at_plan = at_plan[phase_feet].all(axis=1).tolist()  # per phase: both its soles at their plan
         self._planned = planned_timeline
 
     def __len__(self) -> int:
@@ -951,10 +972,9 @@ class _SharedPolygons(Sequence):
         if isinstance(k, slice):
             return [self[i] for i in range(*k.indices(len(self)))]
         k = k if k >= 0 else k + len(self)
-        feet = self._feet[k]
-        if self._planned is not None and self._at_plan[feet].all():
+        if self._planned is not None and self._phase_at_plan[k]:
             return self._planned.polygons[k]
-        key = (k, self._positions[feet].tobytes())
+        key = (k, self._positions[self._feet[k]].tobytes())
         polygon = self._cache.get(key)
         if polygon is None:
             polygon = self._built[k]
@@ -994,7 +1014,9 @@ class _RowLayout:
     double support (indices into ``moving``) with their phase's touchdown (s) and whether it is the final stance,
     their soles' footsteps (k, 2), their phases' sole sets (normals (k, E, 2), support values (k, 2, E), real edges
     (k, E)); the rows (point ``owner``, ``edge``: grouped by phase, points in order), the moving points' rows and
-    their normals, and per adjustable sole slot the footstep columns (rows, first column, moving point, slot)."""
+    their normals, and the footstep columns of every adjustable sole of a moving point's rows (rows, flat index of
+    the x column in the rows' array, flat index of the sole's weight in the (k, 2) weights); ``flat``: the rows'
+    index into the points' (P, E) arrays, ``owner * E + edge``."""
 
     moving: np.ndarray
     double: np.ndarray
@@ -1006,23 +1028,30 @@ class _RowLayout:
     edges: np.ndarray
     owner: np.ndarray
     edge: np.ndarray
+    flat: np.ndarray
     moving_rows: np.ndarray
     moving_normals: np.ndarray
     footstep_columns: tuple
 
 
 @dataclass(frozen=True)
-class _Checked:
-    """One candidate as checked: jerks (n, 2) as applied (clipped to ``jerk_limit``), its true cost, the ZMP slack
-    (n_slack,) it needs at each constraint point (m), whether it keeps the reach, its worst excess of the optional
-    bounds (relative, ≤ 0: met; -inf without bounds) and whether it meets both."""
+class _Checks:
+    """K candidates as checked (:meth:`SteppingMpc._check_all`), one row each: jerks (K, n, 2) as applied (clipped to
+    ``jerk_limit``), their true costs (K,), the ZMP slack (K, n_slack) each needs at each constraint point (m), whether
+    each keeps the reach (K,), its worst excess of the optional bounds (K,; relative, ≤ 0: met; -inf without bounds)
+    and whether it meets both (K,)."""
 
     jerks: np.ndarray
-    merit: float
-    slack: np.ndarray
-    reach_ok: bool
-    bound_excess: float
-    feasible: bool
+    merits: np.ndarray
+    slacks: np.ndarray
+    reach_ok: np.ndarray
+    bound_excess: np.ndarray
+    feasible: np.ndarray
+
+    def joined(self, more: _Checks) -> _Checks:
+        """These candidates, then ``more``."""
+        return _Checks(*(np.concatenate([getattr(self, f.name), getattr(more, f.name)])
+                         for f in dataclasses.fields(self)))
 
 
 @dataclass(frozen=True)
@@ -1099,7 +1128,9 @@ class _SteppingQp:
     def jerks(self, x: np.ndarray) -> np.ndarray:
         """Jerks (n, 2) of a point ``x`` of the QP."""
         n = self.n
-        return np.column_stack([self.basis @ x[:n], self.basis @ x[n:2 * n]])
+        jerks = np.empty((n, 2))
+        jerks[:, 0], jerks[:, 1] = self.basis @ x[:n], self.basis @ x[n:2 * n]
+        return jerks
 
     def deviations(self, x: np.ndarray) -> np.ndarray:
         """Footstep deviations (m, 2) of a point ``x`` of the QP, in m."""
