@@ -235,7 +235,7 @@ class WalkingMpc:
         self.clock = clock or _perf_counter
         single_threaded_linear_algebra()
         if compiled.wanted():  # (LIPM_MPC_NUMBA=1: the nominal tick's compiled plan, loaded here, before any tick)
-            nominal_kernel.load()
+            nominal_kernel.enable()
         self.model = LipmModel(s.com_height, s.gravity)
         self.horizon = walking_horizon(s.sampling_period, s.horizon_steps, s.control_period)
         self.cost = condensed_cost(self.horizon, self.model, s)

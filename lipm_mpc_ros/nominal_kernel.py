@@ -85,15 +85,28 @@ _KERNEL = Kernel(_plan_loops, _signature)
 
 
 def load() -> Callable[..., float] | None:
-    """Load the compiled kernel now, in this thread (:meth:`~lipm_mpc_ros.compiled.Kernel.load`); None on failure."""
+    """Load the compiled kernel now, in this thread (:meth:`~lipm_mpc_ros.compiled.Kernel.load`); None on failure.
+    Loaded is not used: :func:`enable` makes it the default, :func:`using` picks a path for a while."""
     return _KERNEL.load()
 
 
+def enable() -> Callable[..., float] | None:
+    """Load the kernel and make it the path of every tick from now on (what ``LIPM_MPC_NUMBA=1`` asks: the first
+    :class:`~lipm_mpc_ros.mpc.WalkingMpc` built calls it); None, and numpy, where it cannot load."""
+    global _default
+    _default = load()
+    return _default
+
+
 def compiled() -> Callable[..., float] | None:
-    """The compiled kernel if loaded (and not turned off by :func:`using`), else None: the caller's numpy path."""
-    return None if _override is False else _KERNEL.compiled
+    """The kernel a tick runs: the compiled one once enabled (:func:`enable`) or within :func:`using` it, else
+    None: the caller's numpy path."""
+    if _override is None:
+        return _default
+    return _KERNEL.compiled if _override else None
 
 
+_default: Callable[..., float] | None = None  # (enable)
 _override: bool | None = None  # (using)
 
 
@@ -109,7 +122,7 @@ def using(kernel: bool) -> Iterator[None]:
     global _override
     previous, _override = _override, kernel
     if kernel:
-        load()
+        load()  # (where it cannot load, compiled() stays None: numpy)
     try:
         yield
     finally:

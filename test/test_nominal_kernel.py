@@ -114,7 +114,8 @@ def test_the_kernels_plan_and_excess_are_numpys(kernel):
 
 def test_the_kernel_runs_only_where_it_gives_the_same_answer(monkeypatch):
     """The kernel is called on the nominal ticks, not where a phase change falls inside an interval nor with a
-    timeline of another ω (the numpy path's extra points and ξ*_N correction): counted through a wrapper."""
+    timeline of another ω (the numpy path's extra points and ξ*_N correction), and only where asked (loaded is
+    not enabled): counted through a wrapper."""
     calls = []
     real = nominal_kernel.plan
 
@@ -139,6 +140,7 @@ def test_the_kernel_runs_only_where_it_gives_the_same_answer(monkeypatch):
         assert len(calls) == 1
     with nominal_kernel.using(False):
         mpc.solve(0.5, state, timeline)
+    mpc.solve(0.5, state, timeline)  # loaded but not enabled (no LIPM_MPC_NUMBA): numpy
     assert len(calls) == 1
 
 
