@@ -107,7 +107,6 @@ from .messages import (
     ERROR,
     OK,
     RELIABLE_QOS,
-    STREAM_QOS,
     WARN,
     FrameSettings,
     check_frame,
@@ -1060,7 +1059,9 @@ class FakeRobotNode(GuardedNode):
 
     # ------------------------------------------------------------ outputs
     def _publish(self, now: float) -> bool:
-        """Publish the clock (lockstep), the true ZMP at ``now`` and the measurement taken ``latency`` earlier.
+        """Publish the clock (lockstep), the measurement taken ``latency`` earlier (``com_state``, then
+        ``zmp_measured``: the mpc node's tick waits for them, so they go first), then the true ZMP at ``now`` and
+        the feet.
 
         Returns:
             Whether a ``com_state`` was published (lockstep: its stamp is the one awaited).
@@ -1073,21 +1074,20 @@ class FakeRobotNode(GuardedNode):
             clock = self.get_clock()
             if isinstance(clock, ROSClock) and clock.ros_time_is_active:  # use_sim_time: its own clock at once
                 clock.set_ros_time_override(Time(nanoseconds=self.lockstep.time_ns, clock_type=clock.clock_type))
+        measured = self.sim.history.read(now - s.latency)
+        if measured is not None:
+            t, state = measured
+            stamp, rng = seconds_to_stamp(t), self._rng
+            self._state_pub.publish(odometry_msg(
+                state[0] + rng.normal(0.0, s.position_noise, 2), state[1] + rng.normal(0.0, s.velocity_noise, 2),
+                s.com_height, frame, "com", stamp, out=self._state_msg))
+            self._zmp_pub.publish(point_msg(self.sim.model.zmp(state) + rng.normal(0.0, s.zmp_noise, 2), frame,
+                                            stamp, out=self._zmp_msg))
+            if self.lockstep is not None:
+                self.lockstep.awaited = (stamp.sec, stamp.nanosec)
         self._true_zmp_pub.publish(point_msg(self.sim.true_zmp(), frame, stamp_now, out=self._true_zmp_msg))
         self._publish_feet(frame, stamp_now)
-        measured = self.sim.history.read(now - s.latency)
-        if measured is None:
-            return False
-        t, state = measured
-        stamp, rng = seconds_to_stamp(t), self._rng
-        self._state_pub.publish(odometry_msg(
-            state[0] + rng.normal(0.0, s.position_noise, 2), state[1] + rng.normal(0.0, s.velocity_noise, 2),
-            s.com_height, frame, "com", stamp, out=self._state_msg))
-        self._zmp_pub.publish(point_msg(self.sim.model.zmp(state) + rng.normal(0.0, s.zmp_noise, 2), frame, stamp,
-                                        out=self._zmp_msg))
-        if self.lockstep is not None:
-            self.lockstep.awaited = (stamp.sec, stamp.nanosec)
-        return True
+        return measured is not None
 
     def _publish_feet(self, frame: str, stamp: StampMsg) -> None:
         """``true_support_polygon`` (the soles on the ground; empty: none, or feet unknown) and ``true_feet``."""

@@ -208,6 +208,7 @@ from .messages import (
     com_reference_msg,
     measurement_time,
     odometry_to_state,
+    odometry_values,
     plan_to_path,
     point_to_array,
     predicted_com_msg,
@@ -450,7 +451,7 @@ class MpcNode(GuardedNode, LifecycleNode):
             event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_plan_qos))
         self._topics += [
             self._plan_sub,
-            self.guarded_subscription(Odometry, "com_state", self.on_com_state, STREAM_QOS),
+            self.guarded_subscription(Odometry, "com_state", self.on_com_state, STREAM_QOS, raw=True),
             self.guarded_subscription(PointStamped, "zmp_measured", self.on_zmp, STREAM_QOS),
         ]
         self.velocity = VelocityInput(self, settings, lambda: clock_seconds(self.get_clock()),
@@ -481,9 +482,13 @@ class MpcNode(GuardedNode, LifecycleNode):
         self._pending = None
 
     # ------------------------------------------------------------ inputs
-    def on_com_state(self, msg: Odometry) -> None:
+    def on_com_state(self, msg: Odometry | bytes) -> None:
         """Take a CoM state (ValueError if malformed or stale on arrival) and tick, or wait for its ZMP.
 
+        The subscription is raw: the message's bytes are read by
+        :func:`~lipm_mpc_ros.ros.messages.odometry_values` (a message object
+        is taken too), so that the state's way to its command skips rclpy's
+        deserialization (45 µs of an Odometry's 36-double covariances).
         Its time is its stamp (a zero stamp: its arrival; a stamp ahead of
         the node clock by up to ``state_timeout``: its arrival too). A state
         not newer than the newest one is dropped (counted). A state farther
@@ -495,10 +500,12 @@ class MpcNode(GuardedNode, LifecycleNode):
         if now is None:
             return
         s = self.controller.settings
-        check_frame(msg.header, self.frames.value.world_frame, "com_state")
-        position, velocity = odometry_to_state(msg)
-        t = min(measurement_time(msg.header.stamp, now, s.state_timeout), now)
-        if not (msg.header.stamp.sec or msg.header.stamp.nanosec):  # unstamped: as old as the latency identified
+        values = odometry_values(msg)
+        check_frame(values.frame_id, self.frames.value.world_frame, "com_state")
+        position, velocity = odometry_to_state(values)
+        stamp = values.stamp
+        t = min(measurement_time(stamp, now, s.state_timeout), now)
+        if not (stamp.sec or stamp.nanosec):  # unstamped: as old as the latency identified
             t = min(self.controller.latency.observe(now, velocity), now)
         if now - t > s.state_timeout:
             raise ValueError(f"stamp is {now - t:.3f} s old, older than state_timeout = {s.state_timeout} s")
@@ -507,7 +514,7 @@ class MpcNode(GuardedNode, LifecycleNode):
             self._reinitialize_if_far(now, t, position)
         if not self.estimator.measure_state(t, position, velocity):
             return  # out of order or a duplicate: it cannot make the estimate fresher
-        self._stamp = msg.header.stamp if msg.header.stamp.sec or msg.header.stamp.nanosec else seconds_to_stamp(t)
+        self._stamp = stamp if stamp.sec or stamp.nanosec else seconds_to_stamp(t)
         if self._first_plan is not None:
             self._admit_first_plan(now)
         self._waiting = self._awaits_zmp(now)
