@@ -21,8 +21,10 @@ The objects made before spinning are frozen out of the garbage collector
 (``gc.freeze``), so that its full collections stay short while the loop runs.
 With ``LIPM_MPC_NUMBA=1`` a node that samples feet loads numba's compiled
 kernel before it spins (:mod:`lipm_mpc_ros.feet_kernel`: 1-3 s more at
-start; by default the feet are sampled with numpy, and nothing heavy is
-imported: a node starts in about a second).
+start), and a node's MPC its nominal tick's when the node builds it
+(:mod:`lipm_mpc_ros.nominal_kernel`); by default the feet are sampled and
+the ticks planned with numpy, and nothing heavy is imported: a node starts
+in about a second.
 
 :class:`TriggeredTick` is the control loop's trigger: one tick per control
 period, run by the arrival of the measurement when one comes in time (no
@@ -141,7 +143,8 @@ def schedule(node: Node, priority: int, at_start: bool = False) -> bool:
 
 
 def load_compiled_kernels(logger=None) -> str | None:
-    """With ``LIPM_MPC_NUMBA=1``, load numba's compiled feet kernel now if this process samples feet.
+    """With ``LIPM_MPC_NUMBA=1``, load numba's compiled feet kernel now if this process samples feet (and log the
+    MPC's nominal-tick kernel, :mod:`~lipm_mpc_ros.nominal_kernel`, which the node's MPC loaded when it was built).
 
     A node calls it before its loop (:func:`run` does): loaded while the loop
     runs, numba stalled the loop's thread by up to 0.3 s (it holds the GIL).
@@ -151,6 +154,9 @@ def load_compiled_kernels(logger=None) -> str | None:
     Returns:
         The kernel's status (logged at info on ``logger``), or None when nothing was asked or nothing samples feet.
     """
+    nominal = sys.modules.get("lipm_mpc_ros.nominal_kernel")  # (loaded with the node's MPC, when it was built)
+    if logger is not None and nominal is not None and nominal.status() != "not loaded":
+        logger.info(f"nominal tick kernel: {nominal.status()}")
     kernel = sys.modules.get("lipm_mpc_ros.feet_kernel")
     if kernel is None or not kernel.wanted():
         return None
