@@ -89,13 +89,14 @@ class FootstepPlan:
         """
         positions = np.asarray(positions, dtype=float)
         steps = list(self.steps)
-        for i in np.flatnonzero(np.any(positions != self.values[:, :2], axis=1)):
+        changed = np.flatnonzero((positions != self.values[:, :2]).any(axis=1))
+        for i in changed.tolist():
             s = steps[i]
             steps[i] = Footstep(s.foot, float(positions[i, 0]), float(positions[i, 1]), s.yaw, s.t)
-        if not (np.isfinite(positions).all() and (np.abs(positions) <= MAX_COORDINATE).all()):
+        if not (np.abs(positions) <= MAX_COORDINATE).all():  # (False for a NaN or an infinity too)
             return FootstepPlan(tuple(steps))
         values = self.values.copy()
-        values[:, :2] = [(s.x, s.y) for s in steps]
+        values[changed, :2] = positions[changed]  # the footsteps' own (x, y): the others' are this plan's
         values.flags.writeable = False
         moved = object.__new__(FootstepPlan)
         object.__setattr__(moved, "steps", tuple(steps))

@@ -110,9 +110,13 @@ def _read_only(array: np.ndarray) -> np.ndarray:
     return array
 
 
+#: A sole's corners in its own frame, in half lengths and half widths (counter-clockwise).
+_CORNERS = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=float)
+
+
 def sole(x: float, y: float, yaw: float, length: float, width: float) -> SupportPolygon:
     """Rectangle ``length`` × ``width`` (m) centred on (x, y), rotated by ``yaw`` (rad)."""
-    half = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=float) * [length / 2.0, width / 2.0]
+    half = _CORNERS * [length / 2.0, width / 2.0]
     c, s = np.cos(yaw), np.sin(yaw)
     rotation = np.array([[c, -s], [s, c]])
     return SupportPolygon(half @ rotation.T + [x, y])
@@ -129,35 +133,37 @@ def convex_hull(points: np.ndarray) -> SupportPolygon:
         ValueError: if ``points`` is not (n, 2) and finite, or spans no area (fewer than 3 vertices).
     """
     points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 2 or not np.all(np.isfinite(points)):
+    if points.ndim != 2 or points.shape[1] != 2 or not np.isfinite(points).all():
         raise ValueError(f"convex_hull needs finite (n, 2) points, got shape {points.shape}")
     xy = points.tolist()
     order = sorted(range(len(xy)), key=xy.__getitem__)  # by x, then y
     ys = [y for _, y in xy]
     extent = max(xy[order[-1]][0] - xy[order[0]][0], max(ys) - min(ys)) if xy else 0.0
     tolerance = COLLINEAR_TOLERANCE * max(1.0, extent)
-
-    def turns_left(o: int, a: int, b: int) -> bool:
-        """Whether the chain turns left at ``a`` (from ``o``, to ``b``): ``a`` farther than ``tolerance``
-        right of the line from ``o`` to ``b``."""
-        (ox, oy), (ax, ay), (bx, by) = xy[o], xy[a], xy[b]
-        cross = (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
-        return cross > tolerance * math.hypot(bx - ox, by - oy)
-
-    def chain(indices: list[int]) -> list[int]:
-        kept: list[int] = []
-        for i in indices:
-            while len(kept) >= 2 and not turns_left(kept[-2], kept[-1], i):
-                kept.pop()
-            kept.append(i)
-        return kept[:-1]
-
-    hull = chain(order) + chain(order[::-1])  # lower chain left to right, then upper chain right to left
+    hull = _chain(xy, order, tolerance) + _chain(xy, order[::-1], tolerance)  # lower chain, then upper chain
     if len(hull) < 3:
         raise ValueError(f"the hull of these {len(points)} points spans no area")
-    return SupportPolygon(points[hull])
+    return SupportPolygon(points.take(hull, 0))
+
+
+def _chain(xy: list[list[float]], indices: list[int], tolerance: float) -> list[int]:
+    """One chain of :func:`convex_hull` through the points ``xy`` (m) in the order ``indices``, its last point left out:
+    a point is kept while the chain turns left at it, i.e. while it is farther than ``tolerance`` (m) right of the
+    line from the point before it to the next one."""
+    kept: list[int] = []
+    for i in indices:
+        bx, by = xy[i]
+        while len(kept) >= 2:
+            ox, oy = xy[kept[-2]]
+            ax, ay = xy[kept[-1]]
+            dx, dy = bx - ox, by - oy
+            if (ax - ox) * dy - (ay - oy) * dx > tolerance * math.hypot(dx, dy):
+                break  # a left turn at the last point kept
+            kept.pop()
+        kept.append(i)
+    return kept[:-1]
 
 
 def double_support(first: SupportPolygon, second: SupportPolygon) -> SupportPolygon:
     """Support polygon of two soles on the ground: the hull of both."""
-    return convex_hull(np.vstack([first.vertices, second.vertices]))
+    return convex_hull(np.concatenate([first.vertices, second.vertices]))

@@ -61,28 +61,44 @@ class FootGeometry:
 _BLOCK_EXPONENT: float = 300.0
 
 
-def _discounted_sums(phase: np.ndarray, values: np.ndarray, backward: bool) -> np.ndarray:
-    """``x_k = Σ_{j >= k} e^{-(φ_j - φ_k)} v_j`` (``backward``) or ``Σ_{j <= k} e^{-(φ_k - φ_j)} v_j``.
+#: One block of :func:`_discounted_sums`: ``(start, end, e^{-(φ_j - φ_start)} (len, 1), e^{φ_k - φ_start} (len, 1),
+#: e^{-(φ_end - φ_start)} or None for the last block)``, what depends on the phase only.
+_Block = tuple[int, int, np.ndarray, np.ndarray, "np.float64 | None"]
 
-    The solution of ``x_k = v_k + e^{-(φ_{k+1} - φ_k)} x_{k+1}`` (resp. ``x_{k-1}``) for a non-decreasing
-    ``phase`` (n,) and ``values`` (n, c), vectorized: blocks over which ``φ`` spans at most
-    :data:`_BLOCK_EXPONENT` are summed with one cumulative sum each, the blocks chained by their end values.
-    """
-    if not backward:
-        return _discounted_sums(-phase[::-1], values[::-1], True)[::-1]
+
+def _discount_blocks(phase: np.ndarray) -> list[_Block]:
+    """The blocks of :func:`_discounted_sums` (backward) over a non-decreasing ``phase`` (n,), last first: each spans
+    at most :data:`_BLOCK_EXPONENT` of ``φ``, so that its exponentials neither overflow nor vanish."""
     n = len(phase)
-    out = np.empty_like(values, dtype=float)
+    blocks: list[_Block] = []
     end = n  # the block [start, end); x_end (already computed) carries the rest
     while end > 0:
         start = int(np.searchsorted(phase, phase[end - 1] - _BLOCK_EXPONENT, "left"))
         start = min(start, end - 1)
         block = phase[start:end] - phase[start]  # in [0, _BLOCK_EXPONENT]
-        terms = np.exp(-block)[:, None] * values[start:end]
-        sums = np.cumsum(terms[::-1], axis=0)[::-1]  # Σ_{j=k}^{end-1}
-        if end < n:
-            sums = sums + np.exp(-(phase[end] - phase[start])) * out[end]
-        out[start:end] = np.exp(block)[:, None] * sums
+        carry = np.exp(-(phase[end] - phase[start])) if end < n else None
+        blocks.append((start, end, np.exp(-block)[:, None], np.exp(block)[:, None], carry))
         end = start
+    return blocks
+
+
+def _discounted_sums(blocks: list[_Block], values: np.ndarray) -> np.ndarray:
+    """``x_k = Σ_{j >= k} e^{-(φ_j - φ_k)} v_j`` for ``values`` (n, c), over the :func:`_discount_blocks` of ``φ``.
+
+    The solution of ``x_k = v_k + e^{-(φ_{k+1} - φ_k)} x_{k+1}``, vectorized: each block summed with one
+    cumulative sum, the blocks chained by their end values. (The forward sums ``Σ_{j <= k} e^{-(φ_k - φ_j)} v_j``
+    are these over the reversed ``-φ`` and ``values``.) The blocks are computed once per knot times
+    (:meth:`Timeline._prepare_references`: a moved timeline shares them).
+    """
+    if len(blocks) == 1:  # (most plans: φ spans less than _BLOCK_EXPONENT)
+        _, _, down, up, _ = blocks[0]
+        return up * np.cumsum((down * values)[::-1], axis=0)[::-1]
+    out = np.empty_like(values, dtype=float)
+    for start, end, down, up, carry in blocks:
+        sums = np.cumsum((down * values[start:end])[::-1], axis=0)[::-1]  # Σ_{j=k}^{end-1}
+        if carry is not None:
+            sums = sums + carry * out[end]
+        out[start:end] = up * sums
     return out
 
 
@@ -126,6 +142,11 @@ class _LazyPolygons(Sequence):
         if item is False:
             item = self._items[k] = self._build(k if k >= 0 else k + len(self))
         return item
+
+
+#: Where each entry (row, x/y pair) of the reference table comes from in :meth:`Timeline._prepare_references`'
+#: parts: rows [z_a, z_a, m], [m, m, 0], [0, A/2, ω A/2], [0, B/2, -ω B/2].
+_TABLE_PARTS = np.array([0, 0, 1, 1, 1, 6, 6, 2, 4, 6, 3, 5])
 
 
 def _knot_zmp(centres: np.ndarray) -> np.ndarray:
@@ -189,7 +210,7 @@ class Timeline:
         self._padded_offsets = np.full((k + 1, MAX_EDGES), np.inf)
         self._built = np.zeros(k + 1, dtype=bool)
         self._built[0] = True
-        self._areas = np.full(k, np.nan)
+        self._areas: list[float | None] = [None] * k  # (_area: None until computed)
         self._prepare_support_lookup()
         self._knot_times = np.asarray(knot_times, dtype=float)
         self._knot_zmp = np.asarray(knot_zmp, dtype=float)
@@ -254,30 +275,30 @@ class Timeline:
         old = self.plan
         if old is None or self.geometry is None:
             raise ValueError("only a timeline built by Timeline.from_plan can be moved")
-        if len(plan.steps) != len(old.steps) or not np.array_equal(plan.values[:, 2:], old.values[:, 2:]):
+        if len(plan.steps) != len(old.steps) or not (plan.values[:, 2:] == old.values[:, 2:]).all():
             raise ValueError("a moved plan keeps its footsteps' count, times and yaws")
         K = len(self._phase_starts)
-        phase_moved = np.zeros(K, dtype=bool)
-        moved = np.flatnonzero(np.any(plan.values[:, :2] != old.values[:, :2], axis=1)).tolist()
-        for f in moved:
-            phase_moved[max(2 * f - 2, 0):min(2 * f + 1, K)] = True  # the phases on footstep f (_phase_soles)
+        changed = np.flatnonzero((plan.values[:, :2] != old.values[:, :2]).any(axis=1))
+        first, last = np.maximum(2 * changed - 2, 0), np.minimum(2 * changed, K - 1)  # its phases (_phase_soles)
+        # A phase change's window keeps its resolved polygon if none of the phases that meet there moved: the windows
+        # whose phases [before, after] (both non-decreasing) meet a footstep's [first, last] are one range.
+        moved = zip(changed.tolist(), first.tolist(), last.tolist(), self._window_after.searchsorted(first).tolist(),
+                    self._window_before.searchsorted(last, "right").tolist())
         new = object.__new__(Timeline)
         new._soles = dict(self._soles)  # the soles that did not move are this timeline's
-        for f in moved:
-            new._soles.pop(f, None)
         new.plan, new.geometry, new.omega = plan, self.geometry, self.omega
-        new.polygons = _plan_polygons(plan, self.geometry, new._soles)
         new._phase_starts = self._phase_starts
         new._padded_normals, new._padded_offsets = self._padded_normals.copy(), self._padded_offsets.copy()
-        new._built = self._built.copy()
-        new._built[1:][phase_moved] = False  # (rebuilt, then overwritten, when used)
-        new._areas = self._areas.copy()
-        new._areas[phase_moved] = np.nan
+        new._built, new._areas, rows = self._built.copy(), self._areas.copy(), self._support_rows.copy()
         new._support_edges, new._window_before, new._window_after = (self._support_edges, self._window_before,
                                                                      self._window_after)
-        # A phase change's window keeps its resolved polygon if none of the phases that meet there moved.
-        count = np.concatenate([[0], np.cumsum(phase_moved)])
-        new._support_rows = np.where(count[self._window_after + 1] == count[self._window_before], self._support_rows, 0)
+        for f, a, b, windows_from, windows_to in moved:
+            new._soles.pop(f, None)
+            new._built[a + 1:b + 2] = False  # (rebuilt, then overwritten, when used)
+            new._areas[a:b + 1] = [None] * (b + 1 - a)
+            rows[windows_from:windows_to] = 0
+        new.polygons = _plan_polygons(plan, self.geometry, new._soles)
+        new._support_rows = rows
         new._knot_times, new._time_terms = self._knot_times, self._time_terms
         new._knot_zmp = _knot_zmp(plan.values[:, :2])
         new._prepare_references()
@@ -291,7 +312,7 @@ class Timeline:
 
     def _prepare_halfplanes(self, rows: np.ndarray) -> None:
         """Fill the padded half-planes of the phases ``rows - 1`` not built yet."""
-        for row in np.unique(rows[~self._built[rows]]).tolist():
+        for row in sorted(set(rows[~self._built[rows]].tolist())):
             polygon = self.polygons[row - 1]
             if polygon is not None:
                 polygon.padded_halfplanes(out=(self._padded_normals[row], self._padded_offsets[row]))
@@ -320,7 +341,7 @@ class Timeline:
     def _resolve_windows(self, windows: np.ndarray) -> None:
         """Fill :attr:`_support_rows` for ``windows`` (the smallest polygon of the phases that meet there)
         and build the half-planes of those polygons."""
-        for j in np.unique(windows[self._support_rows[windows] == 0]).tolist():
+        for j in sorted(set(windows[self._support_rows[windows] == 0].tolist())):
             first, last = int(self._window_before[j]), int(self._window_after[j])
             if first == last:
                 phase = last
@@ -340,10 +361,11 @@ class Timeline:
         return rows
 
     def _area(self, k: int) -> float:
-        if np.isnan(self._areas[k]):
+        area = self._areas[k]
+        if area is None:
             polygon = self.polygons[k]
-            self._areas[k] = np.inf if polygon is None else polygon.area
-        return float(self._areas[k])
+            area = self._areas[k] = np.inf if polygon is None else polygon.area
+        return area
 
     # ------------------------------------------------------------- references
     def _prepare_references(self) -> None:
@@ -361,37 +383,47 @@ class Timeline:
             end = np.concatenate([t, [np.inf]])           # t_b (after: ∞, e^{-∞} = 0)
             # Per segment, what reference_values subtracts from [0, τ, ωτ, -ωτ]: [-1, t_a, ω t_b, -ω t_a].
             segment_terms = np.stack([np.full(n + 1, -1.0), start, w * end, -(w * start)], axis=1)
-            self._time_terms = (dt[:, None] > 0, np.where(dt > 0, dt, 1.0)[:, None], np.exp(-w * dt)[:, None],
-                                w * t, segment_terms, np.array([0.0, 1.0, w, -w]))
-        positive, spans, decay, phase, self._segment_terms, self._weight_rates = self._time_terms
-        slopes = np.where(positive, np.diff(z, axis=0) / spans, 0.0)  # (spans > 0: no division by zero)
-        self._slopes = slopes  # (n-1, 2): slope on [t_k, t_{k+1}]
+            phase = w * t
+            self._time_terms = (None if (dt > 0).all() else dt[:, None] > 0, np.where(dt > 0, dt, 1.0)[:, None],
+                                np.exp(-w * dt)[:, None], _discount_blocks(phase), _discount_blocks(-phase[::-1]),
+                                segment_terms, np.array([0.0, 1.0, w, -w]), np.array([[w / 2.0], [-(w / 2.0)]]))
+        positive, spans, decay, backward, forward, self._segment_terms, self._weight_rates, rates = self._time_terms
+        slopes = (z[1:] - z[:-1]) / spans  # (n-1, 2): slope on [t_k, t_{k+1}] (spans > 0: no division by zero)
+        if positive is not None:  # (a segment of zero length: no slope)
+            slopes = np.where(positive, slopes, 0.0)
+        self._slopes = slopes
         # The two recurrences, solved in closed form (vectorized: a numpy call per knot cost 90 ms for 1000
         # footsteps): with e_k = e^{-ω dt_k},
         #   ξ_k = a_k + e_k ξ_{k+1},  a_k = z_k + m_k/ω - e_k (z_{k+1} + m_k/ω)   (backward, ξ_{n-1} = z_{n-1}),
         #   ζ_k = d_k + e_{k-1} ζ_{k-1},  d_k = z_k - m/ω - e (z_{k-1} - m/ω), m = m_{k-1}, e = e_{k-1}
         #                                                                       (forward, ζ_0 = z_0).
         mw = slopes / w
-        a = np.concatenate([z[:-1] + mw - decay * (z[1:] + mw), z[-1:]])
-        d = np.concatenate([z[:1], z[1:] - mw - decay * (z[:-1] - mw)])
-        xi = _discounted_sums(phase, a, backward=True)
-        zeta = _discounted_sums(phase, d, backward=False)
+        a = np.empty((n, 2))
+        a[:-1] = z[:-1] + mw - decay * (z[1:] + mw)
+        a[-1] = z[-1]
+        d = np.empty((n, 2))
+        d[1:] = z[1:] - mw - decay * (z[:-1] - mw)
+        d[0] = z[0]
+        xi = _discounted_sums(backward, a)
+        zeta = _discounted_sums(forward, d[::-1])[::-1]
         self._xi, self._zeta = xi, zeta
         # Segment j = searchsorted(t, τ, "right"): 0 before t_0, n after t_{n-1}.
         # On each:  z = z_a + m (τ - t_a),
         #           ξ = z + m/ω + e^{-ω (t_b - τ)} A,   ζ = z - m/ω + e^{-ω max(τ - t_a, 0)} B,
         # so with the weights  r = [1, τ - t_a, e^{-ω (t_b - τ)}, e^{-ω max(τ - t_a, 0)}]  the ZMP, the CoM
         # (ξ + ζ)/2 and its velocity ω (ξ - ζ)/2 are  r @ table[j]  (table (4, 6): x, y of each).
-        z_start = np.concatenate([z[:1], z])
-        m = np.concatenate([np.zeros((1, 2)), slopes, np.zeros((1, 2))])
-        A = np.concatenate([xi[:1] - z[:1], xi[1:] - z[1:] - slopes / w, np.zeros((1, 2))])
-        B = np.concatenate([np.zeros((1, 2)), zeta[:-1] - z[:-1] + slopes / w, zeta[-1:] - z[-1:]])
-        table = np.zeros((n + 1, 4, 6))
-        table[:, 0, 0:2] = table[:, 0, 2:4] = z_start
-        table[:, 1, 0:2] = table[:, 1, 2:4] = table[:, 0, 4:6] = m
-        table[:, 2, 2:4], table[:, 3, 2:4] = A / 2.0, B / 2.0
-        table[:, 2, 4:6], table[:, 3, 4:6] = (w / 2.0) * A, -(w / 2.0) * B
-        self._reference_table = table
+        # The table's entries gathered from parts (n + 1, 7, 2): z_a, m, A/2, B/2, ω A/2, -ω B/2 and zero.
+        parts = np.zeros((n + 1, 7, 2))
+        parts[0, 0], parts[1:, 0] = z[0], z                                    # z_a
+        parts[1:-1, 1] = slopes                                                # m (0 before and after)
+        A, B = parts[:, 2], parts[:, 3]
+        np.subtract(xi, z, out=A[:-1])
+        A[1:-1] -= mw                                                          # A: ξ_a - z_a - m/ω, 0 after
+        np.subtract(zeta, z, out=B[1:])
+        B[1:-1] += mw                                                          # B: 0 before, ζ_a - z_a + m/ω
+        np.multiply(parts[:, 2:4], rates, out=parts[:, 4:6])                   # ω A/2, -ω B/2
+        parts[:, 2:4] /= 2.0
+        self._reference_table = parts.take(_TABLE_PARTS, 1).reshape(n + 1, 4, 6)
 
     def reference_values(self, times: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """ZMP (m), CoM position (m) and CoM velocity (m/s) references at ``times`` (n,) as one (n, 3, 2)

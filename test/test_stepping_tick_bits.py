@@ -22,7 +22,6 @@ import dataclasses
 import importlib.util
 import itertools
 import re
-import subprocess
 import sys
 from pathlib import Path
 
@@ -36,6 +35,8 @@ from lipm_mpc_ros.footsteps import load_plan, walking_plan
 from lipm_mpc_ros.settings import ControllerSettings
 from lipm_mpc_ros.simulation import Push, RobotOptions, simulate_walk
 from lipm_mpc_ros.stepping_mpc import SteppingMpc
+
+from git_history import source_at
 
 #: The commit whose stepping MPC the replay compares with (HEAD before session 13's changes).
 BEFORE = "87d6f22"
@@ -66,18 +67,12 @@ def _settings(name: str) -> ControllerSettings:
 
 def _before_module():
     """:mod:`lipm_mpc_ros.stepping_mpc` as it was at :data:`BEFORE` (skips where git or the commit is missing)."""
-    try:
-        source = subprocess.run(["git", "-C", str(ROOT), "show", f"{BEFORE}:lipm_mpc_ros/stepping_mpc.py"],
-                                capture_output=True, text=True, timeout=30)
-    except (OSError, subprocess.SubprocessError) as error:
-        pytest.skip(f"git is not available: {error}")
-    if source.returncode:
-        pytest.skip(f"commit {BEFORE} is not in this clone: {source.stderr.strip()}")
+    source = source_at(BEFORE, "lipm_mpc_ros/stepping_mpc.py")
     name = f"lipm_mpc_ros._stepping_mpc_{BEFORE}"
     module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader=None))
     module.__package__ = "lipm_mpc_ros"
     sys.modules[name] = module  # (dataclasses look their module up)
-    exec(compile(source.stdout, f"stepping_mpc.py@{BEFORE}", "exec"), module.__dict__)
+    exec(compile(source, f"stepping_mpc.py@{BEFORE}", "exec"), module.__dict__)
     return module
 
 
