@@ -466,7 +466,10 @@ def measure(rate_hz: float, scenario: str, duration_s: float, domain_id: int,
                                              {"rate_hz": float(rate_hz)} if role == "source" else None,
                                              pre_args=[role])
         spin_until(lambda: "mpc" in seen and "robot" in seen, STARTUP_TIMEOUT, "both nodes' diagnostics")
-        spin_until(lambda: len(streams["bare_jerks"].rows) > 0, STARTUP_TIMEOUT, "the bare pair's first echo")
+        # Every stream recorded before the window opens: a reader matched late on a loaded machine (DDS discovery)
+        # left a 3 s run without a single state of the bare pair's source, and every figure of it NaN.
+        spin_until(lambda: all(len(streams[name].rows) > 0 for name in ("states", "bare_states", "bare_jerks")),
+                   STARTUP_TIMEOUT, "com_state and the bare pair's states and echoes at this process")
         spin_until(lambda: plan_publisher.get_subscription_count() >= 1, STARTUP_TIMEOUT, "the plan subscriptions")
         # The initial stance alone first: once the mpc node reports it (the only plan subscriber: the robot's feet
         # follow walking_trajectory), a plan published next arrives at once.
