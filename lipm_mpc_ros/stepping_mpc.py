@@ -661,7 +661,7 @@ class SteppingMpc:
             slot, on = np.nonzero(c.T >= 0)
             width = 2 * n + 2 * len(adjustable)
             columns = [rows[on], rows[on] * width + 2 * n + 2 * c[on, slot], 2 * k[on] + slot]
-        layout = _RowLayout(moving, double, touchdown, final, sole_feet, normals, support, edges, owner, edge,
+        layout = _RowLayout(moving, double, touchdown, final, sole_feet, normals, support, edges, owner,
                             owner * finite.shape[1] + edge, rows, normals[k, edge[rows]], tuple(columns))
         self._layout = (key, layout)
         return layout
@@ -1013,10 +1013,10 @@ class _RowLayout:
     (:meth:`SteppingMpc._row_layout`): the points with an adjustable sole (``moving``, (k,)), those of them in
     double support (indices into ``moving``) with their phase's touchdown (s) and whether it is the final stance,
     their soles' footsteps (k, 2), their phases' sole sets (normals (k, E, 2), support values (k, 2, E), real edges
-    (k, E)); the rows (point ``owner``, ``edge``: grouped by phase, points in order), the moving points' rows and
-    their normals, and the footstep columns of every adjustable sole of a moving point's rows (rows, flat index of
-    the x column in the rows' array, flat index of the sole's weight in the (k, 2) weights); ``flat``: the rows'
-    index into the points' (P, E) arrays, ``owner * E + edge``."""
+    (k, E)); the rows (their point ``owner`` and ``flat``, their index ``owner * E + edge`` into the points' (P, E)
+    arrays: grouped by phase, points in order), the moving points' rows and their normals, and the footstep columns
+    of every adjustable sole of a moving point's rows (rows, flat index of the x column in the rows' array, flat index
+    of the sole's weight in the (k, 2) weights)."""
 
     moving: np.ndarray
     double: np.ndarray
@@ -1027,7 +1027,6 @@ class _RowLayout:
     support: np.ndarray
     edges: np.ndarray
     owner: np.ndarray
-    edge: np.ndarray
     flat: np.ndarray
     moving_rows: np.ndarray
     moving_normals: np.ndarray
