@@ -27,9 +27,6 @@ CHANNELS: int = 4
 DERIVATIVES: int = 3
 #: Index of the yaw among the 12 values of a foot at a time (position's yaw).
 _YAW: int = 3
-#: What happened to the compiled kernel: ``not loaded``, ``compiled (loaded in ... s)`` or ``failed: <why>``.
-status: str = "not loaded"
-
 
 def evaluate(out: np.ndarray, slots: np.ndarray, rotation_slots: np.ndarray, times: np.ndarray,
              starts: np.ndarray, origins: np.ndarray, derivatives: np.ndarray) -> float:
@@ -114,11 +111,13 @@ _KERNEL = Kernel(_evaluate_loops, _signature)
 
 def load() -> Callable[..., float] | None:
     """Import numba and compile the kernel (or load it from numba's cache), in this thread; None on failure
-    (no numba, or it cannot compile here: the numpy path stays, :data:`status` says why).
+    (no numba, or it cannot compile here: the numpy path stays, :func:`status` says why).
 
     From then on :func:`evaluate` runs compiled. A second call returns the same kernel; a failure is not retried.
     """
-    global status
-    kernel = _KERNEL.load()
-    status = _KERNEL.status
-    return kernel
+    return _KERNEL.load()
+
+
+def status() -> str:
+    """What happened to the compiled kernel: ``not loaded``, ``compiled (loaded in ... s)`` or ``failed: <why>``."""
+    return _KERNEL.status

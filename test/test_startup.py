@@ -159,7 +159,7 @@ def _random_sampling(rng: np.random.Generator):
 def test_numpy_sampling_gives_the_compiled_kernels_bits():
     pytest.importorskip("numba")
     compiled = feet_kernel.load()
-    assert compiled is not None, feet_kernel.status
+    assert compiled is not None, feet_kernel.status()
     rng = np.random.default_rng(7)
     for _ in range(200):
         grid, times, slots, rotations = _random_sampling(rng)
@@ -184,7 +184,7 @@ def test_numba_only_on_request(tmp_path):
             "feet = FeetTrajectory(0.1)\n"
             "feet.update(0.0, walking_plan(steps=4))\n"
             "feet.sample(np.linspace(0.0, 3.0, 17))\n"
-            "print(json.dumps([at_start, feet_kernel.status, 'numba' in sys.modules]))\n")
+            "print(json.dumps([at_start, feet_kernel.status(), 'numba' in sys.modules]))\n")
     assert run_python(code, tmp_path) == [None, "not loaded", False]
     pytest.importorskip("numba")
     at_start, status, imported = run_python(code, tmp_path, **{compiled.ENVIRONMENT: "1"})

@@ -162,8 +162,8 @@ def load_compiled_kernels(logger=None) -> str | None:
         return None
     kernel.load()
     if logger is not None:
-        logger.info(f"feet kernel: {kernel.status}")
-    return kernel.status
+        logger.info(f"feet kernel: {kernel.status()}")
+    return kernel.status()
 
 
 class TriggeredTick:
